@@ -1,0 +1,158 @@
+"""`bench`: the command line of the Neural SPH benchmark suite."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from bench.scenes import DEFAULT_PRESET, PRESETS, SCENES
+
+DEFAULT_DATA_DIR = Path("datasets")
+
+
+class CommandError(Exception):
+    """A user-facing error: printed as one line, exit status 1."""
+
+
+# ---- bench scenes ---------------------------------------------------------------------------
+def cmd_scenes(args: argparse.Namespace) -> int:
+    presets = [args.preset] if args.preset else list(PRESETS)
+    print("scene   case dim  periodic     walls lid  force     free-surface")
+    for s in SCENES.values():
+        periodic = "".join("xyz"[i] if p else "-" for i, p in enumerate(s.periodic))
+        print(
+            f"{s.name:7s} {s.case:4s} {s.dim}D   {periodic:12s} {_yn(s.has_walls):5s} {_yn(s.has_moving_lid):4s} "
+            f"{s.force or '-':9s} {_yn(s.free_surface)}"
+        )
+    print()
+    print("scene   preset  particles (fluid+walls)  dx        box                      R       dt        every  trajs  frames  skip  rollout")
+    for s in SCENES.values():
+        for p in presets:
+            pr = s.preset(p)
+            n = s.num_particles(p)
+            parts = f"{n['dataset']} ({n['fluid']}+{n['walls_dataset']})"
+            box = "x".join(f"{b:.4g}" for b in s.box(p))
+            print(
+                f"{s.name:7s} {p:7s} {parts:24s} {s.dx(p):<9.4g} {box:24s} {s.connectivity_radius(p):<7.3g} "
+                f"{s.dt(p):<9.3g} {pr.write_every:<6d} {pr.n_trajectories:<6d} {pr.n_frames:<7d} "
+                f"{pr.skip_first_n_frames:<5d} {pr.n_rollout_steps}"
+            )
+    return 0
+
+
+def _yn(flag: bool) -> str:
+    return "yes" if flag else "no"
+
+
+# ---- bench datasets -------------------------------------------------------------------------
+def cmd_datasets_list(args: argparse.Namespace) -> int:
+    from bench.data.errors import DatasetError
+    from bench.data.metadata import load_metadata
+
+    root = Path(args.data_dir)
+    if not root.is_dir():
+        print(f"{root}: no datasets folder yet; generate with `bench datasets generate all` or pass --data-dir")
+        return 0
+    folders = sorted({p.parent for p in root.rglob("metadata.json") if not p.parent.name.startswith(".")})
+    if not folders:
+        print(f"{root}: no datasets (no folder with metadata.json)")
+        return 0
+    for folder in folders:
+        try:
+            m = load_metadata(folder)
+            status = f"{m.get('case', '?')} {m['dim']}D N={m['num_particles_max']}"
+        except DatasetError as e:
+            status = f"INVALID ({e.problem})"
+        print(f"{folder}  {status}")
+    return 0
+
+
+def cmd_datasets_verify(args: argparse.Namespace) -> int:
+    from bench.data.verify import verify_dataset
+
+    failed = 0
+    for path in args.paths:
+        report = verify_dataset(path, check_statistics=args.stats)
+        print(report.text())
+        failed += not report.ok
+    return 1 if failed else 0
+
+
+# ---- bench run all --------------------------------------------------------------------------
+# Each stage of the chain, and whether it is built yet. A stage that is not built is reported as
+# such: `bench run all` never pretends to have done it.
+STAGES = (
+    ("datasets", "generate the SPH ground truth (bench datasets generate)", None),
+    ("train", "train GNS/SEGNN baseline and _g (bench train)", None),
+    ("tune", "three-step relaxation tuning on the validation split", None),
+    ("evaluate", "test-split rollouts with the chosen relaxation", None),
+    ("report", "Tables 1-4 and figures (bench table, bench plot)", None),
+)
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    if args.target != "all":
+        raise CommandError(f"unknown run target {args.target!r}; the only target is `all`")
+    print(f"bench run all --preset {args.preset}")
+    missing = []
+    for name, what, runner in STAGES:
+        if runner is None:
+            print(f"  [{name}] NOT BUILT YET: {what}")
+            missing.append(name)
+        else:
+            runner(args)
+    if missing:
+        print(f"incomplete: {len(missing)} of {len(STAGES)} stages are not built yet ({', '.join(missing)}); nothing was faked")
+        return 2
+    return 0
+
+
+# ---- parser ---------------------------------------------------------------------------------
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="bench",
+        description="Neural SPH benchmark suite: SPH ground truth, GNS/SEGNN, SPH relaxation, metrics, tables.",
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub.required = True
+
+    p = sub.add_parser("scenes", help="list the seven scenes, what each needs, and their presets")
+    p.add_argument("--preset", choices=PRESETS, help="show only this preset")
+    p.set_defaults(func=cmd_scenes)
+
+    p = sub.add_parser("datasets", help="list, verify (and generate) LagrangeBench-format datasets")
+    dsub = p.add_subparsers(dest="datasets_command", metavar="ACTION")
+    dsub.required = True
+    q = dsub.add_parser("list", help="list dataset folders under --data-dir")
+    q.add_argument("--data-dir", default=str(DEFAULT_DATA_DIR), help="where datasets live (default: datasets/)")
+    q.set_defaults(func=cmd_datasets_list)
+    q = dsub.add_parser("verify", help="check dataset folders: layout, dtypes, metadata, finite values, bounds")
+    q.add_argument("paths", nargs="+", help="dataset folder(s) holding metadata.json and {train,valid,test}.h5")
+    q.add_argument("--stats", action="store_true", help="also recompute vel/acc statistics and compare with metadata")
+    q.set_defaults(func=cmd_datasets_verify)
+
+    p = sub.add_parser("run", help="run the whole chain: datasets -> training -> tuning -> evaluation -> reports")
+    p.add_argument("target", choices=["all"], help="what to run (all)")
+    p.add_argument("--preset", choices=PRESETS, default=DEFAULT_PRESET, help=f"scale (default: {DEFAULT_PRESET})")
+    p.add_argument("--data-dir", default=str(DEFAULT_DATA_DIR), help="where datasets live (default: datasets/)")
+    p.set_defaults(func=cmd_run)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    from bench.data.errors import DatasetError
+
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except (CommandError, DatasetError, ValueError) as e:
+        print(f"bench: error: {e}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print("bench: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,147 @@
+"""The LagrangeBench HDF5 layout: one file per split, one group per trajectory.
+
+    <folder>/metadata.json
+    <folder>/{train,valid,test}.h5   groups "00000", "00001", ... each with
+        position       float32 (T, N, dim), gzip
+        particle_type  int32   (N,)          -1 pad, 0 fluid, 1 wall, 2 moving wall, 3 rigid
+    <folder>/force.py                only where the scene has an external force
+
+Writing is atomic: the folder is written under a temporary name beside the target and renamed
+into place, so it appears complete or not at all.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import uuid
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Iterator
+
+import h5py
+import numpy as np
+
+from bench.data.errors import DatasetError
+
+SPLITS = ("train", "valid", "test")
+PARTICLE_TYPES = (-1, 0, 1, 2, 3)
+
+
+@dataclass(frozen=True)
+class Trajectory:
+    position: np.ndarray  # (T, N, dim) float32
+    particle_type: np.ndarray  # (N,) int
+
+    def __post_init__(self):
+        if self.position.ndim != 3:
+            raise ValueError(f"position must be (T, N, dim), got shape {self.position.shape}")
+        if self.particle_type.shape != (self.position.shape[1],):
+            raise ValueError(
+                f"particle_type must be ({self.position.shape[1]},) to match position {self.position.shape}, "
+                f"got {self.particle_type.shape}"
+            )
+
+
+def group_name(index: int) -> str:
+    return str(index).zfill(5)
+
+
+def write_split(path: str | Path, trajectories: list[Trajectory]) -> None:
+    with h5py.File(path, "w") as f:
+        for i, traj in enumerate(trajectories):
+            g = f.create_group(group_name(i))
+            g.create_dataset("particle_type", data=np.asarray(traj.particle_type, dtype=np.int32))
+            g.create_dataset("position", data=np.asarray(traj.position, dtype=np.float32), compression="gzip")
+
+
+def write_dataset(
+    folder: str | Path,
+    splits: dict[str, list[Trajectory]],
+    metadata: dict,
+    force_source: str | None = None,
+    overwrite: bool = False,
+) -> Path:
+    """Write a complete dataset folder atomically; return its path."""
+    folder = Path(folder)
+    missing = [s for s in SPLITS if not splits.get(s)]
+    if missing:
+        raise ValueError(f"a dataset needs at least one trajectory in every split; empty: {', '.join(missing)}")
+    if folder.exists() and not overwrite:
+        raise DatasetError(folder, "already exists", "remove it or pass overwrite=True")
+    folder.parent.mkdir(parents=True, exist_ok=True)
+    tmp = folder.parent / f".{folder.name}.tmp-{uuid.uuid4().hex[:8]}"
+    tmp.mkdir()
+    try:
+        for split in SPLITS:
+            write_split(tmp / f"{split}.h5", splits[split])
+        if force_source is not None:
+            (tmp / "force.py").write_text(force_source)
+        (tmp / "metadata.json").write_text(json.dumps(metadata, indent=2))
+        _fsync_tree(tmp)
+        if folder.exists():
+            trash = folder.parent / f".{folder.name}.old-{uuid.uuid4().hex[:8]}"
+            os.rename(folder, trash)
+            os.rename(tmp, folder)
+            shutil.rmtree(trash, ignore_errors=True)
+        else:
+            os.rename(tmp, folder)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return folder
+
+
+def _fsync_tree(folder: Path) -> None:
+    for p in folder.iterdir():
+        with open(p, "rb") as f:
+            os.fsync(f.fileno())
+
+
+def open_split(folder: str | Path, split: str) -> h5py.File:
+    """Open `<folder>/<split>.h5` for reading, with an error that names the file."""
+    if split not in SPLITS:
+        raise ValueError(f"unknown split {split!r}; choose one of {SPLITS}")
+    path = Path(folder) / f"{split}.h5"
+    if not path.is_file():
+        raise DatasetError(path, "missing", f"a dataset folder needs {', '.join(s + '.h5' for s in SPLITS)}")
+    try:
+        return h5py.File(path, "r")
+    except OSError as e:
+        reason = str(e).split("(", 1)[-1].rstrip(")") if "(" in str(e) else str(e)
+        raise DatasetError(path, f"not a readable HDF5 file ({reason})", "the file is truncated or corrupt; regenerate or re-download it") from None
+
+
+def trajectory_keys(f: h5py.File) -> list[str]:
+    return list(f.keys())
+
+
+def read_trajectory(f: h5py.File, key: str) -> Trajectory:
+    path = f"{f.filename}[{key}]"
+    group = f.get(key)
+    if not isinstance(group, h5py.Group):
+        raise DatasetError(path, "is not a trajectory group")
+    for name in ("position", "particle_type"):
+        if name not in group:
+            raise DatasetError(path, f"has no '{name}' dataset", "every trajectory group needs position and particle_type")
+    try:
+        position = group["position"][()]
+        particle_type = group["particle_type"][()]
+    except (OSError, KeyError) as e:
+        raise DatasetError(path, f"cannot be read ({e})", "the file is truncated or corrupt; regenerate or re-download it") from None
+    if position.ndim != 3:
+        raise DatasetError(path, f"position must be (T, N, dim), got shape {position.shape}")
+    if particle_type.shape != (position.shape[1],):
+        raise DatasetError(path, f"particle_type shape {particle_type.shape} does not match position {position.shape}")
+    return Trajectory(position=position, particle_type=particle_type)
+
+
+def iter_split(folder: str | Path, split: str) -> Iterator[Trajectory]:
+    with open_split(folder, split) as f:
+        for key in trajectory_keys(f):
+            yield read_trajectory(f, key)
+
+
+def read_split(folder: str | Path, split: str) -> list[Trajectory]:
+    return list(iter_split(folder, split))

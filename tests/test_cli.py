@@ -1,0 +1,45 @@
+import subprocess
+import sys
+
+import pytest
+
+from bench.cli import main
+from bench.scenes import SCENES
+
+
+def test_help_for_every_command():
+    for argv in (["--help"], ["scenes", "--help"], ["datasets", "--help"], ["datasets", "verify", "--help"],
+                 ["datasets", "list", "--help"], ["run", "--help"]):  # fmt: skip
+        proc = subprocess.run([sys.executable, "-m", "bench.cli", *argv], capture_output=True, text=True)
+        assert proc.returncode == 0, (argv, proc.stderr)
+        assert "usage: bench" in proc.stdout
+
+
+def test_scenes_lists_all_seven_with_needs(capsys):
+    assert main(["scenes", "--preset", "paper"]) == 0
+    out = capsys.readouterr().out
+    lines = out.splitlines()
+    for name in SCENES:
+        assert any(line.startswith(name + " ") for line in lines), name
+    ldc3d = next(line for line in lines if line.startswith("ldc3d ") and "LDC" in line)
+    assert "--z" in ldc3d and ldc3d.split()[4:6] == ["yes", "yes"]
+    dam = next(line for line in lines if line.startswith("dam2d   paper"))
+    assert "5740 (5000+740)" in dam and "5.486x2.12" in dam
+
+
+def test_run_all_does_not_pretend(capsys):
+    rc = main(["run", "all", "--preset", "tiny"])
+    out = capsys.readouterr().out
+    assert rc == 2
+    assert "NOT BUILT YET" in out and "nothing was faked" in out
+
+
+def test_datasets_list(make_dataset, capsys, tmp_path):
+    folder, _, _ = make_dataset()
+    assert main(["datasets", "list", "--data-dir", str(folder.parent)]) == 0
+    assert "TGV 2D N=100" in capsys.readouterr().out
+
+
+def test_unknown_scene_is_a_usage_error():
+    proc = subprocess.run([sys.executable, "-m", "bench.cli", "scenes", "--preset", "huge"], capture_output=True, text=True)
+    assert proc.returncode == 2 and "invalid choice: 'huge'" in proc.stderr
