@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import time
 from pathlib import Path
 
 from bench.scenes import DEFAULT_PRESET, PRESETS, SCENES
@@ -79,6 +80,26 @@ def cmd_datasets_verify(args: argparse.Namespace) -> int:
     return 1 if failed else 0
 
 
+def cmd_datasets_generate(args: argparse.Namespace) -> int:
+    import logging
+
+    from bench.generate import GenerateOptions, generate_scene
+    from bench.scenes import get_scene
+
+    logging.basicConfig(level=logging.INFO, format="%(message)s")
+    names = list(SCENES) if args.scene == "all" else [args.scene]
+    scenes = [get_scene(n) for n in names]  # fail on a bad name before any work
+    options = GenerateOptions(
+        preset=args.preset, out=Path(args.out), seed=args.seed, float64=not args.float32,
+        neighbor_skin=args.skin, progress=not args.no_progress,
+    )  # fmt: skip
+    for scene in scenes:
+        t0 = time.time()
+        folder = generate_scene(scene, options)
+        print(f"{scene.name}: {folder} ({time.time() - t0:.1f} s)")
+    return 0
+
+
 # ---- bench run all --------------------------------------------------------------------------
 # Each stage of the chain, and whether it is built yet. A stage that is not built is reported as
 # such: `bench run all` never pretends to have done it.
@@ -131,6 +152,15 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("paths", nargs="+", help="dataset folder(s) holding metadata.json and {train,valid,test}.h5")
     q.add_argument("--stats", action="store_true", help="also recompute vel/acc statistics and compare with metadata")
     q.set_defaults(func=cmd_datasets_verify)
+    q = dsub.add_parser("generate", help="simulate the SPH ground truth of a scene (resumable) and write its dataset")
+    q.add_argument("scene", help=f"a scene ({', '.join(SCENES)}) or all")
+    q.add_argument("--preset", choices=PRESETS, default=DEFAULT_PRESET, help=f"scale (default: {DEFAULT_PRESET})")
+    q.add_argument("--out", default=str(DEFAULT_DATA_DIR), help="root folder; the dataset goes to OUT/PRESET/NAME (default: datasets/)")
+    q.add_argument("--seed", type=int, default=0, help="first seed (runs use seed, seed+1, ...; RPF/LDC use 123+seed)")
+    q.add_argument("--float32", action="store_true", help="simulate in float32 (default float64, as jax-sph)")
+    q.add_argument("--skin", type=float, default=0.0, help="neighbour-list skin in dx (0: rebuild every step)")
+    q.add_argument("--no-progress", action="store_true", help="no progress bar")
+    q.set_defaults(func=cmd_datasets_generate)
 
     p = sub.add_parser("run", help="run the whole chain: datasets -> training -> tuning -> evaluation -> reports")
     p.add_argument("target", choices=["all"], help="what to run (all)")

@@ -17,6 +17,8 @@ from typing import Callable
 
 import numpy as np
 
+from bench.sph.timestep import TimeStepLimits, time_step_limits
+
 PRESETS = ("tiny", "cpu", "paper")
 DEFAULT_PRESET = "cpu"
 
@@ -67,6 +69,7 @@ class Scene:
     free_surface: bool = False
     presets: dict[str, Preset] = field(default_factory=dict, compare=False, repr=False)
     c_ref_factor: float = 10.0  # c0 = 10 u_ref, Mach ~ 0.1
+    u_max_factor: float = 1.0  # the largest expected speed over u_ref, for the convective limit
 
     # ---- what the scene needs -------------------------------------------------------------
     @property
@@ -88,6 +91,10 @@ class Scene:
     @property
     def c0(self) -> float:
         return self.c_ref_factor * self.u_ref
+
+    @property
+    def u_max(self) -> float:
+        return self.u_max_factor * self.u_ref
 
     # ---- scale-dependent geometry -----------------------------------------------------------
     def preset(self, preset: str) -> Preset:
@@ -120,9 +127,12 @@ class Scene:
     def connectivity_radius(self, preset: str) -> float:
         return connectivity_radius(self.dx(preset))
 
+    def time_step_limits(self, preset: str) -> TimeStepLimits:
+        """The convective, viscous and body-force limits on the SPH step at this preset's dx."""
+        return time_step_limits(self.dx(preset), self.c0, self.u_max, self.viscosity, self.g_ext_magnitude)
+
     def cfl_dt(self, preset: str) -> float:
-        """The largest stable SPH step by the convective, viscous and body-force criteria (jaxsph.md §7)."""
-        return cfl_time_step(self.dx(preset), self.c0, self.u_ref, self.viscosity, self.g_ext_magnitude)
+        return self.time_step_limits(preset).dt
 
     # ---- particles ----------------------------------------------------------------------------
     def initial_lattice(self, preset: str) -> tuple[np.ndarray, np.ndarray]:
@@ -189,11 +199,14 @@ class Scene:
         return fluid, (wall_cells + 0.5) * dx, wall_tags, wall_cells
 
     # ---- external force -------------------------------------------------------------------------
-    def force_fn(self) -> Callable[[np.ndarray], np.ndarray] | None:
-        """The raw external force per unit mass, f(r) for positions (..., dim); None without force."""
+    def force_fn(self, xp=np) -> Callable | None:
+        """The raw external force per unit mass, f(r) for positions (..., dim); None without force.
+
+        `xp` is the array module (numpy, or jax.numpy for use inside jitted code).
+        """
         if self.force is None:
             return None
-        return FORCE_FUNCTIONS[self.force](self.dim, self.g_ext_magnitude)
+        return FORCE_FUNCTIONS[self.force](self.dim, self.g_ext_magnitude, xp)
 
 
 def _grid(n: tuple[int, ...]) -> np.ndarray:
@@ -209,32 +222,20 @@ def connectivity_radius(dx: float) -> float:
     return float(np.format_float_positional(x, precision=2, unique=False, fractional=False, trim="k"))
 
 
-def cfl_time_step(h: float, c0: float, u_ref: float, viscosity: float, g: float, cfl: float = 0.25) -> float:
-    """jax-sph's time step: min of the convective, viscous and body-force limits (jaxsph.md §7)."""
-    limits = [cfl * h / (c0 + u_ref)]
-    if viscosity > 0:
-        limits.append(cfl * h * h / viscosity)
-    if g > 0:
-        limits.append(cfl * math.sqrt(h / g))
-    return min(limits)
+def _rpf_step_force(dim: int, magnitude: float, xp):
+    e_x = xp.asarray(np.eye(dim)[0])
 
-
-def _rpf_step_force(dim: int, magnitude: float):
     def force(r):
-        r = np.asarray(r)
-        f = np.zeros(r.shape)
-        f[..., 0] = np.where(r[..., 1] > 1.0, -magnitude, magnitude)
-        return f
+        return xp.where(r[..., 1:2] > 1.0, -magnitude, magnitude) * e_x
 
     return force
 
 
-def _gravity_force(dim: int, magnitude: float):
+def _gravity_force(dim: int, magnitude: float, xp):
+    e_y = xp.asarray(np.eye(dim)[VERTICAL_AXIS])
+
     def force(r):
-        r = np.asarray(r)
-        f = np.zeros(r.shape)
-        f[..., 1] = -magnitude
-        return f
+        return -magnitude * e_y * xp.ones_like(r[..., :1])
 
     return force
 
@@ -282,7 +283,7 @@ def _rpf2d() -> Scene:
         name="rpf2d", case="RPF", dim=2, reference_length=1.0,
         fluid_size=(1.0, 2.0), tank_size=(1.0, 2.0), walled_axes=(False, False),
         frame_dt=0.05, viscosity=0.1, u_ref=1.0, p_bg_factor=0.05, relax_p_bg_factor=0.05,
-        g_ext_magnitude=1.0, force="rpf_step",
+        g_ext_magnitude=1.0, force="rpf_step", u_max_factor=1.25,
         presets={
             # paper: 41 001 frames, the first 998 skipped -> 40 003 stored (jaxsph.md §9.2)
             "paper": Preset(40, 100, 1, 40003, 998, 5000, 400),
@@ -297,7 +298,7 @@ def _rpf3d() -> Scene:
         name="rpf3d", case="RPF", dim=3, reference_length=1.0,
         fluid_size=(1.0, 2.0, 0.5), tank_size=(1.0, 2.0, 0.5), walled_axes=(False, False, False),
         frame_dt=0.1, viscosity=0.1, u_ref=1.0, p_bg_factor=0.02, relax_p_bg_factor=0.05,
-        g_ext_magnitude=1.0, force="rpf_step",
+        g_ext_magnitude=1.0, force="rpf_step", u_max_factor=1.25,
         presets={
             "paper": Preset(20, 100, 1, 20003, 498, 5000, 400),
             "cpu": Preset(10, 50, 1, 600, 200, 1000, 100),
@@ -340,7 +341,7 @@ def _dam2d() -> Scene:
         fluid_size=(2.0, 1.0), tank_size=(5.366, 2.0), walled_axes=(True, True),
         frame_dt=0.03, viscosity=5e-5, u_ref=math.sqrt(2.0), p_bg_factor=0.0, relax_p_bg_factor=0.0,
         density_evolution=True, artificial_alpha=0.1, g_ext_magnitude=1.0, force="gravity",
-        free_surface=True,
+        free_surface=True, u_max_factor=math.sqrt(2.0),
         presets={
             # paper: 100 kept seeds (of 115; 15 blew up in LagrangeBench's generation)
             "paper": Preset(50, 100, 100, 401, 0, 5000, 395),

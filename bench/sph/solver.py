@@ -1,0 +1,208 @@
+"""Weakly compressible SPH solver (jax-sph's "SPH" scheme), semi-implicit Euler, jax-md neighbours.
+
+One `advance` call runs a block of steps (one stored frame) inside a single jitted loop. The
+neighbour list is updated every step; if it overflowed anywhere in the block, the block's result
+is discarded, the list is re-allocated with more room, and the block is redone, so no pair is
+ever dropped. After each block the state is checked: non-finite values or a particle outside the
+domain along a walled axis stop the run with an error that names the particle.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass
+from functools import partial
+from typing import Callable, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax_md import partition
+
+from bench.scenes import FLUID
+from bench.sph.density import continuity_density_rate, summation_density
+from bench.sph.eos import LinearEoS
+from bench.sph.forces import (
+    artificial_viscosity_acceleration,
+    background_pressure_acceleration,
+    pair_coefficient,
+    pressure_viscous_acceleration,
+    transport_stress,
+)
+from bench.sph.kernel import QuinticKernel
+from bench.sph.pairs import pair_geometry
+from bench.sph.space import box_space
+from bench.sph.walls import wall_state
+
+log = logging.getLogger(__name__)
+
+MAX_REALLOCATIONS = 8
+
+
+class SimulationError(RuntimeError):
+    """The simulation produced an invalid state (NaN, a particle outside the domain)."""
+
+
+@dataclass(frozen=True)
+class SPHConfig:
+    dim: int
+    dx: float
+    dt: float
+    box: tuple[float, ...]
+    periodic: tuple[bool, ...]
+    c0: float
+    viscosity: float
+    p_bg: float = 0.0
+    rho0: float = 1.0
+    density_evolution: bool = False
+    artificial_alpha: float = 0.0
+    tvf: float = 0.0  # 1.0 during the relaxation of the initial lattice, 0 in production
+    force: Callable | None = None  # f(r) for positions (N, dim), jax.numpy
+    neighbor_skin: float = 0.0  # Verlet skin in units of dx; 0 rebuilds every step as jax-sph
+    capacity_multiplier: float = 1.25
+
+    @property
+    def mass(self) -> float:
+        return self.rho0 * self.dx**self.dim
+
+
+class SPHState(NamedTuple):
+    r: jax.Array
+    u: jax.Array
+    dudt: jax.Array
+    dvdt: jax.Array
+    rho: jax.Array
+    p: jax.Array
+
+
+class SPHSolver:
+    """Solver for one particle set (positions, tags) under one configuration."""
+
+    def __init__(self, config: SPHConfig, tags: np.ndarray, u_prescribed: np.ndarray | None = None):
+        self.config = c = config
+        self.n = len(tags)
+        self.tags = np.asarray(tags)
+        self.fluid_np = self.tags == FLUID
+        self.has_walls = bool((~self.fluid_np).any())
+        dtype = jnp.zeros(()).dtype  # float64 when jax_enable_x64
+        self.fluid = jnp.asarray(self.fluid_np)
+        self.u_prescribed = jnp.asarray(
+            np.zeros((self.n, c.dim)) if u_prescribed is None else u_prescribed, dtype=dtype
+        )
+        self.kernel = QuinticKernel(c.dim, c.dx)
+        self.eos = LinearEoS(c.c0, c.rho0, c.p_bg)
+        self.displacement, self.shift = box_space(c.box, c.periodic)
+        skin = c.neighbor_skin * c.dx
+        self.neighbor_fn = partition.neighbor_list(
+            self.displacement,
+            jnp.asarray(c.box, dtype=dtype),
+            self.kernel.cutoff,
+            dr_threshold=skin,
+            capacity_multiplier=c.capacity_multiplier,
+            mask_self=False,
+            format=partition.Sparse,
+        )
+        self._advance = jax.jit(self._advance_impl, static_argnums=2)
+        self._forward_jit = jax.jit(self.forward)
+        self.reallocations = 0
+
+    # ---- physics -------------------------------------------------------------------------
+    def forward(self, r, u, v, rho_prev, idx, dt):
+        """Accelerations and thermodynamic state at positions r: (dudt, dvdt, rho, p)."""
+        c, n, kernel = self.config, self.n, self.kernel
+        pairs = pair_geometry(r, idx, self.displacement, coincide=1e-9 * c.dx)
+        w = jnp.where(pairs.valid, kernel.w(pairs.d), 0.0)
+        dw = jnp.where(pairs.valid, kernel.grad_w(pairs.d), 0.0)
+        if c.density_evolution:
+            rho = rho_prev + dt * continuity_density_rate(rho_prev, u, dw, pairs, c.mass, n)
+        else:
+            rho = summation_density(w, pairs, c.mass, n)
+        p = self.eos.pressure(rho)
+        g = c.force(r) if c.force is not None else None
+        u_ghost = u
+        if self.has_walls:
+            u_ghost, p = wall_state(u, p, rho, w, pairs, self.fluid, self.u_prescribed, g, n)
+            rho = jnp.where(self.fluid, rho, self.eos.density(p))
+        coef = pair_coefficient(rho, dw, pairs, c.mass, n)
+        stress = None
+        if c.tvf:
+            stress = jnp.where(self.fluid[:, None, None], transport_stress(rho, u, v), 0.0)
+        dudt = pressure_viscous_acceleration(rho, p, u_ghost, coef, pairs, c.viscosity, n, stress)
+        if c.artificial_alpha:
+            dudt = dudt + artificial_viscosity_acceleration(
+                rho, u, dw, pairs, self.fluid, c.mass, c.artificial_alpha, kernel.h, n
+            )
+        if g is not None:
+            dudt = dudt + g
+        dudt = jnp.where(self.fluid[:, None], dudt, 0.0)
+        if c.tvf:
+            dvdt = background_pressure_acceleration(coef, pairs, self.eos.transport_background_pressure, n)
+            dvdt = jnp.where(self.fluid[:, None], dvdt, 0.0)
+        else:
+            dvdt = jnp.zeros_like(dudt)
+        return dudt, dvdt, rho, p
+
+    def _step(self, carry, _=None):
+        state, nbrs, overflow = carry
+        c = self.config
+        u = state.u + c.dt * state.dudt  # walls: dudt = 0 keeps the prescribed velocity
+        v = u + c.tvf * 0.5 * c.dt * state.dvdt if c.tvf else u
+        r = jnp.where(self.fluid[:, None], self.shift(state.r, c.dt * v), state.r)
+        nbrs = nbrs.update(r)
+        dudt, dvdt, rho, p = self.forward(r, u, v, state.rho, nbrs.idx, c.dt)
+        return (SPHState(r, u, dudt, dvdt, rho, p), nbrs, overflow | (nbrs.did_buffer_overflow != 0)), None
+
+    def _advance_impl(self, state, nbrs, n_steps):
+        carry = (state, nbrs, jnp.zeros((), dtype=bool))
+        carry = jax.lax.fori_loop(0, n_steps, lambda _, cr: self._step(cr)[0], carry)
+        return carry
+
+    # ---- driver --------------------------------------------------------------------------
+    def allocate(self, r, extra_capacity: int = 0):
+        return self.neighbor_fn.allocate(jnp.asarray(r), extra_capacity=extra_capacity)
+
+    def initial_state(self, r, u0=None, nbrs=None) -> tuple[SPHState, object]:
+        dtype = self.u_prescribed.dtype
+        r = jnp.asarray(r, dtype=dtype)
+        u = jnp.where(self.fluid[:, None], jnp.asarray(u0, dtype) if u0 is not None else 0.0, self.u_prescribed)
+        nbrs = self.allocate(r) if nbrs is None else nbrs
+        rho0 = jnp.full(self.n, self.config.rho0, dtype=dtype)
+        dudt, dvdt, rho, p = self._forward_jit(r, u, u, rho0, nbrs.idx, 0.0)
+        state = SPHState(r, u, dudt, dvdt, rho, p)
+        self.check_state(state, "initial state")
+        return state, nbrs
+
+    def advance(self, state: SPHState, nbrs, n_steps: int, where: str = "") -> tuple[SPHState, object]:
+        """Run n_steps; re-allocate and redo on neighbour overflow; check the result."""
+        for attempt in range(MAX_REALLOCATIONS + 1):
+            new_state, new_nbrs, overflow = self._advance(state, nbrs, n_steps)
+            if not bool(overflow):
+                self.check_state(new_state, where)
+                return new_state, new_nbrs
+            old = nbrs.idx.shape[1]
+            # room for the densest configuration seen in this block, plus growth per retry
+            extra = int(math.ceil(0.25 * (attempt + 1) * old / self.n))
+            candidates = [state.r]
+            if bool(jnp.all(jnp.isfinite(new_state.r))):
+                candidates.append(new_state.r)
+            nbrs = max((self.allocate(rc, extra) for rc in candidates), key=lambda nb: nb.idx.shape[1])
+            self.reallocations += 1
+            log.info("neighbour list overflow %s: capacity %d -> %d pairs, block redone", where, old, nbrs.idx.shape[1])
+        raise SimulationError(f"{where}: neighbour list still overflows after {MAX_REALLOCATIONS} re-allocations")
+
+    def check_state(self, state: SPHState, where: str) -> None:
+        r = np.asarray(state.r)
+        bad = ~np.isfinite(r).all(axis=1) | ~np.isfinite(np.asarray(state.u)).all(axis=1)
+        if bad.any():
+            k = int(np.argmax(bad))
+            raise SimulationError(f"{where}: particle {k} (tag {self.tags[k]}) has a non-finite position or velocity")
+        box = np.asarray(self.config.box)
+        walled = ~np.asarray(self.config.periodic)
+        outside = ((r < 0) | (r >= box)) & walled
+        if outside.any():
+            k, axis = (int(v) for v in np.argwhere(outside)[0])
+            raise SimulationError(
+                f"{where}: particle {k} (tag {self.tags[k]}) left the domain on axis {'xyz'[axis]} at "
+                f"{r[k, axis]:.6g} (domain [0, {box[axis]:.6g}))"
+            )

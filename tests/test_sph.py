@@ -1,0 +1,144 @@
+import dataclasses
+import logging
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from scipy.integrate import quad
+
+jax.config.update("jax_enable_x64", True)
+
+from bench.scenes import FLUID, get_scene  # noqa: E402
+from bench.sph.kernel import QuinticKernel  # noqa: E402
+from bench.sph.setups import initial_velocity, production_config, production_particles, relax_lattice  # noqa: E402
+from bench.sph.solver import SimulationError, SPHSolver  # noqa: E402
+from bench.sph.timestep import TimeStepError  # noqa: E402
+
+
+def test_kernel_normalisation():
+    k2, k3 = QuinticKernel(2, 0.7), QuinticKernel(3, 0.7)
+    integral_2d, _ = quad(lambda r: float(k2.w(r)) * 2 * np.pi * r, 0, 3 * 0.7)
+    integral_3d, _ = quad(lambda r: float(k3.w(r)) * 4 * np.pi * r * r, 0, 3 * 0.7)
+    assert integral_2d == pytest.approx(1.0, abs=1e-10)
+    assert integral_3d == pytest.approx(360 / 359, abs=1e-10)  # Morris' constant, 1.0028 as the reference
+
+
+def test_kernel_gradient_is_derivative():
+    k = QuinticKernel(2, 1.0)
+    r = jnp.linspace(0.0, 3.5, 57)
+    np.testing.assert_allclose(k.grad_w(r), jax.vmap(jax.grad(k.w))(r), atol=1e-12)
+    assert float(k.grad_w(0.0)) == 0.0 and float(k.w(3.0)) == 0.0
+
+
+@pytest.mark.parametrize("name,expected", [("tgv2d", 1.000063), ("tgv3d", 1.002765)])
+def test_lattice_summation_density(name, expected):
+    scene = get_scene(name)
+    r, tags = scene.initial_lattice("tiny")
+    solver = SPHSolver(production_config(scene, "tiny"), tags)
+    state, _ = solver.initial_state(r)
+    np.testing.assert_allclose(state.rho, expected, atol=2e-6)
+
+
+def test_perfect_periodic_lattice_stays_at_rest():
+    scene = get_scene("rpf2d")  # periodic, with a background pressure
+    r, tags = scene.initial_lattice("tiny")
+    solver = SPHSolver(production_config(scene, "tiny", force=None), tags)
+    state, nbrs = solver.initial_state(r)
+    state, nbrs = solver.advance(state, nbrs, 300)
+    assert float(jnp.max(jnp.abs(state.u))) < 1e-12
+    np.testing.assert_allclose(state.r, r, atol=1e-12)
+
+
+def test_momentum_conserved_in_periodic_box():
+    scene = get_scene("tgv2d")
+    r, tags = scene.initial_lattice("tiny")
+    rng = np.random.default_rng(3)
+    dx = scene.dx("tiny")
+    r = np.mod(r + rng.uniform(-0.3, 0.3, r.shape) * dx, 1.0)
+    u = rng.normal(0, 0.5, r.shape)
+    solver = SPHSolver(production_config(scene, "tiny"), tags)
+    state, nbrs = solver.initial_state(r, u)
+    p0 = np.asarray(state.u).sum(0)
+    state, nbrs = solver.advance(state, nbrs, 200)
+    assert float(jnp.max(jnp.abs(state.u - u))) > 1e-2  # the particles did interact
+    np.testing.assert_allclose(np.asarray(state.u).sum(0), p0, atol=1e-11)
+
+
+def test_wall_keeps_fluid_out():
+    scene = get_scene("dam2d")
+    r, tags = scene.initial_lattice("tiny")
+    solver = SPHSolver(production_config(scene, "tiny"), tags)
+    state, nbrs = solver.initial_state(r)
+    dx = scene.dx("tiny")
+    lowest = []
+    for _ in range(10):  # 1.5 time units: the column collapses onto the floor and runs along it
+        state, nbrs = solver.advance(state, nbrs, 100)
+        lowest.append(float(np.asarray(state.r)[tags == FLUID, 1].min()))
+    fluid = np.asarray(state.r)[tags == FLUID]
+    assert fluid[:, 0].max() > 2.0 + 3 * dx + dx  # the front has moved: gravity acted
+    assert min(lowest) > 3 * dx, "fluid went into the floor's wall layers"
+    assert fluid[:, 0].min() > 3 * dx
+
+
+def test_tgv_decays_at_about_the_right_rate():
+    scene = get_scene("tgv2d")
+    preset = "cpu"
+    relaxed = relax_lattice(scene, preset, seed=0, steps=300)
+    r, tags = production_particles(scene, preset, relaxed)
+    solver = SPHSolver(production_config(scene, preset), tags)
+    state, nbrs = solver.initial_state(r, initial_velocity(scene, r))
+    energies = []
+    for _ in range(6):  # 300 steps, t = 0.24
+        state, nbrs = solver.advance(state, nbrs, 50)
+        energies.append(0.5 * float(jnp.mean(jnp.sum(state.u**2, -1))))
+    exact = 0.25 * np.exp(-16 * np.pi**2 * 0.24 / 100)
+    assert np.all(np.diff(energies) < 0)
+    assert 0.85 * exact < energies[-1] < 1.02 * exact
+
+
+def test_coincident_particles_give_finite_forces():
+    scene = get_scene("tgv2d")
+    r, tags = scene.initial_lattice("tiny")
+    r[1] = r[0]  # exactly overlapping: r = 0
+    solver = SPHSolver(production_config(scene, "tiny"), tags)
+    state, nbrs = solver.initial_state(r)
+    state, nbrs = solver.advance(state, nbrs, 20)
+    assert np.isfinite(np.asarray(state.r)).all() and np.isfinite(np.asarray(state.u)).all()
+
+
+def test_particle_outside_domain_is_named():
+    scene = get_scene("ldc2d")
+    r, tags = scene.initial_lattice("tiny")
+    k = int(np.flatnonzero(tags == FLUID)[5])
+    r[k, 1] = -0.05
+    solver = SPHSolver(production_config(scene, "tiny"), tags)
+    with pytest.raises(SimulationError, match=f"particle {k} \\(tag 0\\) left the domain on axis y"):
+        solver.initial_state(r)
+
+
+def test_dt_above_stability_limit_is_refused():
+    scene = get_scene("tgv2d")
+    with pytest.raises(TimeStepError, match=r"exceeds the stable SPH step .*\(binding: convective"):
+        production_config(scene, "tiny", dt=0.01)
+    with pytest.raises(TimeStepError, match="binding: viscous"):
+        production_config(scene, "tiny", viscosity=10.0)
+
+
+def test_neighbour_overflow_reallocates_and_matches(caplog):
+    scene = get_scene("tgv2d")
+    lattice, tags = scene.initial_lattice("tiny")
+    config = production_config(scene, "tiny")
+    solver = SPHSolver(dataclasses.replace(config, capacity_multiplier=1.0), tags)
+    tight = solver.allocate(lattice)  # exactly the lattice's pairs, no room to spare
+    r = 0.5 + 0.9 * (lattice - 0.5)  # a compressed block: more neighbours per particle than the lattice
+    state, _ = solver.initial_state(r)
+    with caplog.at_level(logging.INFO, logger="bench.sph.solver"):
+        got, nbrs = solver.advance(state, tight, 50)
+    assert solver.reallocations >= 1 and "neighbour list overflow" in caplog.text
+    assert nbrs.idx.shape[1] > tight.idx.shape[1]
+    reference = SPHSolver(config, tags)
+    ref_state, ref_nbrs = reference.initial_state(r)
+    ref_state, _ = reference.advance(ref_state, ref_nbrs, 50)
+    assert float(jnp.max(jnp.abs(ref_state.r - r))) > 1e-3  # the block expanded: a real dynamic test
+    np.testing.assert_allclose(got.r, ref_state.r, atol=1e-12)
