@@ -71,10 +71,11 @@ def generate_scene(scene: Scene, options: GenerateOptions) -> Path:
     preset = scene.preset(options.preset)
     total_frames = preset.skip_first_n_frames + preset.n_frames
     bar = _progress(scene, options, len(seeds) * (total_frames - 1) * preset.write_every)
+    solvers = _Solvers(scene, options)
     runs = []
     try:
         for k, seed in enumerate(seeds):
-            runs.append(_run(scene, options, seed, work / f"run_{seed:05d}", bar, f"{k + 1}/{len(seeds)}"))
+            runs.append(_run(scene, options, solvers, seed, work / f"run_{seed:05d}", bar, f"{k + 1}/{len(seeds)}"))
     finally:
         if bar is not None:
             bar.close()
@@ -87,10 +88,33 @@ def generate_scene(scene: Scene, options: GenerateOptions) -> Path:
     return folder
 
 
-def _run(scene: Scene, options: GenerateOptions, seed: int, run_dir: Path, bar, label: str) -> np.ndarray:
+class _Solvers:
+    """The relaxation and production solvers of a scene, built (and compiled) once for all its runs."""
+
+    def __init__(self, scene: Scene, options: GenerateOptions):
+        from bench.sph.setups import prescribed_wall_velocity, production_config, relaxation_solver
+        from bench.sph.solver import SPHSolver
+
+        self._relax = None
+        self._make_relax = lambda: relaxation_solver(scene, options.preset, neighbor_skin=options.neighbor_skin)
+        _, tags = scene.initial_lattice(options.preset)
+        self.production = SPHSolver(
+            production_config(scene, options.preset, neighbor_skin=options.neighbor_skin),
+            tags,
+            prescribed_wall_velocity(scene, tags),
+        )
+
+    @property
+    def relaxation(self):
+        if self._relax is None:
+            self._relax = self._make_relax()
+        return self._relax
+
+
+def _run(scene: Scene, options: GenerateOptions, solvers: _Solvers, seed: int, run_dir: Path, bar, label: str) -> np.ndarray:
     """One run's stored frames (n_frames, N_dataset, dim), resuming from its segments."""
-    from bench.sph.setups import initial_velocity, prescribed_wall_velocity, production_config, production_particles, relax_lattice
-    from bench.sph.solver import SPHSolver, SPHState
+    from bench.sph.setups import initial_velocity, production_particles, relax_lattice
+    from bench.sph.solver import SPHState
 
     preset = scene.preset(options.preset)
     total_frames = preset.skip_first_n_frames + preset.n_frames
@@ -109,21 +133,17 @@ def _run(scene: Scene, options: GenerateOptions, seed: int, run_dir: Path, bar, 
     else:
         if bar is not None:
             bar.set_postfix_str(f"run {label} seed {seed}: relaxing {preset.relax_steps} steps")
-        relaxed = relax_lattice(scene, options.preset, seed, neighbor_skin=options.neighbor_skin)
+        relaxed = relax_lattice(scene, options.preset, seed, solver=solvers.relaxation)
         _save_atomic(relaxed_file, r=relaxed)
 
     r, tags = production_particles(scene, options.preset, relaxed)
-    solver = SPHSolver(
-        production_config(scene, options.preset, neighbor_skin=options.neighbor_skin),
-        tags,
-        prescribed_wall_velocity(scene, tags),
-    )
+    solver = solvers.production
     segments = sorted(run_dir.glob("segment_*.npz"))
     if segments:
         last = np.load(segments[-1])
         state = SPHState(*(last[k] for k in SPHState._fields))
         frame = int(last["frame"])
-        nbrs = solver.allocate(state.r)
+        nbrs = solver.neighbors(state.r)
         if bar is not None:
             bar.update(frame * preset.write_every)
     else:

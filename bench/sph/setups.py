@@ -80,11 +80,22 @@ def noisy_lattice(scene: Scene, preset: str, seed: int) -> tuple[np.ndarray, np.
     return r, tags
 
 
-def relax_lattice(scene: Scene, preset: str, seed: int, steps: int | None = None, block: int = 100, **overrides) -> np.ndarray:
-    """Fluid positions after the transport-velocity relaxation (fluid particles, lattice order)."""
+def relaxation_solver(scene: Scene, preset: str, **overrides) -> SPHSolver:
+    _, tags = relaxation_scene(scene).initial_lattice(preset)
+    return SPHSolver(relaxation_config(scene, preset, **overrides), tags)
+
+
+def relax_lattice(
+    scene: Scene, preset: str, seed: int, steps: int | None = None, block: int = 100,
+    solver: SPHSolver | None = None, **overrides,
+) -> np.ndarray:  # fmt: skip
+    """Fluid positions after the transport-velocity relaxation (fluid particles, lattice order).
+
+    Pass `solver` (from `relaxation_solver`) to reuse one compiled solver across seeds.
+    """
     r, tags = noisy_lattice(scene, preset, seed)
     steps = scene.preset(preset).relax_steps if steps is None else steps
-    solver = SPHSolver(relaxation_config(scene, preset, **overrides), tags)
+    solver = relaxation_solver(scene, preset, **overrides) if solver is None else solver
     state, nbrs = solver.initial_state(r)
     done = 0
     while done < steps:

@@ -105,6 +105,8 @@ class SPHSolver:
         )
         self._advance = jax.jit(self._advance_impl, static_argnums=2)
         self._forward_jit = jax.jit(self.forward)
+        self._update = jax.jit(lambda nbrs, r: nbrs.update(r))
+        self._template = None  # the last allocated list: its static fields key the jit caches
         self.reallocations = 0
 
     # ---- physics -------------------------------------------------------------------------
@@ -160,13 +162,28 @@ class SPHSolver:
 
     # ---- driver --------------------------------------------------------------------------
     def allocate(self, r, extra_capacity: int = 0):
-        return self.neighbor_fn.allocate(jnp.asarray(r), extra_capacity=extra_capacity)
+        nbrs = self.neighbor_fn.allocate(jnp.asarray(r), extra_capacity=extra_capacity)
+        self._template = nbrs
+        return nbrs
+
+    def neighbors(self, r):
+        """A neighbour list for positions r, reusing the last allocation when it has room.
+
+        Every allocation makes new cell-list functions, which are static fields of the list and
+        would force `advance` to recompile; re-filling the previous list keeps the compiled code.
+        """
+        r = jnp.asarray(r, dtype=self.u_prescribed.dtype)
+        if self._template is not None:
+            nbrs = self._update(self._template, r)
+            if not bool(nbrs.did_buffer_overflow):
+                return nbrs
+        return self.allocate(r)
 
     def initial_state(self, r, u0=None, nbrs=None) -> tuple[SPHState, object]:
         dtype = self.u_prescribed.dtype
         r = jnp.asarray(r, dtype=dtype)
         u = jnp.where(self.fluid[:, None], jnp.asarray(u0, dtype) if u0 is not None else 0.0, self.u_prescribed)
-        nbrs = self.allocate(r) if nbrs is None else nbrs
+        nbrs = self.neighbors(r) if nbrs is None else nbrs
         rho0 = jnp.full(self.n, self.config.rho0, dtype=dtype)
         dudt, dvdt, rho, p = self._forward_jit(r, u, u, rho0, nbrs.idx, 0.0)
         state = SPHState(r, u, dudt, dvdt, rho, p)
