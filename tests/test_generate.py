@@ -1,0 +1,85 @@
+import dataclasses
+import filecmp
+
+import numpy as np
+import pytest
+
+import bench.generate as generate
+from bench.data import read_split
+from bench.data.metadata import load_metadata
+from bench.data.verify import verify_dataset
+from bench.generate import GenerateOptions, generate_scene, work_folder
+from bench.scenes import Preset, get_scene
+from bench.sph.solver import SPHSolver
+
+
+def small(name, n_trajectories, n_frames=12, skip=0):
+    """A scene with a test preset smaller than `tiny`, so generation runs in seconds."""
+    scene = get_scene(name)
+    preset = dataclasses.replace(scene.preset("tiny"), n_trajectories=n_trajectories, n_frames=n_frames,
+                                 skip_first_n_frames=skip, relax_steps=40)  # fmt: skip
+    return dataclasses.replace(scene, presets={"tiny": preset})
+
+
+def options(tmp_path, sub):
+    return GenerateOptions(preset="tiny", out=tmp_path / sub, progress=False)
+
+
+def same_files(a, b):
+    names = sorted(p.name for p in a.iterdir())
+    assert names == sorted(p.name for p in b.iterdir())
+    match, mismatch, errors = filecmp.cmpfiles(a, b, names, shallow=False)
+    return mismatch == [] and errors == []
+
+
+def test_generation_is_deterministic_and_valid(tmp_path):
+    scene = small("tgv2d", n_trajectories=3)
+    a = generate_scene(scene, options(tmp_path, "a"))
+    b = generate_scene(scene, options(tmp_path, "b"))
+    assert same_files(a, b), "same seed must give the same bytes"
+    report = verify_dataset(a, check_statistics=True)
+    assert report.ok, report.text()
+    m = load_metadata(a)
+    assert m["bench"]["seeds"] == [0, 1, 2] and m["num_trajs_train"] == 1
+    (train,) = read_split(a, "train")
+    assert train.position.shape == (12, 100, 2)
+    assert not work_folder(a).exists()
+    c = generate_scene(scene, dataclasses.replace(options(tmp_path, "c"), seed=5))
+    assert not np.array_equal(read_split(c, "train")[0].position, train.position)
+
+
+def test_interrupted_generation_resumes_without_recomputing(tmp_path, monkeypatch):
+    scene = small("ldc2d", n_trajectories=1, n_frames=14, skip=3)
+    reference = generate_scene(scene, options(tmp_path, "ref"))
+
+    monkeypatch.setattr(generate, "SEGMENT_FRAMES", 4)
+    calls = {"n": 0}
+    real_advance = SPHSolver.advance
+
+    def interrupting(self, *args, **kwargs):
+        calls["n"] += 1
+        if calls["n"] == 9 + 1:  # the relaxation's block, then 9 frames: mid-run, after two segments
+            raise KeyboardInterrupt
+        return real_advance(self, *args, **kwargs)
+
+    monkeypatch.setattr(SPHSolver, "advance", interrupting)
+    opts = options(tmp_path, "resumed")
+    with pytest.raises(KeyboardInterrupt):
+        generate_scene(scene, opts)
+    folder = reference.parent.parent.parent / "resumed" / reference.relative_to(reference.parent.parent)
+    assert not folder.exists(), "an interrupted generation must not leave a dataset folder"
+    assert len(list(work_folder(folder).rglob("segment_*.npz"))) == 3  # frame 0, 4 and 8
+
+    calls["n"] = -10**9  # no more interruptions; count the frames computed on resume
+    resumed = generate_scene(scene, opts)
+    frames_after_resume = calls["n"] + 10**9
+    assert frames_after_resume == (3 + 14 - 1) - 8  # only frames 9..16; relaxation not redone
+    assert same_files(reference, resumed), "resumed generation must give the same bytes"
+
+
+def test_bad_scene_name_is_one_line_error(capsys):
+    from bench.cli import main
+
+    assert main(["datasets", "generate", "tgv9d", "--preset", "tiny"]) == 1
+    err = capsys.readouterr().err
+    assert "unknown scene 'tgv9d'" in err and "Traceback" not in err
