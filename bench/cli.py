@@ -100,6 +100,24 @@ def cmd_datasets_generate(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_datasets_validate(args: argparse.Namespace) -> int:
+    from bench.data.assemble import dataset_path
+    from bench.scenes import get_scene
+    from bench.validation import validate
+
+    names = list(SCENES) if args.scene == "all" else [args.scene]
+    failed = 0
+    for name in names:
+        scene = get_scene(name)
+        folder = Path(args.path) if args.path else dataset_path(args.data_dir, scene, args.preset)
+        if not folder.is_dir():
+            raise CommandError(f"{folder}: no dataset; generate it with `bench datasets generate {name} --preset {args.preset}`")
+        result = validate(folder, args.preset, report_dir=Path(args.reports) / "validation" / args.preset)
+        print(result.text())
+        failed += not all(ok for ok, _ in result.checks.values())
+    return 1 if failed else 0
+
+
 # ---- bench run all --------------------------------------------------------------------------
 # Each stage of the chain, and whether it is built yet. A stage that is not built is reported as
 # such: `bench run all` never pretends to have done it.
@@ -158,9 +176,16 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--out", default=str(DEFAULT_DATA_DIR), help="root folder; the dataset goes to OUT/PRESET/NAME (default: datasets/)")
     q.add_argument("--seed", type=int, default=0, help="first seed (runs use seed, seed+1, ...; RPF/LDC use 123+seed)")
     q.add_argument("--float32", action="store_true", help="simulate in float32 (default float64, as jax-sph)")
-    q.add_argument("--skin", type=float, default=0.0, help="neighbour-list skin in dx (0: rebuild every step)")
+    q.add_argument("--skin", type=float, default=0.5, help="neighbour-list skin in dx (default 0.5; 0 rebuilds every step as jax-sph)")
     q.add_argument("--no-progress", action="store_true", help="no progress bar")
     q.set_defaults(func=cmd_datasets_generate)
+    q = dsub.add_parser("validate", help="check a generated dataset against its physical reference; writes a figure")
+    q.add_argument("scene", help=f"a scene ({', '.join(SCENES)}) or all")
+    q.add_argument("--preset", choices=PRESETS, default=DEFAULT_PRESET, help=f"scale (default: {DEFAULT_PRESET})")
+    q.add_argument("--data-dir", default=str(DEFAULT_DATA_DIR), help="root of the datasets (default: datasets/)")
+    q.add_argument("--path", help="a dataset folder (instead of DATA_DIR/PRESET/NAME)")
+    q.add_argument("--reports", default="reports", help="where figures go: REPORTS/validation/PRESET/ (default: reports/)")
+    q.set_defaults(func=cmd_datasets_validate)
 
     p = sub.add_parser("run", help="run the whole chain: datasets -> training -> tuning -> evaluation -> reports")
     p.add_argument("target", choices=["all"], help="what to run (all)")

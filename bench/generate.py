@@ -33,7 +33,7 @@ class GenerateOptions:
     out: Path = Path("datasets")
     seed: int = 0  # first seed of multi-run scenes (TGV, DAM); seeds are seed, seed+1, ...
     float64: bool = True
-    neighbor_skin: float = 0.0
+    neighbor_skin: float = 0.5  # in dx: rebuild only when a particle moved 0.25 dx (same pairs, fewer rebuilds)
     progress: bool = True
 
 

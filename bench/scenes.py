@@ -134,6 +134,16 @@ class Scene:
     def cfl_dt(self, preset: str) -> float:
         return self.time_step_limits(preset).dt
 
+    def check_minimum_image(self, preset: str) -> None:
+        """A periodic axis must span two kernel supports (6 dx), or the minimum image misses pairs."""
+        dx = self.dx(preset)
+        for axis, (periodic, size) in enumerate(zip(self.periodic, self.box(preset))):
+            if periodic and size < 6 * dx * (1 - 1e-9):
+                raise ValueError(
+                    f"{self.name} [{preset}]: periodic axis {'xyz'[axis]} spans {size / dx:.3g} dx < 6 dx, "
+                    "two kernel supports; use more cells"
+                )
+
     # ---- particles ----------------------------------------------------------------------------
     def initial_lattice(self, preset: str) -> tuple[np.ndarray, np.ndarray]:
         """Cell-centred simulation lattice with three wall layers: positions (N, dim) float64, tags (N,)."""
@@ -273,7 +283,7 @@ def _tgv3d() -> Scene:
         presets={
             "paper": Preset(20, 100, 400, 61, 0, 5000, 55),
             "cpu": Preset(10, 50, 8, 61, 0, 1000, 55),
-            "tiny": Preset(8, 40, 4, 31, 0, 200, 20),
+            "tiny": Preset(6, 25, 3, 31, 0, 100, 20),
         },
     )  # fmt: skip
 
@@ -301,8 +311,9 @@ def _rpf3d() -> Scene:
         g_ext_magnitude=1.0, force="rpf_step", u_max_factor=1.25,
         presets={
             "paper": Preset(20, 100, 1, 20003, 498, 5000, 400),
-            "cpu": Preset(10, 50, 1, 600, 200, 1000, 100),
-            "tiny": Preset(8, 40, 1, 120, 10, 200, 20),
+            # z = 0.5 must hold two kernel supports (6 dx) for the minimum image: at least 12 cells
+            "cpu": Preset(12, 60, 1, 600, 200, 1000, 100),
+            "tiny": Preset(12, 60, 1, 40, 5, 100, 20),
         },
     )  # fmt: skip
 
@@ -330,7 +341,7 @@ def _ldc3d() -> Scene:
         presets={
             "paper": Preset(24, 100, 1, 20001, 555, 5000, 400),
             "cpu": Preset(12, 50, 1, 600, 300, 1000, 100),
-            "tiny": Preset(8, 36, 1, 120, 30, 200, 20),
+            "tiny": Preset(12, 50, 1, 40, 5, 100, 20),
         },
     )  # fmt: skip
 

@@ -70,6 +70,16 @@ def test_presets_keep_physics_and_frame_spacing(name, preset):
     scene = get_scene(name)
     assert scene.dt(preset) * scene.preset(preset).write_every == pytest.approx(scene.frame_dt, rel=1e-9)
     assert scene.dt(preset) <= scene.cfl_dt(preset) * (1 + 1e-9), "dt above the CFL/viscous/force limit"
+    scene.check_minimum_image(preset)
+
+
+def test_minimum_image_check_catches_thin_periodic_axes():
+    import dataclasses
+
+    scene = get_scene("rpf3d")
+    thin = dataclasses.replace(scene, presets={**scene.presets, "tiny": dataclasses.replace(scene.preset("tiny"), cells=8)})
+    with pytest.raises(ValueError, match="periodic axis z spans 4 dx < 6 dx"):
+        thin.check_minimum_image("tiny")
 
 
 @pytest.mark.parametrize("name", list(SCENES))

@@ -142,3 +142,18 @@ def test_neighbour_overflow_reallocates_and_matches(caplog):
     ref_state, _ = reference.advance(ref_state, ref_nbrs, 50)
     assert float(jnp.max(jnp.abs(ref_state.r - r))) > 1e-3  # the block expanded: a real dynamic test
     np.testing.assert_allclose(got.r, ref_state.r, atol=1e-12)
+
+
+def test_neighbour_skin_gives_the_same_trajectory():
+    scene = get_scene("ldc2d")
+    r, tags = scene.initial_lattice("tiny")
+    from bench.sph.setups import prescribed_wall_velocity
+
+    results = []
+    for skin in (0.0, 0.5):
+        solver = SPHSolver(production_config(scene, "tiny", neighbor_skin=skin), tags, prescribed_wall_velocity(scene, tags))
+        state, nbrs = solver.initial_state(r)
+        state, _ = solver.advance(state, nbrs, 400)
+        results.append(np.asarray(state.r))
+    assert np.abs(results[0] - r).max() > 1e-3  # the lid stirred the cavity
+    np.testing.assert_allclose(results[1], results[0], atol=1e-10)
