@@ -282,7 +282,7 @@ def _tgv3d() -> Scene:
         frame_dt=0.5, viscosity=0.02, u_ref=1.0, p_bg_factor=0.0, relax_p_bg_factor=0.01,
         presets={
             "paper": Preset(20, 100, 400, 61, 0, 5000, 55),
-            "cpu": Preset(10, 50, 8, 61, 0, 1000, 55),
+            "cpu": Preset(10, 50, 4, 61, 0, 500, 55),
             "tiny": Preset(6, 25, 3, 31, 0, 100, 20),
         },
     )  # fmt: skip
@@ -312,7 +312,7 @@ def _rpf3d() -> Scene:
         presets={
             "paper": Preset(20, 100, 1, 20003, 498, 5000, 400),
             # z = 0.5 must hold two kernel supports (6 dx) for the minimum image: at least 12 cells
-            "cpu": Preset(12, 60, 1, 600, 200, 1000, 100),
+            "cpu": Preset(12, 60, 1, 400, 100, 500, 100),
             "tiny": Preset(12, 60, 1, 40, 5, 100, 20),
         },
     )  # fmt: skip
@@ -340,7 +340,7 @@ def _ldc3d() -> Scene:
         lid_velocity=(1.0, 0.0, 0.0),
         presets={
             "paper": Preset(24, 100, 1, 20001, 555, 5000, 400),
-            "cpu": Preset(12, 50, 1, 600, 300, 1000, 100),
+            "cpu": Preset(12, 50, 1, 400, 200, 500, 100),
             "tiny": Preset(12, 50, 1, 40, 5, 100, 20),
         },
     )  # fmt: skip
@@ -356,7 +356,8 @@ def _dam2d() -> Scene:
         presets={
             # paper: 100 kept seeds (of 115; 15 blew up in LagrangeBench's generation)
             "paper": Preset(50, 100, 100, 401, 0, 5000, 395),
-            "cpu": Preset(25, 50, 4, 401, 0, 1000, 395),
+            # 6 time units: collapse, impact on the far wall (t ~ 2.5), run-up and the plunging wave
+            "cpu": Preset(25, 50, 4, 201, 0, 1000, 195),
             "tiny": Preset(10, 20, 4, 101, 0, 200, 20),
         },
     )  # fmt: skip

@@ -24,14 +24,14 @@ CASES = {"tgv2d": "tgv2d", "ldc2d": "ldc2d", "dam2d": "dam2d", "tgv3d": "tgv3d"}
 PEER = Path(__file__).with_name("peer_jaxsph.py")
 
 
-def ours(case: str, steps: int, skin: float, block: int) -> dict:
+def ours(case: str, steps: int, skin: float, block: int, backend: str = "auto") -> dict:
     from bench.scenes import get_scene
     from bench.sph.setups import initial_velocity, prescribed_wall_velocity, production_config
     from bench.sph.solver import SPHSolver
 
     scene = get_scene(case)
     r, tags = scene.initial_lattice("paper")
-    solver = SPHSolver(production_config(scene, "paper", neighbor_skin=skin), tags, prescribed_wall_velocity(scene, tags))
+    solver = SPHSolver(production_config(scene, "paper", neighbor_skin=skin, neighbor_backend=backend), tags, prescribed_wall_velocity(scene, tags))
     state, nbrs = solver.initial_state(r, initial_velocity(scene, r) * (tags == 0)[:, None])
     state, nbrs = solver.advance(state, nbrs, block)  # compile
     jax.block_until_ready(state.r)
@@ -43,7 +43,7 @@ def ours(case: str, steps: int, skin: float, block: int) -> dict:
     jax.block_until_ready(state.r)
     seconds = time.perf_counter() - t0
     return {"case": case, "particles": len(tags), "steps": done, "seconds": seconds, "steps_per_s": done / seconds,
-            "skin": skin, "reallocations": solver.reallocations}  # fmt: skip
+            "skin": skin, "backend": solver.neighbor_backend, "reallocations": solver.reallocations}  # fmt: skip
 
 
 def peer(case: str, steps: int, python: str) -> dict | None:
@@ -62,19 +62,21 @@ def main() -> None:
     ap.add_argument("--block", type=int, default=20, help="steps per jitted call (ours)")
     ap.add_argument("--cases", default=",".join(CASES))
     ap.add_argument("--skin", default="0,0.5", help="comma-separated neighbour skins (in dx) to measure")
+    ap.add_argument("--backends", default="auto", help="comma-separated neighbour backends (auto, jaxmd, cells)")
     ap.add_argument("--peer-python", default="/work/.venv-jaxsph/bin/python")
     args = ap.parse_args()
     rows = []
     for case in args.cases.split(","):
         p = peer(case, args.steps if case != "tgv3d" else max(20, args.steps // 10), args.peer_python)
-        for skin in (float(s) for s in args.skin.split(",")):
-            o = ours(case, args.steps if case != "tgv3d" else max(20, args.steps // 5), skin, args.block)
-            ratio = o["steps_per_s"] / p["steps_per_s"] if p else float("nan")
-            rows.append((case, o["particles"], skin, o["steps_per_s"], p["steps_per_s"] if p else float("nan"), ratio, o["reallocations"]))
-            print(json.dumps({"ours": o, "jax_sph": p, "ratio": ratio}), flush=True)
-    print("\ncase    particles  skin  ours steps/s  jax-sph steps/s  ratio  ours particle-steps/s")
-    for case, n, skin, so, sp, ratio, _ in rows:
-        print(f"{case:7s} {n:9d}  {skin:4.2f}  {so:12.2f}  {sp:15.2f}  {ratio:5.2f}  {so * n:.3g}")
+        for backend in args.backends.split(","):
+            for skin in (float(s) for s in args.skin.split(",")):
+                o = ours(case, args.steps if case != "tgv3d" else max(20, args.steps // 5), skin, args.block, backend)
+                ratio = o["steps_per_s"] / p["steps_per_s"] if p else float("nan")
+                rows.append((case, o["particles"], o["backend"], skin, o["steps_per_s"], p["steps_per_s"] if p else float("nan"), ratio))
+                print(json.dumps({"ours": o, "jax_sph": p, "ratio": ratio}), flush=True)
+    print("\ncase    particles  backend  skin  ours steps/s  jax-sph steps/s  ratio  ours particle-steps/s")
+    for case, n, backend, skin, so, sp, ratio in rows:
+        print(f"{case:7s} {n:9d}  {backend:7s}  {skin:4.2f}  {so:12.2f}  {sp:15.2f}  {ratio:5.2f}  {so * n:.3g}")
 
 
 if __name__ == "__main__":

@@ -21,6 +21,7 @@ import numpy as np
 from jax_md import partition
 
 from bench.scenes import FLUID
+from bench.sph.cell_list import CellListFns
 from bench.sph.density import continuity_density_rate, summation_density
 from bench.sph.eos import LinearEoS
 from bench.sph.forces import (
@@ -61,6 +62,7 @@ class SPHConfig:
     force: Callable | None = None  # f(r) for positions (N, dim), jax.numpy
     neighbor_skin: float = 0.0  # Verlet skin in units of dx; 0 rebuilds every step as jax-sph
     capacity_multiplier: float = 1.25
+    neighbor_backend: str = "cells"  # "cells" (bench/sph/cell_list.py) | "jaxmd" | "auto" (jax-md unless an axis has < 3 cells)
 
     @property
     def mass(self) -> float:
@@ -94,15 +96,25 @@ class SPHSolver:
         self.eos = LinearEoS(c.c0, c.rho0, c.p_bg)
         self.displacement, self.shift = box_space(c.box, c.periodic)
         skin = c.neighbor_skin * c.dx
-        self.neighbor_fn = partition.neighbor_list(
-            self.displacement,
-            jnp.asarray(c.box, dtype=dtype),
-            self.kernel.cutoff,
-            dr_threshold=skin,
-            capacity_multiplier=c.capacity_multiplier,
-            mask_self=False,
-            format=partition.Sparse,
-        )
+        backend = c.neighbor_backend
+        if backend == "auto":
+            few_cells = any(b / (self.kernel.cutoff + skin) < 3 for b in c.box)
+            backend = "cells" if few_cells else "jaxmd"
+        if backend == "cells":
+            self.neighbor_fn = CellListFns(self.displacement, c.box, c.periodic, self.kernel.cutoff, skin, c.capacity_multiplier)
+        elif backend == "jaxmd":
+            self.neighbor_fn = partition.neighbor_list(
+                self.displacement,
+                jnp.asarray(c.box, dtype=dtype),
+                self.kernel.cutoff,
+                dr_threshold=skin,
+                capacity_multiplier=c.capacity_multiplier,
+                mask_self=False,
+                format=partition.Sparse,
+            )
+        else:
+            raise ValueError(f"neighbor_backend must be 'jaxmd', 'cells' or 'auto', got {backend!r}")
+        self.neighbor_backend = backend
         self._advance = jax.jit(self._advance_impl, static_argnums=2)
         self._forward_jit = jax.jit(self.forward)
         self._update = jax.jit(lambda nbrs, r: nbrs.update(r))

@@ -1,0 +1,159 @@
+"""A cell-list neighbour list for boxes with few cells along an axis.
+
+jax-md's cell list needs at least three cells of size (cutoff + skin) along every axis and
+otherwise falls back to all N² pairs. The 3D channel and cavity (z = 0.5 = 6 dx at the cpu
+preset) have one or two. Here the neighbouring cells along each axis are deduplicated instead
+(one cell: itself; two cells: both), so any box works with the same O(N) search.
+
+The list has jax-md's sparse layout and interface: `idx` is (2, capacity) holding (j, i) with
+i ascending and padding index N; `update(r)` rebuilds only when a particle moved more than half
+the skin since the last build; `did_buffer_overflow` is set when a cell or the pair buffer was
+too small, and the caller must re-allocate.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+from typing import Callable
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+
+@dataclasses.dataclass(frozen=True)
+class CellGrid:
+    n_cells: tuple[int, ...]
+    cell_size: tuple[float, ...]
+    offsets: tuple[tuple[int, ...], ...]  # deduplicated neighbour-cell offsets
+    periodic: tuple[bool, ...]
+    cutoff: float  # cutoff + skin
+    skin: float
+    cell_capacity: int
+    pair_capacity: int
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class CellNeighborList:
+    idx: jax.Array
+    reference_position: jax.Array
+    overflow: jax.Array
+    grid: CellGrid = dataclasses.field(metadata=dict(static=True))
+    displacement: Callable = dataclasses.field(metadata=dict(static=True))
+
+    @property
+    def did_buffer_overflow(self) -> jax.Array:
+        return self.overflow
+
+    def update(self, r: jax.Array) -> "CellNeighborList":
+        r = jnp.asarray(r, dtype=self.reference_position.dtype)
+        d = self.displacement(r, self.reference_position)
+        moved = jnp.max(jnp.sum(d * d, axis=-1)) > (0.5 * self.grid.skin) ** 2
+
+        def rebuild(_):
+            idx, overflow = _build(r, self.grid, self.displacement)
+            return idx, r, overflow | self.overflow
+
+        def keep(_):
+            return self.idx, self.reference_position, self.overflow
+
+        idx, ref, overflow = jax.lax.cond(moved | (self.grid.skin == 0.0), rebuild, keep, None)
+        return dataclasses.replace(self, idx=idx, reference_position=ref, overflow=overflow)
+
+
+def _axis_offsets(n: int, periodic: bool) -> list[int]:
+    if not periodic or n >= 3:
+        return [-1, 0, 1]
+    return list(range(n))  # 1 cell: itself; 2 cells: both, each once
+
+
+def make_grid(box, periodic, cutoff: float, skin: float, cell_capacity: int, pair_capacity: int) -> CellGrid:
+    box = np.asarray(box, dtype=float)
+    reach = cutoff + skin
+    n = tuple(max(1, int(np.floor(b / reach))) for b in box)
+    size = tuple(float(b / k) for b, k in zip(box, n))
+    offsets = tuple(itertools.product(*(_axis_offsets(k, p) for k, p in zip(n, periodic))))
+    return CellGrid(n, size, offsets, tuple(bool(p) for p in periodic), reach, skin, cell_capacity, pair_capacity)
+
+
+def _cells(r, grid: CellGrid):
+    n = jnp.asarray(grid.n_cells)
+    c = jnp.floor(r / jnp.asarray(grid.cell_size)).astype(jnp.int32)
+    return jnp.clip(c, 0, n - 1)
+
+
+def _flat(c, n_cells):
+    flat = jnp.zeros(c.shape[:-1], jnp.int32)
+    for axis in range(len(n_cells) - 1, -1, -1):
+        flat = flat * n_cells[axis] + c[..., axis]
+    return flat
+
+
+def _build(r, grid: CellGrid, displacement):
+    r = jnp.asarray(r)
+    n_particles = r.shape[0]
+    n_cells = grid.n_cells
+    total = int(np.prod(n_cells))
+    cells = _cells(r, grid)
+    cell_id = _flat(cells, n_cells)
+    order = jnp.argsort(cell_id)
+    sorted_ids = cell_id[order]
+    start = jnp.searchsorted(sorted_ids, jnp.arange(total), side="left")
+    count = jnp.searchsorted(sorted_ids, jnp.arange(total), side="right") - start
+    cell_overflow = jnp.max(count) > grid.cell_capacity
+
+    offsets = jnp.asarray(grid.offsets, jnp.int32)  # (K, dim)
+    neighbour = cells[:, None, :] + offsets[None]  # (N, K, dim)
+    n = jnp.asarray(n_cells)
+    periodic = jnp.asarray(grid.periodic)
+    inside = jnp.all(periodic | ((neighbour >= 0) & (neighbour < n)), axis=-1)
+    neighbour = jnp.where(periodic, jnp.mod(neighbour, n), jnp.clip(neighbour, 0, n - 1))
+    nid = _flat(neighbour, n_cells)  # (N, K)
+    slot = jnp.arange(grid.cell_capacity)
+    k = start[nid][..., None] + slot  # (N, K, C)
+    valid = inside[..., None] & (slot < count[nid][..., None])
+    j = order[jnp.clip(k, 0, n_particles - 1)]
+    j = jnp.where(valid, j, n_particles).reshape(n_particles, -1)
+    rj = r[jnp.minimum(j, n_particles - 1)]
+    d = displacement(r[:, None, :], rj)
+    close = (jnp.sum(d * d, axis=-1) < grid.cutoff**2) & (j < n_particles)
+
+    flat_close = close.reshape(-1)
+    position = jnp.cumsum(flat_close) - 1
+    n_pairs = position[-1] + 1
+    target = jnp.where(flat_close, position, grid.pair_capacity)  # out of range: dropped
+    i_all = jnp.broadcast_to(jnp.arange(n_particles, dtype=jnp.int32)[:, None], close.shape).reshape(-1)
+    j_all = j.reshape(-1).astype(jnp.int32)
+    idx_i = jnp.full(grid.pair_capacity, n_particles, jnp.int32).at[target].set(i_all, mode="drop")
+    idx_j = jnp.full(grid.pair_capacity, n_particles, jnp.int32).at[target].set(j_all, mode="drop")
+    overflow = cell_overflow | (n_pairs > grid.pair_capacity)
+    return jnp.stack([idx_j, idx_i]), overflow
+
+
+class CellListFns:
+    """`allocate` / `update` like jax-md's NeighborListFns."""
+
+    def __init__(self, displacement, box, periodic, cutoff: float, skin: float, capacity_multiplier: float = 1.25):
+        self.displacement = displacement
+        self.box = np.asarray(box, dtype=float)
+        self.periodic = tuple(periodic)
+        self.cutoff = cutoff
+        self.skin = skin
+        self.capacity_multiplier = capacity_multiplier
+
+    def allocate(self, r, extra_capacity: int = 0) -> CellNeighborList:
+        r_np = np.asarray(r)
+        probe = make_grid(self.box, self.periodic, self.cutoff, self.skin, 1, 1)
+        cells = np.clip(np.floor(r_np / np.asarray(probe.cell_size)).astype(int), 0, np.asarray(probe.n_cells) - 1)
+        _, occupancy = np.unique(cells, axis=0, return_counts=True)
+        cell_capacity = int(np.ceil(occupancy.max() * self.capacity_multiplier)) + 1
+        grid = make_grid(self.box, self.periodic, self.cutoff, self.skin, cell_capacity, 1)
+        big = dataclasses.replace(grid, pair_capacity=len(r_np) * len(grid.offsets) * cell_capacity)
+        idx, _ = _build(jnp.asarray(r), big, self.displacement)
+        n_pairs = int((np.asarray(idx[1]) < len(r_np)).sum())
+        pair_capacity = int(n_pairs * self.capacity_multiplier) + len(r_np) * extra_capacity
+        grid = dataclasses.replace(grid, pair_capacity=pair_capacity)
+        idx, overflow = _build(jnp.asarray(r), grid, self.displacement)
+        return CellNeighborList(idx, jnp.asarray(r), overflow, grid, self.displacement)

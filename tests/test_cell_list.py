@@ -1,0 +1,64 @@
+import numpy as np
+import pytest
+from scipy.spatial import cKDTree
+
+from bench.sph.cell_list import CellListFns
+from bench.sph.space import box_space
+
+
+def pair_set(idx, n):
+    j, i = np.asarray(idx)
+    keep = i < n
+    return set(zip(i[keep].tolist(), j[keep].tolist()))
+
+
+def reference_pairs(r, box, periodic, cutoff):
+    boxsize = np.where(periodic, box, 1e9)
+    tree = cKDTree(np.where(periodic, np.mod(r, box), r), boxsize=boxsize)
+    pairs = tree.query_pairs(cutoff, output_type="ndarray")
+    n = len(r)
+    out = {(a, a) for a in range(n)}
+    out |= {(int(a), int(b)) for a, b in pairs} | {(int(b), int(a)) for a, b in pairs}
+    return out
+
+
+@pytest.mark.parametrize(
+    "box,periodic",
+    [((1.0, 2.0, 0.5), (True, True, True)),  # z holds 1 cell of cutoff + skin
+     ((1.5, 1.5, 0.5), (False, False, True)),  # walled x, y; thin periodic z
+     ((1.0, 0.6), (True, True)),  # 2 cells along y
+     ((3.0, 2.0), (False, True))],
+)  # fmt: skip
+def test_same_pairs_as_kdtree(box, periodic):
+    rng = np.random.default_rng(0)
+    box = np.asarray(box)
+    n = 600
+    r = rng.uniform(0, 1, (n, len(box))) * box
+    cutoff, skin = 0.25, 0.04
+    disp, _ = box_space(box, periodic)
+    fns = CellListFns(disp, box, periodic, cutoff, skin)
+    nbrs = fns.allocate(r)
+    assert not bool(nbrs.did_buffer_overflow)
+    got = pair_set(nbrs.idx, n)
+    # the list holds every pair within cutoff + skin, and nothing beyond it
+    assert got == reference_pairs(r, box, np.asarray(periodic), cutoff + skin)
+    i = np.asarray(nbrs.idx[1])
+    assert np.all(np.diff(i) >= 0), "i must be sorted for sorted segment sums"
+    # after a small move the list is kept; after a large one it is rebuilt and still exact
+    small = nbrs.update(r + skin / 4)
+    assert pair_set(small.idx, n) == got
+    moved = np.where(periodic, np.mod(r + rng.normal(0, 0.05, r.shape), box), np.clip(r + rng.normal(0, 0.05, r.shape), 0, box - 1e-9))
+    rebuilt = nbrs.update(moved)
+    if not bool(rebuilt.did_buffer_overflow):
+        assert pair_set(rebuilt.idx, n) == reference_pairs(moved, box, np.asarray(periodic), cutoff + skin)
+
+
+def test_overflow_is_flagged():
+    rng = np.random.default_rng(1)
+    box = np.array([1.0, 1.0])
+    r = rng.uniform(0, 1, (400, 2))
+    disp, _ = box_space(box, (True, True))
+    fns = CellListFns(disp, box, (True, True), 0.2, 0.0, capacity_multiplier=1.0)
+    nbrs = fns.allocate(r)
+    crowded = 0.5 + 0.3 * (r - 0.5)
+    assert bool(nbrs.update(crowded).did_buffer_overflow)
