@@ -121,8 +121,18 @@ def cmd_datasets_validate(args: argparse.Namespace) -> int:
 # ---- bench run all --------------------------------------------------------------------------
 # Each stage of the chain, and whether it is built yet. A stage that is not built is reported as
 # such: `bench run all` never pretends to have done it.
+def _stage_datasets(args: argparse.Namespace) -> None:
+    from bench.generate import GenerateOptions, generate_scene
+
+    options = GenerateOptions(preset=args.preset, out=Path(args.data_dir))
+    for k, scene in enumerate(SCENES.values()):
+        t0 = time.time()
+        folder = generate_scene(scene, options)
+        print(f"  [datasets] {k + 1}/{len(SCENES)} {scene.name}: {folder} ({time.time() - t0:.0f} s)", flush=True)
+
+
 STAGES = (
-    ("datasets", "generate the SPH ground truth (bench datasets generate)", None),
+    ("datasets", "generate the SPH ground truth (bench datasets generate)", _stage_datasets),
     ("train", "train GNS/SEGNN baseline and _g (bench train)", None),
     ("tune", "three-step relaxation tuning on the validation split", None),
     ("evaluate", "test-split rollouts with the chosen relaxation", None),

@@ -27,11 +27,18 @@ def test_scenes_lists_all_seven_with_needs(capsys):
     assert "5740 (5000+740)" in dam and "5.486x2.12" in dam
 
 
-def test_run_all_does_not_pretend(capsys):
+def test_run_all_does_not_pretend(capsys, monkeypatch):
+    import bench.cli as cli
+
+    ran = []
+    monkeypatch.setattr(cli, "STAGES", (("datasets", "generate", lambda args: ran.append(args.preset)),) + cli.STAGES[1:])
     rc = main(["run", "all", "--preset", "tiny"])
     out = capsys.readouterr().out
-    assert rc == 2
-    assert "NOT BUILT YET" in out and "nothing was faked" in out
+    assert rc == 2 and ran == ["tiny"]
+    assert "[datasets] NOT BUILT" not in out
+    for stage in ("train", "tune", "evaluate", "report"):
+        assert f"[{stage}] NOT BUILT YET" in out
+    assert "nothing was faked" in out
 
 
 def test_datasets_list(make_dataset, capsys, tmp_path):

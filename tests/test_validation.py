@@ -1,0 +1,37 @@
+import numpy as np
+import pytest
+
+from bench.data.assemble import assemble_dataset
+from bench.scenes import get_scene
+from bench.validation import validate
+
+
+def shear_flow_dataset(tmp_path, scale):
+    """RPF lattice advected exactly by `scale` times the steady parabolic profile."""
+    scene = get_scene("rpf2d")
+    r0, tags = scene.initial_lattice("tiny")
+    y = r0[:, 1]
+    nu = scene.viscosity
+    u = np.where(y < 1, y * (1 - y), -(y - 1) * (2 - y)) / (2 * nu) * scale
+    t = np.arange(60)[:, None] * scene.frame_dt
+    traj = np.repeat(r0[None], 60, axis=0)
+    traj[..., 0] = np.mod(r0[None, :, 0] + u[None] * t, 1.0)
+    folder = tmp_path / f"rpf_{scale}"
+    assemble_dataset(scene, "tiny", [traj], tags, folder)
+    return folder
+
+
+def test_exact_profile_passes_and_a_wrong_one_fails(tmp_path):
+    good = validate(shear_flow_dataset(tmp_path, 1.0), "tiny", report_dir=tmp_path / "rep")
+    assert good.numbers["late-time profile L2 relative error"] < 0.01
+    assert good.checks["velocity profile"][0] and good.checks["mass"][0]
+    assert (tmp_path / "rep" / "rpf2d.png").exists() and (tmp_path / "rep" / "rpf2d.json").exists()
+    slow = validate(shear_flow_dataset(tmp_path, 0.8), "tiny")
+    assert slow.numbers["late-time profile L2 relative error"] == pytest.approx(0.2, abs=0.01)
+    assert not slow.checks["velocity profile"][0]
+
+
+def test_lattice_density_is_in_the_band(tmp_path):
+    result = validate(shear_flow_dataset(tmp_path, 0.0), "tiny")  # a lattice at rest
+    # a perfect lattice sums to 1.000063 everywhere
+    assert result.numbers["bulk density max |rho/rho0 - 1|"] == pytest.approx(6.3e-5, abs=2e-6)
