@@ -1,0 +1,1 @@
+"""Learned surrogate models (flax.linen)."""

@@ -1,0 +1,1 @@
+"""Learned-simulator training: LagrangeBench-style preprocessing (features, noise, targets, integration)."""
