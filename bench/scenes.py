@@ -312,7 +312,7 @@ def _rpf3d() -> Scene:
         presets={
             "paper": Preset(20, 100, 1, 20003, 498, 5000, 400),
             # z = 0.5 must hold two kernel supports (6 dx) for the minimum image: at least 12 cells
-            "cpu": Preset(12, 60, 1, 400, 100, 500, 100),
+            "cpu": Preset(12, 60, 1, 240, 50, 500, 50),
             "tiny": Preset(12, 60, 1, 40, 5, 100, 20),
         },
     )  # fmt: skip
@@ -340,7 +340,7 @@ def _ldc3d() -> Scene:
         lid_velocity=(1.0, 0.0, 0.0),
         presets={
             "paper": Preset(24, 100, 1, 20001, 555, 5000, 400),
-            "cpu": Preset(12, 50, 1, 400, 200, 500, 100),
+            "cpu": Preset(12, 50, 1, 240, 200, 500, 50),
             "tiny": Preset(12, 50, 1, 40, 5, 100, 20),
         },
     )  # fmt: skip

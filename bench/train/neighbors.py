@@ -1,0 +1,102 @@
+"""The training graph: a cell list over the most recent input frame (../shared/reference/lagrangebench.md §3.7).
+
+Radius R = metadata["default_connectivity_radius"], skin 0 (every `update` rebuilds), self edges
+included, capacity multiplier 1.25 (2.0 for walled scenes, as LagrangeBench's ldc/dam configs).
+Edges: senders = idx[0] (the neighbour j), receivers = idx[1] (the centre i, ascending); padding
+entries hold index N. The list is symmetric, so the edge set is the same either way round.
+
+`allocate` is not jittable; `CellNeighborList.update` is, with the capacity fixed. On overflow the
+caller grows the list with `grow` and redoes the step. A capacity can be restored exactly
+(`allocate(..., capacity=...)`), so a resumed run has the same array shapes as the run it continues.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+from dataclasses import dataclass
+from typing import Any, Callable
+
+import jax.numpy as jnp
+import numpy as np
+
+from bench.data.metadata import box_size, periodic_axes
+from bench.sph.cell_list import CellListFns, CellNeighborList
+from bench.sph.space import box_space
+
+DEFAULT_MULTIPLIER = 1.25
+WALLED_MULTIPLIER = 2.0
+GROWTH = 1.25  # minimum growth of the pair buffer on an overflow
+
+
+@functools.lru_cache(maxsize=None)
+def cached_space(box: tuple[float, ...], periodic: tuple[bool, ...]) -> tuple[Callable, Callable]:
+    """box_space, one function object per box: the neighbour list holds `displacement` as static
+    pytree data, so reusing the object lets jit reuse its compilations across runs."""
+    return box_space(box, periodic)
+
+
+@dataclass(frozen=True)
+class GraphSpec:
+    box: tuple[float, ...]
+    periodic: tuple[bool, ...]
+    cutoff: float
+    capacity_multiplier: float
+
+    def space(self) -> tuple[Callable, Callable]:
+        return cached_space(self.box, self.periodic)
+
+
+def graph_spec(metadata: dict[str, Any], capacity_multiplier: float | None = None) -> GraphSpec:
+    """Resolve the graph from metadata; multiplier 2.0 when an axis is walled (not periodic), else 1.25."""
+    dim = metadata["dim"]
+    periodic = tuple(bool(p) for p in periodic_axes(metadata)[:dim])
+    if capacity_multiplier is None:
+        capacity_multiplier = DEFAULT_MULTIPLIER if all(periodic) else WALLED_MULTIPLIER
+    return GraphSpec(
+        box=tuple(float(b) for b in box_size(metadata)[:dim]),
+        periodic=periodic,
+        cutoff=float(metadata["default_connectivity_radius"]),
+        capacity_multiplier=float(capacity_multiplier),
+    )
+
+
+@functools.lru_cache(maxsize=None)
+def neighbor_fns(spec: GraphSpec) -> CellListFns:
+    displacement, _ = spec.space()
+    return CellListFns(displacement, spec.box, spec.periodic, cutoff=spec.cutoff, skin=0.0,
+                       capacity_multiplier=spec.capacity_multiplier)  # fmt: skip
+
+
+def capacity(nbrs: CellNeighborList) -> dict[str, int]:
+    return {"cell": int(nbrs.grid.cell_capacity), "pair": int(nbrs.grid.pair_capacity)}
+
+
+def allocate(spec: GraphSpec, r, capacity: dict[str, int] | None = None) -> CellNeighborList:
+    """A list built on positions r (N, dim). With `capacity`, exactly those buffer sizes (a restored
+    run); an overflow then shows in `did_buffer_overflow` and is handled like any other."""
+    nbrs = neighbor_fns(spec).allocate(np.asarray(r))
+    if capacity is not None:
+        grid = dataclasses.replace(nbrs.grid, cell_capacity=int(capacity["cell"]), pair_capacity=int(capacity["pair"]))
+        n = np.asarray(r).shape[0]
+        # placeholders of the new shapes (update's lax.cond needs both branches alike); skin 0: update rebuilds
+        idx = jnp.full((2, grid.pair_capacity), n, jnp.int32)
+        nbrs = dataclasses.replace(nbrs, grid=grid, idx=idx, overflow=jnp.zeros((), bool)).update(jnp.asarray(r))
+    return nbrs
+
+
+def grow(spec: GraphSpec, old: CellNeighborList, r) -> CellNeighborList:
+    """Re-allocate after an overflow from positions r, never smaller than `old` and with at least
+    GROWTH times its pair buffer (and one more cell slot), so repeated overflows terminate."""
+    fresh = neighbor_fns(spec).allocate(np.asarray(r))
+    cap = {
+        "cell": max(fresh.grid.cell_capacity, old.grid.cell_capacity + 1),
+        "pair": max(fresh.grid.pair_capacity, math.ceil(old.grid.pair_capacity * GROWTH)),
+    }
+    return allocate(spec, r, cap)
+
+
+def edges(nbrs: CellNeighborList):
+    """(senders, receivers) = (idx[0], idx[1])."""
+    return nbrs.idx[0], nbrs.idx[1]

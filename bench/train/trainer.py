@@ -1,0 +1,487 @@
+"""GNS training loop after LagrangeBench's Trainer (../shared/reference/lagrangebench.md §3, §5).
+
+One training step (step s, batch of B windows of isl + 1 + max(unrolls) frames):
+  1. random-walk noise on the input window (key fold_in(run key, s), split per item; walls get none);
+  2. cell list on the noisy most recent input frame, features (`build_features`);
+  3. pushforward: u ~ PushforwardSampler(s); u times, without gradient: model -> integrate (from the
+     clean window, walls not reset, as LagrangeBench) -> shift window -> new graph and features;
+  4. target = target_acceleration(noisy window, unroll=u); loss `masked_mse`; AdamW update.
+If a neighbour buffer overflows anywhere in the step, the list is re-allocated and the same step
+redone (same batch, noise and u; the step counter does not advance).
+
+Determinism: data order from a numpy permutation seeded by (seed, epoch), noise from (key, step), u
+from a checkpointed numpy Generator, and the neighbour capacities are checkpointed too, so a resumed
+run repeats the uninterrupted one bit for bit.
+
+Evaluation (every eval_every steps): rollouts of eval_rollout_steps on the first eval_n_trajs
+validation chunks (predict, integrate, kinematic particles set to ground truth, shift window);
+val loss = mean over chunks of the mean over steps of mean over (N, dim) of disp(pred, truth)².
+The best one is kept in out_dir/best/, the latest in out_dir/latest/ (see bench.train.checkpoint).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import json
+import logging
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+from tqdm.auto import tqdm
+
+from bench.data.h5format import read_split
+from bench.data.metadata import load_metadata
+from bench.data.windows import eval_chunks, train_windows
+from bench.models.gns import GNS
+from bench.scenes import scene_from_metadata
+from bench.train import neighbors as nb
+from bench.train.checkpoint import load_checkpoint, save_checkpoint
+from bench.train.features import (
+    FeatureConfig,
+    NormalizationStats,
+    build_features,
+    feature_config,
+    integrate,
+    kinematic_mask,
+    normalization_stats,
+    random_walk_noise,
+    target_acceleration,
+)
+from bench.train.pushforward import DEFAULT_PROBS, DEFAULT_STEPS, DEFAULT_UNROLLS, PushforwardSampler, validate_pushforward
+
+logger = logging.getLogger(__name__)
+MAX_REALLOCATIONS = 20  # per step / rollout, before giving up
+
+
+# ---- configuration -----------------------------------------------------------------------------
+@dataclass(frozen=True)
+class TrainConfig:
+    # model (GNS)
+    latent_size: int = 128
+    num_mp_steps: int = 10
+    blocks_per_step: int = 2
+    # optimiser: adamw(exponential_decay(lr_start, lr_decay_steps, lr_decay_rate, end_value=lr_end))
+    lr_start: float = 5e-4
+    lr_decay_steps: int = 100_000
+    lr_decay_rate: float = 0.1
+    lr_end: float = 1e-6
+    weight_decay: float = 1e-8
+    # data
+    noise_std: float = 3e-4
+    batch_size: int = 1
+    step_max: int = 500_000
+    input_seq_length: int = 6
+    magnitude_features: bool = False
+    capacity_multiplier: float | None = None  # None: 1.25, or 2.0 for walled scenes
+    # pushforward
+    pushforward_steps: tuple[int, ...] = DEFAULT_STEPS
+    pushforward_unrolls: tuple[int, ...] = DEFAULT_UNROLLS
+    pushforward_probs: tuple[float, ...] = DEFAULT_PROBS
+    seed: int = 0
+    # evaluation, logging, checkpoints (0 disables)
+    eval_every: int = 10_000
+    eval_n_trajs: int = 50  # -1: every validation chunk
+    eval_rollout_steps: int = 20
+    log_every: int = 1000
+    checkpoint_every: int = 10_000
+
+    def __post_init__(self):
+        for name in ("pushforward_steps", "pushforward_unrolls", "pushforward_probs"):
+            object.__setattr__(self, name, tuple(getattr(self, name)))
+        validate_pushforward(self.pushforward_steps, self.pushforward_unrolls, self.pushforward_probs)
+        if self.batch_size < 1 or self.step_max < 0 or self.eval_rollout_steps < 1:
+            raise ValueError("batch_size and eval_rollout_steps must be >= 1, step_max >= 0")
+
+    @property
+    def max_unroll(self) -> int:
+        return max(self.pushforward_unrolls)
+
+    @property
+    def window_length(self) -> int:
+        return self.input_seq_length + 1 + self.max_unroll
+
+    def to_dict(self) -> dict[str, Any]:
+        return {k: list(v) if isinstance(v, tuple) else v for k, v in dataclasses.asdict(self).items()}
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> "TrainConfig":
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = set(d) - known
+        if unknown:
+            raise ValueError(f"unknown TrainConfig keys: {sorted(unknown)}")
+        return cls(**d)
+
+
+def make_optimizer(config: TrainConfig) -> optax.GradientTransformation:
+    schedule = optax.exponential_decay(
+        init_value=config.lr_start, transition_steps=config.lr_decay_steps,
+        decay_rate=config.lr_decay_rate, end_value=config.lr_end,
+    )  # fmt: skip
+    return optax.adamw(schedule, weight_decay=config.weight_decay)
+
+
+# ---- loss --------------------------------------------------------------------------------------
+def masked_mse(pred: jax.Array, target: jax.Array, particle_type: jax.Array) -> jax.Array:
+    """LagrangeBench `_mse` for one sample: Σ_dim (pred - target)², zero on kinematic particles
+    (types -1, 1, 2), summed and divided by the number of non-kinematic particles."""
+    moving = ~kinematic_mask(particle_type)
+    err = jnp.where(moving, jnp.sum((pred - target) ** 2, axis=-1), 0.0)
+    return jnp.sum(err) / jnp.maximum(jnp.sum(moving), 1)
+
+
+# ---- jitted pieces (cached across Trainer instances with the same static setup) ----------------
+@dataclass(frozen=True)
+class _Static:
+    model: GNS
+    fcfg: FeatureConfig
+    graph: nb.GraphSpec
+    noise_std: float
+    isl: int
+    optimizer_key: tuple  # (lr_start, decay_steps, rate, end, weight_decay)
+
+
+@functools.lru_cache(maxsize=16)
+def _compiled(st: _Static):
+    model, fcfg, isl = st.model, st.fcfg, st.isl
+    disp, shift = st.graph.space()
+    lr_start, decay_steps, rate, end, wd = st.optimizer_key
+    optimizer = optax.adamw(
+        optax.exponential_decay(init_value=lr_start, transition_steps=decay_steps, decay_rate=rate, end_value=end),
+        weight_decay=wd,
+    )
+
+    def graph_features(window, ptype, nbrs, stats):
+        nbrs = nbrs.update(window[:, isl - 1])
+        senders, receivers = nb.edges(nbrs)
+        return build_features(window, ptype, senders, receivers, stats, fcfg), nbrs
+
+    def prepare(params, stats, nbrs, pos, ptype, key, unroll):
+        """One sample (N, W, dim) -> (features after the pushforward, target, overflow)."""
+        noisy = random_walk_noise(key, pos, ptype, st.noise_std, isl, shift_fn=shift)
+        feats, nbrs_s = graph_features(noisy, ptype, nbrs, stats)
+        target = target_acceleration(noisy, stats, disp, isl, unroll)
+
+        def body(_, carry):
+            window, feats, nbrs_s = carry
+            acc = model.apply(params, feats, ptype)["acc"]
+            nxt = integrate(acc, window, stats, disp, shift)
+            window = jnp.concatenate([window[:, 1:], nxt[:, None]], axis=1)
+            feats, nbrs_s = graph_features(window, ptype, nbrs_s, stats)
+            return window, feats, nbrs_s
+
+        # starts from the clean window (LagrangeBench), first features noisy
+        _, feats, nbrs_s = jax.lax.fori_loop(0, unroll, body, (pos[:, :isl], feats, nbrs_s))
+        return jax.lax.stop_gradient(feats), target, nbrs_s.did_buffer_overflow
+
+    def batch_loss(params, feats, targets, ptypes):
+        pred = jax.vmap(lambda f, p: model.apply(params, f, p)["acc"])(feats, ptypes)
+        # LagrangeBench sums the per-sample gradients over the batch; we AVERAGE them on purpose
+        # (the mean loss), so the step size does not depend on batch_size.
+        return jnp.mean(jax.vmap(masked_mse)(pred, targets, ptypes))
+
+    @jax.jit
+    def loss_and_grad(params, stats, nbrs, pos, ptypes, keys, unroll):
+        feats, targets, overflow = jax.vmap(prepare, in_axes=(None, None, None, 0, 0, 0, None))(
+            params, stats, nbrs, pos, ptypes, keys, unroll
+        )
+        loss, grads = jax.value_and_grad(batch_loss)(params, feats, targets, ptypes)
+        return loss, grads, jnp.any(overflow)
+
+    @jax.jit
+    def train_step(params, opt_state, stats, nbrs, pos, ptypes, keys, unroll):
+        loss, grads, overflow = loss_and_grad(params, stats, nbrs, pos, ptypes, keys, unroll)
+        updates, new_opt_state = optimizer.update(grads, opt_state, params)
+        return optax.apply_updates(params, updates), new_opt_state, loss, overflow
+
+    @jax.jit
+    def init_features(stats, nbrs, pos, ptype):
+        feats, nbrs = graph_features(pos, ptype, nbrs, stats)
+        return feats
+
+    @jax.jit
+    def rollout(params, stats, nbrs, traj, ptype):
+        """traj (N, isl + n, dim): per-step MSE (n,) and overflow."""
+        kin = kinematic_mask(ptype)[:, None]
+        truth = jnp.moveaxis(traj[:, isl:], 1, 0)  # (n, N, dim)
+
+        def step(carry, gt):
+            window, nbrs_s = carry
+            feats, nbrs_s = graph_features(window, ptype, nbrs_s, stats)
+            acc = model.apply(params, feats, ptype)["acc"]
+            nxt = integrate(acc, window, stats, disp, shift)
+            nxt = jnp.where(kin, gt, nxt)
+            window = jnp.concatenate([window[:, 1:], nxt[:, None]], axis=1)
+            return (window, nbrs_s), jnp.mean(disp(nxt, gt) ** 2)
+
+        (_, nbrs_s), mse = jax.lax.scan(step, (traj[:, :isl], nbrs), truth)
+        return mse, nbrs_s.did_buffer_overflow
+
+    return dict(optimizer=optimizer, loss_and_grad=loss_and_grad, train_step=train_step,
+                init_features=init_features, rollout=rollout)  # fmt: skip
+
+
+# ---- state and trainer -------------------------------------------------------------------------
+@dataclass
+class TrainState:
+    params: Any
+    opt_state: Any
+    step: int
+    key: jax.Array  # run key; step s uses fold_in(key, s)
+    sampler: PushforwardSampler
+    nbrs: Any = None  # training neighbour list (capacity carried across steps and checkpoints)
+    best_val_loss: float = math.inf
+    best_step: int = -1
+
+
+@dataclass
+class Batch:
+    positions: np.ndarray  # (B, N, W, dim)
+    particle_type: np.ndarray  # (B, N)
+
+
+class Trainer:
+    """Data, model, optimiser and the jitted step for one (config, dataset)."""
+
+    def __init__(self, config: TrainConfig, dataset_dir: str | Path):
+        self.config = config
+        self.dataset_dir = Path(dataset_dir)
+        self.metadata = load_metadata(dataset_dir)
+        scene = scene_from_metadata(self.metadata)
+        isl = config.input_seq_length
+        self.fcfg = feature_config(self.metadata, scene, config.magnitude_features, input_seq_length=isl)
+        self.stats: NormalizationStats = normalization_stats(self.metadata, config.noise_std, isotropic=False)
+        self.graph = nb.graph_spec(self.metadata, config.capacity_multiplier)
+        self.model = GNS(
+            particle_dimension=self.metadata["dim"], latent_size=config.latent_size,
+            blocks_per_step=config.blocks_per_step, num_mp_steps=config.num_mp_steps,
+        )  # fmt: skip
+        static = _Static(self.model, self.fcfg, self.graph, float(config.noise_std), isl,
+                         (config.lr_start, config.lr_decay_steps, config.lr_decay_rate, config.lr_end, config.weight_decay))  # fmt: skip
+        self.fns = _compiled(static)
+        self.optimizer = self.fns["optimizer"]
+
+        self.train_trajs = read_split(self.dataset_dir, "train")
+        self.windows = train_windows([t.position.shape[0] for t in self.train_trajs], isl, config.max_unroll)
+        if config.batch_size > len(self.windows):
+            raise ValueError(f"batch_size {config.batch_size} exceeds the {len(self.windows)} training windows")
+        if config.batch_size > 1 and len({t.position.shape[1] for t in self.train_trajs}) > 1:
+            raise ValueError("batch_size > 1 needs the same particle count in every training trajectory")
+        self.steps_per_epoch = len(self.windows) // config.batch_size  # drop_last
+        self._valid = None
+        self._eval_nbrs = None
+        self.n_reallocations = 0
+
+    # -- data
+    def batch_indices(self, step: int) -> np.ndarray:
+        epoch, k = divmod(step, self.steps_per_epoch)
+        perm = np.random.default_rng([self.config.seed, 0, epoch]).permutation(len(self.windows))
+        b = self.config.batch_size
+        return perm[k * b : (k + 1) * b]
+
+    def batch(self, step: int) -> Batch:
+        pos, pt = [], []
+        for i in self.batch_indices(step):
+            w = self.windows[i]
+            t = self.train_trajs[w.trajectory]
+            pos.append(np.swapaxes(t.position[w.start : w.stop], 0, 1))  # (N, W, dim)
+            pt.append(np.asarray(t.particle_type, np.int32))
+        return Batch(np.stack(pos), np.stack(pt))
+
+    def step_keys(self, key, step: int, batch_size: int) -> jax.Array:
+        return jax.random.split(jax.random.fold_in(key, step), batch_size)
+
+    def _last_input(self, batch: Batch) -> np.ndarray:
+        return batch.positions[0, :, self.config.input_seq_length - 1]
+
+    # -- state
+    def init_state(self, batch: Batch | None = None) -> TrainState:
+        batch = batch if batch is not None else self.batch(0)
+        key, init_key = jax.random.split(jax.random.PRNGKey(self.config.seed))
+        nbrs = nb.allocate(self.graph, self._last_input(batch))
+        feats = self.fns["init_features"](self.stats, nbrs, batch.positions[0], batch.particle_type[0])
+        params = self.model.init(init_key, feats, batch.particle_type[0])
+        opt_state = self.optimizer.init(params)
+        sampler = PushforwardSampler(self.config.pushforward_steps, self.config.pushforward_unrolls,
+                                     self.config.pushforward_probs, self.config.seed)  # fmt: skip
+        return TrainState(params, opt_state, 0, key, sampler, nbrs)
+
+    def _ensure_nbrs(self, state: TrainState, batch: Batch) -> None:
+        if state.nbrs is None:
+            state.nbrs = nb.allocate(self.graph, self._last_input(batch))
+
+    def _grow(self, state: TrainState, batch: Batch, what: str) -> None:
+        self.n_reallocations += 1
+        old = nb.capacity(state.nbrs)
+        state.nbrs = nb.grow(self.graph, state.nbrs, self._last_input(batch))
+        logger.warning("neighbour list overflow (%s, step %d): re-allocated %s -> %s, redoing the step",
+                       what, state.step, old, nb.capacity(state.nbrs))  # fmt: skip
+
+    def loss_and_grad(self, state: TrainState, batch: Batch, unroll: int = 0, keys=None):
+        """(mean loss, gradient averaged over the batch) at state.params, re-allocating on overflow."""
+        self._ensure_nbrs(state, batch)
+        keys = self.step_keys(state.key, state.step, len(batch.positions)) if keys is None else keys
+        for _ in range(MAX_REALLOCATIONS):
+            loss, grads, overflow = self.fns["loss_and_grad"](
+                state.params, self.stats, state.nbrs, batch.positions, batch.particle_type, keys, jnp.int32(unroll)
+            )
+            if not bool(overflow):
+                return float(loss), grads
+            self._grow(state, batch, "loss")
+        raise RuntimeError(f"neighbour list still overflows after {MAX_REALLOCATIONS} re-allocations")
+
+    def update(self, state: TrainState, batch: Batch, unroll: int) -> float:
+        """One optimiser step in place (state.step += 1); on overflow re-allocate and redo it."""
+        self._ensure_nbrs(state, batch)
+        keys = self.step_keys(state.key, state.step, len(batch.positions))
+        for _ in range(MAX_REALLOCATIONS):
+            params, opt_state, loss, overflow = self.fns["train_step"](
+                state.params, state.opt_state, self.stats, state.nbrs, batch.positions, batch.particle_type,
+                keys, jnp.int32(unroll),
+            )  # fmt: skip
+            if not bool(overflow):
+                state.params, state.opt_state = params, opt_state
+                state.step += 1
+                return float(loss)
+            self._grow(state, batch, f"train, unroll {unroll}")
+        raise RuntimeError(f"neighbour list still overflows after {MAX_REALLOCATIONS} re-allocations")
+
+    # -- evaluation
+    def valid_samples(self) -> list[tuple[np.ndarray, np.ndarray]]:
+        """The first eval_n_trajs validation chunks, each cut to (N, isl + eval_rollout_steps, dim)."""
+        if self._valid is None:
+            isl, n = self.config.input_seq_length, self.config.eval_rollout_steps
+            trajs = read_split(self.dataset_dir, "valid")
+            chunks = eval_chunks([t.position.shape[0] for t in trajs], isl, n)
+            if self.config.eval_n_trajs >= 0:
+                chunks = chunks[: self.config.eval_n_trajs]
+            self._valid = [
+                (np.swapaxes(trajs[c.trajectory].position[c.start : c.start + isl + n], 0, 1),
+                 np.asarray(trajs[c.trajectory].particle_type, np.int32))
+                for c in chunks
+            ]  # fmt: skip
+        return self._valid
+
+    def evaluate(self, params) -> float:
+        """Mean over the validation chunks of the mean position MSE over the rollout steps."""
+        isl = self.config.input_seq_length
+        losses = []
+        for traj, ptype in self.valid_samples():
+            if self._eval_nbrs is None or self._eval_nbrs.reference_position.shape[0] != traj.shape[0]:
+                self._eval_nbrs = nb.allocate(self.graph, traj[:, isl - 1])
+            for _ in range(MAX_REALLOCATIONS):
+                mse, overflow = self.fns["rollout"](params, self.stats, self._eval_nbrs, traj, ptype)
+                if not bool(overflow):
+                    break
+                self.n_reallocations += 1
+                self._eval_nbrs = nb.grow(self.graph, self._eval_nbrs, traj[:, isl - 1])
+                logger.warning("neighbour list overflow in evaluation: re-allocated, redoing the rollout")
+            else:
+                raise RuntimeError(f"neighbour list still overflows after {MAX_REALLOCATIONS} re-allocations")
+            losses.append(float(jnp.mean(mse)))
+        return float(np.mean(losses))
+
+    # -- checkpoints
+    def save(self, state: TrainState, folder: str | Path, extra: dict | None = None) -> Path:
+        info = {"neighbor_capacity": nb.capacity(state.nbrs) if state.nbrs is not None else None,
+                "best_val_loss": state.best_val_loss if math.isfinite(state.best_val_loss) else None,
+                "best_step": state.best_step, **(extra or {})}  # fmt: skip
+        return save_checkpoint(folder, params=state.params, opt_state=state.opt_state, step=state.step,
+                               jax_key=state.key, numpy_rng=state.sampler.state, config=self.config.to_dict(),
+                               extra=info)  # fmt: skip
+
+    def restore(self, folder: str | Path, batch: Batch | None = None) -> TrainState:
+        """A state from a checkpoint, onto this trainer's pytree structure; the neighbour list gets
+        the saved capacity exactly (built on the batch of the step it resumes at)."""
+        template = self.init_state()
+        ckpt = load_checkpoint(folder, template.params, template.opt_state)
+        saved = TrainConfig.from_dict(ckpt.config)
+        now = self.config.to_dict()
+        diff = {k for k, v in saved.to_dict().items() if k != "step_max" and now[k] != v}
+        if diff:
+            logger.warning("resuming with a config that differs from the checkpoint's in %s", sorted(diff))
+        template.sampler.state = ckpt.numpy_rng
+        state = TrainState(ckpt.params, ckpt.opt_state, ckpt.step, jnp.asarray(ckpt.jax_key), template.sampler)
+        state.best_val_loss = ckpt.extra.get("best_val_loss") or math.inf
+        state.best_step = ckpt.extra.get("best_step", -1)
+        cap = ckpt.extra.get("neighbor_capacity")
+        if cap is not None:
+            batch = batch if batch is not None else self.batch(state.step)
+            state.nbrs = nb.allocate(self.graph, self._last_input(batch), capacity=cap)
+        return state
+
+
+# ---- the loop ----------------------------------------------------------------------------------
+@dataclass
+class TrainResult:
+    params: Any
+    step: int
+    start_step: int
+    train_losses: list[float]  # one per step run by this call (steps start_step .. step-1)
+    eval_history: list[tuple[int, float]] = field(default_factory=list)
+    best_step: int = -1
+    best_val_loss: float = math.inf
+    n_reallocations: int = 0
+    out_dir: Path | None = None
+    wall_s: float = 0.0
+
+
+def train(
+    config: TrainConfig,
+    dataset_dir: str | Path,
+    out_dir: str | Path,
+    *,
+    resume_from: str | Path | None = None,
+    progress: bool = True,
+) -> TrainResult:
+    """Train a GNS up to config.step_max steps; checkpoints in out_dir/latest/ (every
+    checkpoint_every steps and at the end) and out_dir/best/ (best validation loss)."""
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    (out_dir / "config.json").write_text(json.dumps(config.to_dict(), indent=2) + "\n")
+    trainer = Trainer(config, dataset_dir)
+    state = trainer.restore(resume_from) if resume_from is not None else trainer.init_state()
+    result = TrainResult(state.params, state.step, state.step, [], out_dir=out_dir)
+    t0 = time.perf_counter()
+    t_log, s_log = t0, state.step
+    bar = tqdm(total=config.step_max, initial=state.step, disable=not progress, desc="train", dynamic_ncols=True)
+    saved_at = -1
+    try:
+        while state.step < config.step_max:
+            s = state.step
+            unroll = state.sampler.sample(s)
+            loss = trainer.update(state, trainer.batch(s), unroll)
+            result.train_losses.append(loss)
+            bar.update(1)
+            if config.log_every and state.step % config.log_every == 0:
+                now = time.perf_counter()
+                rate = (state.step - s_log) / max(now - t_log, 1e-9)
+                t_log, s_log = now, state.step
+                bar.set_postfix(loss=f"{loss:.4g}", steps_s=f"{rate:.1f}")
+                logger.info("step %d loss %.6g (%.1f steps/s)", state.step, loss, rate)
+            if config.eval_every and state.step % config.eval_every == 0:
+                val = trainer.evaluate(state.params)
+                result.eval_history.append((state.step, val))
+                logger.info("step %d val/loss %.6g", state.step, val)
+                if val < state.best_val_loss:
+                    state.best_val_loss, state.best_step = val, state.step
+                    trainer.save(state, out_dir / "best", {"val_loss": val})
+            if config.checkpoint_every and state.step % config.checkpoint_every == 0:
+                trainer.save(state, out_dir / "latest")
+                saved_at = state.step
+        if saved_at != state.step:
+            trainer.save(state, out_dir / "latest")
+    finally:
+        bar.close()
+    result.params, result.step = state.params, state.step
+    result.best_step, result.best_val_loss = state.best_step, state.best_val_loss
+    result.n_reallocations = trainer.n_reallocations
+    result.wall_s = time.perf_counter() - t0
+    return result

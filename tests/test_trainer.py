@@ -1,0 +1,142 @@
+"""The GNS training loop (bench.train.trainer) on a tiny synthetic TGV2D dataset (100 particles)."""
+
+import json
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from bench.data.assemble import assemble_dataset
+from bench.scenes import FLUID, MOVING_WALL, PAD, SOLID_WALL, get_scene
+from bench.train.checkpoint import load_checkpoint
+from bench.train.pushforward import PushforwardSampler
+from bench.train.trainer import Trainer, TrainConfig, masked_mse, train
+
+TINY = dict(latent_size=16, num_mp_steps=2, blocks_per_step=2, eval_rollout_steps=3, eval_n_trajs=1, log_every=0)
+
+
+def smooth_runs(n_runs: int, n_frames: int):
+    """Deterministic smooth motion on the tgv2d tiny lattice: each particle oscillates along a
+    direction set by its initial position, with a phase set by the run (periodic wrap)."""
+    scene = get_scene("tgv2d")
+    positions, tags = scene.initial_lattice("tiny")
+    mask = scene.dataset_particle_mask("tiny")
+    x0, tags = positions[mask], tags[mask]
+    box = np.asarray(scene.box("tiny"))
+    dx = scene.dx("tiny")
+    direction = np.stack([np.sin(2 * np.pi * x0[:, 1]), -np.sin(2 * np.pi * x0[:, 0])], axis=-1)
+    t = np.arange(n_frames)[:, None, None]
+    runs = []
+    for r in range(n_runs):
+        phase = 2 * np.pi * x0[:, 0][None, :, None] + 0.7 * r
+        traj = x0[None] + 0.3 * dx * np.sin(0.25 * t + phase) * direction[None]
+        runs.append(np.mod(traj, box))
+    return scene, runs, tags
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory):
+    scene, runs, tags = smooth_runs(n_runs=4, n_frames=12)  # train 2, valid 1, test 1
+    return assemble_dataset(scene, "tiny", runs, tags, tmp_path_factory.mktemp("data") / "tgv2d_smooth")
+
+
+# ---- (a) overfitting one batch ---------------------------------------------------------------
+def test_overfits_one_fixed_batch(dataset):
+    cfg = TrainConfig(**TINY, lr_start=3e-3, noise_std=0.0, pushforward_steps=(-1,), pushforward_unrolls=(0,),
+                      pushforward_probs=(1,))  # fmt: skip
+    trainer = Trainer(cfg, dataset)
+    batch = trainer.batch(0)
+    state = trainer.init_state(batch)
+    losses = [trainer.update(state, batch, unroll=0) for _ in range(200)]
+    assert state.step == 200
+    assert np.all(np.isfinite(losses))
+    assert np.mean(losses[-10:]) <= losses[0] / 100, (losses[0], losses[-10:])
+
+
+# ---- (b) exact resume ------------------------------------------------------------------------
+def test_resume_is_bit_identical(dataset, tmp_path):
+    k = 6
+    # batch 2 over 10 windows: 5 steps per epoch, so 2k steps cross two epochs; u=1 from step 4 on
+    base = dict(**TINY, batch_size=2, noise_std=3e-4, seed=3, eval_every=4, checkpoint_every=0,
+                pushforward_steps=(-1, 3), pushforward_unrolls=(0, 1), pushforward_probs=(1, 1))  # fmt: skip
+    full = train(TrainConfig(**base, step_max=2 * k), dataset, tmp_path / "full", progress=False)
+    first = train(TrainConfig(**base, step_max=k), dataset, tmp_path / "split", progress=False)
+    assert first.step == k and (tmp_path / "split" / "latest" / "checkpoint.msgpack").is_file()
+    ckpt = load_checkpoint(tmp_path / "split" / "latest")
+    assert ckpt.step == k and ckpt.extra["neighbor_capacity"]["pair"] > 0
+    assert json.loads((tmp_path / "split" / "latest" / "config.json").read_text())["step_max"] == k
+    second = train(TrainConfig(**base, step_max=2 * k), dataset, tmp_path / "split",
+                   resume_from=tmp_path / "split" / "latest", progress=False)  # fmt: skip
+    assert second.start_step == k and second.step == 2 * k
+    assert full.train_losses == first.train_losses + second.train_losses
+
+    leaves_full = jax.tree_util.tree_leaves(full.params)
+    leaves_split = jax.tree_util.tree_leaves(second.params)
+    assert len(leaves_full) == len(leaves_split) > 0
+    for a, b in zip(leaves_full, leaves_split):
+        assert np.array_equal(np.asarray(a), np.asarray(b))
+    # training moved the parameters (the comparison is not trivially between two inits)
+    init = Trainer(TrainConfig(**base, step_max=0), dataset).init_state().params
+    assert not all(np.array_equal(a, b) for a, b in zip(jax.tree_util.tree_leaves(init), leaves_full))
+    # evaluation ran and a best checkpoint exists
+    assert [s for s, _ in full.eval_history] == [4, 8, 12]
+    assert np.isfinite(full.best_val_loss)
+    assert load_checkpoint(tmp_path / "full" / "best").step == full.best_step
+
+
+# ---- (c) pushforward sampler -----------------------------------------------------------------
+def test_pushforward_sampler_support_and_probabilities():
+    sampler = PushforwardSampler(seed=0)  # steps [-1, 20000, 300000, 400000], probs 18:2:1:1
+    assert {sampler.sample(s) for s in (0, 1, 5000, 19999, 20000) for _ in range(200)} == {0}
+    for step, support, probs in [
+        (20001, [0, 1], [0.9, 0.1]),
+        (300001, [0, 1, 2], [18 / 21, 2 / 21, 1 / 21]),
+        (400001, [0, 1, 2, 3], [18 / 22, 2 / 22, 1 / 22, 1 / 22]),
+    ]:
+        draws = np.array([sampler.sample(step) for _ in range(20000)])
+        assert set(draws) == set(support)
+        freq = np.bincount(draws, minlength=len(support)) / len(draws)
+        np.testing.assert_allclose(freq, probs, atol=0.015)
+    # same seed, same draws (resume relies on it); the state round-trips
+    a, b = PushforwardSampler(seed=7), PushforwardSampler(seed=7)
+    b.state = a.state
+    assert [a.sample(400001) for _ in range(50)] == [b.sample(400001) for _ in range(50)]
+    tiny = PushforwardSampler(steps=[-1, 50], unrolls=[0, 1], probs=[4, 1], seed=0)
+    assert {tiny.sample(50) for _ in range(100)} == {0}
+    assert {tiny.sample(51) for _ in range(100)} == {0, 1}
+
+
+# ---- (d) kinematic particles do not count ------------------------------------------------------
+def test_loss_ignores_kinematic_particles():
+    rng = np.random.default_rng(0)
+    ptype = jnp.asarray([FLUID, SOLID_WALL, FLUID, MOVING_WALL, PAD, FLUID])
+    target = jnp.asarray(rng.normal(size=(6, 2)), jnp.float32)
+    pred = jnp.asarray(rng.normal(size=(6, 2)), jnp.float32)
+    loss = masked_mse(pred, target, ptype)
+    fluid = np.asarray(ptype) == FLUID
+    expected = np.sum((np.asarray(pred) - np.asarray(target))[fluid] ** 2) / fluid.sum()
+    np.testing.assert_allclose(float(loss), expected, rtol=1e-6)
+    walls = jnp.asarray(~fluid)[:, None]
+    changed = jnp.where(walls, pred + 1e3, pred)
+    assert float(masked_mse(changed, target, ptype)) == float(loss)
+    nan_walls = jnp.where(walls, jnp.nan, pred)
+    assert float(masked_mse(nan_walls, target, ptype)) == float(loss)
+    # changing a fluid prediction does change it
+    assert float(masked_mse(pred.at[0].add(1.0), target, ptype)) != float(loss)
+
+
+# ---- (e) gradients are averaged over the batch ---------------------------------------------------
+def test_gradient_is_averaged_over_batch(dataset):
+    cfg = TrainConfig(**TINY, noise_std=3e-4, pushforward_steps=(-1,), pushforward_unrolls=(0,), pushforward_probs=(1,))
+    trainer = Trainer(cfg, dataset)
+    one = trainer.batch(0)
+    state = trainer.init_state(one)
+    two = type(one)(np.concatenate([one.positions] * 2), np.concatenate([one.particle_type] * 2))
+    key = jax.random.PRNGKey(5)[None]
+    loss1, g1 = trainer.loss_and_grad(state, one, keys=key)
+    loss2, g2 = trainer.loss_and_grad(state, two, keys=jnp.concatenate([key, key]))
+    np.testing.assert_allclose(loss2, loss1, rtol=1e-6)
+    for a, b in zip(jax.tree_util.tree_leaves(g1), jax.tree_util.tree_leaves(g2)):
+        np.testing.assert_allclose(np.asarray(b), np.asarray(a), rtol=1e-5, atol=1e-7)
+    assert max(float(jnp.max(jnp.abs(a))) for a in jax.tree_util.tree_leaves(g1)) > 0
