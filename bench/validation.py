@@ -226,7 +226,12 @@ def _ldc(data: _Data, result: ValidationResult, preset: str):
     counts = np.bincount(which, minlength=len(centres))
     profile = np.bincount(which, weights=ux, minlength=len(centres)) / np.maximum(counts, 1)
     interior = (GHIA_Y > 0) & (GHIA_Y < 1)
-    sim_at_ghia = np.interp(GHIA_Y[interior], centres[counts > 0], profile[counts > 0])
+    # the no-slip values at the floor (0) and the lid (u_lid) close the binned profile, so Ghia's
+    # points within half a bin of the walls are interpolated, not extrapolated flat
+    lid = data.scene.lid_velocity[0]
+    ys = np.concatenate([[0.0], centres[counts > 0], [1.0]])
+    us = np.concatenate([[0.0], profile[counts > 0], [lid]])
+    sim_at_ghia = np.interp(GHIA_Y[interior], ys, us)
     deviation = float(np.max(np.abs(sim_at_ghia - GHIA_U[interior])))
     result.numbers["max |u - u_Ghia| at interior points"] = deviation
     result.checks["centreline profile"] = (deviation <= 0.05, f"max deviation {deviation:.3f} from Ghia; target 0.05")

@@ -62,7 +62,7 @@ class SPHConfig:
     force: Callable | None = None  # f(r) for positions (N, dim), jax.numpy
     neighbor_skin: float = 0.0  # Verlet skin in units of dx; 0 rebuilds every step as jax-sph
     capacity_multiplier: float = 1.25
-    neighbor_backend: str = "cells"  # "cells" (bench/sph/cell_list.py) | "jaxmd" | "auto" (jax-md unless an axis has < 3 cells)
+    neighbor_backend: str = "auto"  # jax-md where it has a cell list (>= 3 cells per axis), else bench/sph/cell_list.py; "jaxmd" | "cells" force one
 
     @property
     def mass(self) -> float:
