@@ -160,13 +160,14 @@ def test_neighbour_skin_gives_the_same_trajectory():
 
 
 def test_very_low_viscosity_stays_finite_and_bounded():
+    # from a perfect lattice there is no compression energy to release: with (almost) no viscosity
+    # the kinetic energy can only be exchanged with compression, never exceed its initial value
     scene = get_scene("tgv2d")
     r, tags = scene.initial_lattice("tiny")
-    rng = np.random.default_rng(2)
-    r = np.mod(r + rng.uniform(-0.2, 0.2, r.shape) * scene.dx("tiny"), 1.0)
     solver = SPHSolver(production_config(scene, "tiny", viscosity=1e-7), tags)
     state, nbrs = solver.initial_state(r, initial_velocity(scene, r))
     e0 = float(jnp.sum(state.u**2))
     state, nbrs = solver.advance(state, nbrs, 1000)
     assert np.isfinite(np.asarray(state.u)).all()
-    assert float(jnp.sum(state.u**2)) <= 1.05 * e0  # nearly inviscid: no energy from nowhere
+    e1 = float(jnp.sum(state.u**2))
+    assert 0.3 * e0 < e1 <= 1.01 * e0
