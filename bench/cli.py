@@ -118,6 +118,41 @@ def cmd_datasets_validate(args: argparse.Namespace) -> int:
     return 1 if failed else 0
 
 
+# ---- bench train ----------------------------------------------------------------------------
+def cmd_train(args: argparse.Namespace) -> int:
+    import logging
+
+    from bench.data.assemble import dataset_path
+    from bench.scenes import get_scene
+    from bench.train.configs import train_config
+    from bench.train.trainer import train
+
+    scene = get_scene(args.scene)
+    if args.variant == "g" and not scene.has_external_force:
+        forced = ", ".join(s.name for s in SCENES.values() if s.has_external_force)
+        raise CommandError(f"{scene.name} has no external force, so it has no _g variant; the _g variant exists for {forced}")
+    if args.variant == "g":
+        raise CommandError("the _g variant (external force removed from the target) is not built yet")
+    folder = Path(args.path) if args.path else dataset_path(args.data_dir, scene, args.preset)
+    if not folder.is_dir():
+        raise CommandError(f"{folder}: no dataset; generate it with `bench datasets generate {scene.name} --preset {args.preset}`")
+    overrides = {"step_max": args.steps} if args.steps is not None else {}
+    config = train_config(args.preset, args.model, scene.name, **overrides)
+    out = Path(args.out) / args.preset / f"{scene.name}_{args.model}_{args.variant}"
+    latest = out / "latest"
+    resume = latest if (latest / "checkpoint.msgpack").is_file() else None
+    logging.basicConfig(level=logging.WARNING)
+    if resume is not None:
+        print(f"resuming from {resume}")
+    result = train(config, folder, out, resume_from=resume, progress=not args.no_progress)
+    if result.best_step >= 0:
+        val = f"best val/loss (MSE over {config.eval_rollout_steps} rollout steps) {result.best_val_loss:.4g} at step {result.best_step}"
+    else:
+        val = f"not evaluated yet (validation every {config.eval_every} steps)"
+    print(f"{scene.name} {args.model} {args.variant} [{args.preset}]: step {result.step}, {val}, {result.wall_s:.0f} s; checkpoints in {out}")
+    return 0
+
+
 # ---- bench run all --------------------------------------------------------------------------
 # Each stage of the chain, and whether it is built yet. A stage that is not built is reported as
 # such: `bench run all` never pretends to have done it.
@@ -196,6 +231,18 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--path", help="a dataset folder (instead of DATA_DIR/PRESET/NAME)")
     q.add_argument("--reports", default="reports", help="where figures go: REPORTS/validation/PRESET/ (default: reports/)")
     q.set_defaults(func=cmd_datasets_validate)
+
+    p = sub.add_parser("train", help="train GNS on a scene's dataset (baseline | g); resumes from the last checkpoint")
+    p.add_argument("scene", help=f"a scene ({', '.join(SCENES)})")
+    p.add_argument("--model", choices=["gns"], default="gns", help="the learned simulator (SEGNN: not built yet)")
+    p.add_argument("--variant", choices=["baseline", "g"], default="baseline", help="g: external force removed from the target")
+    p.add_argument("--preset", choices=PRESETS, default=DEFAULT_PRESET, help=f"scale (default: {DEFAULT_PRESET})")
+    p.add_argument("--data-dir", default=str(DEFAULT_DATA_DIR), help="root of the datasets (default: datasets/)")
+    p.add_argument("--path", help="a dataset folder (instead of DATA_DIR/PRESET/NAME), e.g. a real LagrangeBench one")
+    p.add_argument("--out", default="runs/train", help="checkpoints go to OUT/PRESET/SCENE_MODEL_VARIANT (default: runs/train)")
+    p.add_argument("--steps", type=int, help="override the preset's number of training steps")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_train)
 
     p = sub.add_parser("run", help="run the whole chain: datasets -> training -> tuning -> evaluation -> reports")
     p.add_argument("target", choices=["all"], help="what to run (all)")

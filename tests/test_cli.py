@@ -50,3 +50,22 @@ def test_datasets_list(make_dataset, capsys, tmp_path):
 def test_unknown_scene_is_a_usage_error():
     proc = subprocess.run([sys.executable, "-m", "bench.cli", "scenes", "--preset", "huge"], capture_output=True, text=True)
     assert proc.returncode == 2 and "invalid choice: 'huge'" in proc.stderr
+
+
+def test_train_g_variant_without_force_is_refused(capsys):
+    assert main(["train", "tgv2d", "--variant", "g", "--preset", "tiny"]) == 1
+    err = capsys.readouterr().err
+    assert "tgv2d has no external force, so it has no _g variant" in err and "rpf2d" in err
+
+
+def test_train_missing_dataset_names_the_fix(capsys, tmp_path):
+    assert main(["train", "rpf2d", "--preset", "tiny", "--data-dir", str(tmp_path)]) == 1
+    assert "bench datasets generate rpf2d --preset tiny" in capsys.readouterr().err
+
+
+def test_train_config_unknown_key_is_an_error():
+    from bench.train.configs import ConfigError, train_config
+
+    spec = {"presets": {"tiny": {"gns": {"latent_size": 16, "latnet_size": 3}}}}
+    with pytest.raises(ConfigError, match="unknown key\\(s\\) latnet_size"):
+        train_config("tiny", "gns", "tgv2d", spec=spec)

@@ -1,0 +1,57 @@
+"""Training configurations from experiments/train.yaml: preset x model, then scene overrides."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from bench.train.trainer import TrainConfig
+
+DEFAULT_SPEC = Path(__file__).resolve().parents[2] / "experiments" / "train.yaml"
+MODELS = ("gns",)  # SEGNN joins when its trainer support lands
+
+
+class ConfigError(ValueError):
+    pass
+
+
+def load_spec(path: str | Path = DEFAULT_SPEC) -> dict[str, Any]:
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"{path}: training spec missing; it ships with the repository under experiments/")
+    try:
+        spec = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as e:
+        raise ConfigError(f"{path}: not valid YAML ({e})") from None
+    if not isinstance(spec, dict) or "presets" not in spec:
+        raise ConfigError(f"{path}: needs a top-level 'presets' mapping")
+    return spec
+
+
+def train_config(preset: str, model: str, scene: str, spec: dict[str, Any] | None = None, **overrides) -> TrainConfig:
+    """The TrainConfig for (preset, model, scene); unknown keys name the file and the fix."""
+    spec = load_spec() if spec is None else spec
+    if model not in MODELS:
+        raise ConfigError(f"model {model!r} is not trainable yet; choose one of {', '.join(MODELS)}")
+    try:
+        values = dict(spec["presets"][preset][model])
+    except KeyError:
+        raise ConfigError(f"experiments/train.yaml has no block presets.{preset}.{model}") from None
+    scene_block = dict(spec.get("scenes", {}).get(scene, {}) or {})
+    scene_model = scene_block.pop(model, {}) if isinstance(scene_block.get(model), dict) else {}
+    for other in ("gns", "segnn"):
+        scene_block.pop(other, None)
+    values.update(scene_block)
+    values.update(scene_model)
+    values.update(overrides)
+    known = {f.name for f in dataclasses.fields(TrainConfig)}
+    unknown = sorted(set(values) - known)
+    if unknown:
+        raise ConfigError(
+            f"experiments/train.yaml ({preset}/{model}/{scene}): unknown key(s) {', '.join(unknown)}; "
+            f"known keys: {', '.join(sorted(known))}"
+        )
+    return TrainConfig(**values)

@@ -1,0 +1,52 @@
+# Training configurations: one block per preset and model, then per-scene overrides.
+# Every key is a field of bench.train.trainer.TrainConfig; an unknown key is an error.
+# paper = the LagrangeBench configs exactly (lagrangebench.md §5): GNS-10-128 / SEGNN-10-64, lr 5e-4
+# (SEGNN 1e-3 on RPF), noise 3e-4 (1e-3 for LDC2D and DAM2D), 500k steps, batch 1, pushforward
+# steps [-1, 20000, 300000, 400000] / unrolls [0, 1, 2, 3] / probs [18, 2, 1, 1], eval every 10k
+# steps on 50 validation rollouts of 20 steps.
+presets:
+  paper:
+    gns:
+      latent_size: 128
+      num_mp_steps: 10
+      lr_start: 5.0e-4
+      step_max: 500000
+      eval_every: 10000
+      eval_n_trajs: 50
+      eval_rollout_steps: 20
+      checkpoint_every: 10000
+      log_every: 1000
+  cpu:
+    # GNS-5-64 (LagrangeBench's small GNS, 161K parameters): sized for a 2-core CPU; the step
+    # count is set so that all trainings of `bench run all` fit in about 40 minutes together
+    # (to be re-measured when the harness lands).
+    gns:
+      latent_size: 64
+      num_mp_steps: 5
+      lr_start: 5.0e-4
+      lr_decay_steps: 5000
+      step_max: 2000
+      pushforward_steps: [-1, 500, 1200, 1600]
+      eval_every: 500
+      eval_n_trajs: 8
+      eval_rollout_steps: 20
+      checkpoint_every: 500
+      log_every: 100
+  tiny:
+    gns:
+      latent_size: 16
+      num_mp_steps: 2
+      lr_start: 1.0e-3
+      lr_decay_steps: 1000
+      step_max: 40
+      pushforward_steps: [-1, 20]
+      pushforward_unrolls: [0, 1]
+      pushforward_probs: [4, 1]
+      eval_every: 20
+      eval_n_trajs: 2
+      eval_rollout_steps: 10
+      checkpoint_every: 20
+      log_every: 10
+scenes:
+  ldc2d: {noise_std: 1.0e-3}
+  dam2d: {noise_std: 1.0e-3}
