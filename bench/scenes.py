@@ -313,7 +313,7 @@ def _rpf3d() -> Scene:
             "paper": Preset(20, 100, 1, 20003, 498, 5000, 400),
             # z = 0.5 must hold two kernel supports (6 dx) for the minimum image: at least 12 cells
             "cpu": Preset(12, 60, 1, 240, 50, 500, 50),
-            "tiny": Preset(12, 60, 1, 40, 5, 100, 20),
+            "tiny": Preset(12, 60, 1, 40, 5, 100, 4),
         },
     )  # fmt: skip
 
@@ -341,7 +341,7 @@ def _ldc3d() -> Scene:
         presets={
             "paper": Preset(24, 100, 1, 20001, 555, 5000, 400),
             "cpu": Preset(12, 50, 1, 240, 200, 500, 50),
-            "tiny": Preset(12, 50, 1, 40, 5, 100, 20),
+            "tiny": Preset(12, 50, 1, 40, 5, 100, 4),
         },
     )  # fmt: skip
 
@@ -358,7 +358,7 @@ def _dam2d() -> Scene:
             "paper": Preset(50, 100, 100, 401, 0, 5000, 395),
             # 6 time units: collapse, impact on the far wall (t ~ 2.5), run-up and the plunging wave
             "cpu": Preset(25, 50, 4, 201, 0, 1000, 195),
-            "tiny": Preset(10, 20, 4, 101, 0, 200, 20),
+            "tiny": Preset(10, 20, 4, 61, 0, 200, 20),
         },
     )  # fmt: skip
 

@@ -123,3 +123,20 @@ def test_unknown_scene_and_preset_errors():
         get_scene("tgv4d")
     with pytest.raises(ValueError, match="unknown preset 'huge'"):
         get_scene("tgv2d").dx("huge")
+
+
+@pytest.mark.parametrize("name", list(SCENES))
+@pytest.mark.parametrize("preset", PRESETS)
+def test_test_split_holds_the_rollout_horizon(name, preset):
+    from bench.data.splits import split_counts
+    from bench.data.windows import eval_chunks, train_windows
+
+    p = get_scene(name).preset(preset)
+    if p.n_trajectories == 1:
+        n_train, _, n_test = split_counts(p.n_frames)
+        lengths_train, lengths_test = [n_train], [n_test]
+    else:
+        n_train, _, n_test = split_counts(p.n_trajectories)
+        lengths_train, lengths_test = [p.n_frames] * n_train, [p.n_frames] * n_test
+    assert eval_chunks(lengths_test, 6, p.n_rollout_steps)
+    assert train_windows(lengths_train, 6, 3)
