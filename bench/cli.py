@@ -131,12 +131,10 @@ def cmd_train(args: argparse.Namespace) -> int:
     if args.variant == "g" and not scene.has_external_force:
         forced = ", ".join(s.name for s in SCENES.values() if s.has_external_force)
         raise CommandError(f"{scene.name} has no external force, so it has no _g variant; the _g variant exists for {forced}")
-    if args.variant == "g":
-        raise CommandError("the _g variant (external force removed from the target) is not built yet")
     folder = Path(args.path) if args.path else dataset_path(args.data_dir, scene, args.preset)
     if not folder.is_dir():
         raise CommandError(f"{folder}: no dataset; generate it with `bench datasets generate {scene.name} --preset {args.preset}`")
-    overrides = {"step_max": args.steps} if args.steps is not None else {}
+    overrides = {"variant": args.variant, **({"step_max": args.steps} if args.steps is not None else {})}
     config = train_config(args.preset, args.model, scene.name, **overrides)
     out = Path(args.out) / args.preset / f"{scene.name}_{args.model}_{args.variant}"
     latest = out / "latest"

@@ -44,6 +44,7 @@ from bench.models.gns import GNS
 from bench.scenes import scene_from_metadata
 from bench.train import neighbors as nb
 from bench.train.checkpoint import load_checkpoint, save_checkpoint
+from bench.train.external_force import ForceTreatment, resolve_force_treatment
 from bench.train.features import (
     FeatureConfig,
     NormalizationStats,
@@ -64,6 +65,8 @@ MAX_REALLOCATIONS = 20  # per step / rollout, before giving up
 # ---- configuration -----------------------------------------------------------------------------
 @dataclass(frozen=True)
 class TrainConfig:
+    # "baseline" or "g" (external force removed from the target, added back at inference)
+    variant: str = "baseline"
     # model (GNS)
     latent_size: int = 128
     num_mp_steps: int = 10
@@ -146,6 +149,7 @@ class _Static:
     noise_std: float
     isl: int
     optimizer_key: tuple  # (lr_start, decay_steps, rate, end, weight_decay)
+    force: ForceTreatment
 
 
 @functools.lru_cache(maxsize=16)
@@ -168,11 +172,14 @@ def _compiled(st: _Static):
         noisy = random_walk_noise(key, pos, ptype, st.noise_std, isl, shift_fn=shift)
         feats, nbrs_s = graph_features(noisy, ptype, nbrs, stats)
         target = target_acceleration(noisy, stats, disp, isl, unroll)
+        # _g: the force at the target's middle frame, the most recent (noisy) input after the unroll
+        r_t = jax.lax.dynamic_index_in_dim(noisy, isl - 1 + unroll, axis=1, keepdims=False)
+        target = st.force.subtract_from_normalized_target(target, r_t, stats)
 
         def body(_, carry):
             window, feats, nbrs_s = carry
             acc = model.apply(params, feats, ptype)["acc"]
-            nxt = integrate(acc, window, stats, disp, shift)
+            nxt = integrate(acc, window, stats, disp, shift, external_acc=st.force.add_to_prediction(window[:, -1]))
             window = jnp.concatenate([window[:, 1:], nxt[:, None]], axis=1)
             feats, nbrs_s = graph_features(window, ptype, nbrs_s, stats)
             return window, feats, nbrs_s
@@ -216,7 +223,7 @@ def _compiled(st: _Static):
             window, nbrs_s = carry
             feats, nbrs_s = graph_features(window, ptype, nbrs_s, stats)
             acc = model.apply(params, feats, ptype)["acc"]
-            nxt = integrate(acc, window, stats, disp, shift)
+            nxt = integrate(acc, window, stats, disp, shift, external_acc=st.force.add_to_prediction(window[:, -1]))
             nxt = jnp.where(kin, gt, nxt)
             window = jnp.concatenate([window[:, 1:], nxt[:, None]], axis=1)
             return (window, nbrs_s), jnp.mean(disp(nxt, gt) ** 2)
@@ -256,7 +263,10 @@ class Trainer:
         self.metadata = load_metadata(dataset_dir)
         scene = scene_from_metadata(self.metadata)
         isl = config.input_seq_length
-        self.fcfg = feature_config(self.metadata, scene, config.magnitude_features, input_seq_length=isl)
+        self.force = resolve_force_treatment(scene, self.metadata, config.variant, noise_std=config.noise_std)
+        self.fcfg = feature_config(
+            self.metadata, scene, config.magnitude_features, force_fn=self.force.input_feature_fn, input_seq_length=isl
+        )
         self.stats: NormalizationStats = normalization_stats(self.metadata, config.noise_std, isotropic=False)
         self.graph = nb.graph_spec(self.metadata, config.capacity_multiplier)
         self.model = GNS(
@@ -264,7 +274,8 @@ class Trainer:
             blocks_per_step=config.blocks_per_step, num_mp_steps=config.num_mp_steps,
         )  # fmt: skip
         static = _Static(self.model, self.fcfg, self.graph, float(config.noise_std), isl,
-                         (config.lr_start, config.lr_decay_steps, config.lr_decay_rate, config.lr_end, config.weight_decay))  # fmt: skip
+                         (config.lr_start, config.lr_decay_steps, config.lr_decay_rate, config.lr_end, config.weight_decay),
+                         self.force)  # fmt: skip
         self.fns = _compiled(static)
         self.optimizer = self.fns["optimizer"]
 
