@@ -230,9 +230,9 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--reports", default="reports", help="where figures go: REPORTS/validation/PRESET/ (default: reports/)")
     q.set_defaults(func=cmd_datasets_validate)
 
-    p = sub.add_parser("train", help="train GNS on a scene's dataset (baseline | g); resumes from the last checkpoint")
+    p = sub.add_parser("train", help="train GNS or SEGNN on a scene's dataset (baseline | g); resumes from the last checkpoint")
     p.add_argument("scene", help=f"a scene ({', '.join(SCENES)})")
-    p.add_argument("--model", choices=["gns"], default="gns", help="the learned simulator (SEGNN: not built yet)")
+    p.add_argument("--model", choices=["gns", "segnn"], default="gns", help="the learned simulator (default gns)")
     p.add_argument("--variant", choices=["baseline", "g"], default="baseline", help="g: external force removed from the target")
     p.add_argument("--preset", choices=PRESETS, default=DEFAULT_PRESET, help=f"scale (default: {DEFAULT_PRESET})")
     p.add_argument("--data-dir", default=str(DEFAULT_DATA_DIR), help="root of the datasets (default: datasets/)")

@@ -16,6 +16,16 @@ presets:
       eval_rollout_steps: 20
       checkpoint_every: 10000
       log_every: 1000
+    segnn:
+      latent_size: 64   # scalar units; hidden irreps 32x0e+32x1o
+      num_mp_steps: 10
+      lr_start: 5.0e-4
+      step_max: 500000
+      eval_every: 10000
+      eval_n_trajs: 50
+      eval_rollout_steps: 20
+      checkpoint_every: 10000
+      log_every: 1000
   cpu:
     # GNS-5-64 (LagrangeBench's small GNS, 161K parameters): sized for a 2-core CPU; the step
     # count is set so that all trainings of `bench run all` fit in about 40 minutes together
@@ -32,6 +42,18 @@ presets:
       eval_rollout_steps: 20
       checkpoint_every: 500
       log_every: 100
+    segnn:
+      latent_size: 32
+      num_mp_steps: 3
+      lr_start: 5.0e-4
+      lr_decay_steps: 5000
+      step_max: 1000
+      pushforward_steps: [-1, 300, 700, 900]
+      eval_every: 250
+      eval_n_trajs: 8
+      eval_rollout_steps: 20
+      checkpoint_every: 250
+      log_every: 50
   tiny:
     gns:
       latent_size: 16
@@ -47,6 +69,22 @@ presets:
       eval_rollout_steps: 10
       checkpoint_every: 20
       log_every: 10
+    segnn:
+      latent_size: 8
+      num_mp_steps: 2
+      lr_start: 1.0e-3
+      lr_decay_steps: 1000
+      step_max: 20
+      pushforward_steps: [-1, 10]
+      pushforward_unrolls: [0, 1]
+      pushforward_probs: [4, 1]
+      eval_every: 10
+      eval_n_trajs: 2
+      eval_rollout_steps: 10
+      checkpoint_every: 10
+      log_every: 5
 scenes:
   ldc2d: {noise_std: 1.0e-3}
   dam2d: {noise_std: 1.0e-3}
+  rpf2d: {segnn: {lr_start: 1.0e-3}}
+  rpf3d: {segnn: {lr_start: 1.0e-3}}

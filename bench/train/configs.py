@@ -11,7 +11,7 @@ import yaml
 from bench.train.trainer import TrainConfig
 
 DEFAULT_SPEC = Path(__file__).resolve().parents[2] / "experiments" / "train.yaml"
-MODELS = ("gns",)  # SEGNN joins when its trainer support lands
+MODELS = ("gns", "segnn")
 
 
 class ConfigError(ValueError):
@@ -47,6 +47,7 @@ def train_config(preset: str, model: str, scene: str, spec: dict[str, Any] | Non
     values.update(scene_block)
     values.update(scene_model)
     values.update(overrides)
+    values["model"] = model
     known = {f.name for f in dataclasses.fields(TrainConfig)}
     unknown = sorted(set(values) - known)
     if unknown:

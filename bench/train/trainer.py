@@ -41,6 +41,7 @@ from bench.data.h5format import read_split
 from bench.data.metadata import load_metadata
 from bench.data.windows import eval_chunks, train_windows
 from bench.models.gns import GNS
+from bench.models.segnn import segnn_for
 from bench.scenes import scene_from_metadata
 from bench.train import neighbors as nb
 from bench.train.checkpoint import load_checkpoint, save_checkpoint
@@ -67,7 +68,8 @@ MAX_REALLOCATIONS = 20  # per step / rollout, before giving up
 class TrainConfig:
     # "baseline" or "g" (external force removed from the target, added back at inference)
     variant: str = "baseline"
-    # model (GNS)
+    # model: "gns" (latent_size = MLP width) or "segnn" (latent_size = scalar units, isotropic stats)
+    model: str = "gns"
     latent_size: int = 128
     num_mp_steps: int = 10
     blocks_per_step: int = 2
@@ -100,6 +102,10 @@ class TrainConfig:
         for name in ("pushforward_steps", "pushforward_unrolls", "pushforward_probs"):
             object.__setattr__(self, name, tuple(getattr(self, name)))
         validate_pushforward(self.pushforward_steps, self.pushforward_unrolls, self.pushforward_probs)
+        if self.model not in ("gns", "segnn"):
+            raise ValueError(f"model must be 'gns' or 'segnn', got {self.model!r}")
+        if self.variant not in ("baseline", "g"):
+            raise ValueError(f"variant must be 'baseline' or 'g', got {self.variant!r}")
         if self.batch_size < 1 or self.step_max < 0 or self.eval_rollout_steps < 1:
             raise ValueError("batch_size and eval_rollout_steps must be >= 1, step_max >= 0")
 
@@ -143,7 +149,7 @@ def masked_mse(pred: jax.Array, target: jax.Array, particle_type: jax.Array) -> 
 # ---- jitted pieces (cached across Trainer instances with the same static setup) ----------------
 @dataclass(frozen=True)
 class _Static:
-    model: GNS
+    model: Any  # GNS or SEGNN (flax modules)
     fcfg: FeatureConfig
     graph: nb.GraphSpec
     noise_std: float
@@ -267,19 +273,17 @@ class Trainer:
         self.fcfg = feature_config(
             self.metadata, scene, config.magnitude_features, force_fn=self.force.input_feature_fn, input_seq_length=isl
         )
-        self.stats: NormalizationStats = normalization_stats(self.metadata, config.noise_std, isotropic=False)
+        # SEGNN uses isotropic statistics (one mean/std for all axes), as LagrangeBench
+        self.stats: NormalizationStats = normalization_stats(self.metadata, config.noise_std, isotropic=config.model == "segnn")
         self.graph = nb.graph_spec(self.metadata, config.capacity_multiplier)
-        self.model = GNS(
-            particle_dimension=self.metadata["dim"], latent_size=config.latent_size,
-            blocks_per_step=config.blocks_per_step, num_mp_steps=config.num_mp_steps,
-        )  # fmt: skip
+        self.train_trajs = read_split(self.dataset_dir, "train")
+        self.model = self._build_model(config)
         static = _Static(self.model, self.fcfg, self.graph, float(config.noise_std), isl,
                          (config.lr_start, config.lr_decay_steps, config.lr_decay_rate, config.lr_end, config.weight_decay),
                          self.force)  # fmt: skip
         self.fns = _compiled(static)
         self.optimizer = self.fns["optimizer"]
 
-        self.train_trajs = read_split(self.dataset_dir, "train")
         self.windows = train_windows([t.position.shape[0] for t in self.train_trajs], isl, config.max_unroll)
         if config.batch_size > len(self.windows):
             raise ValueError(f"batch_size {config.batch_size} exceeds the {len(self.windows)} training windows")
@@ -289,6 +293,20 @@ class Trainer:
         self._valid = None
         self._eval_nbrs = None
         self.n_reallocations = 0
+
+    def _build_model(self, config: TrainConfig):
+        dim = self.metadata["dim"]
+        if config.model == "gns":
+            return GNS(particle_dimension=dim, latent_size=config.latent_size,
+                       blocks_per_step=config.blocks_per_step, num_mp_steps=config.num_mp_steps)  # fmt: skip
+        types = np.unique(np.concatenate([np.unique(t.particle_type) for t in self.train_trajs]))
+        walled = tuple(self.fcfg.non_periodic_axes)
+        return segnn_for(
+            dim, has_bound=bool(walled), has_force=self.fcfg.force_fn is not None,
+            homogeneous_particles=len(types) == 1, scalar_units=config.latent_size,
+            num_mp_steps=config.num_mp_steps, blocks_per_step=config.blocks_per_step,
+            bound_axes=walled or None,
+        )  # fmt: skip
 
     # -- data
     def batch_indices(self, step: int) -> np.ndarray:
