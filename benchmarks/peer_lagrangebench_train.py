@@ -18,8 +18,8 @@ aggregation).  float32 (jax x64 off), neighbours jaxmd_vmap x1.25.  The
 compile time is the wall time of the first warm-up training step.
 ``edges_per_particle`` counts the neighbour-list pairs LagrangeBench feeds
 the model (self pairs included, as ``mask_self=False``) per particle.
-Data come from a torch ``DataLoader`` with ``num_workers=0`` (the Trainer uses
-4 workers; on 2 cores they would only compete with XLA).
+Batches come from the Trainer's own DataLoader, with ``num_workers=0`` (the
+default 4 workers would only compete with XLA on 2 cores).
 
 Install (Python 3.11.7; see shared/reference/jaxsph.md section 12)::
 
@@ -52,11 +52,9 @@ import jax.numpy as jnp  # noqa: E402
 import jmp  # noqa: E402
 import numpy as np  # noqa: E402
 from omegaconf import OmegaConf  # noqa: E402
-from torch.utils.data import DataLoader  # noqa: E402
 
 from lagrangebench.case_setup import case_builder  # noqa: E402
 from lagrangebench.data import H5Dataset  # noqa: E402
-from lagrangebench.data.utils import numpy_collate  # noqa: E402
 from lagrangebench.defaults import defaults  # noqa: E402
 from lagrangebench.evaluate.rollout import _forward_eval  # noqa: E402
 from lagrangebench.runner import setup_model  # noqa: E402
@@ -80,7 +78,7 @@ def main():
     args = ap.parse_args()
 
     cfg = OmegaConf.merge(defaults, {"dtype": "float32", "model": PAPER_MODELS[args.model],
-                                     "train": {"optimizer": {"lr_start": 5e-4}}})
+                                     "train": {"optimizer": {"lr_start": 5e-4}, "num_workers": 0}})
     isl, noise_std = cfg.model.input_seq_length, cfg.train.noise_std
     data = H5Dataset("train", args.dataset, input_seq_length=isl, extra_seq_length=3)
     meta = data.metadata
@@ -97,20 +95,19 @@ def main():
     hk.mixed_precision.set_policy(
         MODEL, jmp.get_policy("params=float32,compute=float32,output=float32"))
 
-    # The Trainer's constructor builds the optimiser (adamw + exponential decay)
-    # and the seeded DataLoader; it needs a valid split only for its checks.
+    # The Trainer's constructor builds the optimiser (adamw + exponential decay) and
+    # the seeded, shuffled DataLoader; it needs a valid split only for its checks.
     trainer = Trainer(model, case, data, data_valid=H5Dataset(
         "valid", args.dataset, input_seq_length=isl, extra_seq_length=1),
         cfg_train=cfg.train, cfg_eval={"n_rollout_steps": 1, "train": {"n_trajs": 1}},
         input_seq_length=isl, seed=cfg.seed)
-    loader = DataLoader(data, batch_size=1, shuffle=True, num_workers=0,
-                        collate_fn=numpy_collate, drop_last=True)
+    loader = trainer.loader_train
 
     # --- set-up as at the top of Trainer.train ---
     model_apply = jax.jit(model.apply)
     loss_fn = partial(_mse, model_fn=model_apply, loss_weight=trainer.loss_weight)
     update_fn = partial(_update, loss_fn=loss_fn, opt_update=trainer.opt_update)
-    raw = jax.tree_map(jnp.array, next(iter(loader)))
+    raw = jax.tree_util.tree_map(jnp.array, next(iter(loader)))
     key, features, _, neighbors = case.allocate(trainer.base_key, (raw[0][0], raw[1][0]))
     key, subkey = jax.random.split(key)
     params, state = model.init(subkey, (features, raw[1][0]))
@@ -130,7 +127,7 @@ def main():
     def train_step():  # one iteration of the Trainer.train loop, unroll 0
         nonlocal key, keys, nbrs_batch, params, state, opt_state, step
         while True:
-            batch = jax.tree_map(jnp.array, next(batch_iter))
+            batch = jax.tree_util.tree_map(jnp.array, next(batch_iter))
             key, unroll = push_forward_sample_steps(key, step, cfg.train.pushforward)
             _keys, feats, target, nbrs_batch = preprocess_vmap(
                 keys, batch, noise_std, nbrs_batch, unroll)
