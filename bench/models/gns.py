@@ -59,6 +59,32 @@ def build_mlp(latent_size: int, output_size: int, num_hidden_layers: int, is_lay
     return MLP(sizes=tuple([latent_size] * (num_hidden_layers - 1) + [output_size]), layer_norm=is_layer_norm)
 
 
+class EdgeMLP(nn.Module):
+    """The edge update MLP([h_sender, h_receiver, e]) without building the (E, 3L) concatenation.
+
+    Its first layer W = [W_s; W_r; W_e] acts as (h W_s)[senders] + (h W_r)[receivers] + e W_e:
+    the node projections cost N x L x L instead of E x L x L (E ~ 8 N), the same function and the
+    same parameters (one (3L, L) kernel, fan-in 3L) as the Dense layer it replaces.
+    """
+
+    sizes: Sequence[int]
+
+    @nn.compact
+    def __call__(self, h, e, senders, receivers):
+        width = h.shape[-1]
+        kernel = self.param("kernel", haiku_linear_init, (2 * width + e.shape[-1], self.sizes[0]))
+        bias = self.param("bias", nn.initializers.zeros, (self.sizes[0],))
+        proj_s = h @ kernel[:width]
+        proj_r = h @ kernel[width : 2 * width]
+        x = jnp.take(proj_s, senders, axis=0, mode="clip") + jnp.take(proj_r, receivers, axis=0, mode="clip")
+        x = x + e @ kernel[2 * width :] + bias
+        if len(self.sizes) > 1:
+            x = MLP(self.sizes[1:], layer_norm=True)(nn.relu(x))
+        else:
+            x = nn.LayerNorm(epsilon=1e-5, use_bias=True, use_scale=True, use_fast_variance=False)(x)
+        return x
+
+
 class GNS(nn.Module):
     """GNS as in LagrangeBench 0.2.0.
 
@@ -73,6 +99,7 @@ class GNS(nn.Module):
     num_mp_steps: int = 10
     particle_type_embedding_size: int = 16
     num_particle_types: int = 9
+    receivers_sorted: bool = False  # receivers ascending (jax-md / bench cell lists): faster segment sums
 
     def _mlp(self, out=None, layer_norm=True):
         return build_mlp(self.latent_size, self.latent_size if out is None else out, self.blocks_per_step, layer_norm)
@@ -99,11 +126,12 @@ class GNS(nn.Module):
         e = self._mlp()(edges)
 
         # Processor: unshared jraph.GraphNetwork blocks (no globals), residual on nodes and edges
+        edge_sizes = tuple([self.latent_size] * self.blocks_per_step)
         for _ in range(self.num_mp_steps):
-            h_send = jnp.take(h, senders, axis=0, mode="clip")
-            h_recv = jnp.take(h, receivers, axis=0, mode="clip")
-            e_new = self._mlp()(jnp.concatenate([h_send, h_recv, e], axis=-1))
-            aggregated = jax.ops.segment_sum(e_new * edge_mask, receivers, num_segments=n_nodes)
+            e_new = EdgeMLP(edge_sizes)(h, e, senders, receivers)
+            aggregated = jax.ops.segment_sum(
+                e_new * edge_mask, receivers, num_segments=n_nodes, indices_are_sorted=self.receivers_sorted
+            )
             h_new = self._mlp()(jnp.concatenate([h, aggregated], axis=-1))
             h = h + h_new
             e = e + e_new

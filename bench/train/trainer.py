@@ -195,15 +195,17 @@ def _compiled(st: _Static):
         return jax.lax.stop_gradient(feats), target, nbrs_s.did_buffer_overflow
 
     def batch_loss(params, feats, targets, ptypes):
-        pred = jax.vmap(lambda f, p: model.apply(params, f, p)["acc"])(feats, ptypes)
+        # lax.map, not vmap: a vmapped model batches its gathers and segment sums, which XLA on
+        # CPU runs several times slower (measured: 0.66 s of a 1.85 s GNS-10-128 step at batch 1)
+        pred = jax.lax.map(lambda fp: model.apply(params, fp[0], fp[1])["acc"], (feats, ptypes))
         # LagrangeBench sums the per-sample gradients over the batch; we AVERAGE them on purpose
         # (the mean loss), so the step size does not depend on batch_size.
         return jnp.mean(jax.vmap(masked_mse)(pred, targets, ptypes))
 
     @jax.jit
     def loss_and_grad(params, stats, nbrs, pos, ptypes, keys, unroll):
-        feats, targets, overflow = jax.vmap(prepare, in_axes=(None, None, None, 0, 0, 0, None))(
-            params, stats, nbrs, pos, ptypes, keys, unroll
+        feats, targets, overflow = jax.lax.map(
+            lambda args: prepare(params, stats, nbrs, *args, unroll), (pos, ptypes, keys)
         )
         loss, grads = jax.value_and_grad(batch_loss)(params, feats, targets, ptypes)
         return loss, grads, jnp.any(overflow)
@@ -297,8 +299,9 @@ class Trainer:
     def _build_model(self, config: TrainConfig):
         dim = self.metadata["dim"]
         if config.model == "gns":
-            return GNS(particle_dimension=dim, latent_size=config.latent_size,
-                       blocks_per_step=config.blocks_per_step, num_mp_steps=config.num_mp_steps)  # fmt: skip
+            # the training graph's receivers are ascending (bench/sph/cell_list.py)
+            return GNS(particle_dimension=dim, latent_size=config.latent_size, blocks_per_step=config.blocks_per_step,
+                       num_mp_steps=config.num_mp_steps, receivers_sorted=True)  # fmt: skip
         types = np.unique(np.concatenate([np.unique(t.particle_type) for t in self.train_trajs]))
         walled = tuple(self.fcfg.non_periodic_axes)
         return segnn_for(
