@@ -191,6 +191,13 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 
 # ---- parser ---------------------------------------------------------------------------------
+def _add_dataset_location(p: argparse.ArgumentParser) -> None:
+    """--preset / --data-dir / --path: where a command finds a scene's dataset."""
+    p.add_argument("--preset", choices=PRESETS, default=DEFAULT_PRESET, help=f"scale (default: {DEFAULT_PRESET})")
+    p.add_argument("--data-dir", default=str(DEFAULT_DATA_DIR), help="root of the datasets (default: datasets/)")
+    p.add_argument("--path", help="a dataset folder instead of DATA_DIR/PRESET/NAME, e.g. a real LagrangeBench one")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="bench",
@@ -224,9 +231,7 @@ def build_parser() -> argparse.ArgumentParser:
     q.set_defaults(func=cmd_datasets_generate)
     q = dsub.add_parser("validate", help="check a generated dataset against its physical reference; writes a figure")
     q.add_argument("scene", help=f"a scene ({', '.join(SCENES)}) or all")
-    q.add_argument("--preset", choices=PRESETS, default=DEFAULT_PRESET, help=f"scale (default: {DEFAULT_PRESET})")
-    q.add_argument("--data-dir", default=str(DEFAULT_DATA_DIR), help="root of the datasets (default: datasets/)")
-    q.add_argument("--path", help="a dataset folder (instead of DATA_DIR/PRESET/NAME)")
+    _add_dataset_location(q)
     q.add_argument("--reports", default="reports", help="where figures go: REPORTS/validation/PRESET/ (default: reports/)")
     q.set_defaults(func=cmd_datasets_validate)
 
@@ -234,9 +239,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("scene", help=f"a scene ({', '.join(SCENES)})")
     p.add_argument("--model", choices=["gns", "segnn"], default="gns", help="the learned simulator (default gns)")
     p.add_argument("--variant", choices=["baseline", "g"], default="baseline", help="g: external force removed from the target")
-    p.add_argument("--preset", choices=PRESETS, default=DEFAULT_PRESET, help=f"scale (default: {DEFAULT_PRESET})")
-    p.add_argument("--data-dir", default=str(DEFAULT_DATA_DIR), help="root of the datasets (default: datasets/)")
-    p.add_argument("--path", help="a dataset folder (instead of DATA_DIR/PRESET/NAME), e.g. a real LagrangeBench one")
+    _add_dataset_location(p)
     p.add_argument("--out", default="runs/train", help="checkpoints go to OUT/PRESET/SCENE_MODEL_VARIANT (default: runs/train)")
     p.add_argument("--steps", type=int, help="override the preset's number of training steps")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
