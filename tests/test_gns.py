@@ -7,32 +7,15 @@ import pytest
 
 from bench.models.gns import GNS, count_params
 
+from random_graph import random_graph_features
+
 N_NODES = 50
 N_EDGES = 300
 LATENT = 16
 
 
 def make_inputs(key, dim, n=N_NODES, e=N_EDGES, bound=False, force=False, vel_mag=False):
-    ks = jax.random.split(key, 8)
-    pos = jax.random.uniform(ks[0], (n, dim))
-    senders = jax.random.randint(ks[1], (e,), 0, n, dtype=jnp.int32)
-    receivers = jax.random.randint(ks[2], (e,), 0, n, dtype=jnp.int32)
-    rel_disp = pos[senders] - pos[receivers]
-    feats = {
-        "vel_hist": jax.random.normal(ks[3], (n, 5 * dim)),
-        "rel_disp": rel_disp,
-        "rel_dist": jnp.linalg.norm(rel_disp, axis=-1, keepdims=True),
-        "senders": senders,
-        "receivers": receivers,
-    }
-    if vel_mag:
-        feats["vel_mag"] = jnp.linalg.norm(feats["vel_hist"].reshape(n, 5, dim), axis=-1)
-    if bound:
-        feats["bound"] = jax.random.uniform(ks[4], (n, 2 * dim))
-    if force:
-        feats["force"] = jax.random.normal(ks[5], (n, dim))
-    ptype = jax.random.randint(ks[6], (n,), 0, 9, dtype=jnp.int32)
-    return feats, ptype
+    return random_graph_features(key, dim, n, e, bound, force, vel_mag)
 
 
 def init_apply(model, feats, ptype, key=jax.random.PRNGKey(42)):

@@ -17,6 +17,8 @@ from bench.models.segnn import (
     weight_balanced_irreps,
 )
 
+from random_graph import random_graph_features
+
 N_NODES = 40
 N_EDGES = 200
 TINY = dict(scalar_units=8, num_mp_steps=2)  # hidden 4x0e+4x1o
@@ -24,27 +26,7 @@ TINY = dict(scalar_units=8, num_mp_steps=2)  # hidden 4x0e+4x1o
 
 def make_inputs(key, dim, n=N_NODES, e=N_EDGES, bound=False, force=False, vel_mag=False, self_edges=8):
     """Random graph in the project's feature layout; includes self-edges (rel_disp = 0)."""
-    ks = jax.random.split(key, 8)
-    pos = jax.random.uniform(ks[0], (n, dim))
-    senders = jax.random.randint(ks[1], (e,), 0, n, dtype=jnp.int32)
-    receivers = jax.random.randint(ks[2], (e,), 0, n, dtype=jnp.int32)
-    receivers = receivers.at[:self_edges].set(senders[:self_edges])
-    rel_disp = pos[receivers] - pos[senders]
-    feats = {
-        "vel_hist": jax.random.normal(ks[3], (n, 5 * dim)),
-        "rel_disp": rel_disp,
-        "rel_dist": jnp.linalg.norm(rel_disp, axis=-1, keepdims=True),
-        "senders": senders,
-        "receivers": receivers,
-    }
-    if vel_mag:
-        feats["vel_mag"] = jnp.linalg.norm(feats["vel_hist"].reshape(n, 5, dim), axis=-1)
-    if bound:
-        feats["bound"] = jax.random.uniform(ks[4], (n, 2 * dim), minval=-1.0, maxval=1.0)
-    if force:
-        feats["force"] = jax.random.normal(ks[5], (n, dim))
-    ptype = jax.random.randint(ks[6], (n,), 0, 9, dtype=jnp.int32)
-    return feats, ptype
+    return random_graph_features(key, dim, n, e, bound, force, vel_mag, self_edges=self_edges, bound_range=(-1.0, 1.0))
 
 
 def transform(feats, q):
