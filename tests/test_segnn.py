@@ -255,3 +255,28 @@ def test_2d_embedding_gives_zero_z():
     out3d = state["intermediates"]["output"]["__call__"][0]
     assert isinstance(out3d, IrrepsArray) and out3d.irreps == Irreps("1x1o")
     np.testing.assert_allclose(out3d.array[:, 2], 0.0, atol=1e-6)
+
+
+@pytest.mark.parametrize(
+    "dim,kw,homogeneous",
+    [(2, {}, True), (3, dict(bound=True, force=True, vel_mag=True), False), (2, dict(bound=True), True)],
+)
+def test_fused_tensor_products_equal_the_e3nn_path(dim, kw, homogeneous):
+    """The lmax-1 fast path uses the same parameters and computes the same function as e3nn's
+    tensor_product + Linear, in float64 to round-off (gradients too)."""
+    with jax.enable_x64(True):
+        feats, ptype = make_inputs(jax.random.PRNGKey(dim), dim, **kw)
+        feats = jax.tree.map(lambda a: a.astype(jnp.float64) if a.dtype == jnp.float32 else a, feats)
+        fused = tiny_model(dim, feats, homogeneous, param_dtype=jnp.float64)
+        plain = fused.clone(fused_tensor_products=False)
+        params = plain.init(jax.random.PRNGKey(1), feats, ptype)
+        assert jax.tree.structure(fused.init(jax.random.PRNGKey(1), feats, ptype)) == jax.tree.structure(params)
+        out_plain = plain.apply(params, feats, ptype)["acc"]
+        out_fused = fused.apply(params, feats, ptype)["acc"]
+        assert float(jnp.abs(out_plain).max()) > 1e-3
+        np.testing.assert_allclose(out_fused, out_plain, rtol=1e-10, atol=1e-12)
+        loss = lambda m: lambda p: jnp.sum(jnp.sin(m.apply(p, feats, ptype)["acc"]))  # noqa: E731
+        g_plain = jax.grad(loss(plain))(params)
+        g_fused = jax.grad(loss(fused))(params)
+        for a, b in zip(jax.tree.leaves(g_fused), jax.tree.leaves(g_plain)):
+            np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-11)

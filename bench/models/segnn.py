@@ -137,6 +137,7 @@ class O3TensorProduct(nn.Module):
     output_irreps: IrrepsLike
     biases: bool = True
     param_dtype: jnp.dtype = jnp.float32
+    fused: bool = True  # lmax-1 fast path (same parameters, same function); False: the e3nn path
 
     @nn.compact
     def __call__(self, x: IrrepsArray, y: IrrepsArray) -> IrrepsArray:
@@ -162,10 +163,81 @@ class O3TensorProduct(nn.Module):
             w = self.param(name, _uniform(ins.weight_std), ins.path_shape, self.param_dtype)
             ws.append(w.astype(tp.dtype))
 
+        if self.fused and _fusable(x.irreps, y.irreps, lin):
+            return _fused_scalar_vector_tp_linear(x, y, lin, ws)
         f = lambda v: lin(ws, v)  # noqa: E731
         for _ in range(tp.ndim - 1):
             f = e3nn.utils.vmap(f)
         return f(tp)
+
+
+_SCALAR, _VECTOR = e3nn.Irrep("0e"), e3nn.Irrep("1o")
+
+
+def _fusable(x_irreps: Irreps, y_irreps: Irreps, lin) -> bool:
+    """The fast path covers SEGNN with lmax 1: x in {0e, 1o}, y = Y_0 + Y_1 (one 0e, one 1o)."""
+    return (
+        all(ir in (_SCALAR, _VECTOR) for _, ir in x_irreps)
+        and Irreps(y_irreps) == Irreps("1x0e+1x1o")
+        and all(ir in (_SCALAR, _VECTOR) for _, ir in lin.irreps_out)
+    )
+
+
+def _fused_scalar_vector_tp_linear(x: IrrepsArray, y: IrrepsArray, lin, ws) -> IrrepsArray:
+    """``Linear(tensor_product(x, y))`` for x in {0e, 1o} and y = 0e + 1o, without forming the product.
+
+    Why: the full product holds 2(a+b) scalar and vector channels per edge (a, b = scalar and
+    vector multiplicities of x) that the Linear immediately contracts; e3nn builds it with one
+    3-operand einsum per path, then regroups (a transpose). Written out with the component-
+    normalised Clebsch-Gordan coefficients (0e x 0e, 0e x 1o, 1o x 0e: identity; 1o x 1o -> 0e:
+    dot / sqrt 3) the Linear folds into four matmuls on x and elementwise products with y:
+
+        s_out = y0 (x_s W_ss) + (x_v . y_1) W_vs / sqrt 3 + bias
+        v_out = y_1 (x_s W_sv) + y0 (x_v W_vv)
+
+    The rows of the e3nn weights are ordered as ``tensor_product`` emits them after regrouping:
+    0e = [x_s y0 (a rows), x_v . y1 (b rows)], 1o = [x_s y1 (a rows), x_v y0 (b rows)], so the
+    parameters are exactly those of the e3nn path (tests compare both)."""
+    xr = x.regroup()
+    lead = xr.shape[:-1]
+    a = sum(mul for mul, ir in xr.irreps if ir == _SCALAR)
+    b = sum(mul for mul, ir in xr.irreps if ir == _VECTOR)
+    xs = xr.filter(keep="0e").array  # (..., a)
+    xv = xr.filter(keep="1o").array.reshape(lead + (b, 3))
+    y0 = y.array[..., :1]
+    y1 = y.array[..., 1:4]
+    out_s, out_v, bias = None, None, None
+    for ins, w in zip(lin.instructions, ws):
+        ir_out = lin.irreps_out[ins.i_out].ir
+        if ins.i_in == -1:
+            bias = ins.path_weight * w
+            continue
+        w = ins.path_weight * w
+        if w.shape[0] != a + b:
+            raise AssertionError(f"fused tensor product: weight rows {w.shape[0]} != a + b = {a + b}")
+        if ir_out == _SCALAR:  # rows [x_s y0 (a), x_v . y1 (b)]
+            term = 0.0
+            if a:
+                term = y0 * (xs @ w[:a])
+            if b:
+                term = term + (jnp.einsum("...uc,...c->...u", xv, y1) @ w[a:]) * (1.0 / jnp.sqrt(3.0)).astype(xs.dtype)
+            out_s = term
+        else:  # rows [x_s y1 (a), x_v y0 (b)]; output (..., w, 3)
+            term = 0.0
+            if a:
+                term = (xs @ w[:a])[..., :, None] * y1[..., None, :]
+            if b:
+                term = term + jnp.einsum("...uc,uw->...wc", xv, w[a:]) * y0[..., None]
+            out_v = term
+    chunks = []
+    for mul, ir in lin.irreps_out:
+        if ir == _SCALAR:
+            s = jnp.zeros(lead + (mul,), xs.dtype) if out_s is None else out_s
+            chunks.append(s + bias if bias is not None else s)
+        else:
+            v = jnp.zeros(lead + (mul, 3), xs.dtype) if out_v is None else out_v
+            chunks.append(v.reshape(lead + (mul * 3,)))
+    return IrrepsArray(lin.irreps_out, jnp.concatenate(chunks, axis=-1))
 
 
 @functools.lru_cache(maxsize=None)
@@ -193,12 +265,15 @@ class O3TensorProductGate(nn.Module):
     output_irreps: IrrepsLike
     biases: bool = True
     param_dtype: jnp.dtype = jnp.float32
+    fused: bool = True
 
     @nn.compact
     def __call__(self, x: IrrepsArray, y: IrrepsArray) -> IrrepsArray:
         out = Irreps(self.output_irreps)
         gates = Irreps(f"{out.num_irreps - out.count('0e')}x0e")
-        h = O3TensorProduct((gates + out).regroup(), biases=self.biases, param_dtype=self.param_dtype, name="tp")(x, y)
+        h = O3TensorProduct(
+            (gates + out).regroup(), biases=self.biases, param_dtype=self.param_dtype, fused=self.fused, name="tp"
+        )(x, y)
         return gate(h)
 
 
@@ -212,22 +287,23 @@ class SEGNNLayer(nn.Module):
     hidden_irreps: IrrepsLike
     blocks: int = 2
     param_dtype: jnp.dtype = jnp.float32
+    fused: bool = True
 
     @nn.compact
     def __call__(self, h, node_attr, edge_attr, edge_extra, senders, receivers, edge_mask):
         n_nodes = h.shape[0]
         # message: m_ij = phi_m([h_j (sender), h_i (receiver), rel_disp, rel_dist]; a_ij)
         msg = e3nn.concatenate([_take(h, senders), _take(h, receivers), edge_extra], axis=-1)
-        pd = self.param_dtype
+        pd, fu = self.param_dtype, self.fused
         for i in range(self.blocks):
-            msg = O3TensorProductGate(self.hidden_irreps, param_dtype=pd, name=f"message_{i}")(msg, edge_attr)
+            msg = O3TensorProductGate(self.hidden_irreps, param_dtype=pd, fused=fu, name=f"message_{i}")(msg, edge_attr)
         agg = jax.ops.segment_sum(msg.array * edge_mask[:, None], receivers, num_segments=n_nodes)
         agg = IrrepsArray(msg.irreps, agg)
         # update: phi_f([h_i, sum_j m_ij]; a_i), last block linear; residual
         x = e3nn.concatenate([h, agg], axis=-1)
         for i in range(self.blocks - 1):
-            x = O3TensorProductGate(self.hidden_irreps, param_dtype=pd, name=f"update_{i}")(x, node_attr)
-        x = O3TensorProduct(self.hidden_irreps, param_dtype=pd, name=f"update_{self.blocks - 1}")(x, node_attr)
+            x = O3TensorProductGate(self.hidden_irreps, param_dtype=pd, fused=fu, name=f"update_{i}")(x, node_attr)
+        x = O3TensorProduct(self.hidden_irreps, param_dtype=pd, fused=fu, name=f"update_{self.blocks - 1}")(x, node_attr)
         return h + x
 
 
@@ -258,6 +334,7 @@ class SEGNN(nn.Module, kw_only=True):
     bound_axes: Optional[Tuple[int, ...]] = None  # walled axes of `bound`; None: all `particle_dimension` axes
     num_particle_types: int = NUM_PARTICLE_TYPES
     param_dtype: jnp.dtype = jnp.float32
+    fused_tensor_products: bool = True  # lmax-1 fast path; False: e3nn's tensor_product + Linear
 
     def attribute_irreps(self) -> Irreps:
         return Irreps.spherical_harmonics(self.lmax_attributes)
@@ -345,15 +422,16 @@ class SEGNN(nn.Module, kw_only=True):
         edge_extra = IrrepsArray(EDGE_FEATURES_IRREPS, jnp.concatenate([rel_disp, rel_dist], axis=-1))
 
         # embedding, message passing, decoder
-        h = O3TensorProduct(hidden, param_dtype=self.param_dtype, name="embedding")(nodes, node_attr)
+        pd, fu = self.param_dtype, self.fused_tensor_products
+        h = O3TensorProduct(hidden, param_dtype=pd, fused=fu, name="embedding")(nodes, node_attr)
         for i in range(self.num_mp_steps):
-            h = SEGNNLayer(hidden, self.blocks_per_step, param_dtype=self.param_dtype, name=f"layer_{i}")(
+            h = SEGNNLayer(hidden, self.blocks_per_step, param_dtype=pd, fused=fu, name=f"layer_{i}")(
                 h, node_attr, edge_attr, edge_extra, senders, receivers_seg, edge_mask
             )
         n_dec = self.blocks_per_step if self.decoder_blocks is None else self.decoder_blocks
         for i in range(n_dec):
-            h = O3TensorProductGate(hidden, param_dtype=self.param_dtype, name=f"readout_{i}")(h, node_attr)
-        out = O3TensorProduct(self.output_irreps, param_dtype=self.param_dtype, name="output")(h, node_attr)
+            h = O3TensorProductGate(hidden, param_dtype=pd, fused=fu, name=f"readout_{i}")(h, node_attr)
+        out = O3TensorProduct(self.output_irreps, param_dtype=pd, fused=fu, name="output")(h, node_attr)
         acc = out.filter(keep="1o")
         if acc.irreps.num_irreps < 1:
             raise ValueError(f"output irreps {out.irreps} hold no 1o vector")
