@@ -1,0 +1,240 @@
+"""The Neural SPH relaxation (paper Eq. 5-6; ../shared/reference/neuralsph.md §1-2).
+
+After the learned simulator predicts r~_{t+1}, `loops` iterations of
+
+    r <- r + alpha * a,   a = -grad(p)/rho + beta * nu-term,
+
+move the fluid particles towards a uniform density. Everything is in units of dx (h = 1, mass 1,
+rho_ref = 1, quintic kernel, cutoff 3), the linear EoS p = p_ref (rho - 1) with p_ref = 100, and
+summation density with the free-surface treatment: rho < rho_threshold -> 1 (no suction at a free
+surface or an under-supported wall row), rho > 2 - rho_threshold -> clipped. Velocities are the
+displacements from the previous frame r_t (dx per frame), which stays fixed over the loops.
+Walls (Adami 2012, from fluid neighbours, no body-force term) only where the scene has walls; the
+viscous term only when beta > 0. Only fluid particles move.
+
+Deviations from the authors' `relax_wrapper`, on purpose:
+
+- the minimum image only along periodic axes (the reference wraps every axis of every scene, so a
+  DAM splash leaving the top would re-enter at the bottom);
+- walls and the lid are set to the ground truth *before* relaxing (the reference relaxes against
+  the model's untrained wall predictions and resets them afterwards); `walls_first=False`
+  reproduces the reference order;
+- a neighbour-list overflow is detected (`did_buffer_overflow`), and the caller re-allocates and
+  redoes the step (the reference drops pairs silently);
+- the lid's prescribed velocity enters the no-slip wall condition (the reference derives wall
+  velocities from positions, so its lid is at rest).
+
+The neighbour list is its own (cutoff 3 dx, ~2^d more pairs than the model's graph) and is kept
+between loops and steps with a skin (`skin`, in dx): it is rebuilt only when a particle moved more
+than half the skin (benchmarks/relax_timing.py measures the trade-off).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax_md import partition
+
+from bench.data.metadata import box_size, periodic_axes
+from bench.scenes import FLUID
+from bench.sph.cell_list import CellListFns
+from bench.sph.density import summation_density
+from bench.sph.eos import LinearEoS
+from bench.sph.forces import pair_coefficient, pressure_viscous_acceleration
+from bench.sph.kernel import QuinticKernel
+from bench.sph.pairs import pair_geometry
+from bench.sph.space import box_space
+from bench.sph.walls import wall_state
+
+P_REF = 100.0  # c0 = 10 u_ref with u_ref = 1 dx/frame, p_ref = c0^2 (the reference's constants)
+RHO_THRESHOLD = 0.98
+CUTOFF = 3.0  # in dx
+DEFAULT_SKIN = 0.5  # in dx
+
+
+class RelaxationConfigError(ValueError):
+    """A relaxation setting that makes no sense (negative alpha, loops = 0 with alpha set, ...)."""
+
+
+@dataclass(frozen=True)
+class RelaxParams:
+    """(loops, alpha, beta) of one relaxed rollout. loops = 0 (and alpha = beta = 0) is no relaxation."""
+
+    loops: int = 0
+    alpha: float = 0.0
+    beta: float = 0.0
+
+    def __post_init__(self):
+        if not isinstance(self.loops, (int, np.integer)) or self.loops < 0:
+            raise RelaxationConfigError(f"relaxation loops must be an integer >= 0, got {self.loops!r}")
+        for name in ("alpha", "beta"):
+            v = getattr(self, name)
+            if not math.isfinite(v) or v < 0:
+                raise RelaxationConfigError(f"relaxation {name} must be finite and >= 0, got {v!r}")
+        if self.loops == 0 and (self.alpha or self.beta):
+            raise RelaxationConfigError(
+                f"alpha={self.alpha}, beta={self.beta} given with loops=0: set loops >= 1 to relax, or drop alpha/beta"
+            )
+        if self.loops > 0 and self.alpha == 0:
+            raise RelaxationConfigError(f"loops={self.loops} with alpha=0 moves nothing: give alpha > 0 or loops=0")
+
+    @property
+    def enabled(self) -> bool:
+        return self.loops > 0
+
+    @property
+    def viscous(self) -> bool:
+        return self.beta > 0
+
+    def label(self) -> str:
+        if not self.enabled:
+            return "none"
+        s = f"l{self.loops}_a{self.alpha:g}"
+        return s + (f"_b{self.beta:g}" if self.beta else "")
+
+
+@dataclass(frozen=True)
+class RelaxGeometry:
+    """The dataset's box in units of dx, resolved once from metadata."""
+
+    dim: int
+    dx: float
+    lower: tuple[float, ...]  # physical lower bounds
+    box: tuple[float, ...]  # box lengths / dx
+    periodic: tuple[bool, ...]
+    frame_time: float  # dt * write_every (physical time per frame)
+
+    @classmethod
+    def from_metadata(cls, metadata: dict[str, Any]) -> "RelaxGeometry":
+        dim = int(metadata["dim"])
+        dx = float(metadata["dx"])
+        bounds = np.asarray(metadata["bounds"], dtype=float)[:dim]
+        return cls(
+            dim=dim,
+            dx=dx,
+            lower=tuple(float(v) for v in bounds[:, 0]),
+            box=tuple(float(v) / dx for v in box_size(metadata)[:dim]),
+            periodic=tuple(bool(p) for p in periodic_axes(metadata)[:dim]),
+            frame_time=float(metadata["dt"]) * float(metadata["write_every"]),
+        )
+
+    def to_dx(self, r: jax.Array) -> jax.Array:
+        return (r - jnp.asarray(self.lower, r.dtype)) / self.dx
+
+    def from_dx(self, r_hat: jax.Array) -> jax.Array:
+        return r_hat * self.dx + jnp.asarray(self.lower, r_hat.dtype)
+
+
+def neighbor_fns(geometry: RelaxGeometry, skin: float = DEFAULT_SKIN, capacity_multiplier: float = 1.25):
+    """The 3 dx list: jax-md's cell list where the box is fully periodic with >= 3 cells per axis,
+    else bench/sph/cell_list.py (which also handles particles that left a walled box: they are
+    clipped into the border cells, not wrapped, so no pair is lost)."""
+    displacement, _ = box_space(geometry.box, geometry.periodic)
+    few_cells = any(b / (CUTOFF + skin) < 3 for b in geometry.box)
+    if all(geometry.periodic) and not few_cells:
+        return partition.neighbor_list(
+            displacement, jnp.asarray(geometry.box), CUTOFF, dr_threshold=skin,
+            capacity_multiplier=capacity_multiplier, mask_self=False, format=partition.Sparse,
+        )  # fmt: skip
+    return CellListFns(displacement, geometry.box, geometry.periodic, CUTOFF, skin, capacity_multiplier)
+
+
+class Relaxation:
+    """The relaxation for one dataset and one particle set (types fixed over a rollout)."""
+
+    def __init__(
+        self,
+        geometry: RelaxGeometry,
+        particle_type: np.ndarray,
+        *,
+        has_walls: bool,
+        wall_velocity: np.ndarray | None = None,
+        rho_threshold: float = RHO_THRESHOLD,
+        p_ref: float = P_REF,
+        skin: float = DEFAULT_SKIN,
+        capacity_multiplier: float = 1.25,
+    ):
+        self.geometry = g = geometry
+        self.tags = np.asarray(particle_type)
+        self.n = len(self.tags)
+        self.fluid = jnp.asarray(self.tags == FLUID)
+        self.has_walls = bool(has_walls) and bool((self.tags != FLUID).any())
+        self.rho_threshold = float(rho_threshold)
+        self.kernel = QuinticKernel(g.dim, 1.0)
+        self.eos = LinearEoS(math.sqrt(p_ref), 1.0, 0.0)
+        self.displacement, self.shift = box_space(g.box, g.periodic)
+        # prescribed wall velocity (physical) -> dx per frame
+        u = np.zeros((self.n, g.dim)) if wall_velocity is None else np.asarray(wall_velocity, dtype=float)
+        self.wall_velocity = jnp.asarray(u * g.frame_time / g.dx)
+        self.skin = float(skin)
+        self.neighbor_fn = neighbor_fns(g, skin, capacity_multiplier)
+
+    # ---- neighbours (not jittable: allocation) ------------------------------------------------
+    def allocate(self, r: jax.Array, extra_capacity: int = 0):
+        return self.neighbor_fn.allocate(self.geometry.to_dx(jnp.asarray(r)), extra_capacity=extra_capacity)
+
+    # ---- physics (pure, jittable) -------------------------------------------------------------
+    def density(self, r_hat: jax.Array, idx: jax.Array) -> jax.Array:
+        """Thresholded summation density (the relaxation's rho, before the wall condition)."""
+        pairs = pair_geometry(r_hat, idx, self.displacement, coincide=1e-12)
+        w = jnp.where(pairs.valid, self.kernel.w(pairs.d), 0.0)
+        return self._threshold(summation_density(w, pairs, 1.0, self.n))
+
+    def _threshold(self, rho: jax.Array) -> jax.Array:
+        if not self.rho_threshold:
+            return rho
+        rho = jnp.where(rho < self.rho_threshold, 1.0, rho)
+        return jnp.minimum(rho, 2.0 - self.rho_threshold)
+
+    def acceleration(self, r_hat, r_prev_hat, idx, beta, viscous: bool) -> jax.Array:
+        """a_i = -grad(p)/rho (+ beta nu-term), zero for non-fluid particles (dx units)."""
+        n = self.n
+        pairs = pair_geometry(r_hat, idx, self.displacement, coincide=1e-12)
+        w = jnp.where(pairs.valid, self.kernel.w(pairs.d), 0.0)
+        dw = jnp.where(pairs.valid, self.kernel.grad_w(pairs.d), 0.0)
+        rho = self._threshold(summation_density(w, pairs, 1.0, n))
+        p = self.eos.pressure(rho)
+        u = self.displacement(r_hat, r_prev_hat)
+        if self.has_walls:
+            u, p = wall_state(u, p, rho, w, pairs, self.fluid, self.wall_velocity, None, n)
+            rho = jnp.where(self.fluid, rho, self.eos.density(p))
+        coef = pair_coefficient(rho, dw, pairs, 1.0, n)
+        # eta = 1 on beta-scaled velocities: beta may be traced, the term is linear in u
+        a = pressure_viscous_acceleration(rho, p, beta * u, coef, pairs, 1.0 if viscous else 0.0, n)
+        return jnp.where(self.fluid[:, None], a, 0.0)
+
+    def relax(self, r: jax.Array, r_prev: jax.Array, nbrs, alpha, beta, loops, viscous: bool = False):
+        """`loops` relaxation iterations of physical positions r (N, dim) with fixed r_prev.
+
+        alpha, beta and loops may be traced (one compilation serves a whole tuning grid); `viscous`
+        is static. Returns (relaxed r, neighbour list); check `did_buffer_overflow` and redo the
+        step with a re-allocated list when it is set.
+        """
+        g = self.geometry
+        r_hat, r_prev_hat = g.to_dx(r), g.to_dx(r_prev)
+        fluid = self.fluid[:, None]
+
+        def body(_, carry):
+            r_hat, nbrs = carry
+            nbrs = nbrs.update(r_hat)
+            a = self.acceleration(r_hat, r_prev_hat, nbrs.idx, beta, viscous)
+            return jnp.where(fluid, self.shift(r_hat, alpha * a), r_hat), nbrs
+
+        r_hat, nbrs = jax.lax.fori_loop(0, loops, body, (r_hat, nbrs))
+        # walls keep their input positions bit for bit (no round trip through dx units)
+        return jnp.where(fluid, g.from_dx(r_hat).astype(r.dtype), r), nbrs
+
+
+def relaxation_for(metadata: dict[str, Any], scene, particle_type: np.ndarray, **kwargs) -> Relaxation:
+    """The relaxation of a dataset: walls only where the scene has walls; the lid's velocity from the scene."""
+    from bench.sph.setups import prescribed_wall_velocity
+
+    geometry = RelaxGeometry.from_metadata(metadata)
+    wall_u = prescribed_wall_velocity(scene, np.asarray(particle_type)) if scene.has_walls else None
+    return Relaxation(geometry, particle_type, has_walls=scene.has_walls, wall_velocity=wall_u, **kwargs)
+
