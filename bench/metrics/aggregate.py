@@ -1,0 +1,53 @@
+"""Aggregation over trajectories, as the paper's tables: the time mean per trajectory, then the
+mean, std and 0.25/0.75 quantiles over trajectories; and per-step curves (mean and quantile band
+over the trajectories that reached that step).
+
+A diverged trajectory enters with its time mean up to the divergence; the summary carries the
+number of diverged trajectories and the earliest divergence step, so tables can flag it
+("diverged@137") instead of averaging in NaN.
+"""
+
+from __future__ import annotations
+
+from typing import Sequence
+
+import numpy as np
+
+from bench.metrics.evaluate import TrajectoryMetrics
+
+
+def summarize(trajs: Sequence[TrajectoryMetrics]) -> dict[str, dict[str, float]]:
+    """metric -> {mean, std, q25, q75, n}; plus "diverged" -> {count, first_step}."""
+    out: dict[str, dict[str, float]] = {}
+    names = sorted({k for t in trajs for k in t.series})
+    for name in names:
+        values = np.array([t.time_mean(name) for t in trajs if name in t.series])
+        values = values[np.isfinite(values)]
+        if values.size == 0:
+            out[name] = {"mean": float("nan"), "std": float("nan"), "q25": float("nan"), "q75": float("nan"), "n": 0}
+            continue
+        out[name] = {"mean": float(values.mean()), "std": float(values.std()),
+                     "q25": float(np.quantile(values, 0.25)), "q75": float(np.quantile(values, 0.75)),
+                     "n": int(values.size)}  # fmt: skip
+    steps = [t.diverged_at for t in trajs if t.diverged_at is not None]
+    out["diverged"] = {"count": len(steps), "first_step": min(steps) if steps else None, "n_trajectories": len(trajs)}
+    return out
+
+
+def per_step_curves(trajs: Sequence[TrajectoryMetrics], name: str) -> dict[str, np.ndarray]:
+    """steps, mean, q25, q75 and count per step over the trajectories that have that step."""
+    by_step: dict[int, list[float]] = {}
+    for t in trajs:
+        if name not in t.series:
+            continue
+        for s, v in zip(*t.series[name]):
+            by_step.setdefault(int(s), []).append(float(v))
+    steps = np.array(sorted(by_step), dtype=int)
+    vals = [np.asarray(by_step[s]) for s in steps]
+    return {
+        "step": steps,
+        "mean": np.array([v.mean() for v in vals]),
+        "q25": np.array([np.quantile(v, 0.25) for v in vals]),
+        "q75": np.array([np.quantile(v, 0.75) for v in vals]),
+        "count": np.array([len(v) for v in vals]),
+    }

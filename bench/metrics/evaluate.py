@@ -1,0 +1,165 @@
+"""All six metrics of one rollout, per step, on the paper's strides.
+
+MSE (all particles and fluid only) and Chamfer on every predicted frame; Sinkhorn, rho-MAE and
+the Dirichlet energy on frames 0, s, 2s, ...; the kinetic energy on the frame pairs (k, k+1) for
+k = 0, s, 2s, ... (s = 10 by default, as the paper's 400-step runs). Frame 0 is the first
+predicted frame; the input frames are not scored. After a divergence at step k, only frames < k
+are scored.
+"""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass, field
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from bench.data.metadata import box_size, periodic_axes
+from bench.metrics.chamfer import chamfer_distance
+from bench.metrics.density import density_and_gradient, density_mae, dirichlet_energy
+from bench.metrics.divergence import first_diverged_step
+from bench.metrics.kinetic_energy import kinetic_energy_sq_error
+from bench.metrics.position import position_mse
+from bench.metrics.sinkhorn import sinkhorn_divergence
+from bench.relax import RelaxGeometry, neighbor_fns
+from bench.scenes import FLUID
+from bench.sph.space import box_space
+
+METRICS = ("mse", "mse_fluid", "ekin", "sinkhorn", "rho_mae", "dirichlet", "chamfer")
+STRIDED = ("ekin", "sinkhorn", "rho_mae", "dirichlet")
+
+
+@dataclass(frozen=True)
+class MetricConfig:
+    stride: int = 10  # for sinkhorn, ekin, rho_mae, dirichlet
+    metrics: tuple[str, ...] = METRICS
+    sinkhorn_batch: int | None = 1024
+    sinkhorn_dtype: str = "float32"  # as LagrangeBench
+
+    def __post_init__(self):
+        unknown = set(self.metrics) - set(METRICS)
+        if unknown:
+            raise ValueError(f"unknown metric(s) {sorted(unknown)}; choose from {', '.join(METRICS)}")
+        if self.stride < 1:
+            raise ValueError(f"metric stride must be >= 1, got {self.stride}")
+
+
+@dataclass
+class TrajectoryMetrics:
+    """Per-step series: name -> (steps, values). `diverged_at` None when the rollout stayed sane."""
+
+    series: dict[str, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)
+    diverged_at: int | None = None
+
+    def time_mean(self, name: str) -> float:
+        _, v = self.series[name]
+        return float(np.mean(v)) if len(v) else float("nan")
+
+
+class MetricComputer:
+    """Resolved once per dataset (box, periodicity, dx, frame time)."""
+
+    def __init__(self, metadata: dict[str, Any], config: MetricConfig = MetricConfig()):
+        self.config = config
+        dim = int(metadata["dim"])
+        self.dim = dim
+        self.dx = float(metadata["dx"])
+        self.frame_time = float(metadata["dt"]) * float(metadata["write_every"])
+        bounds = np.asarray(metadata["bounds"], dtype=float)[:dim]
+        self.lower, self.upper = bounds[:, 0], bounds[:, 1]
+        self.box = np.asarray(box_size(metadata)[:dim], dtype=float)
+        self.periodic = np.asarray(periodic_axes(metadata)[:dim], dtype=bool)
+        self.displacement, _ = box_space(tuple(self.box), tuple(self.periodic))
+        self.geometry = RelaxGeometry.from_metadata(metadata)
+        self._density_nbrs_fn = neighbor_fns(self.geometry)
+        self._disp_hat, _ = box_space(self.geometry.box, self.geometry.periodic)
+
+    # -- density field (dx units) with its own 3 dx list, re-allocated on overflow
+    @functools.cached_property
+    def _density_fn(self):
+        disp = self._disp_hat
+
+        @jax.jit
+        def f(nbrs, r_hat):
+            nbrs = nbrs.update(r_hat)
+            rho, grad = density_and_gradient(r_hat, nbrs.idx, disp)
+            return density_mae(rho), dirichlet_energy(grad, self.dx), nbrs
+
+        return f
+
+    def density_metrics(self, frames: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(rho-MAE, Dirichlet energy) per frame of frames (K, N, dim)."""
+        mae, dirichlet = np.zeros(len(frames)), np.zeros(len(frames))
+        nbrs = None
+        for k, frame in enumerate(frames):
+            r_hat = self.geometry.to_dx(jnp.asarray(frame))
+            for _ in range(20):
+                if nbrs is None:
+                    nbrs = self._density_nbrs_fn.allocate(r_hat)
+                m, d, new = self._density_fn(nbrs, r_hat)
+                if not bool(new.did_buffer_overflow):
+                    break
+                nbrs = self._density_nbrs_fn.allocate(r_hat, extra_capacity=8)
+            else:
+                raise RuntimeError("density neighbour list still overflows after 20 re-allocations")
+            nbrs = new
+            mae[k], dirichlet[k] = float(m), float(d)
+        return mae, dirichlet
+
+    @functools.cached_property
+    def _sinkhorn_fn(self):
+        box, periodic, batch = self.box, self.periodic, self.config.sinkhorn_batch
+        return jax.jit(lambda x, y: sinkhorn_divergence(x, y, box, periodic, batch_size=batch))
+
+    def sinkhorn(self, pred: np.ndarray, target: np.ndarray) -> np.ndarray:
+        dt = jnp.dtype(self.config.sinkhorn_dtype)
+        return np.array([float(self._sinkhorn_fn(jnp.asarray(p, dt), jnp.asarray(t, dt))) for p, t in zip(pred, target)])
+
+    def chamfer(self, pred: np.ndarray, target: np.ndarray) -> np.ndarray:
+        return np.array([chamfer_distance(p, t, self.lower, self.box, self.periodic) for p, t in zip(pred, target)])
+
+    # -- everything for one rollout
+    def trajectory(self, pred: np.ndarray, target: np.ndarray, ptype: np.ndarray,
+                   diverged_at: int | None = None) -> TrajectoryMetrics:  # fmt: skip
+        """pred, target (T, N, dim) predicted and true frames (frame 0 = first prediction)."""
+        pred, target = np.asarray(pred, np.float64), np.asarray(target, np.float64)
+        if pred.shape != target.shape:
+            raise ValueError(f"prediction {pred.shape} and ground truth {target.shape} differ in shape")
+        c, s, m = self.config, self.config.stride, self.config.metrics
+        out = TrajectoryMetrics()
+        # energy first: it can mark a divergence the rollout did not see (e.g. wrapped in a periodic box)
+        e_p, e_t, e_err = (np.asarray(a) for a in kinetic_energy_sq_error(
+            jnp.asarray(pred), jnp.asarray(target), self.displacement, self.frame_time, self.dx, s))  # fmt: skip
+        k = first_diverged_step(pred, self.lower, self.upper, self.periodic, e_p, e_t, s)
+        if diverged_at is not None:
+            k = diverged_at if k is None else min(k, diverged_at)
+        out.diverged_at = k
+        t_end = pred.shape[0] if k is None else k
+        steps = np.arange(t_end)
+        p, g = pred[:t_end], target[:t_end]
+        strided = steps[::s]
+        if "mse" in m:
+            out.series["mse"] = (steps, np.asarray(position_mse(jnp.asarray(p), jnp.asarray(g), self.displacement)))
+        if "mse_fluid" in m:
+            fluid = jnp.asarray(np.asarray(ptype) == FLUID)
+            out.series["mse_fluid"] = (steps, np.asarray(position_mse(jnp.asarray(p), jnp.asarray(g), self.displacement, fluid)))
+        if "ekin" in m:
+            pairs = np.arange(len(e_err)) * s
+            keep = pairs + 1 < t_end
+            out.series["ekin"] = (pairs[keep], e_err[keep])
+            out.series["ekin_pred"] = (pairs[keep], e_p[keep])
+            out.series["ekin_true"] = (pairs[keep], e_t[keep])
+        if "sinkhorn" in m:
+            out.series["sinkhorn"] = (strided, self.sinkhorn(p[::s], g[::s]))
+        if "rho_mae" in m or "dirichlet" in m:
+            mae, dirichlet = self.density_metrics(p[::s])
+            if "rho_mae" in m:
+                out.series["rho_mae"] = (strided, mae)
+            if "dirichlet" in m:
+                out.series["dirichlet"] = (strided, dirichlet)
+        if "chamfer" in m:
+            out.series["chamfer"] = (steps, self.chamfer(p, g))
+        return out

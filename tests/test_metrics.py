@@ -1,0 +1,153 @@
+"""The rollout metrics (bench.metrics) on hand-made clouds."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from bench.metrics.aggregate import per_step_curves, summarize
+from bench.metrics.chamfer import chamfer_distance
+from bench.metrics.evaluate import MetricComputer, MetricConfig, TrajectoryMetrics
+from bench.metrics.kinetic_energy import kinetic_energy
+from bench.metrics.position import position_mse
+from bench.metrics.sinkhorn import sinkhorn_divergence
+from bench.sph.space import box_space
+
+jax.config.update("jax_enable_x64", True)
+
+DX = 0.05
+BOX = (1.0, 1.0)
+
+
+def lattice(n=20, dx=DX):
+    i, j = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
+    return np.stack([(i.ravel() + 0.5) * dx, (j.ravel() + 0.5) * dx], axis=1)
+
+
+def metadata(periodic=True, n=20):
+    return {"dim": 2, "dx": DX, "dt": 0.01, "write_every": 10, "bounds": [[0.0, n * DX], [0.0, n * DX]],
+            "periodic_boundary_conditions": [periodic, periodic, False]}  # fmt: skip
+
+
+def test_position_mse_of_a_uniform_shift_is_d_squared_per_dimension():
+    disp, _ = box_space(BOX, (True, True))
+    x = lattice()
+    d = np.array([0.01, -0.02])
+    mse = position_mse(jnp.asarray(x + d)[None], jnp.asarray(x)[None], disp)
+    np.testing.assert_allclose(float(mse[0]), np.sum(d**2) / 2, rtol=1e-12)
+    assert float(position_mse(jnp.asarray(x)[None], jnp.asarray(x)[None], disp)[0]) == 0.0
+
+
+def blob(n=300, centre=(0.5, 0.5), width=0.08, seed=0):
+    """A Gaussian cloud: unlike a uniform one, its translates differ at Sinkhorn's blur scale
+    (eps = 0.05 mean cost, blur ~ 0.09 here; a translated uniform cloud on a torus is unchanged)."""
+    return np.mod(np.random.default_rng(seed).normal(centre, width, (n, 2)), 1.0)
+
+
+def test_periodic_wraparound_does_not_inflate_mse_sinkhorn_or_chamfer():
+    x = blob()
+    shifted = x + np.array([0.05, 0.0])
+    wrapped = np.mod(shifted + np.array([0.45, 0.0]), 1.0)  # a shift that crosses the seam ...
+    base = np.mod(x + np.array([0.45, 0.0]), 1.0)  # ... compared with the truth shifted the same way
+    disp, _ = box_space(BOX, (True, True))
+    m1 = float(position_mse(jnp.asarray(shifted)[None], jnp.asarray(x)[None], disp)[0])
+    m2 = float(position_mse(jnp.asarray(wrapped)[None], jnp.asarray(base)[None], disp)[0])
+    np.testing.assert_allclose(m2, m1, rtol=1e-9)
+    s1 = float(sinkhorn_divergence(jnp.asarray(shifted), jnp.asarray(x), BOX, (True, True)))
+    s2 = float(sinkhorn_divergence(jnp.asarray(wrapped), jnp.asarray(base), BOX, (True, True)))
+    np.testing.assert_allclose(s2, s1, rtol=1e-3)
+    c1 = chamfer_distance(shifted, x, (0, 0), BOX, (True, True))
+    c2 = chamfer_distance(wrapped, base, (0, 0), BOX, (True, True))
+    np.testing.assert_allclose(c2, c1, rtol=1e-9)
+    # without periodicity the seam crossing would count (sanity of the test)
+    disp_free, _ = box_space(BOX, (False, False))
+    assert float(position_mse(jnp.asarray(wrapped)[None], jnp.asarray(base)[None], disp_free)[0]) > 10 * m1
+
+
+def test_sinkhorn_is_zero_for_identical_clouds_symmetric_and_grows_with_a_shift():
+    x = jnp.asarray(blob())
+    zero = float(sinkhorn_divergence(x, x, BOX, (True, True)))
+    assert abs(zero) < 1e-6
+    values = []
+    for d in (0.01, 0.03, 0.1):
+        y = jnp.mod(x + jnp.array([d, 0.0]), 1.0)
+        a = float(sinkhorn_divergence(x, y, BOX, (True, True)))
+        b = float(sinkhorn_divergence(y, x, BOX, (True, True)))
+        np.testing.assert_allclose(a, b, rtol=1e-3)
+        values.append(a)
+    assert 0 < values[0] < values[1] < values[2]
+
+
+def test_sinkhorn_online_batches_equal_the_dense_geometry():
+    rng = np.random.default_rng(1)
+    x = jnp.asarray(rng.uniform(0, 1, (500, 2)))
+    y = jnp.mod(x + jnp.asarray(rng.normal(0, 0.02, (500, 2))), 1.0)
+    dense = float(sinkhorn_divergence(x, y, BOX, (True, True), batch_size=None))
+    online = float(sinkhorn_divergence(x, y, BOX, (True, True), batch_size=128))
+    np.testing.assert_allclose(online, dense, rtol=1e-6)
+
+
+def test_chamfer_of_a_small_shift_is_twice_the_shift():
+    x = lattice()
+    d = 0.2 * DX
+    c = chamfer_distance(x + np.array([d, 0.0]), x, (0, 0), BOX, (True, True))
+    np.testing.assert_allclose(c, 2 * d, rtol=1e-9)
+    assert chamfer_distance(x, x, (0, 0), BOX, (True, True)) == 0.0
+    # walled box: a particle far outside is still found (no wrapping)
+    c_out = chamfer_distance(np.concatenate([x, [[5.0, 0.5]]]), np.concatenate([x, [[0.5, 0.5]]]), (0, 0), BOX, (False, False))
+    assert c_out > 0
+
+
+def test_kinetic_energy_has_no_half_and_uses_frame_time():
+    disp, _ = box_space(BOX, (True, True))
+    x = lattice()
+    v = np.array([0.1, 0.0])
+    frame_time = 0.1
+    traj = np.stack([np.mod(x + k * frame_time * v, 1.0) for k in range(3)])
+    e = kinetic_energy(jnp.asarray(traj), disp, frame_time, DX)
+    np.testing.assert_allclose(np.asarray(e), DX**2 * len(x) * 0.01, rtol=1e-9)
+
+
+def test_density_metrics_of_a_perfect_lattice_and_a_cluster():
+    mc = MetricComputer(metadata())
+    x = lattice()
+    mae, dirichlet = mc.density_metrics(x[None])
+    assert mae[0] < 1e-4  # the lattice sum 1.00006
+    assert dirichlet[0] < 1e-20  # every gradient cancels by symmetry
+    clustered = x.copy()
+    clustered[:40] = clustered[:40] * 0.5 + 0.25  # compress a block of particles
+    mae_c, dirichlet_c = mc.density_metrics(clustered[None])
+    assert mae_c[0] > 100 * mae[0] and dirichlet_c[0] > 1e-6
+
+
+def test_trajectory_metrics_are_zero_for_the_truth_and_flag_divergence():
+    mc = MetricComputer(metadata(), MetricConfig(stride=2))
+    x = lattice()
+    rng = np.random.default_rng(2)
+    truth = np.stack([np.mod(x + rng.normal(0, 0.001, x.shape) + 0.001 * k, 1.0) for k in range(6)])
+    ptype = np.zeros(len(x), int)
+    tm = mc.trajectory(truth, truth, ptype)
+    assert tm.diverged_at is None
+    for name in ("mse", "mse_fluid", "ekin", "chamfer"):
+        assert np.all(tm.series[name][1] == 0.0), name
+    assert np.all(np.abs(tm.series["sinkhorn"][1]) < 1e-6)
+    bad = truth.copy()
+    bad[3:] = np.nan
+    tm_bad = mc.trajectory(bad, truth, ptype)
+    assert tm_bad.diverged_at == 3
+    assert len(tm_bad.series["mse"][1]) == 3 and np.isfinite(tm_bad.series["mse"][1]).all()
+    hot = truth.copy()
+    hot[4] = np.mod(hot[3] + 0.3 * rng.normal(size=x.shape), 1.0)  # 100x the kinetic energy at pair (3, 4)
+    assert mc.trajectory(hot, truth, ptype).diverged_at is not None
+
+
+def test_aggregation_time_mean_then_quantiles_and_divergence_count():
+    a = TrajectoryMetrics({"mse": (np.arange(4), np.array([1.0, 1.0, 1.0, 1.0]))})
+    b = TrajectoryMetrics({"mse": (np.arange(2), np.array([3.0, 5.0]))}, diverged_at=2)
+    s = summarize([a, b])
+    assert s["mse"]["mean"] == pytest.approx(2.5) and s["mse"]["n"] == 2
+    assert s["mse"]["q25"] == pytest.approx(1.75) and s["mse"]["q75"] == pytest.approx(3.25)
+    assert s["diverged"] == {"count": 1, "first_step": 2, "n_trajectories": 2}
+    curves = per_step_curves([a, b], "mse")
+    np.testing.assert_array_equal(curves["count"], [2, 2, 1, 1])
+    np.testing.assert_allclose(curves["mean"], [2.0, 3.0, 1.0, 1.0])
