@@ -269,7 +269,7 @@ class Trainer:
         self.config = config
         self.dataset_dir = Path(dataset_dir)
         self.metadata = load_metadata(dataset_dir)
-        scene = scene_from_metadata(self.metadata)
+        self.scene = scene = scene_from_metadata(self.metadata)
         isl = config.input_seq_length
         self.force = resolve_force_treatment(scene, self.metadata, config.variant, noise_std=config.noise_std)
         self.fcfg = feature_config(

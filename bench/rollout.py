@@ -1,0 +1,251 @@
+"""Autoregressive rollouts of a learned simulator, with or without the Neural SPH relaxation.
+
+Per step, from the window of the last 6 frames:
+  model -> integrate (adding back (dt·write_every)² f for `_g` models) -> kinematic particles
+  (walls, lid) to the ground truth -> relaxation (if configured) -> shift the window.
+Walls are set before relaxing (the relaxation pushes fluid against the true walls); with
+`walls_first=False` they are set after it, the authors' order (neuralsph.md §7.5).
+
+The model step and the relaxation are jitted separately and timed separately (per step, after
+`block_until_ready`). Either neighbour list overflowing re-allocates it and redoes the step. A
+rollout that produces a non-finite position, a particle far outside a walled domain, or a
+relaxation that collapses particles into clusters (COLLAPSE_FACTOR) stops there and is marked
+diverged at that step (the remaining frames are NaN; metrics stop at that step).
+Trajectories run one after another: on CPU a vmapped model is slower than a loop (benchmarks/
+train_throughput.py measured batched gathers/scatters at 0.4-0.8x), so there is nothing to gain.
+"""
+
+from __future__ import annotations
+
+import functools
+import logging
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from bench.metrics.divergence import OUTSIDE_MARGIN
+from bench.relax import Relaxation, RelaxParams, relaxation_for
+from bench.train import neighbors as nb
+from bench.train.features import build_features, integrate, kinematic_mask
+
+log = logging.getLogger(__name__)
+
+MAX_REALLOCATIONS = 20
+# a relaxation whose 3 dx neighbour buffer must grow beyond this factor has clustered particles
+# far outside the weakly compressible band: the rollout is marked diverged at that step
+COLLAPSE_FACTOR = 8
+
+
+@dataclass
+class RolloutResult:
+    positions: np.ndarray  # (n_steps, N, dim) predicted frames (NaN after a divergence)
+    model_s: np.ndarray  # (n_steps,) wall time of the model step (features + model + integrate)
+    relax_s: np.ndarray  # (n_steps,) wall time of the relaxation (0 without)
+    diverged_at: int | None = None  # first diverged predicted frame
+    reallocations: int = 0
+
+    @property
+    def step_s(self) -> np.ndarray:
+        return self.model_s + self.relax_s
+
+
+@dataclass(frozen=True)
+class _StepStatic:
+    model: Any
+    fcfg: Any
+    graph: Any
+    force: Any
+    isl: int
+
+
+@functools.lru_cache(maxsize=16)
+def _model_step(st: _StepStatic) -> Callable:
+    disp, shift = st.graph.space()
+
+    @jax.jit
+    def step(params, stats, nbrs, window, ptype):
+        nbrs = nbrs.update(window[:, st.isl - 1])
+        senders, receivers = nb.edges(nbrs)
+        feats = build_features(window, ptype, senders, receivers, stats, st.fcfg)
+        acc = st.model.apply(params, feats, ptype)["acc"]
+        nxt = integrate(acc, window, stats, disp, shift, external_acc=st.force.add_to_prediction(window[:, -1]))
+        return nxt, nbrs
+
+    return step
+
+
+class Simulator:
+    """A learned simulator bound to one dataset: model, parameters, statistics, graph and force
+    treatment (everything `Trainer` resolved), plus the relaxation of that dataset."""
+
+    def __init__(self, model, params, stats, fcfg, graph, force, metadata: dict, scene, isl: int = 6):
+        self.model, self.params, self.stats = model, params, stats
+        self.fcfg, self.graph, self.force = fcfg, graph, force
+        self.metadata, self.scene, self.isl = metadata, scene, isl
+        self._step = _model_step(_StepStatic(model, fcfg, graph, force, isl))
+        self._relax_cache: dict[tuple, tuple[Relaxation, Callable]] = {}
+
+    @classmethod
+    def from_trainer(cls, trainer, params) -> "Simulator":
+        return cls(trainer.model, params, trainer.stats, trainer.fcfg, trainer.graph, trainer.force,
+                   trainer.metadata, trainer.scene, trainer.config.input_seq_length)  # fmt: skip
+
+    def relaxation(self, ptype: np.ndarray, viscous: bool) -> tuple[Relaxation, Callable]:
+        key = (ptype.tobytes(), viscous)
+        if key not in self._relax_cache:
+            rlx = relaxation_for(self.metadata, self.scene, ptype)
+            fn = jax.jit(functools.partial(rlx.relax, viscous=viscous))
+            self._relax_cache = {key: (rlx, fn)}  # one particle set at a time
+        return self._relax_cache[key]
+
+    def rollout(
+        self,
+        traj: np.ndarray,
+        ptype: np.ndarray,
+        n_steps: int,
+        relax: RelaxParams = RelaxParams(),
+        *,
+        walls_first: bool = True,
+        params_for_step: Callable[[int], Any] | None = None,
+        progress: Callable[[int], None] | None = None,
+    ) -> RolloutResult:
+        """traj (N, T, dim) with T >= isl + n_steps (the ground truth after the inputs gives the
+        kinematic particles); returns the n_steps predicted frames."""
+        traj = np.asarray(traj)
+        ptype = np.asarray(ptype, np.int32)
+        isl = self.isl
+        if traj.ndim != 3 or traj.shape[1] < isl + n_steps:
+            raise ValueError(f"trajectory of shape {traj.shape} holds fewer than {isl} + {n_steps} frames")
+        n, _, dim = traj.shape
+        kin = np.asarray(kinematic_mask(jnp.asarray(ptype)))[:, None]
+        kin_j = jnp.asarray(kin)
+        dtype = self.stats.acc_std.dtype if traj.dtype == np.float64 else jnp.float32
+        traj_j = jnp.asarray(traj, dtype)
+        window = traj_j[:, :isl]
+        nbrs = nb.allocate(self.graph, np.asarray(window[:, isl - 1]))
+        rlx = rlx_fn = rlx_nbrs = None
+        if relax.enabled:
+            rlx, rlx_fn = self.relaxation(ptype, relax.viscous)
+            rlx_nbrs = rlx.allocate(window[:, isl - 1])
+            rlx_pairs0 = rlx_nbrs.idx.shape[1]
+        alpha, beta, loops = jnp.asarray(relax.alpha, dtype), jnp.asarray(relax.beta, dtype), jnp.int32(relax.loops)
+        lower = np.asarray(self.fcfg.bounds_lo)
+        upper = np.asarray(self.fcfg.bounds_hi)
+        walled = ~np.asarray(self.fcfg.periodic)
+        span = upper - lower
+        out = np.full((n_steps, n, dim), np.nan, dtype=np.asarray(traj_j[:1, :1]).dtype)
+        model_s = np.zeros(n_steps)
+        relax_s = np.zeros(n_steps)
+        diverged, reallocs = None, 0
+        for t in range(n_steps):
+            gt = traj_j[:, isl + t]
+            params = self.params if params_for_step is None else params_for_step(t)
+            t0 = time.perf_counter()
+            for _ in range(MAX_REALLOCATIONS):
+                nxt, new_nbrs = self._step(params, self.stats, nbrs, window, ptype)
+                nxt.block_until_ready()
+                if not bool(new_nbrs.did_buffer_overflow):
+                    break
+                nbrs = nb.grow(self.graph, nbrs, np.asarray(window[:, isl - 1]))
+                reallocs += 1
+            else:
+                raise RuntimeError(f"graph neighbour list still overflows after {MAX_REALLOCATIONS} re-allocations")
+            nbrs = new_nbrs
+            model_s[t] = time.perf_counter() - t0
+            if walls_first or rlx is None:
+                nxt = jnp.where(kin_j, gt, nxt)
+            collapsed = False
+            if rlx is not None and bool(jnp.all(jnp.isfinite(nxt))):
+                t0 = time.perf_counter()
+                for attempt in range(MAX_REALLOCATIONS):
+                    relaxed, new_rlx_nbrs = rlx_fn(nxt, window[:, -1], rlx_nbrs, alpha, beta, loops)
+                    relaxed.block_until_ready()
+                    if not bool(new_rlx_nbrs.did_buffer_overflow):
+                        break
+                    # the overflow happened inside the loops: size the list on the densest state seen
+                    candidates = [nxt] + ([relaxed] if bool(jnp.all(jnp.isfinite(relaxed))) else [])
+                    extra = 4 * (attempt + 1)
+                    rlx_nbrs = max((rlx.allocate(c, extra) for c in candidates), key=lambda l: l.idx.shape[1])
+                    reallocs += 1
+                    if rlx_nbrs.idx.shape[1] > COLLAPSE_FACTOR * rlx_pairs0:
+                        collapsed = True
+                        break
+                else:
+                    raise RuntimeError(f"relaxation neighbour list still overflows after {MAX_REALLOCATIONS} re-allocations")
+                if not collapsed:
+                    rlx_nbrs = new_rlx_nbrs
+                nxt = relaxed
+                relax_s[t] = time.perf_counter() - t0
+                if not walls_first:
+                    nxt = jnp.where(kin_j, gt, nxt)
+            if collapsed:
+                diverged = t
+                log.warning("rollout diverged at step %d: the relaxation collapsed particles into clusters "
+                            "(3 dx neighbour buffer > %dx its initial size)", t, COLLAPSE_FACTOR)  # fmt: skip
+                break
+            frame = np.asarray(nxt)
+            out[t] = frame
+            outside = walled & ((frame < lower - OUTSIDE_MARGIN * span) | (frame > upper + OUTSIDE_MARGIN * span))
+            if not np.isfinite(frame).all() or outside.any():
+                diverged = t
+                out[t:] = np.nan
+                log.warning("rollout diverged at step %d (%s)", t, "non-finite" if not np.isfinite(frame).all() else "left the domain")
+                break
+            window = jnp.concatenate([window[:, 1:], nxt[:, None]], axis=1)
+            if progress is not None:
+                progress(t + 1)
+        return RolloutResult(out, model_s, relax_s, diverged, reallocs)
+
+
+class OracleModel:
+    """A "model" whose output is its parameters: with `oracle_params_for_step`, the normalised
+    ground-truth acceleration of each step (minus the external force for `_g`), so a rollout
+    must reproduce the stored trajectory to round-off (checks integration, force add-back, walls)."""
+
+    def apply(self, params, features, particle_type):
+        del features, particle_type
+        return {"acc": params}
+
+
+def oracle_params_for_step(sim: Simulator, traj: np.ndarray) -> Callable[[int], jax.Array]:
+    """params_for_step(t) for OracleModel: the ground truth's normalised acceleration at step t."""
+    from bench.train.features import target_acceleration
+
+    disp, _ = sim.graph.space()
+    traj_j = jnp.asarray(traj, sim.stats.acc_std.dtype)
+    isl = sim.isl
+
+    def params_for_step(t: int) -> jax.Array:
+        target = target_acceleration(traj_j, sim.stats, disp, isl, t)
+        r_t = traj_j[:, isl - 1 + t]
+        return sim.force.subtract_from_normalized_target(target, r_t, sim.stats)
+
+    return params_for_step
+
+
+def load_simulator(checkpoint: str | Path, dataset_dir: str | Path) -> tuple[Simulator, Any]:
+    """A Simulator from a training checkpoint folder (`.../best` or `.../latest`) and its dataset.
+
+    Returns (simulator, trainer). The checkpoint's config decides the model; a checkpoint of a
+    different scene or dimension than the dataset is refused with the reason."""
+    from bench.train.checkpoint import load_checkpoint
+    from bench.train.trainer import Trainer, TrainConfig
+
+    checkpoint = Path(checkpoint)
+    raw = load_checkpoint(checkpoint)
+    config = TrainConfig.from_dict(raw.config)
+    trainer = Trainer(config, dataset_dir)
+    template = trainer.init_state()
+    try:
+        ckpt = load_checkpoint(checkpoint, template.params, template.opt_state)
+    except (ValueError, KeyError, TypeError) as e:
+        raise ValueError(
+            f"checkpoint {checkpoint} does not fit dataset {dataset_dir} ({config.model}, "
+            f"{trainer.metadata['case']} {trainer.metadata['dim']}D): {e}; use the dataset it was trained on"
+        ) from e
+    return Simulator.from_trainer(trainer, ckpt.params), trainer

@@ -1,0 +1,79 @@
+"""Rollouts (bench.rollout): an oracle reproduces the stored trajectory; relaxation and divergence."""
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from bench.data.h5format import read_split
+from bench.metrics.evaluate import MetricComputer, MetricConfig
+from bench.relax import RelaxParams
+from bench.rollout import OracleModel, Simulator, oracle_params_for_step
+from bench.scenes import FLUID
+from bench.train.trainer import Trainer, TrainConfig
+
+jax.config.update("jax_enable_x64", True)
+
+TINY = dict(latent_size=8, num_mp_steps=1, noise_std=0.0, step_max=0, pushforward_steps=(-1,),
+            pushforward_unrolls=(0,), pushforward_probs=(1,))  # fmt: skip
+
+
+def simulator(folder, variant="baseline", oracle=False):
+    trainer = Trainer(TrainConfig(variant=variant, **TINY), folder)
+    params = trainer.init_state().params
+    sim = Simulator.from_trainer(trainer, params)
+    if oracle:
+        sim = Simulator(OracleModel(), None, sim.stats, sim.fcfg, sim.graph, sim.force, sim.metadata, sim.scene, sim.isl)
+    return sim, trainer
+
+
+@pytest.mark.parametrize("scene,variant", [("tgv2d", "baseline"), ("ldc2d", "baseline"), ("rpf2d", "g"), ("dam2d", "g")])
+def test_oracle_rollout_reproduces_the_stored_trajectory(make_dataset, scene, variant):
+    folder, _, _ = make_dataset(scene, n_runs=3, n_frames=30)
+    sim, _ = simulator(folder, variant, oracle=True)
+    traj = read_split(folder, "test")[0]
+    pos = np.swapaxes(traj.position, 0, 1).astype(np.float64)  # (N, T, dim)
+    n_steps = pos.shape[1] - sim.isl
+    res = sim.rollout(pos, traj.particle_type, n_steps, params_for_step=oracle_params_for_step(sim, pos))
+    truth = np.swapaxes(pos[:, sim.isl :], 0, 1)
+    assert res.diverged_at is None
+    # positions are O(1); float64 round-off accumulates over the steps
+    np.testing.assert_allclose(res.positions, truth, rtol=0, atol=1e-12)
+    assert res.model_s.shape == (n_steps,) and np.all(res.model_s > 0) and np.all(res.relax_s == 0)
+
+
+def test_relaxed_rollout_keeps_walls_on_the_truth_and_times_the_relaxation(make_dataset):
+    folder, _, _ = make_dataset("ldc2d", n_runs=3, n_frames=20)
+    sim, _ = simulator(folder)
+    traj = read_split(folder, "test")[0]
+    pos = np.swapaxes(traj.position, 0, 1).astype(np.float64)
+    walls = traj.particle_type != FLUID
+    for walls_first in (True, False):
+        res = sim.rollout(pos, traj.particle_type, 8, RelaxParams(loops=2, alpha=0.01), walls_first=walls_first)
+        assert res.diverged_at is None
+        np.testing.assert_array_equal(res.positions[:, walls], np.swapaxes(pos[walls, sim.isl : sim.isl + 8], 0, 1))
+        assert np.all(res.relax_s > 0)
+    plain = sim.rollout(pos, traj.particle_type, 8)
+    relaxed = sim.rollout(pos, traj.particle_type, 8, RelaxParams(loops=2, alpha=0.01))
+    assert np.abs(relaxed.positions - plain.positions)[:, ~walls].max() > 0
+
+
+def test_a_too_large_alpha_is_flagged_diverged_not_nan(make_dataset):
+    folder, _, _ = make_dataset("tgv2d", n_runs=3, n_frames=40)
+    sim, _ = simulator(folder, oracle=True)
+    traj = read_split(folder, "test")[0]
+    pos = np.swapaxes(traj.position, 0, 1).astype(np.float64)
+    n_steps = pos.shape[1] - sim.isl
+    oracle = oracle_params_for_step(sim, pos)
+    res = sim.rollout(pos, traj.particle_type, n_steps, RelaxParams(loops=5, alpha=50.0), params_for_step=oracle)
+    mc = MetricComputer(sim.metadata, MetricConfig(stride=1))
+    truth = np.swapaxes(pos[:, sim.isl :], 0, 1)
+    tm = mc.trajectory(res.positions, truth, traj.particle_type, res.diverged_at)
+    assert tm.diverged_at is not None and tm.diverged_at < n_steps
+    for name, (_, values) in tm.series.items():
+        assert np.isfinite(values).all(), name
+    # a small alpha on the oracle stays sane
+    ok = sim.rollout(pos, traj.particle_type, n_steps, RelaxParams(loops=1, alpha=0.001), params_for_step=oracle)
+    assert mc.trajectory(ok.positions, truth, traj.particle_type, ok.diverged_at).diverged_at is None
