@@ -151,6 +151,73 @@ def cmd_train(args: argparse.Namespace) -> int:
     return 0
 
 
+# ---- bench rollout / render -------------------------------------------------------------------
+def cmd_rollout(args: argparse.Namespace) -> int:
+    import logging
+
+    from bench.evaluate import evaluate, write_evaluation
+    from bench.metrics.evaluate import MetricConfig
+    from bench.relax import RelaxParams
+    from bench.rollout import load_simulator
+
+    logging.basicConfig(level=logging.WARNING)
+    relax = RelaxParams(loops=args.loops, alpha=args.alpha, beta=args.beta)
+    sim, trainer = load_simulator(args.checkpoint, args.dataset)
+    n_steps = args.steps
+    if n_steps is None:  # the dataset's preset horizon (a foreign dataset: 20, LagrangeBench's validation)
+        preset = trainer.metadata.get("bench", {}).get("preset")
+        n_steps = trainer.scene.preset(preset).n_rollout_steps if trainer.scene and preset else 20
+    checkpoint = Path(args.checkpoint).resolve()
+    run_name = checkpoint.parent.name
+    out = Path(args.out) / f"{run_name}" / f"{args.split}_{relax.label()}_{n_steps}steps"
+    show = (lambda msg: print(f"  {msg}", flush=True)) if not args.no_progress else None
+    ev = evaluate(sim, trainer.dataset_dir, args.split, relax, n_steps, args.n_trajs,
+                  MetricConfig(stride=args.stride), walls_first=not args.reference_order,
+                  keep_positions=not args.no_positions, progress=show)  # fmt: skip
+    ev.info.update({"checkpoint": str(checkpoint), "dataset": str(trainer.dataset_dir), "model": trainer.config.model,
+                    "variant": trainer.config.variant, "walls_first": not args.reference_order})  # fmt: skip
+    write_evaluation(ev, out)
+    summary = ev.summary()
+    m = summary["metrics"]
+    div = m["diverged"]
+    cells = [f"{k} {m[k]['mean']:.4g}" for k in ("mse", "sinkhorn", "ekin", "rho_mae", "dirichlet", "chamfer") if k in m]
+    flag = f"; DIVERGED {div['count']}/{div['n_trajectories']} (first at step {div['first_step']})" if div["count"] else ""
+    t = summary["timing"]
+    print(f"{run_name} {args.split} {relax.label()} {n_steps} steps x {len(ev.trajectories)} trajectories: " + ", ".join(cells) + flag)
+    print(f"  per step: model {1e3 * t['model_s_per_step_median']:.2f} ms, relaxation {1e3 * t['relax_s_per_step_median']:.2f} ms; "
+          f"wrote {out}")  # fmt: skip
+    return 0
+
+
+def cmd_render(args: argparse.Namespace) -> int:
+    import json
+
+    import numpy as np
+
+    from bench.data.metadata import load_metadata
+    from bench.render import render_density
+
+    folder = Path(args.rollout)
+    npz, summary_file = folder / "rollout.npz", folder / "summary.json"
+    if not npz.is_file() or not summary_file.is_file():
+        raise CommandError(f"{folder}: no rollout.npz/summary.json; write one with `bench rollout CHECKPOINT` (without --no-positions)")
+    summary = json.loads(summary_file.read_text())
+    meta = load_metadata(summary["dataset"])
+    positions = np.load(npz)["positions"]  # (n_traj, n_steps, N, dim)
+    if not 0 <= args.trajectory < len(positions):
+        raise CommandError(f"--trajectory {args.trajectory}: the rollout holds trajectories 0..{len(positions) - 1}")
+    traj = positions[args.trajectory]
+    steps = [int(s) for s in args.steps.split(",")] if args.steps else sorted({0, len(traj) // 2, len(traj) - 1})
+    bad = [s for s in steps if not 0 <= s < len(traj)]
+    if bad:
+        raise CommandError(f"--steps {bad}: the rollout has steps 0..{len(traj) - 1}")
+    out = Path(args.out) if args.out else folder / f"density_traj{args.trajectory}.png"
+    render_density([traj[s] for s in steps], [f"step {s + 1}" for s in steps], meta, out,
+                   suptitle=f"{Path(summary['checkpoint']).parent.name} {summary['relax_label']}")  # fmt: skip
+    print(f"wrote {out}")
+    return 0
+
+
 # ---- bench run all --------------------------------------------------------------------------
 # Each stage of the chain, and whether it is built yet. A stage that is not built is reported as
 # such: `bench run all` never pretends to have done it.
@@ -244,6 +311,29 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--steps", type=int, help="override the preset's number of training steps")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_train)
+
+    p = sub.add_parser("rollout", help="roll a trained model out on a split, with or without relaxation; metrics, timings, positions")
+    p.add_argument("checkpoint", help="a checkpoint folder (runs/train/PRESET/RUN/best or .../latest)")
+    p.add_argument("--dataset", help="dataset folder (default: the one the checkpoint was trained on)")
+    p.add_argument("--split", choices=["valid", "test"], default="test", help="which split (default test)")
+    p.add_argument("--loops", type=int, default=0, help="relaxation loops (default 0: no relaxation)")
+    p.add_argument("--alpha", type=float, default=0.0, help="relaxation step size alpha (in dx units)")
+    p.add_argument("--beta", type=float, default=0.0, help="viscous weight beta (0: pressure only)")
+    p.add_argument("--steps", type=int, help="rollout steps (default: the preset's horizon, e.g. 400 at paper scale)")
+    p.add_argument("--n-trajs", type=int, default=-1, help="number of evaluation chunks (default all)")
+    p.add_argument("--stride", type=int, default=10, help="stride of Sinkhorn, E_kin, rho-MAE, Dirichlet (default 10)")
+    p.add_argument("--reference-order", action="store_true", help="set walls to the truth after relaxing (the authors' order)")
+    p.add_argument("--out", default="runs/rollout", help="results go to OUT/RUN/SPLIT_RELAX_STEPS (default runs/rollout)")
+    p.add_argument("--no-positions", action="store_true", help="do not store the predicted positions")
+    p.add_argument("--no-progress", action="store_true", help="no per-trajectory progress lines")
+    p.set_defaults(func=cmd_rollout)
+
+    p = sub.add_parser("render", help="density snapshots (rho/rho_ref, 0.98-1.02 band marked) of a stored rollout")
+    p.add_argument("rollout", help="a folder written by `bench rollout`")
+    p.add_argument("--trajectory", type=int, default=0, help="which trajectory (default 0)")
+    p.add_argument("--steps", help="comma-separated steps to show (default first, middle, last)")
+    p.add_argument("--out", help="PNG path (default ROLLOUT/density_trajK.png)")
+    p.set_defaults(func=cmd_render)
 
     p = sub.add_parser("run", help="run the whole chain: datasets -> training -> tuning -> evaluation -> reports")
     p.add_argument("target", choices=["all"], help="what to run (all)")

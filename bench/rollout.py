@@ -228,17 +228,36 @@ def oracle_params_for_step(sim: Simulator, traj: np.ndarray) -> Callable[[int], 
     return params_for_step
 
 
-def load_simulator(checkpoint: str | Path, dataset_dir: str | Path) -> tuple[Simulator, Any]:
-    """A Simulator from a training checkpoint folder (`.../best` or `.../latest`) and its dataset.
+def load_simulator(checkpoint: str | Path, dataset_dir: str | Path | None = None) -> tuple[Simulator, Any]:
+    """A Simulator from a training checkpoint folder (`.../best` or `.../latest`) and a dataset
+    (default: the one it was trained on). Returns (simulator, trainer).
 
-    Returns (simulator, trainer). The checkpoint's config decides the model; a checkpoint of a
-    different scene or dimension than the dataset is refused with the reason."""
+    A checkpoint of another scene or dimension than the dataset is refused with the reason."""
+    from bench.data.metadata import load_metadata
+    from bench.scenes import scene_from_metadata
     from bench.train.checkpoint import load_checkpoint
     from bench.train.trainer import Trainer, TrainConfig
 
     checkpoint = Path(checkpoint)
+    if not (checkpoint / "checkpoint.msgpack").is_file():
+        hint = " (pass the run's best/ or latest/ folder)" if (checkpoint / "best").is_dir() or (checkpoint / "latest").is_dir() else ""
+        raise ValueError(f"{checkpoint}: no checkpoint.msgpack here{hint}")
     raw = load_checkpoint(checkpoint)
     config = TrainConfig.from_dict(raw.config)
+    trained_on = raw.extra.get("dataset_dir")
+    if dataset_dir is None:
+        if trained_on is None:
+            raise ValueError(f"{checkpoint}: the checkpoint does not record its dataset; pass --dataset")
+        dataset_dir = trained_on
+    meta = load_metadata(dataset_dir)
+    scene = scene_from_metadata(meta)
+    want_scene, want_dim = raw.extra.get("scene"), raw.extra.get("dim")
+    if want_dim is not None and int(meta["dim"]) != int(want_dim):
+        raise ValueError(f"checkpoint {checkpoint} is a {want_dim}D model; dataset {dataset_dir} is {meta['dim']}D: "
+                         f"use a {want_dim}D dataset of scene {want_scene}")  # fmt: skip
+    if want_scene is not None and scene is not None and scene.name != want_scene:
+        raise ValueError(f"checkpoint {checkpoint} was trained on {want_scene}; dataset {dataset_dir} is {scene.name}: "
+                         f"evaluate it on a {want_scene} dataset")  # fmt: skip
     trainer = Trainer(config, dataset_dir)
     template = trainer.init_state()
     try:
@@ -246,6 +265,6 @@ def load_simulator(checkpoint: str | Path, dataset_dir: str | Path) -> tuple[Sim
     except (ValueError, KeyError, TypeError) as e:
         raise ValueError(
             f"checkpoint {checkpoint} does not fit dataset {dataset_dir} ({config.model}, "
-            f"{trainer.metadata['case']} {trainer.metadata['dim']}D): {e}; use the dataset it was trained on"
+            f"{meta['case']} {meta['dim']}D): {e}; use the dataset it was trained on"
         ) from e
     return Simulator.from_trainer(trainer, ckpt.params), trainer

@@ -1,6 +1,11 @@
 """When a rollout has diverged: the first step with a non-finite position, a particle far outside
 the domain, or a kinetic energy 100x above the ground truth's.
 
+The energy test compares with the running maximum of the true energy (up to that step), not its
+current value: in a decaying flow (TGV loses 99% of its energy over a cpu rollout) a model that
+merely fails to dissipate would otherwise be called diverged; MSE_Ekin already scores that. 100x
+the largest energy the true flow ever had is a blow-up.
+
 A diverged rollout's metrics are reported up to that step and the rollout is flagged; it is never
 averaged in as NaN.
 """
@@ -32,8 +37,9 @@ def first_diverged_step(pred: np.ndarray, lower, upper, periodic, e_pred: np.nda
         bad |= (out & walled).any(axis=(1, 2))
     if e_pred is not None and e_target is not None:
         e_pred, e_target = np.asarray(e_pred), np.asarray(e_target)
+        reference = np.maximum.accumulate(np.where(np.isfinite(e_target), e_target, 0.0)) if e_target.size else e_target
         with np.errstate(invalid="ignore"):
-            hot = ~np.isfinite(e_pred) | (e_pred > ENERGY_FACTOR * np.maximum(e_target, 1e-30))
+            hot = ~np.isfinite(e_pred) | (e_pred > ENERGY_FACTOR * np.maximum(reference, 1e-30))
         frames = np.arange(len(e_pred)) * energy_stride + 1
         for k in frames[hot]:
             if k < t:

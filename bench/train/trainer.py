@@ -424,7 +424,8 @@ class Trainer:
     def save(self, state: TrainState, folder: str | Path, extra: dict | None = None) -> Path:
         info = {"neighbor_capacity": nb.capacity(state.nbrs) if state.nbrs is not None else None,
                 "best_val_loss": state.best_val_loss if math.isfinite(state.best_val_loss) else None,
-                "best_step": state.best_step, **(extra or {})}  # fmt: skip
+                "best_step": state.best_step, "dataset_dir": str(self.dataset_dir.resolve()),
+                "scene": self.scene.name, "dim": int(self.metadata["dim"]), **(extra or {})}  # fmt: skip
         return save_checkpoint(folder, params=state.params, opt_state=state.opt_state, step=state.step,
                                jax_key=state.key, numpy_rng=state.sampler.state, config=self.config.to_dict(),
                                extra=info)  # fmt: skip

@@ -1,0 +1,80 @@
+"""`bench rollout` and `bench render` end to end on a tiny trained model, and their bad inputs."""
+
+import json
+
+import numpy as np
+import pytest
+
+from bench.cli import main
+from bench.train.trainer import TrainConfig, train
+
+TINY = dict(latent_size=8, num_mp_steps=1, noise_std=0.0, step_max=4, pushforward_steps=(-1,),
+            pushforward_unrolls=(0,), pushforward_probs=(1,), eval_every=2, eval_n_trajs=1,
+            eval_rollout_steps=4, checkpoint_every=2, log_every=0)  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    from conftest import synthetic_runs
+    from bench.data.assemble import assemble_dataset
+
+    root = tmp_path_factory.mktemp("cli_rollout")
+    out = {}
+    for scene_name in ("ldc2d", "tgv2d"):
+        scene, runs, tags = synthetic_runs(scene_name, 3, 30)
+        folder = root / f"{scene_name}_ds"
+        assemble_dataset(scene, "tiny", runs, tags, folder)
+        run = root / "runs" / f"{scene_name}_gns_baseline"
+        train(TrainConfig(**TINY), folder, run, progress=False)
+        out[scene_name] = (folder, run)
+    return root, out
+
+
+def test_rollout_writes_metrics_and_render_draws_them(trained, capsys):
+    root, runs = trained
+    folder, run = runs["ldc2d"]
+    rc = main(["rollout", str(run / "latest"), "--steps", "8", "--loops", "1", "--alpha", "0.01", "--stride", "2",
+               "--out", str(root / "ro"), "--no-progress"])  # fmt: skip
+    assert rc == 0
+    out = capsys.readouterr().out
+    assert "mse" in out and "sinkhorn" in out
+    result = root / "ro" / "ldc2d_gns_baseline" / "test_l1_a0.01_8steps"
+    summary = json.loads((result / "summary.json").read_text())
+    assert summary["relax"] == {"loops": 1, "alpha": 0.01, "beta": 0.0}
+    for name in ("mse", "mse_fluid", "ekin", "sinkhorn", "rho_mae", "dirichlet", "chamfer"):
+        assert name in summary["metrics"], name
+    lines = (result / "metrics.csv").read_text().splitlines()
+    assert lines[0] == "trajectory,metric,step,value" and len(lines) > 8
+    assert np.load(result / "rollout.npz")["positions"].shape[1] == 8
+    assert summary["timing"]["relax_s_per_step_median"] > 0
+    assert main(["render", str(result)]) == 0
+    assert (result / "density_traj0.png").stat().st_size > 1000
+
+
+def test_rollout_of_a_checkpoint_on_another_scene_is_refused(trained, capsys):
+    root, runs = trained
+    _, ldc_run = runs["ldc2d"]
+    tgv_folder, _ = runs["tgv2d"]
+    rc = main(["rollout", str(ldc_run / "latest"), "--dataset", str(tgv_folder), "--steps", "4", "--out", str(root / "x")])
+    err = capsys.readouterr().err
+    assert rc == 1 and "trained on ldc2d" in err and "tgv2d" in err
+    assert not (root / "x").exists()
+
+
+@pytest.mark.parametrize("argv,match", [
+    (["--loops", "0", "--alpha", "0.01"], "loops=0"),
+    (["--loops", "1", "--alpha", "-0.1"], "alpha"),
+])  # fmt: skip
+def test_rollout_bad_relaxation_parameters(trained, capsys, argv, match):
+    root, runs = trained
+    _, run = runs["tgv2d"]
+    assert main(["rollout", str(run / "latest"), "--out", str(root / "y"), *argv]) == 1
+    assert match in capsys.readouterr().err
+    assert not (root / "y").exists()
+
+
+def test_rollout_of_a_missing_checkpoint_names_the_fix(trained, capsys):
+    root, runs = trained
+    _, run = runs["tgv2d"]
+    assert main(["rollout", str(run)]) == 1
+    assert "best/ or latest/" in capsys.readouterr().err
