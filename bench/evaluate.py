@@ -14,9 +14,6 @@ from __future__ import annotations
 
 import csv
 import json
-import os
-import shutil
-import tempfile
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -24,6 +21,7 @@ from typing import Any, Callable
 
 import numpy as np
 
+from bench.atomic import atomic_folder
 from bench.data.h5format import read_split
 from bench.data.windows import eval_chunks
 from bench.metrics.aggregate import summarize
@@ -122,9 +120,7 @@ def _write_csv(path: Path, header: list[str], rows) -> None:
 def write_evaluation(ev: Evaluation, folder: str | Path) -> Path:
     """Write the evaluation into `folder` atomically (replacing an older one)."""
     folder = Path(folder)
-    folder.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{folder.name}.", dir=folder.parent))
-    try:
+    with atomic_folder(folder) as tmp:
         (tmp / "summary.json").write_text(json.dumps(_finite_or_none(ev.summary()), indent=2, default=_json_default, allow_nan=False) + "\n")
         rows = []
         for k, tm in enumerate(ev.trajectories):
@@ -136,20 +132,6 @@ def write_evaluation(ev: Evaluation, folder: str | Path) -> Path:
         _write_csv(tmp / "timings.csv", ["trajectory", "step", "model_s", "relax_s"], rows)
         if ev.positions:
             np.savez_compressed(tmp / "rollout.npz", positions=np.stack(ev.positions))
-        for p in tmp.iterdir():
-            with open(p, "rb") as f:
-                os.fsync(f.fileno())
-        if folder.exists():
-            old = folder.with_name(f".{folder.name}.old")
-            shutil.rmtree(old, ignore_errors=True)
-            os.replace(folder, old)
-            os.replace(tmp, folder)
-            shutil.rmtree(old, ignore_errors=True)
-        else:
-            os.replace(tmp, folder)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     return folder
 
 

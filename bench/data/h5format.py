@@ -13,9 +13,6 @@ into place, so it appears complete or not at all.
 from __future__ import annotations
 
 import json
-import os
-import shutil
-import uuid
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterator
@@ -23,6 +20,7 @@ from typing import Iterator
 import h5py
 import numpy as np
 
+from bench.atomic import atomic_folder
 from bench.data.errors import DatasetError
 
 SPLITS = ("train", "valid", "test")
@@ -70,33 +68,13 @@ def write_dataset(
         raise ValueError(f"a dataset needs at least one trajectory in every split; empty: {', '.join(missing)}")
     if folder.exists() and not overwrite:
         raise DatasetError(folder, "already exists", "remove it or pass overwrite=True")
-    folder.parent.mkdir(parents=True, exist_ok=True)
-    tmp = folder.parent / f".{folder.name}.tmp-{uuid.uuid4().hex[:8]}"
-    tmp.mkdir()
-    try:
+    with atomic_folder(folder) as tmp:
         for split in SPLITS:
             write_split(tmp / f"{split}.h5", splits[split])
         if force_source is not None:
             (tmp / "force.py").write_text(force_source)
         (tmp / "metadata.json").write_text(json.dumps(metadata, indent=2))
-        _fsync_tree(tmp)
-        if folder.exists():
-            trash = folder.parent / f".{folder.name}.old-{uuid.uuid4().hex[:8]}"
-            os.rename(folder, trash)
-            os.rename(tmp, folder)
-            shutil.rmtree(trash, ignore_errors=True)
-        else:
-            os.rename(tmp, folder)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     return folder
-
-
-def _fsync_tree(folder: Path) -> None:
-    for p in folder.iterdir():
-        with open(p, "rb") as f:
-            os.fsync(f.fileno())
 
 
 def open_split(folder: str | Path, split: str) -> h5py.File:
