@@ -218,42 +218,132 @@ def cmd_render(args: argparse.Namespace) -> int:
     return 0
 
 
-# ---- bench run all --------------------------------------------------------------------------
-# Each stage of the chain, and whether it is built yet. A stage that is not built is reported as
-# such: `bench run all` never pretends to have done it.
-def _stage_datasets(args: argparse.Namespace) -> None:
-    from bench.generate import GenerateOptions, generate_scene
+# ---- bench run all / plan / runs / table / plot ------------------------------------------------
+def _executor(args: argparse.Namespace):
+    from bench.harness.executors import make_executor
 
-    options = GenerateOptions(preset=args.preset, out=Path(args.data_dir))
-    for k, scene in enumerate(SCENES.values()):
-        t0 = time.time()
-        folder = generate_scene(scene, options)
-        print(f"  [datasets] {k + 1}/{len(SCENES)} {scene.name}: {folder} ({time.time() - t0:.0f} s)", flush=True)
-
-
-STAGES = (
-    ("datasets", "generate the SPH ground truth (bench datasets generate)", _stage_datasets),
-    ("train", "train GNS/SEGNN baseline and _g (bench train)", None),
-    ("tune", "three-step relaxation tuning on the validation split", None),
-    ("evaluate", "test-split rollouts with the chosen relaxation", None),
-    ("report", "Tables 1-4 and figures (bench table, bench plot)", None),
-)
+    return make_executor(args.executor, args.workers, args.scheduler)
 
 
 def cmd_run(args: argparse.Namespace) -> int:
+    import logging
+
+    from bench.harness.pipeline import StageFailed, run_all
+
     if args.target != "all":
         raise CommandError(f"unknown run target {args.target!r}; the only target is `all`")
-    print(f"bench run all --preset {args.preset}")
-    missing = []
-    for name, what, runner in STAGES:
-        if runner is None:
-            print(f"  [{name}] NOT BUILT YET: {what}")
-            missing.append(name)
-        else:
-            runner(args)
-    if missing:
-        print(f"incomplete: {len(missing)} of {len(STAGES)} stages are not built yet ({', '.join(missing)}); nothing was faked")
-        return 2
+    logging.basicConfig(level=logging.WARNING)
+    t0 = time.time()
+    print(f"bench run all --preset {args.preset}", flush=True)
+    executor = _executor(args)
+    try:
+        results = run_all(args.preset, args.runs_dir, args.data_dir, args.reports, executor,
+                          scenes=args.scenes.split(",") if args.scenes else None,
+                          echo=lambda m: print(m, flush=True))  # fmt: skip
+    except StageFailed as e:
+        raise CommandError(str(e)) from None
+    finally:
+        executor.close()
+    stages = ", ".join(f"{k} {v / 60:.1f} min" for k, v in results["stage_s"].items())
+    print(f"done in {(time.time() - t0) / 60:.1f} min ({stages})")
+    print(f"tables and figures: {Path(args.reports) / args.preset}/ (tables.md, table1..4, paper_vs_ours, figures/); "
+          f"runs: {Path(args.runs_dir) / 'store'}/")  # fmt: skip
+    if results["failures"]:
+        print(f"{len(results['failures'])} run(s) failed; see `bench runs --status failed --runs-dir {args.runs_dir}`")
+        return 1
+    return 0
+
+
+def cmd_plan(args: argparse.Namespace) -> int:
+    from bench.harness.pipeline import plan
+    from bench.harness.spec import load_spec
+
+    spec = load_spec(args.preset, scenes=args.scenes.split(",") if args.scenes else None)
+    entries = plan(spec, args.runs_dir, args.data_dir)
+    print(f"plan for preset {spec.preset}: scenes {', '.join(spec.scenes)}; models {', '.join(spec.models)} "
+          f"(tuned on {', '.join(spec.tune_models)}); alpha grid {list(spec.alpha_grid)}, loops grid "
+          f"{list(spec.loops_grid)}, beta grid {list(spec.beta_grid)}")  # fmt: skip
+    total, todo = 0.0, 0.0
+    for e in entries:
+        total += e["est_s"]
+        if e["status"] != "done":
+            todo += e["est_s"]
+        print(f"  {e['stage']:18s} {e['status']:12s} {_duration(e['est_s']):>9s}  {e['run']}")
+    counts = {}
+    for e in entries:
+        counts[e["stage"]] = counts.get(e["stage"], 0) + 1
+    print(f"{len(entries)} entries ({', '.join(f'{k}: {v}' for k, v in counts.items())}); estimated "
+          f"{_duration(total)} in all, {_duration(todo)} still to run (rough, from this machine's throughputs)")  # fmt: skip
+    return 0
+
+
+def _duration(s: float) -> str:
+    if s < 120:
+        return f"{s:.0f} s"
+    if s < 7200:
+        return f"{s / 60:.1f} min"
+    if s < 3 * 86400:
+        return f"{s / 3600:.1f} h"
+    return f"{s / 86400:.1f} d"
+
+
+def cmd_runs(args: argparse.Namespace) -> int:
+    import json
+
+    from bench.harness.store import RunStore
+
+    store = RunStore(args.runs_dir)
+    if args.action == "show":
+        if not args.key:
+            raise CommandError("bench runs show needs a KEY (see `bench runs`)")
+        matches = [r for r in store.records() if r.key.startswith(args.key)]
+        if len(matches) != 1:
+            raise CommandError(f"{len(matches)} runs match {args.key!r} in {store.store}; give more of the key")
+        r = matches[0]
+        print(json.dumps({"key": r.key, "kind": r.kind, "status": r.status, "config": r.config, "result": r.result,
+                          "error": r.error, "wall_s": r.wall_s, "folder": str(r.folder)}, indent=2, default=str))  # fmt: skip
+        return 0
+    rows = [r for r in store.records() if args.status is None or r.status == args.status]
+    if not rows:
+        print(f"no runs{' with status ' + args.status if args.status else ''} in {store.store}")
+        return 0
+    print(f"{'key':16s}  {'kind':8s}  {'status':7s}  {'wall':>8s}  what")
+    for r in rows:
+        c = r.config
+        what = " ".join(str(c.get(k)) for k in ("scene", "model", "variant", "split") if c.get(k))
+        if "relax" in c:
+            what += f" loops={c['relax']['loops']} alpha={c['relax']['alpha']:g} beta={c['relax']['beta']:g}"
+        err = f"  [{r.error.splitlines()[0]}]" if r.error else ""
+        print(f"{r.key:16s}  {r.kind:8s}  {r.status:7s}  {_duration(r.wall_s) if r.wall_s else '':>8s}  {what}{err}")
+    return 0
+
+
+def _results(args: argparse.Namespace) -> dict:
+    import json
+
+    f = Path(args.reports) / args.preset / "results.json"
+    if not f.is_file():
+        raise CommandError(f"{f}: no results yet; run `bench run all --preset {args.preset}` first")
+    return json.loads(f.read_text())
+
+
+def cmd_table(args: argparse.Namespace) -> int:
+    from bench.reports.tables import write_all_tables
+
+    written = write_all_tables(_results(args), Path(args.reports) / args.preset, args.which)
+    for p in written:
+        if p.suffix == ".md" and p.name != "tables.md":
+            print(p.read_text())
+    print("wrote " + ", ".join(str(p) for p in written))
+    return 0
+
+
+def cmd_plot(args: argparse.Namespace) -> int:
+    from bench.harness.store import RunStore
+    from bench.reports.plots import write_all_plots
+
+    written = write_all_plots(_results(args), RunStore(args.runs_dir), Path(args.reports) / args.preset)
+    print(f"wrote {len(written)} figures to {Path(args.reports) / args.preset / 'figures'}/")
     return 0
 
 
@@ -335,11 +425,41 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", help="PNG path (default ROLLOUT/density_trajK.png)")
     p.set_defaults(func=cmd_render)
 
+    def harness_options(p, executor: bool = False):
+        p.add_argument("--preset", choices=PRESETS, default=DEFAULT_PRESET, help=f"scale (default: {DEFAULT_PRESET})")
+        p.add_argument("--data-dir", default=str(DEFAULT_DATA_DIR), help="where datasets live (default: datasets/)")
+        p.add_argument("--runs-dir", default="runs", help="the run store and checkpoints (default: runs/)")
+        p.add_argument("--reports", default="reports", help="tables and figures go to REPORTS/PRESET/ (default: reports/)")
+        p.add_argument("--scenes", help="comma-separated subset of the scenes (default: all seven)")
+        if executor:
+            p.add_argument("--executor", choices=["local", "dask"], default="local", help="local (default) or a Dask cluster")
+            p.add_argument("--workers", type=int, default=1, help="local process-pool size (default 1: in this process)")
+            p.add_argument("--scheduler", help="Dask scheduler address (with --executor dask), e.g. tcp://host:8786")
+
     p = sub.add_parser("run", help="run the whole chain: datasets -> training -> tuning -> evaluation -> reports")
     p.add_argument("target", choices=["all"], help="what to run (all)")
-    p.add_argument("--preset", choices=PRESETS, default=DEFAULT_PRESET, help=f"scale (default: {DEFAULT_PRESET})")
-    p.add_argument("--data-dir", default=str(DEFAULT_DATA_DIR), help="where datasets live (default: datasets/)")
+    harness_options(p, executor=True)
     p.set_defaults(func=cmd_run)
+
+    p = sub.add_parser("plan", help="list every run of `bench run all`, its status and an estimated cost")
+    harness_options(p)
+    p.set_defaults(func=cmd_plan)
+
+    p = sub.add_parser("runs", help="list the run store (or `bench runs show KEY`)")
+    p.add_argument("action", nargs="?", choices=["list", "show"], default="list")
+    p.add_argument("key", nargs="?", help="a run key (a unique prefix is enough)")
+    p.add_argument("--status", choices=["done", "failed", "running"], help="only runs with this status")
+    p.add_argument("--runs-dir", default="runs", help="the run store (default: runs/)")
+    p.set_defaults(func=cmd_runs)
+
+    p = sub.add_parser("table", help="regenerate Tables 1-4 (Markdown, CSV, LaTeX) from the last `bench run all`")
+    p.add_argument("which", choices=["1", "2", "3", "4", "all"], help="which table")
+    harness_options(p)
+    p.set_defaults(func=cmd_table)
+
+    p = sub.add_parser("plot", help="regenerate the figures (per-step curves, tuning traces, error vs time, ...)")
+    harness_options(p)
+    p.set_defaults(func=cmd_plot)
     return parser
 
 

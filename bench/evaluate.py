@@ -121,26 +121,31 @@ def write_evaluation(ev: Evaluation, folder: str | Path) -> Path:
     """Write the evaluation into `folder` atomically (replacing an older one)."""
     folder = Path(folder)
     with atomic_folder(folder) as tmp:
-        (tmp / "summary.json").write_text(json.dumps(_finite_or_none(ev.summary()), indent=2, default=_json_default, allow_nan=False) + "\n")
-        rows = []
-        for k, tm in enumerate(ev.trajectories):
-            for name, (steps, values) in tm.series.items():
-                rows.extend((k, name, int(s), repr(float(v))) for s, v in zip(steps, values))
-        _write_csv(tmp / "metrics.csv", ["trajectory", "metric", "step", "value"], rows)
-        rows = [(k, t, repr(float(m)), repr(float(r))) for k, (ms, rs) in enumerate(zip(ev.model_s, ev.relax_s))
-                for t, (m, r) in enumerate(zip(ms, rs))]  # fmt: skip
-        _write_csv(tmp / "timings.csv", ["trajectory", "step", "model_s", "relax_s"], rows)
-        if ev.positions:
-            np.savez_compressed(tmp / "rollout.npz", positions=np.stack(ev.positions))
+        write_evaluation_files(ev, tmp)
     return folder
 
 
-def _finite_or_none(o):
+def write_evaluation_files(ev: Evaluation, tmp: Path) -> None:
+    """The evaluation's files into an existing (temporary) folder; see write_evaluation."""
+    (tmp / "summary.json").write_text(json.dumps(finite_or_none(ev.summary()), indent=2, default=_json_default, allow_nan=False) + "\n")
+    rows = []
+    for k, tm in enumerate(ev.trajectories):
+        for name, (steps, values) in tm.series.items():
+            rows.extend((k, name, int(s), repr(float(v))) for s, v in zip(steps, values))
+    _write_csv(tmp / "metrics.csv", ["trajectory", "metric", "step", "value"], rows)
+    rows = [(k, t, repr(float(m)), repr(float(r))) for k, (ms, rs) in enumerate(zip(ev.model_s, ev.relax_s))
+            for t, (m, r) in enumerate(zip(ms, rs))]  # fmt: skip
+    _write_csv(tmp / "timings.csv", ["trajectory", "step", "model_s", "relax_s"], rows)
+    if ev.positions:
+        np.savez_compressed(tmp / "rollout.npz", positions=np.stack(ev.positions))
+
+
+def finite_or_none(o):
     """NaN/inf -> None, so summary.json stays strict JSON."""
     if isinstance(o, dict):
-        return {k: _finite_or_none(v) for k, v in o.items()}
+        return {k: finite_or_none(v) for k, v in o.items()}
     if isinstance(o, (list, tuple)):
-        return [_finite_or_none(v) for v in o]
+        return [finite_or_none(v) for v in o]
     if isinstance(o, float) and not np.isfinite(o):
         return None
     return o

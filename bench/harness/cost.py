@@ -1,0 +1,47 @@
+"""Rough run-time estimates for `bench plan`, from throughputs measured on this 2-core CPU
+(benchmarks/sph_throughput.py, train_throughput.py, cpu_training_sizes.py). Order-of-magnitude
+guides for planning, not promises; the measured times of finished runs are in the run store.
+"""
+
+from __future__ import annotations
+
+from bench.scenes import SCENES
+
+SPH_PARTICLE_STEPS_PER_S = {2: 3e5, 3: 1e5}  # float64 ground truth
+# seconds per training step per (particle x layer), at the reference width (GNS 128, SEGNN 64)
+TRAIN_S_PER_PARTICLE_LAYER = {"gns": (7e-5, 128), "segnn": (8.2e-5, 64)}
+DIM_FACTOR = {2: 1.0, 3: 2.5}  # ~2-3x the edges per particle in 3D
+RELAX_S_PER_PARTICLE_LOOP = {2: 2e-6, 3: 8e-6}
+METRIC_S_PER_PARTICLE_FRAME = 2e-5
+
+
+def n_particles(scene: str, preset: str) -> int:
+    return int(SCENES[scene].dataset_particle_mask(preset).sum())
+
+
+def generate_s(scene: str, preset: str) -> float:
+    s = SCENES[scene]
+    p = s.preset(preset)
+    n = len(s.initial_lattice(preset)[0])
+    steps = (p.skip_first_n_frames + p.n_frames) * p.write_every * p.n_trajectories + p.relax_steps * p.n_trajectories
+    return steps * n / SPH_PARTICLE_STEPS_PER_S[s.dim]
+
+
+def train_step_s(scene: str, preset: str, model: str, latent: int, layers: int) -> float:
+    c, ref = TRAIN_S_PER_PARTICLE_LAYER[model]
+    return c * n_particles(scene, preset) * layers * (latent / ref) ** 2 * DIM_FACTOR[SCENES[scene].dim]
+
+
+def train_s(scene: str, preset: str, model: str, config: dict) -> float:
+    t = train_step_s(scene, preset, model, config["latent_size"], config["num_mp_steps"])
+    evals = config["step_max"] // max(config["eval_every"], 1) if config["eval_every"] else 0
+    n_eval = max(config["eval_n_trajs"], 1)
+    return config["step_max"] * t + evals * n_eval * config["eval_rollout_steps"] * t / 3 + 20.0
+
+
+def evaluate_s(scene: str, preset: str, model: str, config: dict, loops: int, n_trajs: int, n_steps: int, stride: int) -> float:
+    n = n_particles(scene, preset)
+    t_model = train_step_s(scene, preset, model, config["latent_size"], config["num_mp_steps"]) / 3
+    t_relax = loops * RELAX_S_PER_PARTICLE_LOOP[SCENES[scene].dim] * n
+    trajs = n_trajs if n_trajs >= 0 else 10
+    return trajs * (n_steps * (t_model + t_relax) + n_steps / stride * n * METRIC_S_PER_PARTICLE_FRAME * 10) + 5.0

@@ -1,0 +1,335 @@
+"""`bench run all`: datasets -> trainings -> three-step tuning -> test evaluation -> reports.
+
+Each stage is a list of independent tasks (bench/harness/tasks.py) run by one executor; a task
+whose record is done is not recomputed, so a killed run resumes where it stopped. The tuning
+steps are stages of their own (step 2 needs step 1's choice). Progress: one line per finished
+run with the stage, run i of n and an ETA from the stage's mean run time.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+from bench.data.assemble import dataset_path
+from bench.evaluate import finite_or_none
+from bench.harness import tuning
+from bench.harness.executors import InProcessExecutor
+from bench.harness.spec import Row, Spec, TIMING_ALPHA, load_spec
+from bench.harness.store import RunStore, dataset_fingerprint
+from bench.harness.tasks import make_task
+from bench.relax import RelaxParams
+from bench.scenes import SCENES
+
+Print = Callable[[str], None]
+
+
+class StageFailed(RuntimeError):
+    pass
+
+
+@dataclass
+class ChainChoice:
+    """The outcome of tuning one (scene, model, variant)."""
+
+    p: RelaxParams | None = None
+    p_score: float = math.inf
+    nu: RelaxParams | None = None
+    nu_reason: str = ""
+    trace: list[dict[str, Any]] = field(default_factory=list)
+
+
+class Pipeline:
+    def __init__(self, spec: Spec, runs_dir: str | Path = "runs", data_dir: str | Path = "datasets",
+                 reports_dir: str | Path = "reports", executor=None, echo: Print = print):  # fmt: skip
+        self.spec = spec
+        self.runs_dir = Path(runs_dir)
+        self.data_dir = Path(data_dir)
+        self.reports_dir = Path(reports_dir) / spec.preset
+        self.store = RunStore(self.runs_dir)
+        self.executor = executor or InProcessExecutor()
+        self.echo = echo
+        self.stage_times: dict[str, float] = {}
+        self.failures: list[dict[str, Any]] = []
+
+    # ---- tasks ---------------------------------------------------------------------------------
+    def dataset(self, scene: str) -> Path:
+        return dataset_path(self.data_dir, SCENES[scene], self.spec.preset)
+
+    def generate_task(self, scene: str) -> dict[str, Any]:
+        return make_task("generate", {"scene": scene, "preset": self.spec.preset}, data_dir=self.data_dir)
+
+    def train_task(self, scene: str, model: str, variant: str) -> dict[str, Any]:
+        from bench.train.configs import train_config
+
+        config = train_config(self.spec.preset, model, scene, variant=variant).to_dict()
+        ds = self.dataset(scene)
+        task = make_task("train", {"scene": scene, "model": model, "variant": variant, "preset": self.spec.preset,
+                                   "train_config": config, "dataset": dataset_fingerprint(ds)}, dataset=ds)  # fmt: skip
+        task["checkpoints"] = str(self.runs_dir / "train" / self.spec.preset / f"{scene}_{model}_{variant}-{task['key'][:8]}")
+        return task
+
+    def eval_task(self, scene: str, model: str, variant: str, split: str, relax: RelaxParams, purpose: str,
+                  n_trajs: int | None = None, keep_positions: bool = False) -> dict[str, Any]:  # fmt: skip
+        train = self.train_task(scene, model, variant)
+        rec = self.store.get(train["key"])
+        checkpoint = rec.result.get("checkpoint") if rec is not None and rec.status == "done" else None
+        if n_trajs is None:
+            n_trajs = self.spec.valid_trajs if split == "valid" else self.spec.test_trajs
+        config = {"train_key": train["key"], "scene": scene, "model": model, "variant": variant, "split": split,
+                  "relax": asdict(relax), "n_steps": self.spec.n_steps(scene), "n_trajs": n_trajs,
+                  "stride": self.spec.metric_stride, "walls_first": True, "keep_positions": keep_positions,
+                  "dataset": dataset_fingerprint(self.dataset(scene))}  # fmt: skip
+        task = make_task("evaluate", config, dataset=self.dataset(scene), checkpoint=checkpoint)
+        task["purpose"] = purpose
+        return task
+
+    # ---- running a stage -------------------------------------------------------------------------
+    def run_stage(self, name: str, tasks: list[dict[str, Any]]) -> dict[str, dict[str, Any]]:
+        """Run the tasks; {key: outcome}. Raises StageFailed when a later stage would lack inputs."""
+        t0 = time.perf_counter()
+        n = len(tasks)
+        todo = [t for t in tasks if not self.store.is_done(t["key"])]
+        done_before = n - len(todo)
+        out = {t["key"]: {"key": t["key"], "status": "done", "result": self.store.get(t["key"]).result, "cached": True}
+               for t in tasks if t not in todo}  # fmt: skip
+        self.echo(f"[{name}] {n} runs, {done_before} already done, {len(todo)} to run ({self.executor.name})")
+        by_key = {t["key"]: t for t in todo}
+        spent, finished = 0.0, 0
+        for outcome in self.executor.run(todo, str(self.runs_dir)):
+            out[outcome["key"]] = outcome
+            finished += 1
+            spent += outcome.get("wall_s") or 0.0
+            eta = spent / finished * (len(todo) - finished)
+            t = by_key.get(outcome["key"], {})
+            what = _describe(t)
+            status = outcome["status"] + (f" ({outcome['error'].splitlines()[0]})" if outcome.get("error") else "")
+            self.echo(f"[{name}] run {done_before + finished}/{n} {what}: {status}, {outcome.get('wall_s') or 0:.0f} s"
+                      f"; ETA {eta / 60:.1f} min")  # fmt: skip
+            if outcome["status"] != "done":
+                self.failures.append({"stage": name, "run": what, "key": outcome["key"], "error": outcome.get("error")})
+        self.stage_times[name] = self.stage_times.get(name, 0.0) + time.perf_counter() - t0
+        return out
+
+    # ---- the chain -----------------------------------------------------------------------------
+    def run(self) -> dict[str, Any]:
+        spec = self.spec
+        t_start = time.perf_counter()
+        gen = self.run_stage("datasets", [self.generate_task(s) for s in spec.scenes])
+        if any(o["status"] != "done" for o in gen.values()):
+            raise StageFailed("dataset generation failed; see `bench runs --status failed`")
+        self.run_stage("train", [self.train_task(*t) for t in spec.trainings()])
+        choices = self.tune()
+        results = self.evaluate(choices)
+        results["stage_s"] = dict(self.stage_times)
+        results["total_s"] = time.perf_counter() - t_start
+        results["failures"] = self.failures
+        self.reports_dir.mkdir(parents=True, exist_ok=True)
+        (self.reports_dir / "results.json").write_text(json.dumps(finite_or_none(results), indent=2, default=str) + "\n")
+        from bench.reports.tables import write_all_tables
+
+        t0 = time.perf_counter()
+        written = write_all_tables(results, self.reports_dir)
+        from bench.reports.plots import write_all_plots
+
+        written += write_all_plots(results, self.store, self.reports_dir)
+        self.stage_times["report"] = time.perf_counter() - t0
+        results["stage_s"] = dict(self.stage_times)
+        results["total_s"] = time.perf_counter() - t_start
+        (self.reports_dir / "results.json").write_text(json.dumps(finite_or_none(results), indent=2, default=str) + "\n")
+        results["written"] = [str(p) for p in written]
+        return results
+
+    def _summaries(self, outcomes: dict[str, dict[str, Any]], tasks: list[dict[str, Any]]) -> list[tuple[RelaxParams, dict, dict]]:
+        """(relaxation, metrics summary, timing) per task; a failed task counts as diverged."""
+        out = []
+        for t in tasks:
+            o = outcomes.get(t["key"])
+            if o is None or o["status"] != "done":
+                metrics, timing = {"diverged": {"count": 1}}, {}  # a failed candidate is never selected
+            else:
+                metrics, timing = o["result"]["metrics"], o["result"].get("timing", {})
+            out.append((RelaxParams(**t["config"]["relax"]), metrics, timing))
+        return out
+
+    def tune(self) -> dict[tuple[str, str, str], ChainChoice]:
+        spec = self.spec
+        chains = spec.chains()
+        choices = {c: ChainChoice() for c in chains}
+
+        def wave(name: str, candidates: dict[tuple, list[RelaxParams]]) -> dict[tuple, list[tuple[RelaxParams, dict, dict]]]:
+            tasks = {c: [self.eval_task(*c, "valid", p, f"tune:{name}") for p in ps] for c, ps in candidates.items()}
+            outcomes = self.run_stage(f"tune {name}", [t for ts in tasks.values() for t in ts])
+            return {c: self._summaries(outcomes, ts) for c, ts in tasks.items()}
+
+        base = wave("baseline", {c: [RelaxParams()] for c in chains})
+        step1 = wave("alpha (loops=1)", {c: tuning.alpha_candidates(spec.alpha_grid) for c in chains})
+        for c in chains:
+            ch = choices[c]
+            ch.trace += [_trace("baseline", *e) for e in base[c]] + [_trace("alpha", *e) for e in step1[c]]
+            ch.p, ch.p_score = tuning.best([(p, m) for p, m, _ in step1[c]])
+        step2 = wave("loops", {c: tuning.loops_candidates(choices[c].p.alpha, spec.loops_grid) for c in chains})
+        for c in chains:
+            ch = choices[c]
+            ch.trace += [_trace("loops", *e) for e in step2[c]]
+            ch.p, ch.p_score = tuning.best([(p, m) for p, m, _ in step2[c]])
+        if spec.beta_grid:
+            step3 = wave("beta", {c: tuning.beta_candidates(choices[c].p, spec.beta_grid) for c in chains})
+            for c in chains:
+                ch = choices[c]
+                ch.trace += [_trace("beta", *e) for e in step3[c]]
+                nu, nu_score = tuning.best([(p, m) for p, m, _ in step3[c]])
+                ch.nu, ch.nu_reason = tuning.viscous_decision(ch.p_score, nu, nu_score, spec.viscous_min_gain)
+        for c, ch in choices.items():
+            self.echo(f"[tune] {c[0]} {c[1]} {c[2]}: loops={ch.p.loops} alpha={ch.p.alpha:g}"
+                      + (f" beta={ch.nu.beta:g}" if ch.nu else "") + f" ({ch.nu_reason})")  # fmt: skip
+        return choices
+
+    def relax_for(self, row: Row, choices: dict) -> RelaxParams | None:
+        """The relaxation of a row: its own chain's choice, or the tuned model's for the same scene/variant."""
+        if row.relax == "none":
+            return RelaxParams()
+        for m in (row.model, *self.spec.tune_models):
+            ch = choices.get((row.scene, m, row.variant))
+            if ch is not None:
+                return ch.p if row.relax == "p" else ch.nu
+        return None
+
+    def evaluate(self, choices: dict) -> dict[str, Any]:
+        spec = self.spec
+        tasks, rows = [], []
+        for scene in spec.scenes:
+            for model in spec.models:
+                for row in spec.rows(scene, model):
+                    relax = self.relax_for(row, choices)
+                    if relax is None:
+                        continue  # a _nu row where tuning kept no viscous term
+                    t = self.eval_task(scene, model, row.variant, "test", relax, f"test:{row.label}", keep_positions=True)
+                    tasks.append(t)
+                    rows.append((row, relax, t["key"]))
+        timing = []
+        for scene in spec.timing_scenes():
+            for model in spec.models:
+                for loops in spec.timing_loops:
+                    relax = RelaxParams(loops, TIMING_ALPHA) if loops else RelaxParams()
+                    t = self.eval_task(scene, model, "baseline", "test", relax, f"timing:l{loops}", n_trajs=1)
+                    tasks.append(t)
+                    timing.append((scene, model, loops, t["key"]))
+        outcomes = self.run_stage("evaluate", tasks)
+        solver = self.solver_timings()
+        out_rows = []
+        for row, relax, key in rows:
+            o = outcomes.get(key, {})
+            summary = o.get("result") if o.get("status") == "done" else None
+            out_rows.append({"scene": row.scene, "model": row.model, "variant": row.variant, "relax_kind": row.relax,
+                             "label": row.label, "relax": asdict(relax), "key": key, "dataset": str(self.dataset(row.scene)),
+                             "status": o.get("status", "missing"), "summary": summary})  # fmt: skip
+        out_timing = []
+        for scene, model, loops, key in timing:
+            o = outcomes.get(key, {})
+            t = o["result"]["timing"] if o.get("status") == "done" else None
+            out_timing.append({"scene": scene, "model": model, "loops": loops, "key": key, "timing": t})
+        tuned = []
+        for (scene, model, variant), ch in choices.items():
+            tuned.append({"scene": scene, "model": model, "variant": variant, "p": asdict(ch.p) if ch.p else None,
+                          "nu": asdict(ch.nu) if ch.nu else None, "nu_reason": ch.nu_reason, "trace": ch.trace})  # fmt: skip
+        return {"preset": spec.preset, "scenes": list(spec.scenes), "models": list(spec.models),
+                "tune_models": list(spec.tune_models), "rows": out_rows, "tuning": tuned, "timing": out_timing,
+                "solver_ms_per_frame": solver}  # fmt: skip
+
+    def solver_timings(self) -> dict[str, float]:
+        """Ground-truth SPH time for one stored frame (write_every solver steps) of the timing scenes."""
+        from bench.harness.solver_timing import solver_ms_per_frame
+
+        return {s: solver_ms_per_frame(s, self.spec.preset) for s in self.spec.timing_scenes()}
+
+
+def _trace(step: str, p: RelaxParams, metrics: dict[str, Any], timing: dict[str, Any]) -> dict[str, Any]:
+    return {"step": step, "relax": asdict(p), "score": tuning.score(metrics), "step_s": timing.get("step_s_median"),
+            "mse": (metrics.get("mse") or {}).get("mean"), "sinkhorn": (metrics.get("sinkhorn") or {}).get("mean"),
+            "ekin": (metrics.get("ekin") or {}).get("mean"), "rho_mae": (metrics.get("rho_mae") or {}).get("mean"),
+            "dirichlet": (metrics.get("dirichlet") or {}).get("mean"),
+            "diverged": (metrics.get("diverged") or {}).get("count", 0)}  # fmt: skip
+
+
+def _describe(task: dict[str, Any]) -> str:
+    c = task.get("config", {})
+    kind = task.get("kind", "?")
+    if kind == "generate":
+        return f"generate {c.get('scene')}"
+    if kind == "train":
+        return f"train {c.get('scene')} {c.get('model')} {c.get('variant')}"
+    if kind == "evaluate":
+        r = RelaxParams(**c["relax"]) if "relax" in c else RelaxParams()
+        return f"{task.get('purpose', 'evaluate')} {c.get('scene')} {c.get('model')} {c.get('variant')} {c.get('split')} {r.label()}"
+    return kind
+
+
+def run_all(preset: str, runs_dir="runs", data_dir="datasets", reports_dir="reports", executor=None,
+            scenes: list[str] | None = None, spec_path=None, echo: Print = print) -> dict[str, Any]:  # fmt: skip
+    spec = load_spec(preset, scenes=scenes) if spec_path is None else load_spec(preset, spec_path, scenes)
+    return Pipeline(spec, runs_dir, data_dir, reports_dir, executor, echo).run()
+
+
+# ---- bench plan ------------------------------------------------------------------------------------
+def plan(spec: Spec, runs_dir="runs", data_dir="datasets") -> list[dict[str, Any]]:
+    """Every run `bench run all` would do, its status in the store and an estimated cost.
+
+    Tuning steps 2 and 3 depend on step 1's choice: listed by count until step 1 is done."""
+    from bench.harness import cost
+    from bench.train.configs import train_config
+
+    pipe = Pipeline(spec, runs_dir, data_dir, echo=lambda _: None)
+    store = pipe.store
+    entries = []
+
+    def status(key: str | None) -> str:
+        if key is None:
+            return "pending"
+        r = store.get(key)
+        return r.status if r is not None else "pending"
+
+    for s in spec.scenes:
+        t = pipe.generate_task(s)
+        entries.append({"stage": "datasets", "run": f"generate {s}", "key": t["key"], "status": status(t["key"]),
+                        "est_s": cost.generate_s(s, spec.preset)})  # fmt: skip
+    for s, m, v in spec.trainings():
+        t = pipe.train_task(s, m, v)
+        c = train_config(spec.preset, m, s, variant=v).to_dict()
+        entries.append({"stage": "train", "run": f"train {s} {m.upper()}-{c['num_mp_steps']}-{c['latent_size']} {v} "
+                        f"({c['step_max']} steps)", "key": t["key"], "status": status(t["key"]),
+                        "est_s": cost.train_s(s, spec.preset, m, c)})  # fmt: skip
+    for s, m, v in spec.chains():
+        c = train_config(spec.preset, m, s, variant=v).to_dict()
+        n_steps = spec.n_steps(s)
+        cands = [("baseline", RelaxParams())] + [("alpha", p) for p in tuning.alpha_candidates(spec.alpha_grid)]
+        for step, p in cands:
+            t = pipe.eval_task(s, m, v, "valid", p, f"tune:{step}")
+            entries.append({"stage": f"tune {step}", "run": f"{s} {m} {v} valid {p.label()}", "key": t["key"],
+                            "status": status(t["key"]), "est_s": cost.evaluate_s(s, spec.preset, m, c, p.loops,
+                            spec.valid_trajs, n_steps, spec.metric_stride)})  # fmt: skip
+        n_later = len(spec.loops_grid) + len(spec.beta_grid)
+        entries.append({"stage": "tune loops, beta", "run": f"{s} {m} {v} valid: loops {list(spec.loops_grid)} at the best "
+                        f"alpha, then beta {list(spec.beta_grid)}", "key": None, "status": "after alpha",
+                        "est_s": n_later * cost.evaluate_s(s, spec.preset, m, c, max(spec.loops_grid or (1,)),
+                                                           spec.valid_trajs, n_steps, spec.metric_stride)})  # fmt: skip
+    for s in spec.scenes:
+        for m in spec.models:
+            c = train_config(spec.preset, m, s).to_dict()
+            for row in spec.rows(s, m):
+                entries.append({"stage": "evaluate", "run": f"test {s} {row.label}", "key": None,
+                                "status": "after tuning" if row.relax != "none" else status(
+                                    pipe.eval_task(s, m, row.variant, "test", RelaxParams(), "", keep_positions=True)["key"]),
+                                "est_s": cost.evaluate_s(s, spec.preset, m, c, 3 if row.relax != "none" else 0,
+                                                         spec.test_trajs, spec.n_steps(s), spec.metric_stride)})  # fmt: skip
+    for s in spec.timing_scenes():
+        for m in spec.models:
+            c = train_config(spec.preset, m, s).to_dict()
+            for loops in spec.timing_loops:
+                entries.append({"stage": "evaluate", "run": f"timing {s} {m} loops={loops}", "key": None, "status": "pending",
+                                "est_s": cost.evaluate_s(s, spec.preset, m, c, loops, 1, spec.n_steps(s), spec.metric_stride)})  # fmt: skip
+    return entries

@@ -1,0 +1,117 @@
+"""Every stage is a task of the same kind: a plain dict (picklable for a process pool or Dask),
+executed by `execute_task`, which writes one record into the run store and returns its summary.
+
+    {"kind": "generate" | "train" | "evaluate", "key": ..., "config": {...hashed...}, ...paths}
+
+A task whose record is already `done` is skipped (nothing recomputed); a failure is recorded
+with its error (status "failed") and does not stop the other tasks.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+import traceback
+from pathlib import Path
+from typing import Any
+
+from bench.harness.store import RunStore, dataset_fingerprint, run_key
+
+log = logging.getLogger(__name__)
+
+_SIMULATORS: dict[tuple[str, str], Any] = {}  # per process: reuse compiled model steps across evaluations
+
+
+def code_version() -> str:
+    import bench
+
+    return bench.__version__
+
+
+def make_task(kind: str, config: dict[str, Any], **paths: Any) -> dict[str, Any]:
+    config = {"kind": kind, "version": code_version(), **config}
+    return {"kind": kind, "key": run_key(config), "config": config, **{k: str(v) for k, v in paths.items()}}
+
+
+# ---- the three kinds ---------------------------------------------------------------------------
+def _generate(task: dict[str, Any]) -> dict[str, Any]:
+    from bench.generate import GenerateOptions, generate_scene
+    from bench.scenes import get_scene
+
+    c = task["config"]
+    folder = generate_scene(get_scene(c["scene"]), GenerateOptions(preset=c["preset"], out=Path(task["data_dir"]), progress=False))
+    return {"dataset": str(folder), "fingerprint": dataset_fingerprint(folder)}
+
+
+def _train(task: dict[str, Any]) -> dict[str, Any]:
+    from bench.train.trainer import TrainConfig, train
+
+    c = task["config"]
+    config = TrainConfig.from_dict(c["train_config"])
+    out = Path(task["checkpoints"])
+    latest = out / "latest"
+    resume = latest if (latest / "checkpoint.msgpack").is_file() else None
+    result = train(config, task["dataset"], out, resume_from=resume, progress=False)
+    best = out / "best"
+    checkpoint = best if (best / "checkpoint.msgpack").is_file() else latest
+    return {"checkpoint": str(checkpoint), "steps": result.step, "best_step": result.best_step,
+            "best_val_loss": result.best_val_loss if result.best_step >= 0 else None,
+            "eval_history": result.eval_history, "train_wall_s": result.wall_s,
+            "final_train_loss": result.train_losses[-1] if result.train_losses else None}  # fmt: skip
+
+
+def _evaluate(task: dict[str, Any], tmp_folder_holder: dict) -> dict[str, Any]:
+    from bench.evaluate import evaluate
+    from bench.metrics.evaluate import MetricConfig
+    from bench.relax import RelaxParams
+    from bench.rollout import load_simulator
+
+    c = task["config"]
+    cache_key = (task["checkpoint"], task["dataset"])
+    if cache_key not in _SIMULATORS:
+        _SIMULATORS.clear()  # one model's compiled functions at a time
+        _SIMULATORS[cache_key] = load_simulator(task["checkpoint"], task["dataset"])
+    sim, _ = _SIMULATORS[cache_key]
+    relax = RelaxParams(**c["relax"])
+    ev = evaluate(sim, task["dataset"], c["split"], relax, c["n_steps"], c["n_trajs"], MetricConfig(stride=c["stride"]),
+                  walls_first=c.get("walls_first", True), keep_positions=c.get("keep_positions", False))  # fmt: skip
+    tmp_folder_holder["evaluation"] = ev
+    return ev.summary()
+
+
+def execute_task(task: dict[str, Any], runs_dir: str) -> dict[str, Any]:
+    """Run one task unless its record is done; write its record; return {key, kind, status, result, error}."""
+    store = RunStore(runs_dir)
+    key, kind = task["key"], task["kind"]
+    existing = store.get(key)
+    if existing is not None and existing.status == "done":
+        return {"key": key, "kind": kind, "status": "done", "result": existing.result, "error": None, "cached": True}
+    store.mark_running(key, kind, task["config"])
+    started = time.time()
+    holder: dict[str, Any] = {}
+    try:
+        if kind == "generate":
+            result = _generate(task)
+        elif kind == "train":
+            result = _train(task)
+        elif kind == "evaluate":
+            result = _evaluate(task, holder)
+        else:
+            raise ValueError(f"unknown task kind {kind!r}")
+        status, error = "done", None
+    except KeyboardInterrupt:
+        store.clear_running(key)
+        raise
+    except Exception as e:  # noqa: BLE001 (a failed run is recorded, the others go on)
+        log.warning("run %s (%s) failed: %s", key, kind, e)
+        result, status, error = {}, "failed", f"{type(e).__name__}: {e}\n{traceback.format_exc(limit=8)}"
+
+    def writer(tmp: Path) -> None:
+        if "evaluation" in holder:
+            from bench.evaluate import write_evaluation_files
+
+            write_evaluation_files(holder["evaluation"], tmp)
+
+    record = store.write(key, kind, task["config"], status, result, error, started, writer=writer)
+    return {"key": key, "kind": kind, "status": record.status, "result": result, "error": error, "cached": False,
+            "wall_s": record.wall_s}  # fmt: skip

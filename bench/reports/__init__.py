@@ -1,0 +1,1 @@
+"""Tables and figures from a pipeline's results.json (and the run store for per-step data)."""

@@ -1,0 +1,195 @@
+"""Figures from results.json and the run store, into reports/<preset>/figures/:
+
+- curves_<scene>_<model>.png: per-step MSE, Sinkhorn, E_kin error, rho-MAE with the 0.25/0.75
+  quantile band over the test trajectories, one line per table row (the paper's appendix G);
+- tuning_<scene>_<model>_<variant>.png: the tuning trace (score per candidate, per step);
+- error_vs_time_<scene>.png: every tuning configuration, time per step against the score, the
+  Pareto front drawn;
+- velocity_<scene>_<model>.png: velocity-magnitude histograms at the last step (Fig. 4);
+- density_<scene>_<model>.png: density snapshots of the first test trajectory, last step (Fig. 1/5).
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from bench.harness.store import RunStore
+from bench.metrics.aggregate import per_step_curves
+from bench.metrics.evaluate import TrajectoryMetrics
+from bench.reports.tables import SCENE_LABEL, pareto_front
+
+CURVE_METRICS = (("mse", "MSE"), ("sinkhorn", "Sinkhorn"), ("ekin", "E_kin sq. error"), ("rho_mae", "ρ-MAE"))
+
+
+def load_trajectory_metrics(folder: Path) -> list[TrajectoryMetrics]:
+    series: dict[int, dict[str, tuple[list, list]]] = {}
+    with open(folder / "metrics.csv") as f:
+        for row in csv.DictReader(f):
+            k = int(row["trajectory"])
+            s, v = series.setdefault(k, {}).setdefault(row["metric"], ([], []))
+            s.append(int(row["step"]))
+            v.append(float(row["value"]))
+    return [TrajectoryMetrics({m: (np.asarray(s), np.asarray(v)) for m, (s, v) in series[k].items()}) for k in sorted(series)]
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def curves(results: dict[str, Any], store: RunStore, folder: Path) -> list[Path]:
+    plt = _plt()
+    out = []
+    by = {}
+    for r in results["rows"]:
+        if r["status"] == "done":
+            by.setdefault((r["scene"], r["model"]), []).append(r)
+    for (scene, model), rows in by.items():
+        fig, axes = plt.subplots(1, len(CURVE_METRICS), figsize=(4 * len(CURVE_METRICS), 3.2))
+        for r in rows:
+            trajs = load_trajectory_metrics(store.folder(r["key"]))
+            for ax, (metric, title) in zip(axes, CURVE_METRICS):
+                c = per_step_curves(trajs, metric)
+                if not len(c["step"]):
+                    continue
+                (line,) = ax.plot(c["step"] + 1, c["mean"], label=r["label"])
+                ax.fill_between(c["step"] + 1, c["q25"], c["q75"], color=line.get_color(), alpha=0.2)
+                ax.set_yscale("log")
+                ax.set_title(title, fontsize=9)
+                ax.set_xlabel("rollout step")
+        axes[0].legend(fontsize=7)
+        fig.suptitle(f"{SCENE_LABEL[scene]} {model.upper()} (test; mean and 0.25-0.75 quantiles)", fontsize=10)
+        fig.tight_layout()
+        p = folder / f"curves_{scene}_{model}.png"
+        fig.savefig(p, dpi=110)
+        plt.close(fig)
+        out.append(p)
+    return out
+
+
+def tuning_traces(results: dict[str, Any], folder: Path) -> list[Path]:
+    plt = _plt()
+    out = []
+    for t in results["tuning"]:
+        trace = [e for e in t["trace"] if e.get("score") is not None and math.isfinite(e["score"])]
+        if not trace:
+            continue
+        fig, ax = plt.subplots(figsize=(6, 3.2))
+        steps = list(dict.fromkeys(e["step"] for e in t["trace"]))
+        x = 0
+        for step in steps:
+            es = [e for e in t["trace"] if e["step"] == step]
+            xs = list(range(x, x + len(es)))
+            ys = [e["score"] if e.get("score") is not None and math.isfinite(e["score"]) else np.nan for e in es]
+            ax.plot(xs, ys, "o-", label=step)
+            for xi, e in zip(xs, es):
+                r = e["relax"]
+                ax.annotate("none" if not r["loops"] else f"{r['loops']}/{r['alpha']:g}" + (f"/{r['beta']:g}" if r["beta"] else ""),
+                            (xi, ys[xs.index(xi)]), fontsize=6, rotation=45)  # fmt: skip
+            x += len(es)
+        ax.set_ylabel("log10 geo-mean(MSE, Sinkhorn, E_kin)")
+        ax.set_xticks([])
+        ax.legend(fontsize=7)
+        ax.set_title(f"tuning {SCENE_LABEL[t['scene']]} {t['model'].upper()} {t['variant']} (labels loops/α/β)", fontsize=9)
+        fig.tight_layout()
+        p = folder / f"tuning_{t['scene']}_{t['model']}_{t['variant']}.png"
+        fig.savefig(p, dpi=110)
+        plt.close(fig)
+        out.append(p)
+    return out
+
+
+def error_vs_time(results: dict[str, Any], folder: Path) -> list[Path]:
+    plt = _plt()
+    out = []
+    scenes = sorted({t["scene"] for t in results["tuning"]})
+    for scene in scenes:
+        fig, ax = plt.subplots(figsize=(5, 3.5))
+        for t in [t for t in results["tuning"] if t["scene"] == scene]:
+            pts = [(e["step_s"] * 1e3, 10 ** e["score"]) for e in t["trace"]
+                   if e.get("step_s") and e.get("score") is not None and math.isfinite(e["score"])]  # fmt: skip
+            if not pts:
+                continue
+            xs, ys = zip(*pts)
+            sc = ax.scatter(xs, ys, s=14, label=f"{t['model'].upper()} {t['variant']}")
+            front = sorted((pts[i] for i in pareto_front(pts)))
+            ax.plot(*zip(*front), "-", color=sc.get_facecolor()[0], lw=1)
+        ax.set_xlabel("ms per rollout step")
+        ax.set_ylabel("geo-mean(MSE, Sinkhorn, E_kin)")
+        ax.set_yscale("log")
+        ax.legend(fontsize=7)
+        ax.set_title(f"{SCENE_LABEL[scene]}: error against run time (validation)", fontsize=9)
+        fig.tight_layout()
+        p = folder / f"error_vs_time_{scene}.png"
+        fig.savefig(p, dpi=110)
+        plt.close(fig)
+        out.append(p)
+    return out
+
+
+def _test_positions(store: RunStore, key: str) -> np.ndarray | None:
+    f = store.folder(key) / "rollout.npz"
+    return np.load(f)["positions"] if f.is_file() else None
+
+
+def velocity_and_density(results: dict[str, Any], store: RunStore, folder: Path) -> list[Path]:
+    from bench.data.metadata import load_metadata
+    from bench.evaluate import split_chunks
+    from bench.render import render_density
+
+    plt = _plt()
+    out = []
+    by = {}
+    for r in results["rows"]:
+        if r["status"] == "done":
+            by.setdefault((r["scene"], r["model"]), []).append(r)
+    for (scene, model), rows in by.items():
+        ds = rows[0].get("dataset")
+        if not ds:
+            continue
+        meta = load_metadata(ds)
+        n_steps = rows[0]["summary"]["n_steps"]
+        (traj, _), *_ = split_chunks(ds, "test", 6, n_steps, 1)
+        frame_time = float(meta["dt"]) * float(meta["write_every"])
+        truth_last = traj[:, -1] - traj[:, -2]
+        fig, ax = plt.subplots(figsize=(5, 3.2))
+        speed = np.linalg.norm(truth_last, axis=-1) / frame_time
+        bins = np.linspace(0, max(speed.max() * 1.5, 1e-9), 40)
+        ax.hist(speed, bins=bins, histtype="step", color="k", label="ground truth")
+        frames, titles = [traj[:, -1]], ["ground truth"]
+        for r in rows:
+            pos = _test_positions(store, r["key"])
+            if pos is None or not np.isfinite(pos[0, -2:]).all():
+                continue
+            v = np.linalg.norm(pos[0, -1] - pos[0, -2], axis=-1) / frame_time
+            ax.hist(np.clip(v, 0, bins[-1]), bins=bins, histtype="step", label=r["label"])
+            frames.append(pos[0, -1])
+            titles.append(r["label"])
+        ax.set_xlabel("|u| at the last step")
+        ax.set_ylabel("particles")
+        ax.legend(fontsize=7)
+        ax.set_title(f"{SCENE_LABEL[scene]} {model.upper()}: velocity magnitudes, step {n_steps}", fontsize=9)
+        fig.tight_layout()
+        p = folder / f"velocity_{scene}_{model}.png"
+        fig.savefig(p, dpi=110)
+        plt.close(fig)
+        out.append(p)
+        out.append(render_density(frames, titles, meta, folder / f"density_{scene}_{model}.png",
+                                  suptitle=f"{SCENE_LABEL[scene]} {model.upper()}, test trajectory 0, step {n_steps}"))  # fmt: skip
+    return out
+
+
+def write_all_plots(results: dict[str, Any], store: RunStore, folder: str | Path) -> list[Path]:
+    folder = Path(folder) / "figures"
+    folder.mkdir(parents=True, exist_ok=True)
+    return curves(results, store, folder) + tuning_traces(results, folder) + error_vs_time(results, folder) + \
+        velocity_and_density(results, store, folder)  # fmt: skip

@@ -1,0 +1,47 @@
+# The benchmark grid of `bench run all` / `bench plan`, one block per preset.
+# Which runs exist follows from what each scene needs (bench/harness/spec.py):
+# - every scene: the baseline model, with and without the tuned relaxation (GNS, GNS_p);
+# - scenes with an external force (RPF 2D/3D, DAM 2D): the _g model as well (GNS_g, GNS_g,p);
+#   RPF 2D has no GNS_p row in the paper's Table 1, we keep the paper's rows;
+# - the viscous step (_nu) is tried on every tuning chain and kept only where it improves the
+#   selection score by more than `viscous_min_gain` (the paper kept it for RPF 2D only);
+# - wall treatment in the relaxation only for scenes with walls (automatic).
+# Tuning (paper §3): on the validation split, (1) alpha with loops = 1, beta = 0; (2) loops at the
+# best alpha; (3) beta at the best alpha and loops. Selection score: the mean of log10 of MSE,
+# Sinkhorn and MSE_Ekin (the paper's three headline metrics; a scale-free geometric mean), a
+# diverged configuration is never selected. tune_models: the models tuned; the others reuse the
+# first model's values (the paper tuned on GNS-10-128 and reused them for SEGNN).
+presets:
+  paper:
+    models: [gns, segnn]
+    tune_models: [gns]
+    alpha_grid: [0.001, 0.002, 0.005, 0.01, 0.02, 0.03, 0.05]
+    loops_grid: [3, 5, 7, 10]
+    beta_grid: [0.1, 0.2, 0.5, 1.0]
+    viscous_min_gain: 0.01
+    valid_trajs: -1
+    test_trajs: -1
+    metric_stride: 10
+    timing_loops: [0, 1, 3, 5]
+  cpu:
+    models: [gns, segnn]
+    tune_models: [gns]
+    alpha_grid: [0.005, 0.01, 0.02, 0.03]
+    loops_grid: [3, 5]
+    beta_grid: [0.2, 1.0]
+    viscous_min_gain: 0.01
+    valid_trajs: 2
+    test_trajs: 4
+    metric_stride: 10
+    timing_loops: [0, 1, 3, 5]
+  tiny:
+    models: [gns]
+    tune_models: [gns]
+    alpha_grid: [0.01, 0.03]
+    loops_grid: [3]
+    beta_grid: [0.2]
+    viscous_min_gain: 0.01
+    valid_trajs: 1
+    test_trajs: 2
+    metric_stride: 2
+    timing_loops: [0, 1, 3]

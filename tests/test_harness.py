@@ -1,0 +1,153 @@
+"""The experiment harness: spec expansion, tuning selection, run store, tables (no heavy runs)."""
+
+import json
+import math
+
+import pytest
+
+from bench.harness import tuning
+from bench.harness.pipeline import plan
+from bench.harness.spec import load_spec
+from bench.harness.store import RunStore, run_key
+from bench.relax import RelaxParams
+from bench.reports.tables import all_tables, cell, pareto_front
+
+
+def metrics(mse, sink, ekin, diverged=0):
+    return {"mse": {"mean": mse}, "sinkhorn": {"mean": sink}, "ekin": {"mean": ekin},
+            "diverged": {"count": diverged, "first_step": 7 if diverged else None, "n_trajectories": 4}}  # fmt: skip
+
+
+def test_spec_derives_variants_chains_and_rows_from_the_scenes():
+    spec = load_spec("paper")
+    assert spec.variants("tgv2d") == ("baseline",) and spec.variants("dam2d") == ("baseline", "g")
+    assert {v for s, _, v in spec.trainings() if s == "ldc3d"} == {"baseline"}
+    assert len(spec.trainings()) == 2 * (7 + 3)  # both models; _g for rpf2d, dam2d, rpf3d
+    chains = spec.chains()
+    assert ("rpf2d", "gns", "g") in chains and ("rpf2d", "gns", "baseline") not in chains  # the paper's rows
+    assert ("dam2d", "gns", "baseline") in chains and ("dam2d", "gns", "g") in chains
+    assert all(m == "gns" for _, m, _ in chains)  # tuned on GNS, reused for SEGNN
+    labels = [r.label for r in spec.rows("rpf2d", "gns")]
+    assert labels == ["GNS", "GNS_g", "GNS_g,p", "GNS_g,p,ν"]
+    assert [r.label for r in spec.rows("tgv2d", "segnn")] == ["SEGNN", "SEGNN_p", "SEGNN_p,ν"]
+
+
+def test_spec_errors_name_the_problem(tmp_path):
+    bad = tmp_path / "spec.yaml"
+    bad.write_text("presets:\n  tiny:\n    models: [gns]\n    alpha_grid: [0.01]\n    loops_grid: [3]\n    beta_grid: []\n    colour: red\n")
+    with pytest.raises(ValueError, match="unknown key.*colour"):
+        load_spec("tiny", bad)
+    bad.write_text("presets:\n  tiny:\n    alpha_grid: [-0.01]\n    loops_grid: [3]\n    beta_grid: []\n")
+    with pytest.raises(ValueError, match="alpha_grid"):
+        load_spec("tiny", bad)
+    with pytest.raises(ValueError, match="unknown scene"):
+        load_spec("tiny", scenes=["tgv4d"])
+
+
+def test_score_and_selection_exclude_diverged_and_prefer_the_geometric_mean():
+    a, b, c = RelaxParams(1, 0.01), RelaxParams(1, 0.02), RelaxParams(1, 0.03)
+    cands = [(a, metrics(1e-2, 1e-6, 1e-4)), (b, metrics(1e-2, 1e-8, 1e-4)), (c, metrics(1e-5, 1e-10, 1e-8, diverged=1))]
+    chosen, s = tuning.best(cands)
+    assert chosen == b and s == pytest.approx((-2 - 8 - 4) / 3)
+    assert tuning.score(metrics(1, 1, 1, diverged=2)) == math.inf
+    # ties keep the first (simpler) candidate
+    assert tuning.best([(a, metrics(1e-2, 1e-6, 1e-4)), (b, metrics(1e-2, 1e-6, 1e-4))])[0] == a
+    assert tuning.loops_candidates(0.02, [3, 5])[0] == RelaxParams(1, 0.02)
+
+
+def test_viscous_step_is_kept_only_with_a_gain():
+    nu = RelaxParams(3, 0.02, 0.2)
+    kept, why = tuning.viscous_decision(-5.0, nu, -5.1, 0.01)
+    assert kept == nu and "lowers" in why
+    dropped, why = tuning.viscous_decision(-5.0, nu, -5.001, 0.01)
+    assert dropped is None and "no viscous term" in why
+    assert tuning.viscous_decision(-5.0, None, math.inf, 0.01)[0] is None
+
+
+def test_run_keys_are_stable_and_config_sensitive():
+    a = run_key({"x": 1, "y": [1, 2], "z": {"b": 2, "a": 1}})
+    assert a == run_key({"z": {"a": 1, "b": 2}, "y": [1, 2], "x": 1})
+    assert a != run_key({"x": 1, "y": [1, 2], "z": {"b": 2, "a": 2}})
+
+
+def test_store_records_are_atomic_and_listed(tmp_path):
+    store = RunStore(tmp_path)
+    store.mark_running("k1", "evaluate", {"scene": "tgv2d"})
+    assert store.get("k1").status == "running" and not store.is_done("k1")
+
+    def boom(folder):
+        (folder / "partial.txt").write_text("half")
+        raise OSError("disk full")
+
+    with pytest.raises(OSError):
+        store.write("k1", "evaluate", {"scene": "tgv2d"}, "done", {}, None, 0.0, writer=boom)
+    assert not store.folder("k1").exists()  # nothing half-written
+    assert not [p for p in store.store.iterdir() if p.name.startswith(".k1")]
+    store.write("k1", "evaluate", {"scene": "tgv2d"}, "done", {"v": 1}, None, 0.0)
+    assert store.is_done("k1") and store.get("k1").result == {"v": 1}
+    assert not (store.running_dir / "k1").exists()
+    store.write("k2", "train", {"scene": "ldc2d"}, "failed", {}, "ValueError: bad", 0.0)
+    assert [r.status for r in store.records()] == ["done", "failed"]
+
+
+def test_pareto_front():
+    pts = [(1.0, 5.0), (2.0, 3.0), (3.0, 4.0), (4.0, 1.0), (2.0, 6.0)]
+    assert pareto_front(pts) == {0, 1, 3}
+
+
+def _results(diverged=False, failed=False):
+    summary = {"n_steps": 10, "metrics": {**metrics(1e-3, 2e-6, 3e-5, diverged=int(diverged)), "rho_mae": {"mean": 0.01},
+                                          "dirichlet": {"mean": 0.5}, "chamfer": {"mean": 0.02}, "mse_fluid": {"mean": 1e-3}},
+               "timing": {"step_s_median": 0.01, "relax_share": 0.1}}  # fmt: skip
+    rows = [{"scene": "tgv2d", "model": "gns", "variant": "baseline", "relax_kind": "none", "label": "GNS",
+             "relax": {"loops": 0, "alpha": 0.0, "beta": 0.0}, "key": "a", "status": "failed" if failed else "done",
+             "summary": None if failed else summary},
+            {"scene": "tgv2d", "model": "gns", "variant": "baseline", "relax_kind": "p", "label": "GNS_p",
+             "relax": {"loops": 3, "alpha": 0.02, "beta": 0.0}, "key": "b", "status": "done", "summary": summary}]  # fmt: skip
+    trace = [{"step": "baseline", "relax": {"loops": 0, "alpha": 0, "beta": 0}, "score": -4.0, "step_s": 0.01},
+             {"step": "alpha", "relax": {"loops": 1, "alpha": 0.02, "beta": 0}, "score": None, "step_s": 0.012}]  # fmt: skip
+    return {"preset": "tiny", "scenes": ["tgv2d"], "models": ["gns"], "tune_models": ["gns"], "rows": rows,
+            "tuning": [{"scene": "tgv2d", "model": "gns", "variant": "baseline", "p": {"loops": 3, "alpha": 0.02, "beta": 0.0},
+                        "nu": None, "nu_reason": "no gain", "trace": trace}],
+            "timing": [], "solver_ms_per_frame": {}}  # fmt: skip
+
+
+def test_tables_flag_divergence_and_failures_never_nan():
+    res = _results(diverged=True, failed=True)
+    tables = {t.name: t for t in all_tables(res)}
+    t1 = tables["table1"]
+    assert [r[1] for r in t1.rows] == ["GNS", "GNS_p"]
+    assert t1.rows[0][2] == "failed"
+    assert "diverged@7 (1/4)" in t1.rows[1][2]
+    text = "".join(t.markdown() + t.csv() + t.latex() for t in tables.values())
+    assert "nan" not in text.lower()
+    assert tables["table3"].rows[0][2:5] == [3, "0.02", "—"]
+    ratio = {(r[1], r[2]): r for r in tables["paper_vs_ours"].rows}
+    assert ratio[("GNS_p / GNS", "Sinkhorn")][3] == f"{1.7e-8 / 5.4e-7:.2f}"
+
+
+def test_tables_from_results_json_round_trip(tmp_path):
+    from bench.reports.tables import write_all_tables
+
+    res = json.loads(json.dumps(_results()))
+    written = write_all_tables(res, tmp_path)
+    names = {p.name for p in written}
+    assert {"table1.md", "table1.csv", "table1.tex", "table3.md", "table4.md", "paper_vs_ours.md", "tables.md"} <= names
+
+
+def test_plan_for_the_paper_preset_lists_the_full_grid(tmp_path):
+    spec = load_spec("paper")
+    entries = plan(spec, tmp_path / "runs", tmp_path / "data")
+    stages = {}
+    for e in entries:
+        stages.setdefault(e["stage"], []).append(e)
+    assert len(stages["datasets"]) == 7 and len(stages["train"]) == 20
+    alphas = {e["run"].split()[-1] for e in stages["tune alpha"]}
+    assert alphas == {f"l1_a{a:g}" for a in (0.001, 0.002, 0.005, 0.01, 0.02, 0.03, 0.05)}
+    assert len(stages["tune alpha"]) == 7 * len(spec.chains()) and len(spec.chains()) == 9
+    assert all("loops [3, 5, 7, 10]" in e["run"] and "beta [0.1, 0.2, 0.5, 1.0]" in e["run"] for e in stages["tune loops, beta"])
+    rows = [e["run"] for e in stages["evaluate"] if e["run"].startswith("test")]
+    assert "test rpf2d GNS_g,p,ν" in rows and "test dam2d SEGNN_g,p" in rows
+    assert all(e["est_s"] > 0 for e in entries) and all(e["status"] == "pending" or e["status"].startswith("after") for e in entries)
+    gns_train = [e for e in stages["train"] if "GNS-10-128" in e["run"]]
+    assert gns_train and all("500000 steps" in e["run"] for e in gns_train)
