@@ -37,6 +37,15 @@ def load_trajectory_metrics(folder: Path) -> list[TrajectoryMetrics]:
     return [TrajectoryMetrics({m: (np.asarray(s), np.asarray(v)) for m, (s, v) in series[k].items()}) for k in sorted(series)]
 
 
+def _save(fig, path: Path) -> Path:
+    import matplotlib.pyplot as plt
+
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
 def _plt():
     import matplotlib
 
@@ -68,11 +77,7 @@ def curves(results: dict[str, Any], store: RunStore, folder: Path) -> list[Path]
                 ax.set_xlabel("rollout step")
         axes[0].legend(fontsize=7)
         fig.suptitle(f"{SCENE_LABEL[scene]} {model.upper()} (test; mean and 0.25-0.75 quantiles)", fontsize=10)
-        fig.tight_layout()
-        p = folder / f"curves_{scene}_{model}.png"
-        fig.savefig(p, dpi=110)
-        plt.close(fig)
-        out.append(p)
+        out.append(_save(fig, folder / f"curves_{scene}_{model}.png"))
     return out
 
 
@@ -100,11 +105,7 @@ def tuning_traces(results: dict[str, Any], folder: Path) -> list[Path]:
         ax.set_xticks([])
         ax.legend(fontsize=7)
         ax.set_title(f"tuning {SCENE_LABEL[t['scene']]} {t['model'].upper()} {t['variant']} (labels loops/α/β)", fontsize=9)
-        fig.tight_layout()
-        p = folder / f"tuning_{t['scene']}_{t['model']}_{t['variant']}.png"
-        fig.savefig(p, dpi=110)
-        plt.close(fig)
-        out.append(p)
+        out.append(_save(fig, folder / f"tuning_{t['scene']}_{t['model']}_{t['variant']}.png"))
     return out
 
 
@@ -128,11 +129,7 @@ def error_vs_time(results: dict[str, Any], folder: Path) -> list[Path]:
         ax.set_yscale("log")
         ax.legend(fontsize=7)
         ax.set_title(f"{SCENE_LABEL[scene]}: error against run time (validation)", fontsize=9)
-        fig.tight_layout()
-        p = folder / f"error_vs_time_{scene}.png"
-        fig.savefig(p, dpi=110)
-        plt.close(fig)
-        out.append(p)
+        out.append(_save(fig, folder / f"error_vs_time_{scene}.png"))
     return out
 
 
@@ -178,11 +175,7 @@ def velocity_and_density(results: dict[str, Any], store: RunStore, folder: Path)
         ax.set_ylabel("particles")
         ax.legend(fontsize=7)
         ax.set_title(f"{SCENE_LABEL[scene]} {model.upper()}: velocity magnitudes, step {n_steps}", fontsize=9)
-        fig.tight_layout()
-        p = folder / f"velocity_{scene}_{model}.png"
-        fig.savefig(p, dpi=110)
-        plt.close(fig)
-        out.append(p)
+        out.append(_save(fig, folder / f"velocity_{scene}_{model}.png"))
         out.append(render_density(frames, titles, meta, folder / f"density_{scene}_{model}.png",
                                   suptitle=f"{SCENE_LABEL[scene]} {model.upper()}, test trajectory 0, step {n_steps}"))  # fmt: skip
     return out
