@@ -223,7 +223,8 @@ class Relaxation:
             r_hat, nbrs = carry
             nbrs = nbrs.update(r_hat)
             a = self.acceleration(r_hat, r_prev_hat, nbrs.idx, beta, viscous)
-            return jnp.where(fluid, self.shift(r_hat, alpha * a), r_hat), nbrs
+            # the box constants are float64 under jax_enable_x64: keep float32 inputs float32
+            return jnp.where(fluid, self.shift(r_hat, alpha * a), r_hat).astype(r_hat.dtype), nbrs
 
         r_hat, nbrs = jax.lax.fori_loop(0, loops, body, (r_hat, nbrs))
         # walls keep their input positions bit for bit (no round trip through dx units)

@@ -27,9 +27,14 @@ presets:
       checkpoint_every: 10000
       log_every: 1000
   cpu:
-    # GNS-5-64 (LagrangeBench's small GNS, 161K parameters): sized for a 2-core CPU; the step
-    # count is set so that all trainings of `bench run all` fit in about 40 minutes together
-    # (to be re-measured when the harness lands).
+    # GNS-5-64 (LagrangeBench's small GNS) and SEGNN-3-32, sized for a 2-core CPU: all 20
+    # trainings of `bench run all --preset cpu` (7 scenes x 2 models + _g for RPF 2D/3D and DAM 2D)
+    # in about 40 minutes together. Steps per scene from measured rates
+    # (benchmarks/cpu_training_sizes.py, steps/s: GNS tgv2d 22, rpf2d 13, ldc2d 9, dam2d 6,
+    # tgv3d 3.7, rpf3d 2.3, ldc3d 2.2; SEGNN 12, 11, 8.6, 3.8, 2.8, 1.6, 1.5) for ~80 s of steps
+    # each, plus compilation and validation. The schedule below is for step_max; a scene's own
+    # step_max scales it (pushforward switches, validation, checkpoints, lr decay).
+    scale_schedule_with_steps: true
     gns:
       latent_size: 64
       num_mp_steps: 5
@@ -38,7 +43,7 @@ presets:
       step_max: 2000
       pushforward_steps: [-1, 500, 1200, 1600]
       eval_every: 500
-      eval_n_trajs: 8
+      eval_n_trajs: 4
       eval_rollout_steps: 20
       checkpoint_every: 500
       log_every: 100
@@ -46,14 +51,21 @@ presets:
       latent_size: 32
       num_mp_steps: 3
       lr_start: 5.0e-4
-      lr_decay_steps: 5000
+      lr_decay_steps: 2500
       step_max: 1000
       pushforward_steps: [-1, 300, 700, 900]
       eval_every: 250
-      eval_n_trajs: 8
+      eval_n_trajs: 4
       eval_rollout_steps: 20
       checkpoint_every: 250
       log_every: 50
+    scenes:
+      rpf2d: {gns: {step_max: 1200}}
+      ldc2d: {gns: {step_max: 1000}, segnn: {step_max: 800}}
+      dam2d: {gns: {step_max: 600}, segnn: {step_max: 400}}
+      tgv3d: {gns: {step_max: 400}, segnn: {step_max: 300}}
+      rpf3d: {gns: {step_max: 250}, segnn: {step_max: 170}}
+      ldc3d: {gns: {step_max: 250}, segnn: {step_max: 160}}
   tiny:
     gns:
       latent_size: 16

@@ -27,18 +27,20 @@ def test_scenes_lists_all_seven_with_needs(capsys):
     assert "5740 (5000+740)" in dam and "5.486x2.12" in dam
 
 
-def test_run_all_does_not_pretend(capsys, monkeypatch):
-    import bench.cli as cli
+def test_plan_marks_what_is_done_and_run_all_refuses_a_bad_executor(capsys, tmp_path):
+    from bench.harness.pipeline import Pipeline
+    from bench.harness.spec import load_spec
+    from bench.harness.store import RunStore
 
-    ran = []
-    monkeypatch.setattr(cli, "STAGES", (("datasets", "generate", lambda args: ran.append(args.preset)),) + cli.STAGES[1:])
-    rc = main(["run", "all", "--preset", "tiny"])
+    spec = load_spec("tiny", scenes=["tgv2d"])
+    key = Pipeline(spec, tmp_path / "runs", tmp_path / "data").generate_task("tgv2d")["key"]
+    RunStore(tmp_path / "runs").write(key, "generate", {}, "done", {}, None, 0.0)
+    assert main(["plan", "--preset", "tiny", "--scenes", "tgv2d", "--runs-dir", str(tmp_path / "runs"),
+                 "--data-dir", str(tmp_path / "data")]) == 0  # fmt: skip
     out = capsys.readouterr().out
-    assert rc == 2 and ran == ["tiny"]
-    assert "[datasets] NOT BUILT" not in out
-    for stage in ("train", "tune", "evaluate", "report"):
-        assert f"[{stage}] NOT BUILT YET" in out
-    assert "nothing was faked" in out
+    assert "datasets           done" in out and "train              pending" in out
+    assert main(["run", "all", "--preset", "tiny", "--executor", "dask", "--runs-dir", str(tmp_path / "r")]) == 1
+    assert "--scheduler" in capsys.readouterr().err
 
 
 def test_datasets_list(make_dataset, capsys, tmp_path):
@@ -69,3 +71,18 @@ def test_train_config_unknown_key_is_an_error():
     spec = {"presets": {"tiny": {"gns": {"latent_size": 16, "latnet_size": 3}}}}
     with pytest.raises(ConfigError, match="unknown key\\(s\\) latnet_size"):
         train_config("tiny", "gns", "tgv2d", spec=spec)
+
+
+def test_cpu_trainings_scale_their_schedule_with_the_scene_step_count():
+    from bench.train.configs import train_config
+
+    base = train_config("cpu", "gns", "tgv2d")
+    small = train_config("cpu", "gns", "rpf3d")
+    assert small.step_max < base.step_max
+    f = small.step_max / base.step_max
+    assert small.pushforward_steps == tuple([-1] + [round(s * f) for s in base.pushforward_steps[1:]])
+    assert small.eval_every == round(base.eval_every * f) and small.checkpoint_every == round(base.checkpoint_every * f)
+    # the global scene overrides still apply at every preset (LagrangeBench's noise for LDC/DAM)
+    assert train_config("cpu", "gns", "ldc2d").noise_std == 1e-3 == train_config("paper", "gns", "ldc2d").noise_std
+    paper = train_config("paper", "gns", "rpf3d")
+    assert (paper.step_max, paper.latent_size, paper.num_mp_steps) == (500000, 128, 10)

@@ -55,6 +55,9 @@ def test_relaxed_rollout_keeps_walls_on_the_truth_and_times_the_relaxation(make_
         assert res.diverged_at is None
         np.testing.assert_array_equal(res.positions[:, walls], np.swapaxes(pos[walls, sim.isl : sim.isl + 8], 0, 1))
         assert np.all(res.relax_s > 0)
+    # float32 positions (as stored) stay float32 through the relaxation, with jax_enable_x64 on
+    res32 = sim.rollout(pos.astype(np.float32), traj.particle_type, 4, RelaxParams(loops=2, alpha=0.01))
+    assert res32.positions.dtype == np.float32 and res32.diverged_at is None
     plain = sim.rollout(pos, traj.particle_type, 8)
     relaxed = sim.rollout(pos, traj.particle_type, 8, RelaxParams(loops=2, alpha=0.01))
     assert np.abs(relaxed.positions - plain.positions)[:, ~walls].max() > 0

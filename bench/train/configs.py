@@ -31,21 +31,43 @@ def load_spec(path: str | Path = DEFAULT_SPEC) -> dict[str, Any]:
     return spec
 
 
+SCHEDULE_KEYS = ("eval_every", "checkpoint_every", "log_every", "lr_decay_steps")
+
+
+def _rescale_schedule(values: dict[str, Any], factor: float) -> dict[str, Any]:
+    """A scene's own step_max at a preset whose schedule (pushforward switch steps, evaluation and
+    checkpoint intervals, lr decay) was written for the preset's step_max: scale it along, so the
+    pushforward stages and validations fall at the same fractions of training."""
+    out = dict(values)
+    if "pushforward_steps" in out:
+        out["pushforward_steps"] = [s if s < 0 else max(1, round(s * factor)) for s in out["pushforward_steps"]]
+    for k in SCHEDULE_KEYS:
+        if out.get(k):
+            out[k] = max(1, round(out[k] * factor))
+    return out
+
+
 def train_config(preset: str, model: str, scene: str, spec: dict[str, Any] | None = None, **overrides) -> TrainConfig:
     """The TrainConfig for (preset, model, scene); unknown keys name the file and the fix."""
     spec = load_spec() if spec is None else spec
     if model not in MODELS:
         raise ConfigError(f"model {model!r} is not trainable yet; choose one of {', '.join(MODELS)}")
     try:
-        values = dict(spec["presets"][preset][model])
+        preset_block = spec["presets"][preset]
+        values = dict(preset_block[model])
     except KeyError:
         raise ConfigError(f"experiments/train.yaml has no block presets.{preset}.{model}") from None
-    scene_block = dict(spec.get("scenes", {}).get(scene, {}) or {})
-    scene_model = scene_block.pop(model, {}) if isinstance(scene_block.get(model), dict) else {}
-    for other in ("gns", "segnn"):
-        scene_block.pop(other, None)
-    values.update(scene_block)
-    values.update(scene_model)
+    base_steps = values.get("step_max")
+    # scene overrides: global (every preset), then the preset's own `scenes` block
+    for block in (spec.get("scenes", {}), preset_block.get("scenes", {})):
+        scene_block = dict((block or {}).get(scene, {}) or {})
+        scene_model = scene_block.pop(model, {}) if isinstance(scene_block.get(model), dict) else {}
+        for other in MODELS:
+            scene_block.pop(other, None)
+        values.update(scene_block)
+        values.update(scene_model)
+    if preset_block.get("scale_schedule_with_steps") and base_steps and values.get("step_max") != base_steps:
+        values = _rescale_schedule(values, values["step_max"] / base_steps)
     values.update(overrides)
     values["model"] = model
     known = {f.name for f in dataclasses.fields(TrainConfig)}

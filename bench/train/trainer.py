@@ -391,6 +391,12 @@ class Trainer:
         if self._valid is None:
             isl, n = self.config.input_seq_length, self.config.eval_rollout_steps
             trajs = read_split(self.dataset_dir, "valid")
+            shortest = min(t.position.shape[0] for t in trajs)
+            if isl + n > shortest and shortest > isl:
+                # a short validation split (e.g. the tiny 3D channel): validate on what it holds
+                logger.warning("validation trajectories hold %d frames: validating on %d rollout steps instead of %d",
+                               shortest, shortest - isl, n)  # fmt: skip
+                n = shortest - isl
             chunks = eval_chunks([t.position.shape[0] for t in trajs], isl, n)
             if self.config.eval_n_trajs >= 0:
                 chunks = chunks[: self.config.eval_n_trajs]
