@@ -93,7 +93,11 @@ def evaluate(
 ) -> Evaluation:
     t_start = time.perf_counter()
     chunks = split_chunks(dataset_dir, split, sim.isl, n_steps, n_trajs)
-    mc = MetricComputer(sim.metadata, metric_config)
+    # one MetricComputer per simulator and config: its jitted Sinkhorn/density functions compile once
+    cache = sim.metric_computers
+    if metric_config not in cache:
+        cache[metric_config] = MetricComputer(sim.metadata, metric_config)
+    mc = cache[metric_config]
     ev = Evaluation(split, n_steps, relax, metric_config)
     for k, (traj, ptype) in enumerate(chunks):
         res = sim.rollout(traj, ptype, n_steps, relax, walls_first=walls_first)

@@ -89,6 +89,7 @@ class Simulator:
         self.metadata, self.scene, self.isl = metadata, scene, isl
         self._step = _model_step(_StepStatic(model, fcfg, graph, force, isl))
         self._relax_cache: dict[tuple, tuple[Relaxation, Callable]] = {}
+        self.metric_computers: dict = {}  # bench.evaluate keeps its MetricComputers here (compiled once)
 
     @classmethod
     def from_trainer(cls, trainer, params) -> "Simulator":

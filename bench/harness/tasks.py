@@ -19,7 +19,10 @@ from bench.harness.store import RunStore, dataset_fingerprint, run_key
 
 log = logging.getLogger(__name__)
 
-_SIMULATORS: dict[tuple[str, str], Any] = {}  # per process: reuse compiled model steps across evaluations
+# per process: the tuning waves come back to every model three times; keeping its compiled model
+# step, relaxation and metrics saves their compilation each time (a Simulator holds its training data)
+_SIMULATORS: dict[tuple[str, str], Any] = {}
+MAX_CACHED_SIMULATORS = 24
 
 
 def code_version() -> str:
@@ -69,7 +72,8 @@ def _evaluate(task: dict[str, Any], tmp_folder_holder: dict) -> dict[str, Any]:
     c = task["config"]
     cache_key = (task["checkpoint"], task["dataset"])
     if cache_key not in _SIMULATORS:
-        _SIMULATORS.clear()  # one model's compiled functions at a time
+        if len(_SIMULATORS) >= MAX_CACHED_SIMULATORS:
+            _SIMULATORS.pop(next(iter(_SIMULATORS)))
         _SIMULATORS[cache_key] = load_simulator(task["checkpoint"], task["dataset"])
     sim, _ = _SIMULATORS[cache_key]
     relax = RelaxParams(**c["relax"])
