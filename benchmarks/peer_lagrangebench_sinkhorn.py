@@ -13,7 +13,6 @@ import time
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jax_md import space
 from lagrangebench.evaluate.metrics import MetricsComputer
 
 
@@ -21,7 +20,12 @@ def main() -> None:
     data = np.load(sys.argv[1])
     x, y, box = data["x"].astype(np.float32), data["y"].astype(np.float32), data["box"]
     rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-    disp, _ = space.periodic(side=jnp.asarray(box))
+    side = jnp.asarray(box, jnp.float32)
+
+    def disp(a, b):  # jax_md.space.periodic's displacement (jax-md is not in the LagrangeBench venv)
+        d = a - b
+        return jnp.mod(d + side * 0.5, side) - side * 0.5
+
     mc = MetricsComputer(["sinkhorn"], disp, {"dim": x.shape[1]}, input_seq_length=6)
     f = jax.jit(mc._sinkhorn_ott)
     value = float(f(jnp.asarray(x), jnp.asarray(y)))  # compile
