@@ -152,7 +152,7 @@ class Simulator:
                 nxt.block_until_ready()
                 if not bool(new_nbrs.did_buffer_overflow):
                     break
-                nbrs = nb.grow(self.graph, nbrs, np.asarray(window[:, isl - 1]))
+                nbrs = nb.grow(self.graph, nbrs, np.asarray(window[:, isl - 1]), growth=1.5)
                 reallocs += 1
             else:
                 raise RuntimeError(f"graph neighbour list still overflows after {MAX_REALLOCATIONS} re-allocations")

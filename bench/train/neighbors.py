@@ -86,13 +86,14 @@ def allocate(spec: GraphSpec, r, capacity: dict[str, int] | None = None) -> Cell
     return nbrs
 
 
-def grow(spec: GraphSpec, old: CellNeighborList, r) -> CellNeighborList:
+def grow(spec: GraphSpec, old: CellNeighborList, r, growth: float = GROWTH) -> CellNeighborList:
     """Re-allocate after an overflow from positions r, never smaller than `old` and with at least
-    GROWTH times its pair buffer (and one more cell slot), so repeated overflows terminate."""
+    `growth` times its pair buffer (and one more cell slot), so repeated overflows terminate.
+    Every new capacity recompiles what takes the list: rollouts grow by more than training steps."""
     fresh = neighbor_fns(spec).allocate(np.asarray(r))
     cap = {
-        "cell": max(fresh.grid.cell_capacity, old.grid.cell_capacity + 1),
-        "pair": max(fresh.grid.pair_capacity, math.ceil(old.grid.pair_capacity * GROWTH)),
+        "cell": max(fresh.grid.cell_capacity, old.grid.cell_capacity + 1, math.ceil(old.grid.cell_capacity * math.sqrt(growth))),
+        "pair": max(fresh.grid.pair_capacity, math.ceil(old.grid.pair_capacity * growth)),
     }
     return allocate(spec, r, cap)
 

@@ -419,7 +419,8 @@ class Trainer:
                 if not bool(overflow):
                     break
                 self.n_reallocations += 1
-                self._eval_nbrs = nb.grow(self.graph, self._eval_nbrs, traj[:, isl - 1])
+                # a clustering model overflows again soon: grow 2x (each new capacity recompiles the rollout)
+                self._eval_nbrs = nb.grow(self.graph, self._eval_nbrs, traj[:, isl - 1], growth=2.0)
                 logger.warning("neighbour list overflow in evaluation: re-allocated, redoing the rollout")
             else:
                 raise RuntimeError(f"neighbour list still overflows after {MAX_REALLOCATIONS} re-allocations")
