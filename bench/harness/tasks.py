@@ -85,6 +85,11 @@ def _evaluate(task: dict[str, Any], tmp_folder_holder: dict) -> dict[str, Any]:
 
 def execute_task(task: dict[str, Any], runs_dir: str) -> dict[str, Any]:
     """Run one task unless its record is done; write its record; return {key, kind, status, result, error}."""
+    import jax
+
+    # the same numerics in every process: float64 enabled as generation needs it (models and stored
+    # positions stay float32); a fresh Dask or pool worker would otherwise run float32 statistics
+    jax.config.update("jax_enable_x64", True)
     store = RunStore(runs_dir)
     key, kind = task["key"], task["kind"]
     existing = store.get(key)
