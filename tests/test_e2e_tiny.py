@@ -1,5 +1,10 @@
 """End to end: `bench run all --preset tiny` (the whole chain), a kill -9 in the middle of training
-and a resume, and the Dask path on a LocalCluster giving the same tables as the in-process run."""
+and a resume, and the Dask path on a LocalCluster giving the same tables as the in-process run.
+
+The chain runs on four of the seven scenes, one of each kind (periodic TGV 2D, forced RPF 2D with
+`_g` and Table 4, walled LDC 2D with its lid, 3D TGV), to keep the suite well inside CI's time: all
+seven take ~15 minutes here, these four about half (the other three differ only in their data).
+"""
 
 import csv
 import json
@@ -16,8 +21,8 @@ from bench.harness.store import RunStore
 
 BENCH = [sys.executable, "-m", "bench.cli"]
 PAPER_ROWS = {"tgv2d": {"GNS", "GNS_p"}, "rpf2d": {"GNS", "GNS_g", "GNS_g,p"}, "ldc2d": {"GNS", "GNS_p"},
-              "dam2d": {"GNS", "GNS_g", "GNS_p", "GNS_g,p"}, "tgv3d": {"GNS", "GNS_p"},
-              "rpf3d": {"GNS", "GNS_g", "GNS_p", "GNS_g,p"}, "ldc3d": {"GNS", "GNS_p"}}  # fmt: skip
+              "tgv3d": {"GNS", "GNS_p"}}  # fmt: skip
+SCENES = ",".join(PAPER_ROWS)
 
 
 def run_bench(args, timeout=1500):
@@ -28,8 +33,8 @@ def run_bench(args, timeout=1500):
 def tiny(tmp_path_factory):
     root = tmp_path_factory.mktemp("tiny")
     t0 = time.time()
-    out = run_bench(["run", "all", "--preset", "tiny", "--data-dir", str(root / "datasets"), "--runs-dir",
-                     str(root / "runs"), "--reports", str(root / "reports")])  # fmt: skip
+    out = run_bench(["run", "all", "--preset", "tiny", "--scenes", SCENES, "--data-dir", str(root / "datasets"),
+                     "--runs-dir", str(root / "runs"), "--reports", str(root / "reports")])  # fmt: skip
     wall = time.time() - t0
     assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-3000:]
     print(f"bench run all --preset tiny: {wall:.0f} s\n" + out.stdout[-1500:])
@@ -57,13 +62,14 @@ def test_tiny_chain_writes_every_table_with_the_right_rows(tiny):
             float(v.split()[0])
     from bench.reports.tables import SCENE_LABEL
 
+    assert set(by_scene) == {SCENE_LABEL[s] for s in PAPER_ROWS}
     for scene, must in PAPER_ROWS.items():
         got = by_scene[SCENE_LABEL[scene]]
         assert must <= got and got - must <= {"GNS_p,ν", "GNS_g,p,ν"}, (scene, got)
     t3 = read_csv(reports / "table3.csv")
-    assert len(t3) == 1 + 9  # nine tuning chains
+    assert len(t3) == 1 + 4  # tuning chains: TGV 2D, RPF 2D (_g only, as the paper), LDC 2D, TGV 3D
     t4 = read_csv(reports / "table4.csv")
-    assert {r[0] for r in t4[1:]} == {"2D RPF", "3D RPF"}
+    assert {r[0] for r in t4[1:]} == {"2D RPF"}
     assert any(p.suffix == ".png" for p in (reports / "figures").iterdir())
     results = json.loads((reports / "results.json").read_text())
     assert not results["failures"]
