@@ -55,14 +55,18 @@ def _plt():
     return plt
 
 
-def curves(results: dict[str, Any], store: RunStore, folder: Path) -> list[Path]:
-    plt = _plt()
-    out = []
-    by = {}
+def _done_rows_by_scene_model(results: dict[str, Any]) -> dict[tuple[str, str], list[dict[str, Any]]]:
+    by: dict[tuple[str, str], list[dict[str, Any]]] = {}
     for r in results["rows"]:
         if r["status"] == "done":
             by.setdefault((r["scene"], r["model"]), []).append(r)
-    for (scene, model), rows in by.items():
+    return by
+
+
+def curves(results: dict[str, Any], store: RunStore, folder: Path) -> list[Path]:
+    plt = _plt()
+    out = []
+    for (scene, model), rows in _done_rows_by_scene_model(results).items():
         fig, axes = plt.subplots(1, len(CURVE_METRICS), figsize=(4 * len(CURVE_METRICS), 3.2))
         for r in rows:
             trajs = load_trajectory_metrics(store.folder(r["key"]))
@@ -145,11 +149,7 @@ def velocity_and_density(results: dict[str, Any], store: RunStore, folder: Path)
 
     plt = _plt()
     out = []
-    by = {}
-    for r in results["rows"]:
-        if r["status"] == "done":
-            by.setdefault((r["scene"], r["model"]), []).append(r)
-    for (scene, model), rows in by.items():
+    for (scene, model), rows in _done_rows_by_scene_model(results).items():
         ds = rows[0].get("dataset")
         if not ds:
             continue
