@@ -3,7 +3,9 @@
 Clouds: a paper-resolution lattice of tgv2d (2500), rpf2d (3200) and rpf3d (8000), perturbed by
 N(0, 0.1 dx) for the prediction. Each measurement runs in its own subprocess so that peak RSS
 growth is the metric's own. LagrangeBench's Sinkhorn runs in its venv (peer script) on the same
-clouds; the values are compared (ours: online PointCloud, eps = 0.05 mean(C_xy), threshold 1e-4).
+clouds. Values are compared with a converged reference: our solver with a float64 kernel at
+marginal error 1e-9, cross-checked by ott-jax's dense solver at 1e-8 where N <= 3200 (ours: the
+fused solver of bench.metrics.sinkhorn, eps = 0.05 mean(C_xy), threshold 1e-5).
 
     python benchmarks/metric_cost.py [--peer-python /work/.venv-lb/bin/python] [--sizes tgv2d,rpf2d,rpf3d]
 """
@@ -22,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 PEER = Path(__file__).with_name("peer_lagrangebench_sinkhorn.py")
+DENSITY_FRAMES = 40
 
 
 def clouds(scene_name: str, seed: int = 0):
@@ -42,6 +45,7 @@ def one(scene_name: str, metric: str) -> dict:
     import jax
     import jax.numpy as jnp
 
+    jax.config.update("jax_enable_x64", True)  # as every bench task
     from bench.metrics.evaluate import MetricComputer
     from bench.scenes import get_scene
 
@@ -52,11 +56,23 @@ def one(scene_name: str, metric: str) -> dict:
     mc = MetricComputer(meta)
     rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     if metric == "sinkhorn":
-        f = lambda: mc.sinkhorn(x[None].astype(np.float32), y[None].astype(np.float32))[0]  # noqa: E731
+        f = lambda: mc.sinkhorn(x[None], y[None])[0]  # noqa: E731
+    elif metric == "sinkhorn_ref":
+        from bench.metrics.sinkhorn import sinkhorn_divergence
+
+        per = tuple(bool(p) for p in mc.periodic)
+        g = jax.jit(lambda a, b: sinkhorn_divergence(a, b, tuple(box), per, threshold=1e-9, kernel_dtype=jnp.float64))
+        f = lambda: g(jnp.asarray(x), jnp.asarray(y))  # noqa: E731
+    elif metric == "sinkhorn_ott":
+        from bench.metrics.sinkhorn_ott import sinkhorn_divergence_ott
+
+        g = jax.jit(lambda a, b: sinkhorn_divergence_ott(a, b, box, mc.periodic, threshold=1e-8, batch_size=None))
+        f = lambda: g(jnp.asarray(x), jnp.asarray(y))  # noqa: E731
     elif metric == "density":
-        # steady state of a rollout: the 3 dx list is allocated once per trajectory, then updated
-        frames = np.stack([np.mod(x + k * 0.01 * dx, box) for k in range(4)])
-        mc.density_metrics(frames[:1])
+        # as in a 400-step rollout at stride 10: the 3 dx list is allocated once for 40 frames,
+        # then updated; the allocation is part of the per-frame cost
+        frames = np.stack([np.mod(x + k * 0.01 * dx, box) for k in range(DENSITY_FRAMES)])
+        mc.density_metrics(frames[:2])
         f = lambda: mc.density_metrics(frames)[0][-1]  # noqa: E731  (rho-MAE and Dirichlet together)
     elif metric == "chamfer":
         f = lambda: mc.chamfer(x[None], y[None])[0]  # noqa: E731
@@ -73,13 +89,13 @@ def one(scene_name: str, metric: str) -> dict:
     else:
         raise ValueError(metric)
     value = f()  # compile
-    reps = 3
+    reps = 1 if metric.startswith("sinkhorn_") else 3
     t0 = time.perf_counter()
     for _ in range(reps):
         jax.block_until_ready(f())
-    seconds = (time.perf_counter() - t0) / reps / (4 if metric == "density" else 1)
+    seconds = (time.perf_counter() - t0) / reps / (DENSITY_FRAMES if metric == "density" else 1)
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-    v = value if np.isscalar(value) else float(np.asarray(value[0])[0])
+    v = value if np.ndim(value) == 0 else float(np.asarray(value[0])[0])
     return {"scene": scene_name, "n": len(x), "metric": metric, "seconds": seconds, "value": float(v),
             "peak_rss_growth_mb": (rss - rss0) / 1024}  # fmt: skip
 
@@ -96,7 +112,8 @@ def main() -> None:
     rows = []
     for scene in args.sizes.split(","):
         per = {}
-        for metric in ("mse_ekin", "sinkhorn", "density", "chamfer"):
+        refs = ("sinkhorn_ref", "sinkhorn_ott") if scene != "rpf3d" else ("sinkhorn_ref",)
+        for metric in ("mse_ekin", "sinkhorn", "density", "chamfer") + refs:
             out = subprocess.run([sys.executable, __file__, "--one", scene, metric], capture_output=True, text=True)
             if out.returncode:
                 print(out.stderr[-2000:], file=sys.stderr)
@@ -115,16 +132,23 @@ def main() -> None:
             else:
                 print(out.stderr[-2000:], file=sys.stderr)
         rows.append((scene, per, peer))
-    print("\nscene  N     metric     ours s/frame  ours MB   LB s/frame  LB MB   value ours / LB (rel diff)")
+    print("\nscene  N     metric     ours s/frame  ours MB   LB s/frame  LB MB   "
+          "value: converged ref | ours (rel) | LB (rel) | ott dense 1e-8 (rel)")
     for scene, per, peer in rows:
         for metric, r in per.items():
+            if metric.startswith("sinkhorn_"):
+                continue
             extra = ""
-            if metric == "sinkhorn" and peer:
-                rel = abs(r["value"] - peer["value"]) / abs(peer["value"])
-                extra = (f"  {peer['seconds']:9.3f}  {peer['peak_rss_growth_mb']:6.0f}   {r['value']:.5g} / {peer['value']:.5g} "
-                         f"({rel:.1e}); time {peer['seconds'] / r['seconds']:.1f}x less")  # fmt: skip
+            if metric == "sinkhorn" and peer and "sinkhorn_ref" in per:
+                ref = per["sinkhorn_ref"]["value"]
+                rel = lambda v: abs(v - ref) / abs(ref)  # noqa: E731
+                ott = per.get("sinkhorn_ott")
+                ott_s = f" | {ott['value']:.6g} ({rel(ott['value']):.1e})" if ott else ""
+                extra = (f"  {peer['seconds']:9.3f}  {peer['peak_rss_growth_mb']:6.0f}   {ref:.6g} | {r['value']:.6g} "
+                         f"({rel(r['value']):.1e}) | {peer['value']:.6g} ({rel(peer['value']):.1e}){ott_s}; "
+                         f"time {peer['seconds'] / r['seconds']:.1f}x less")  # fmt: skip
             print(f"{scene:6s} {r['n']:5d} {metric:10s} {r['seconds']:12.4f} {r['peak_rss_growth_mb']:8.0f}{extra}")
-        total = sum(r["seconds"] for r in per.values())
+        total = sum(r["seconds"] for r in per.values() if not r["metric"].startswith("sinkhorn_"))
         print(f"{scene:6s} all six metrics of a frame: {total:.3f} s")
 
 

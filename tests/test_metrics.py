@@ -10,7 +10,8 @@ from bench.metrics.chamfer import chamfer_distance
 from bench.metrics.evaluate import MetricComputer, MetricConfig, TrajectoryMetrics
 from bench.metrics.kinetic_energy import kinetic_energy
 from bench.metrics.position import position_mse
-from bench.metrics.sinkhorn import sinkhorn_divergence
+from bench.metrics.sinkhorn import sinkhorn_divergence, sinkhorn_divergence_info
+from bench.metrics.sinkhorn_ott import sinkhorn_divergence_ott
 from bench.sph.space import box_space
 
 jax.config.update("jax_enable_x64", True)
@@ -78,13 +79,57 @@ def test_sinkhorn_is_zero_for_identical_clouds_symmetric_and_grows_with_a_shift(
     assert 0 < values[0] < values[1] < values[2]
 
 
-def test_sinkhorn_online_batches_equal_the_dense_geometry():
+@pytest.mark.parametrize("periodic", [(True, True), (False, False)])
+def test_fused_sinkhorn_equals_ott_converged_and_does_not_depend_on_the_block(periodic):
     rng = np.random.default_rng(1)
     x = jnp.asarray(rng.uniform(0, 1, (500, 2)))
-    y = jnp.mod(x + jnp.asarray(rng.normal(0, 0.02, (500, 2))), 1.0)
-    dense = float(sinkhorn_divergence(x, y, BOX, (True, True), batch_size=None))
-    online = float(sinkhorn_divergence(x, y, BOX, (True, True), batch_size=128))
-    np.testing.assert_allclose(online, dense, rtol=1e-6)
+    y = jnp.mod(x + jnp.asarray(rng.normal(0, 0.02, (500, 2))), 1.0)[:450]  # unequal sizes too
+    ott_dense = float(sinkhorn_divergence_ott(x, y, BOX, periodic, batch_size=None, threshold=1e-8))
+    ott_online = float(sinkhorn_divergence_ott(x, y, BOX, periodic, batch_size=128, threshold=1e-8))
+    np.testing.assert_allclose(ott_online, ott_dense, rtol=1e-6)
+    fused = sinkhorn_divergence_info(x, y, BOX, periodic, threshold=1e-7)
+    assert np.all(np.asarray(fused.errors) <= 1e-7)
+    np.testing.assert_allclose(float(fused.divergence), ott_dense, rtol=1e-4)
+    other_block = float(sinkhorn_divergence(x, y, BOX, periodic, threshold=1e-7, block=96))  # 96 divides neither
+    np.testing.assert_allclose(other_block, float(fused.divergence), rtol=1e-9)
+
+
+def test_fused_sinkhorn_falls_back_to_the_exact_log_sum_exp_where_the_kernel_underflows():
+    # near points carry small weights, the heavy weight sits far away: every term of the one-pass
+    # float32 sum underflows, and the rows must be recomputed exactly rather than come back as inf
+    from bench.metrics.sinkhorn import _Geometry, softmin
+
+    rng = np.random.default_rng(2)
+    x = rng.uniform(0.0, 0.2, (2, 40))
+    y = np.concatenate([x + rng.normal(0, 0.01, x.shape), [[0.9], [0.9]]], axis=1)
+    h = np.concatenate([np.full(40, -120.0), [0.0]])
+    eps = 0.01
+    geom = _Geometry(jnp.asarray(BOX), (False, False), 16, jnp.float32)
+    got = np.asarray(softmin(jnp.asarray(eps), jnp.asarray(x), jnp.asarray(y), jnp.asarray(h), geom))
+    c = ((x[:, :, None] - y[:, None, :]) ** 2).sum(0)
+    z = h[None, :] - c / eps
+    want = -eps * (z.max(1) + np.log(np.exp(z - z.max(1, keepdims=True)).sum(1)))
+    assert np.all(np.isfinite(got))
+    np.testing.assert_allclose(got, want, rtol=1e-6)
+
+
+def test_fused_sinkhorn_at_a_small_epsilon_still_matches_ott():
+    rng = np.random.default_rng(2)
+    x = jnp.asarray(rng.uniform(0, 1, (200, 2)))
+    y = jnp.mod(x + jnp.asarray(rng.normal(0, 0.01, (200, 2))), 1.0)
+    kw = dict(epsilon_scale=5e-3)  # below 0.01 the kernel runs in float64
+    fused = sinkhorn_divergence_info(x, y, BOX, (False, False), threshold=1e-7, max_iterations=5000, **kw)
+    assert np.all(np.asarray(fused.errors) <= 1e-7)
+    ref = float(sinkhorn_divergence_ott(x, y, BOX, (False, False), batch_size=None, threshold=1e-8, **kw))
+    np.testing.assert_allclose(float(fused.divergence), ref, rtol=1e-5)
+
+
+def test_sinkhorn_rejects_empty_or_mismatched_clouds():
+    x = jnp.zeros((5, 2))
+    with pytest.raises(ValueError, match="empty"):
+        sinkhorn_divergence(x[:0], x, BOX, (True, True))
+    with pytest.raises(ValueError, match="one dimension"):
+        sinkhorn_divergence(x, jnp.zeros((5, 3)), BOX, (True, True))
 
 
 def test_chamfer_of_a_small_shift_is_twice_the_shift():

@@ -10,6 +10,7 @@ are scored.
 from __future__ import annotations
 
 import functools
+import logging
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -23,10 +24,13 @@ from bench.metrics.density import density_and_gradient, density_mae, dirichlet_e
 from bench.metrics.divergence import first_diverged_step
 from bench.metrics.kinetic_energy import kinetic_energy_sq_error
 from bench.metrics.position import position_mse
-from bench.metrics.sinkhorn import sinkhorn_divergence
+from bench.metrics.sinkhorn import THRESHOLD as SINKHORN_THRESHOLD
+from bench.metrics.sinkhorn import sinkhorn_divergence_info
 from bench.relax import RelaxGeometry, neighbor_fns
 from bench.scenes import FLUID
 from bench.sph.space import box_space
+
+_log = logging.getLogger(__name__)
 
 METRICS = ("mse", "mse_fluid", "ekin", "sinkhorn", "rho_mae", "dirichlet", "chamfer")
 STRIDED = ("ekin", "sinkhorn", "rho_mae", "dirichlet")
@@ -36,8 +40,7 @@ STRIDED = ("ekin", "sinkhorn", "rho_mae", "dirichlet")
 class MetricConfig:
     stride: int = 10  # for sinkhorn, ekin, rho_mae, dirichlet
     metrics: tuple[str, ...] = METRICS
-    sinkhorn_batch: int | None = 1024
-    sinkhorn_dtype: str = "float32"  # as LagrangeBench
+    sinkhorn_threshold: float = SINKHORN_THRESHOLD
 
     def __post_init__(self):
         unknown = set(self.metrics) - set(METRICS)
@@ -111,12 +114,20 @@ class MetricComputer:
 
     @functools.cached_property
     def _sinkhorn_fn(self):
-        box, periodic, batch = self.box, self.periodic, self.config.sinkhorn_batch
-        return jax.jit(lambda x, y: sinkhorn_divergence(x, y, box, periodic, batch_size=batch))
+        box, periodic, thr = tuple(self.box), tuple(bool(p) for p in self.periodic), self.config.sinkhorn_threshold
+        return jax.jit(lambda x, y: sinkhorn_divergence_info(x, y, box, periodic, threshold=thr))
 
     def sinkhorn(self, pred: np.ndarray, target: np.ndarray) -> np.ndarray:
-        dt = jnp.dtype(self.config.sinkhorn_dtype)
-        return np.array([float(self._sinkhorn_fn(jnp.asarray(p, dt), jnp.asarray(t, dt))) for p, t in zip(pred, target)])
+        out = []
+        for p, t in zip(pred, target):
+            info = self._sinkhorn_fn(jnp.asarray(p), jnp.asarray(t))
+            errors = np.asarray(info.errors)
+            if not np.all(errors <= self.config.sinkhorn_threshold):
+                # a value is still reported: say how far from converged it is rather than hide it
+                _log.warning("Sinkhorn stopped at its iteration cap with marginal errors %s (threshold %g)",
+                             errors, self.config.sinkhorn_threshold)  # fmt: skip
+            out.append(float(info.divergence))
+        return np.array(out)
 
     def chamfer(self, pred: np.ndarray, target: np.ndarray) -> np.ndarray:
         return np.array([chamfer_distance(p, t, self.lower, self.box, self.periodic) for p, t in zip(pred, target)])

@@ -1,77 +1,202 @@
-"""Sinkhorn divergence between predicted and true particle clouds (ott-jax).
+"""A fused, blocked log-domain Sinkhorn for the divergence metric: linear memory, no N x N matrix.
 
-As the paper (LagrangeBench's metric on ott-jax 0.4): uniform weights 1/N, squared Euclidean cost
-with the minimum image along periodic axes, entropic regulariser epsilon = 0.05 * mean(C_xy)
-shared by the xy, xx and yy problems, convergence threshold 1e-4;
-divergence = OT_eps(x, y) - (OT_eps(x, x) + OT_eps(y, y)) / 2.
+The same quantity as ott-jax's `sinkhorn_divergence` on a `PointCloud` (uniform weights, squared
+Euclidean cost with the minimum image along periodic axes, one epsilon = 0.05 * mean(C_xy) for
+the xy, xx and yy problems), computed differently where that pays on a CPU:
 
-Unlike LagrangeBench, which materialises three dense N x N cost matrices (1-2.6 GB at N = 8000),
-the geometry is an online `PointCloud`: costs are recomputed in row blocks of `batch_size`, so
-memory grows as N * batch_size. (Newer ott defaults to 0.05 * std(C); we pass the mean
-convention explicitly.)
+- Costs are recomputed per row block from coordinates laid out per axis, (dim, N): the block's
+  (B, M) distance arrays then vectorise along M. ott's online geometry vmaps a (dim,)-sized cost
+  function, which XLA turns into loops over a size-2 or size-3 minor axis, 4x slower here.
+- One pass per potential update instead of two: the log-sum-exp is shifted by max_j h_j, a bound
+  of every term since C >= 0, so the row maximum is not needed. The kernel exp(-C/eps) is
+  evaluated in float32 (the costly N x M part; float64 for epsilons below 0.01 mean(C), see
+  `sinkhorn_divergence_info`) and contracted with float64 weights; a row whose sum underflows is
+  redone exactly with a per-row maximum, so the shortcut never loses a row silently.
+- xx and yy are solved with the averaged symmetric update f <- (f + T(f)) / 2, which converges
+  in a few iterations; xy starts from (f_xx, g_yy), its solution when x = y, and uses
+  over-relaxation (momentum omega = 1.5 after a few plain iterations).
+- Stopping is ott's criterion: the L1 error of the marginal that the last update did not fix.
+  Values are the semi-dual objective <T(g), a> + <g, b>, stationary at the optimum, so the
+  divergence is second-order in the potentials' error.
+
+Potentials and sums are float64 when jax_enable_x64 is on (every bench task runs so): the
+divergence is a difference of terms ~1e5 times larger than itself.
 """
 
 from __future__ import annotations
 
+import math
+from typing import NamedTuple
+
 import jax
 import jax.numpy as jnp
-import ott.utils
-from ott.geometry import costs, pointcloud
-from ott.tools import sinkhorn_divergence as ott_divergence
-
-
-def _fix_ott_online_batching() -> None:
-    """ott-jax 0.6.0 (the latest release) breaks every online PointCloud on jax >= 0.9: its
-    `batched_vmap` asks `jax.interpreters.batching.is_vmappable`, which jax 0.9 removed from the
-    public module (ott-jax/ott#700, fixed upstream in #701, not released). The private submodule
-    still has it; point ott at that module, as the upstream fix does. No-op once ott is fixed."""
-    if not hasattr(ott.utils.batching, "is_vmappable"):
-        import jax._src.interpreters.batching as private_batching
-
-        ott.utils.batching = private_batching
-
-
-_fix_ott_online_batching()
 
 EPSILON_SCALE = 0.05
-THRESHOLD = 1e-4
-DEFAULT_BATCH = 1024
+THRESHOLD = 1e-5
+MAX_ITERATIONS = 500
+BLOCK = 256
+MOMENTUM = 1.5
+MOMENTUM_START = 3
 
 
-@jax.tree_util.register_pytree_node_class
-class PeriodicSqEuclidean(costs.CostFn):
-    """|d(x, y)|^2 with the minimum image along the axes where `periodic` is 1."""
+class SinkhornInfo(NamedTuple):
+    """Diagnostics of one divergence: iterations of (xy, xx, yy) and their final marginal errors."""
 
-    def __init__(self, box: jax.Array, periodic: jax.Array):
-        self.box = jnp.asarray(box)
-        self.periodic = jnp.asarray(periodic)
-
-    def __call__(self, x: jax.Array, y: jax.Array) -> jax.Array:
-        d = x - y
-        d = jnp.where(self.periodic > 0, d - self.box * jnp.round(d / self.box), d)
-        return jnp.sum(d * d, axis=-1)
-
-    def tree_flatten(self):
-        return (self.box, self.periodic), None
-
-    @classmethod
-    def tree_unflatten(cls, aux_data, children):
-        del aux_data
-        return cls(*children)
+    divergence: jax.Array
+    epsilon: jax.Array
+    iterations: jax.Array  # (3,)
+    errors: jax.Array  # (3,)
 
 
-def sinkhorn_divergence(x: jax.Array, y: jax.Array, box, periodic, *, epsilon_scale: float = EPSILON_SCALE,
-                        threshold: float = THRESHOLD, batch_size: int | None = DEFAULT_BATCH) -> jax.Array:  # fmt: skip
-    """Sinkhorn divergence of two clouds (N, dim), (M, dim). Jittable; `batch_size=None` is dense."""
-    cost = PeriodicSqEuclidean(jnp.asarray(box, x.dtype), jnp.asarray(periodic, x.dtype))
-    n = max(x.shape[0], y.shape[0])
-    batch = None if batch_size is None or batch_size >= n else int(batch_size)
-    # explicit weights: ott's defaults are float64 under jax_enable_x64 and clash with float32 clouds
-    a = jnp.full(x.shape[0], 1.0 / x.shape[0], x.dtype)
-    b = jnp.full(y.shape[0], 1.0 / y.shape[0], x.dtype)
-    div, _ = ott_divergence.sinkhorn_divergence(
-        pointcloud.PointCloud, x, y, a=a, b=b, cost_fn=cost, batch_size=batch,
-        epsilon=epsilon_scale, relative_epsilon="mean", share_epsilon=True,
-        solve_kwargs={"threshold": threshold},
-    )  # fmt: skip
-    return div
+def _blocks(points: jax.Array, block: int) -> tuple[jax.Array, int]:
+    """(dim, N) -> (n_blocks, dim, block) zero-padded, and N."""
+    dim, n = points.shape
+    nb = -(-n // block)
+    padded = jnp.pad(points, ((0, 0), (0, nb * block - n)))
+    return padded.reshape(dim, nb, block).transpose(1, 0, 2), n
+
+
+def _cost_block(xb: jax.Array, y: jax.Array, box: jax.Array, periodic: tuple[bool, ...]) -> jax.Array:
+    """Squared (minimum-image) distances of a (dim, B) block to (dim, M) points: (B, M)."""
+    c = 0.0
+    for k, wrap in enumerate(periodic):
+        d = xb[k][:, None] - y[k][None, :]
+        if wrap:
+            d = d - box[k] * jnp.round(d / box[k])
+        c = c + d * d
+    return c
+
+
+class _Geometry(NamedTuple):
+    box: jax.Array
+    periodic: tuple[bool, ...]
+    block: int
+    kernel_dtype: object  # float32 or float64: the dtype of the N x M part
+
+
+def mean_cost(x: jax.Array, y: jax.Array, geom: _Geometry, acc_dtype) -> jax.Array:
+    """mean_ij C(x_i, y_j) of (dim, N), (dim, M) clouds, without the N x M matrix."""
+    xs, n = _blocks(x, geom.block)
+    kd = geom.kernel_dtype
+    y32, box32 = y.astype(kd), geom.box.astype(kd)
+
+    def rows(xb):
+        return jnp.sum(_cost_block(xb.astype(kd), y32, box32, geom.periodic), axis=1).astype(acc_dtype)
+
+    per_row = jax.lax.map(rows, xs).reshape(-1)[:n]
+    return jnp.sum(per_row) / (n * y.shape[1])
+
+
+def softmin(eps: jax.Array, x: jax.Array, y: jax.Array, h: jax.Array, geom: _Geometry) -> jax.Array:
+    """-eps * log sum_j exp(h_j - C(x_i, y_j) / eps) for every x_i; x (dim, N), y (dim, M), h (M,)."""
+    xs, n = _blocks(x, geom.block)
+    kd = geom.kernel_dtype
+    y32, box32 = y.astype(kd), geom.box.astype(kd)
+    inv_eps32 = (1.0 / eps).astype(kd)
+    m = jnp.max(h)
+    w = jnp.exp(h - m)
+    # a row sum within 1e8 of the kernel dtype's smallest normal has lost digits: recompute it
+    log_underflow = math.log(float(jnp.finfo(kd).tiny)) + 8 * math.log(10.0)
+
+    def fast(xb):
+        kernel = jnp.exp(-_cost_block(xb.astype(kd), y32, box32, geom.periodic) * inv_eps32)
+        s = kernel.astype(w.dtype) @ w
+        return m + jnp.log(s)
+
+    def exact(xb):
+        z = h[None, :] - _cost_block(xb.astype(kd), y32, box32, geom.periodic).astype(h.dtype) / eps
+        return jax.nn.logsumexp(z, axis=1)
+
+    def row_block(xb):
+        lse = fast(xb)
+        # padded rows are fine either way; redo the block only if a real row underflowed
+        return jax.lax.cond(jnp.all(jnp.isfinite(lse) & (lse > m + log_underflow)), lambda: lse, lambda: exact(xb))
+
+    lse = jax.lax.map(row_block, xs).reshape(-1)[:n]
+    return -eps * lse
+
+
+def _marginal_error(f_old: jax.Array, f_new: jax.Array, eps: jax.Array) -> jax.Array:
+    """L1 error of the row marginal of the plan built with f_old, given the update f_new = T(g)."""
+    return jnp.mean(jnp.abs(1.0 - jnp.exp((f_old - f_new) / eps)))
+
+
+def _symmetric(eps, z, geom, threshold, max_iter):
+    """OT_eps(z, z): averaged fixed-point iteration; returns (value, f, iterations, error)."""
+    lw = -jnp.log(z.shape[1])
+    t = lambda f: softmin(eps, z, z, lw + f / eps, geom)  # noqa: E731
+
+    def cond(state):
+        _, _, it, err = state
+        return (err > threshold) & (it < max_iter)
+
+    def body(state):
+        f, tf, it, _ = state
+        f = 0.5 * (f + tf)
+        tf_new = t(f)
+        return f, tf_new, it + 1, _marginal_error(f, tf_new, eps)
+
+    f0 = jnp.zeros(z.shape[1], eps.dtype)
+    tf0 = t(f0)
+    f, tf, it, err = jax.lax.while_loop(cond, body, (f0, tf0, jnp.array(1), _marginal_error(f0, tf0, eps)))
+    return jnp.mean(tf) + jnp.mean(f), tf, it, err
+
+
+def _cross(eps, x, y, f0, g0, geom, threshold, max_iter, momentum):
+    """OT_eps(x, y) from (f0, g0) with over-relaxed alternating updates."""
+    la, lb = -jnp.log(x.shape[1]), -jnp.log(y.shape[1])
+
+    def cond(state):
+        _, _, it, err = state
+        return (err > threshold) & (it < max_iter)
+
+    def body(state):
+        f, g, it, _ = state
+        omega = jnp.where(it < MOMENTUM_START, 1.0, momentum).astype(eps.dtype)
+        tf = softmin(eps, x, y, lb + g / eps, geom)
+        err = _marginal_error(f, tf, eps)  # row marginal of the plan (f, g), whose columns are exact
+        f = (1 - omega) * f + omega * tf
+        tg = softmin(eps, y, x, la + f / eps, geom)
+        g = (1 - omega) * g + omega * tg
+        return f, g, it + 1, err
+
+    f, g, it, err = jax.lax.while_loop(cond, body, (f0, g0, jnp.array(0), jnp.array(jnp.inf, eps.dtype)))
+    # the semi-dual: exact c-transform of the last g
+    tf = softmin(eps, x, y, lb + g / eps, geom)
+    return jnp.mean(tf) + jnp.mean(g), it, err
+
+
+def sinkhorn_divergence_info(x: jax.Array, y: jax.Array, box, periodic, *, epsilon_scale: float = EPSILON_SCALE,
+                             threshold: float = THRESHOLD, max_iterations: int = MAX_ITERATIONS,
+                             block: int = BLOCK, kernel_dtype=None, momentum: float = MOMENTUM) -> SinkhornInfo:  # fmt: skip
+    """Sinkhorn divergence of clouds x (N, dim) and y (M, dim) with its diagnostics. Jittable;
+    `periodic` must be static (a sequence of bools).
+
+    `kernel_dtype` None picks float32 for the kernel when epsilon_scale >= 0.01: its exponents
+    C/eps then stay ~O(10) for the terms that matter and float32 costs ~1e-5 of the value
+    (measured against ott at 1e-8). Smaller epsilons put the dominant terms at C/eps ~ 100,
+    where float32's 24 bits floor the marginal error near 1e-5 and bias the value by percent:
+    those run in the accumulation dtype."""
+    if x.ndim != 2 or y.ndim != 2 or x.shape[1] != y.shape[1]:
+        raise ValueError(f"Sinkhorn needs two (N, dim) clouds of one dimension, got {x.shape} and {y.shape}")
+    if x.shape[0] == 0 or y.shape[0] == 0:
+        raise ValueError("Sinkhorn divergence of an empty particle cloud is undefined")
+    periodic = tuple(bool(p) for p in periodic)
+    if len(periodic) != x.shape[1]:
+        raise ValueError(f"periodic has {len(periodic)} axes, the clouds have {x.shape[1]}")
+    acc = jnp.promote_types(x.dtype, jnp.float64)  # float64 under x64, else float32
+    if kernel_dtype is None:
+        kernel_dtype = jnp.float32 if epsilon_scale >= 0.01 else acc
+    geom = _Geometry(jnp.asarray(box, acc), periodic, int(min(block, max(x.shape[0], y.shape[0]))), kernel_dtype)
+    xt, yt = jnp.asarray(x, acc).T, jnp.asarray(y, acc).T
+    eps = epsilon_scale * mean_cost(xt, yt, geom, acc)
+    v_xx, f_xx, it_xx, e_xx = _symmetric(eps, xt, geom, threshold, max_iterations)
+    v_yy, g_yy, it_yy, e_yy = _symmetric(eps, yt, geom, threshold, max_iterations)
+    v_xy, it_xy, e_xy = _cross(eps, xt, yt, f_xx, g_yy, geom, threshold, max_iterations, momentum)
+    div = v_xy - 0.5 * (v_xx + v_yy)
+    return SinkhornInfo(div, eps, jnp.stack([it_xy, it_xx, it_yy]), jnp.stack([e_xy, e_xx, e_yy]))
+
+
+def sinkhorn_divergence(x: jax.Array, y: jax.Array, box, periodic, **kwargs) -> jax.Array:
+    """The divergence alone; see `sinkhorn_divergence_info`."""
+    return sinkhorn_divergence_info(x, y, box, periodic, **kwargs).divergence
