@@ -22,6 +22,7 @@ from bench.harness.executors import InProcessExecutor
 from bench.harness.spec import Row, Spec, TIMING_ALPHA, load_spec
 from bench.harness.store import RunStore, dataset_fingerprint
 from bench.harness.tasks import make_task
+from bench.metrics.version import METRICS_VERSION
 from bench.relax import RelaxParams
 from bench.scenes import SCENES
 
@@ -83,7 +84,7 @@ class Pipeline:
         config = {"train_key": train["key"], "scene": scene, "model": model, "variant": variant, "split": split,
                   "relax": asdict(relax), "n_steps": self.spec.n_steps(scene), "n_trajs": n_trajs,
                   "stride": self.spec.metric_stride, "walls_first": True, "keep_positions": keep_positions,
-                  "dataset": dataset_fingerprint(self.dataset(scene))}  # fmt: skip
+                  "metrics": METRICS_VERSION, "dataset": dataset_fingerprint(self.dataset(scene))}  # fmt: skip
         task = make_task("evaluate", config, dataset=self.dataset(scene), checkpoint=checkpoint)
         task["purpose"] = purpose
         return task

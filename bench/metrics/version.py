@@ -1,0 +1,9 @@
+"""The version of the metrics' numerics, part of every evaluation's run key.
+
+Bumped whenever an implementation change moves a metric's values (a new solver, a new
+tolerance), so that evaluations stored by older code are recomputed while trainings, whose keys
+do not carry it, are kept. History: "1" ott-jax online Sinkhorn at marginal error 1e-4;
+"2" the fused solver of bench.metrics.sinkhorn at 1e-5.
+"""
+
+METRICS_VERSION = "2"
