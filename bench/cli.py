@@ -254,6 +254,19 @@ def cmd_run(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_stability(args: argparse.Namespace) -> int:
+    import logging
+
+    from bench.stability.report import run_stability
+
+    logging.basicConfig(level=logging.WARNING)
+    scenes = None if args.scene == "all" else args.scene.split(",")
+    written = run_stability(args.preset, scenes, runs_dir=args.runs_dir, data_dir=args.data_dir,
+                            reports_dir=args.reports, echo=lambda m: print(m, flush=True))  # fmt: skip
+    print("wrote " + ", ".join(str(p) for p in written))
+    return 0
+
+
 def cmd_plan(args: argparse.Namespace) -> int:
     from bench.harness.pipeline import plan
     from bench.harness.spec import load_spec
@@ -440,6 +453,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("target", choices=["all"], help="what to run (all)")
     harness_options(p, executor=True)
     p.set_defaults(func=cmd_run)
+
+    p = sub.add_parser("stability", help="stability report: relaxation alpha limits, long horizons, stiff SPH, extreme inputs, float32 vs float64")
+    p.add_argument("scene", nargs="?", default="all", help="a scene, a comma-separated list, or all (default)")
+    harness_options(p)
+    p.set_defaults(func=cmd_stability)
 
     p = sub.add_parser("plan", help="list every run of `bench run all`, its status and an estimated cost")
     harness_options(p)

@@ -1,0 +1,1 @@
+"""`bench stability`: numerical stability on stiff and extreme cases (see report.py)."""
