@@ -32,6 +32,7 @@ than half the skin (benchmarks/relax_timing.py measures the trade-off).
 from __future__ import annotations
 
 import math
+import numbers
 from dataclasses import dataclass
 from typing import Any
 
@@ -70,12 +71,16 @@ class RelaxParams:
     beta: float = 0.0
 
     def __post_init__(self):
-        if not isinstance(self.loops, (int, np.integer)) or self.loops < 0:
-            raise RelaxationConfigError(f"relaxation loops must be an integer >= 0, got {self.loops!r}")
+        if not isinstance(self.loops, (int, np.integer)) or isinstance(self.loops, bool) or self.loops < 0:
+            raise RelaxationConfigError(
+                f"relaxation loops must be an integer >= 0, got {self.loops!r}: give loops=0 (no relaxation) or loops >= 1"
+            )
         for name in ("alpha", "beta"):
             v = getattr(self, name)
-            if not math.isfinite(v) or v < 0:
-                raise RelaxationConfigError(f"relaxation {name} must be finite and >= 0, got {v!r}")
+            if not isinstance(v, numbers.Real) or isinstance(v, bool) or not math.isfinite(v) or v < 0:
+                raise RelaxationConfigError(
+                    f"relaxation {name} must be a finite number >= 0, got {v!r}: give {name} >= 0 (0 turns it off)"
+                )
         if self.loops == 0 and (self.alpha or self.beta):
             raise RelaxationConfigError(
                 f"alpha={self.alpha}, beta={self.beta} given with loops=0: set loops >= 1 to relax, or drop alpha/beta"
@@ -162,6 +167,8 @@ class Relaxation:
         self.geometry = g = geometry
         self.tags = np.asarray(particle_type)
         self.n = len(self.tags)
+        if self.n == 0:
+            raise ValueError("no particles to relax: the particle set is empty; pass at least one particle")
         self.fluid = jnp.asarray(self.tags == FLUID)
         self.has_walls = bool(has_walls) and bool((self.tags != FLUID).any())
         self.rho_threshold = float(rho_threshold)

@@ -124,6 +124,14 @@ def test_fused_sinkhorn_at_a_small_epsilon_still_matches_ott():
     np.testing.assert_allclose(float(fused.divergence), ref, rtol=1e-5)
 
 
+def test_sinkhorn_of_one_particle_on_itself_is_zero_not_nan():
+    x = jnp.asarray([[0.3, 0.4]])
+    assert float(sinkhorn_divergence(x, x, BOX, (True, True))) == 0.0
+    y = jnp.asarray([[0.3, 0.5]])
+    # |d|^2; the float32 kernel holds ~7 digits
+    np.testing.assert_allclose(float(sinkhorn_divergence(x, y, BOX, (True, True))), 0.01, rtol=1e-6)
+
+
 def test_sinkhorn_rejects_empty_or_mismatched_clouds():
     x = jnp.zeros((5, 2))
     with pytest.raises(ValueError, match="empty"):

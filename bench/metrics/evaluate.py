@@ -139,6 +139,8 @@ class MetricComputer:
         pred, target = np.asarray(pred, np.float64), np.asarray(target, np.float64)
         if pred.shape != target.shape:
             raise ValueError(f"prediction {pred.shape} and ground truth {target.shape} differ in shape")
+        if pred.ndim != 3 or pred.shape[1] == 0:
+            raise ValueError(f"no particles to score: frames of shape {pred.shape}; metrics need (T, N >= 1, dim)")
         c, s, m = self.config, self.config.stride, self.config.metrics
         out = TrajectoryMetrics()
         # energy first: it can mark a divergence the rollout did not see (e.g. wrapped in a periodic box)

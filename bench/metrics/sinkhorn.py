@@ -190,6 +190,8 @@ def sinkhorn_divergence_info(x: jax.Array, y: jax.Array, box, periodic, *, epsil
     geom = _Geometry(jnp.asarray(box, acc), periodic, int(min(block, max(x.shape[0], y.shape[0]))), kernel_dtype)
     xt, yt = jnp.asarray(x, acc).T, jnp.asarray(y, acc).T
     eps = epsilon_scale * mean_cost(xt, yt, geom, acc)
+    # all costs zero (both clouds one and the same point): any epsilon gives 0; avoid 0/0
+    eps = jnp.where(eps > 0, eps, 1.0)
     v_xx, f_xx, it_xx, e_xx = _symmetric(eps, xt, geom, threshold, max_iterations)
     v_yy, g_yy, it_yy, e_yy = _symmetric(eps, yt, geom, threshold, max_iterations)
     v_xy, it_xy, e_xy = _cross(eps, xt, yt, f_xx, g_yy, geom, threshold, max_iterations, momentum)
