@@ -25,6 +25,7 @@ from bench.data.errors import DatasetError
 
 SPLITS = ("train", "valid", "test")
 PARTICLE_TYPES = (-1, 0, 1, 2, 3)
+REGENERATE = "the file is truncated or corrupt; regenerate or re-download it"
 
 
 @dataclass(frozen=True)
@@ -88,36 +89,53 @@ def open_split(folder: str | Path, split: str) -> h5py.File:
         return h5py.File(path, "r")
     except OSError as e:
         reason = str(e).split("(", 1)[-1].rstrip(")") if "(" in str(e) else str(e)
-        raise DatasetError(path, f"not a readable HDF5 file ({reason})", "the file is truncated or corrupt; regenerate or re-download it") from None
+        raise DatasetError(path, f"not a readable HDF5 file ({reason})", REGENERATE) from None
 
 
 def trajectory_keys(f: h5py.File) -> list[str]:
     return list(f.keys())
 
 
-def read_trajectory(f: h5py.File, key: str) -> Trajectory:
-    path = f"{f.filename}[{key}]"
+def _read_arrays(f: h5py.File, key: str, path: str) -> tuple[np.ndarray, np.ndarray]:
     group = f.get(key)
     if not isinstance(group, h5py.Group):
-        raise DatasetError(path, "is not a trajectory group")
+        raise DatasetError(path, "is not a trajectory group", "a split file holds one group per trajectory")
     for name in ("position", "particle_type"):
-        if name not in group:
+        if not isinstance(group.get(name), h5py.Dataset):
             raise DatasetError(path, f"has no '{name}' dataset", "every trajectory group needs position and particle_type")
+    return np.asarray(group["position"][()]), np.asarray(group["particle_type"][()])
+
+
+def read_trajectory(f: h5py.File, key: str) -> Trajectory:
+    """One trajectory group, checked: float positions (T, N, dim), finite for every real particle,
+    and one known integer tag per particle; anything else raises DatasetError naming the group."""
+    path = f"{f.filename}[{key}]"
     try:
-        position = group["position"][()]
-        particle_type = group["particle_type"][()]
-    except (OSError, KeyError) as e:
-        raise DatasetError(path, f"cannot be read ({e})", "the file is truncated or corrupt; regenerate or re-download it") from None
-    if position.ndim != 3:
-        raise DatasetError(path, f"position must be (T, N, dim), got shape {position.shape}")
-    if particle_type.shape != (position.shape[1],):
-        raise DatasetError(path, f"particle_type shape {particle_type.shape} does not match position {position.shape}")
+        position, particle_type = _read_arrays(f, key, path)
+    except (OSError, KeyError, TypeError, ValueError, RuntimeError) as e:  # h5py on a damaged file
+        raise DatasetError(path, f"cannot be read ({' '.join(str(e).split())})", REGENERATE) from None
+    if not np.issubdtype(position.dtype, np.floating) or position.ndim != 3:
+        raise DatasetError(path, f"position must be floating point (T, N, dim), got {position.dtype} {position.shape}", REGENERATE)
+    if not np.issubdtype(particle_type.dtype, np.integer) or particle_type.shape != (position.shape[1],):
+        raise DatasetError(path, f"particle_type {particle_type.dtype} {particle_type.shape} does not match position "
+                           f"{position.shape} (one integer tag per particle)", REGENERATE)  # fmt: skip
+    unknown = sorted(set(np.unique(particle_type).tolist()) - set(PARTICLE_TYPES))
+    if unknown:
+        raise DatasetError(path, f"particle_type holds unknown tags {unknown[:5]}; allowed {list(PARTICLE_TYPES)}", REGENERATE)
+    bad = ~np.isfinite(position[:, particle_type != -1])  # padding (-1) may hold anything
+    if bad.any():
+        t, i, _ = np.argwhere(bad)[0]
+        raise DatasetError(path, f"position has NaN/inf values (first at frame {t}, particle {i})", REGENERATE)
     return Trajectory(position=position, particle_type=particle_type)
 
 
 def iter_split(folder: str | Path, split: str) -> Iterator[Trajectory]:
     with open_split(folder, split) as f:
-        for key in trajectory_keys(f):
+        try:
+            keys = trajectory_keys(f)
+        except (OSError, KeyError, RuntimeError) as e:
+            raise DatasetError(f.filename, f"cannot list its trajectories ({' '.join(str(e).split())})", REGENERATE) from None
+        for key in keys:
             yield read_trajectory(f, key)
 
 

@@ -42,12 +42,22 @@ def load_metadata(folder: str | Path) -> dict[str, Any]:
     except (json.JSONDecodeError, UnicodeDecodeError) as e:
         raise DatasetError(path, f"not valid JSON ({e})", "regenerate or re-download the dataset") from None
     if not isinstance(metadata, dict):
-        raise DatasetError(path, "must hold a JSON object")
+        raise DatasetError(path, "must hold a JSON object", "regenerate or re-download the dataset")
     validate_metadata(metadata, path)
     return metadata
 
 
 def validate_metadata(metadata: dict[str, Any], path: str | Path = "metadata.json") -> None:
+    """Raise DatasetError naming the first bad key of `metadata`, with the fix."""
+    try:
+        _validate_metadata(metadata, path)
+    except DatasetError as e:
+        if e.fix is None:
+            raise DatasetError(e.path, e.problem, "correct metadata.json, or regenerate or re-download the dataset") from None
+        raise
+
+
+def _validate_metadata(metadata: dict[str, Any], path: str | Path) -> None:
     missing = [k for k in REQUIRED_KEYS if k not in metadata]
     if missing:
         raise DatasetError(path, f"missing key(s) {', '.join(missing)}", "regenerate the dataset with `bench datasets generate`")

@@ -96,7 +96,7 @@ def verify_dataset(folder: str | Path, check_statistics: bool = False) -> Verify
                     continue
                 lengths.add(traj_meta[0])
                 n_particles.add(traj_meta[1])
-                if check_statistics:
+                if check_statistics and not report.problems:  # statistics are compared only then
                     t = read_trajectory(f, key)
                     stats_input.append((t.position, t.particle_type))
             if len(lengths) > 1:
