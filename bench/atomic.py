@@ -21,10 +21,38 @@ def fsync_tree(folder: Path) -> None:
                 os.fsync(f.fileno())
 
 
+def first_missing(path: str | Path) -> Path | None:
+    """The topmost folder of `path` that does not exist yet (None if `path` exists): what a
+    `mkdir(parents=True)` of it creates, so that an error can take it back."""
+    path = Path(path).absolute()
+    if path.exists():
+        return None
+    while not path.parent.exists():
+        path = path.parent
+    return path
+
+
+def remove_empty_parents(folder: str | Path, top: Path | None) -> None:
+    """Remove `folder` and its parents up to `top` (from `first_missing`) while they are empty
+    (a folder someone else wrote into meanwhile stays)."""
+    if top is None:
+        return
+    folder = Path(folder).absolute()
+    for d in (folder, *folder.parents):
+        if not d.is_relative_to(top):
+            break
+        try:
+            d.rmdir()
+        except OSError:
+            break
+
+
 @contextmanager
 def atomic_folder(folder: str | Path) -> Iterator[Path]:
-    """`with atomic_folder(dest) as tmp:` write into tmp; on a clean exit tmp replaces dest."""
+    """`with atomic_folder(dest) as tmp:` write into tmp; on a clean exit tmp replaces dest. On an
+    error the temporary sibling goes, and so do the (empty) parent folders this call created."""
     folder = Path(folder)
+    created = first_missing(folder.parent)
     folder.parent.mkdir(parents=True, exist_ok=True)
     tmp = folder.parent / f".{folder.name}.tmp-{uuid.uuid4().hex[:8]}"
     tmp.mkdir()
@@ -40,4 +68,5 @@ def atomic_folder(folder: str | Path) -> Iterator[Path]:
             os.rename(tmp, folder)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
+        remove_empty_parents(folder.parent, created)
         raise

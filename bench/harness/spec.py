@@ -7,6 +7,7 @@ structure), the tuning chains (one per tuned model, scene and variant) and the g
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -93,34 +94,82 @@ class Spec:
         return tuple(s for s in TIMING_SCENES if s in self.scenes)
 
 
-def load_spec(preset: str, path: str | Path = DEFAULT_SPEC, scenes: list[str] | None = None) -> Spec:
+def load_spec(preset: str, path: str | Path | None = None, scenes: list[str] | None = None) -> Spec:
+    """The spec of one preset from `path` (default experiments/benchmark.yaml); a bad file, key or
+    value raises ValueError naming the file, the key and what is allowed."""
     if preset not in PRESETS:
         raise ValueError(f"unknown preset {preset!r}; choose from {', '.join(PRESETS)}")
-    path = Path(path)
-    raw = yaml.safe_load(path.read_text()) or {}
-    block: dict[str, Any] = (raw.get("presets") or {}).get(preset)
-    if block is None:
-        raise ValueError(f"{path}: no block for preset {preset!r}")
+    path = Path(DEFAULT_SPEC if path is None else path)
+    try:
+        raw = yaml.safe_load(path.read_text()) or {}
+    except (OSError, UnicodeDecodeError, yaml.YAMLError) as e:
+        raise ValueError(f"{path}: cannot read the experiment spec ({_one_line(e)}); pass a YAML file like experiments/benchmark.yaml") from None
+    presets = raw.get("presets") if isinstance(raw, dict) else None
+    block = presets.get(preset) if isinstance(presets, dict) else None
+    if not isinstance(block, dict):
+        raise ValueError(f"{path}: no block presets.{preset} (a mapping of {', '.join(sorted(KEYS))})")
     unknown = set(block) - KEYS
     if unknown:
-        raise ValueError(f"{path}: unknown key(s) {sorted(unknown)} in preset {preset!r}; allowed: {', '.join(sorted(KEYS))}")
-    names = tuple(scenes or block.get("scenes") or SCENES)
+        raise ValueError(f"{path}: unknown key(s) {sorted(unknown, key=str)} in preset {preset!r}; allowed: {', '.join(sorted(KEYS))}")
+    where = f"{path} (preset {preset})"
+    names = tuple(scenes or _seq(block, "scenes", str, where) or SCENES)
     bad = [s for s in names if s not in SCENES]
     if bad:
-        raise ValueError(f"unknown scene(s) {bad}; choose from {', '.join(SCENES)}")
-    models = tuple(block.get("models", MODELS))
-    tune = tuple(block.get("tune_models", models[:1]))
+        source = "" if scenes else f"{where}: scenes: "
+        raise ValueError(f"{source}unknown scene(s) {bad}; choose from {', '.join(SCENES)}")
+    models = _seq(block, "models", str, where, MODELS)
+    tune = _seq(block, "tune_models", str, where, models[:1])
     if any(m not in MODELS for m in models) or not set(tune) <= set(models) or not tune:
-        raise ValueError(f"{path}: models {models} / tune_models {tune} must be among {MODELS}, tune_models non-empty and within models")
-    alpha = tuple(float(a) for a in block["alpha_grid"])
-    loops = tuple(int(n) for n in block["loops_grid"])
-    beta = tuple(float(b) for b in block["beta_grid"])
-    if not alpha or min(alpha) <= 0 or (loops and min(loops) < 1) or (beta and min(beta) <= 0):
-        raise ValueError(f"{path}: alpha_grid must be non-empty and > 0, loops_grid >= 1, beta_grid > 0 (preset {preset})")
+        raise ValueError(f"{where}: models {models} / tune_models {tune} must be among {MODELS}, tune_models non-empty and within models")
+    alpha = _seq(block, "alpha_grid", float, where, minimum=0, strict=True, required=True)
+    loops = _seq(block, "loops_grid", int, where, minimum=1, required=True)
+    beta = _seq(block, "beta_grid", float, where, minimum=0, strict=True, required=True)
+    if not alpha:
+        raise ValueError(f"{where}: alpha_grid is empty; give at least one alpha > 0")
     return Spec(
         preset=preset, scenes=names, models=models, tune_models=tune, alpha_grid=alpha, loops_grid=loops,
-        beta_grid=beta, viscous_min_gain=float(block.get("viscous_min_gain", 0.01)),
-        valid_trajs=int(block.get("valid_trajs", -1)), test_trajs=int(block.get("test_trajs", -1)),
-        metric_stride=int(block.get("metric_stride", 10)),
-        timing_loops=tuple(int(n) for n in block.get("timing_loops", (0, 1, 3, 5))),
+        beta_grid=beta, viscous_min_gain=_number(block, "viscous_min_gain", float, where, 0.01, minimum=0),
+        valid_trajs=_number(block, "valid_trajs", int, where, -1, minimum=-1),
+        test_trajs=_number(block, "test_trajs", int, where, -1, minimum=-1),
+        metric_stride=_number(block, "metric_stride", int, where, 10, minimum=1),
+        timing_loops=_seq(block, "timing_loops", int, where, (0, 1, 3, 5), minimum=0),
     )  # fmt: skip
+
+
+def _one_line(e: Exception) -> str:
+    return " ".join(str(e).split())
+
+
+def _convert(value: Any, kind: type, key: str, where: str, minimum: float | None, strict: bool):
+    """One value of `key`: a number of `kind` (an int where kind is int), finite, >= minimum
+    (> minimum where strict); else a ValueError naming the key and the value."""
+    try:
+        ok = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+        if kind is int:
+            ok = ok and float(value).is_integer()
+        elif kind is str:
+            ok = isinstance(value, str)
+        if ok and minimum is not None:
+            ok = value > minimum if strict else value >= minimum
+    except OverflowError:  # an integer beyond float range
+        ok = False
+    if not ok:
+        what = {int: "an integer", float: "a finite number", str: "a name"}[kind]
+        bound = "" if minimum is None else f" {'>' if strict else '>='} {minimum:g}"
+        raise ValueError(f"{where}: {key} value {value!r} is not {what}{bound}; fix {key} in the spec")
+    return kind(value)
+
+
+def _seq(block, key, kind, where, default=(), minimum=None, strict=False, required=False) -> tuple:
+    if key not in block or block[key] is None:
+        if required:
+            raise ValueError(f"{where}: missing key {key}; add it (see experiments/benchmark.yaml)")
+        return tuple(default)
+    values = block[key]
+    if not isinstance(values, (list, tuple)):
+        raise ValueError(f"{where}: {key} must be a list, got {values!r}; write it as [a, b, ...]")
+    return tuple(_convert(v, kind, key, where, minimum, strict) for v in values)
+
+
+def _number(block, key, kind, where, default, minimum=None):
+    return _convert(block[key], kind, key, where, minimum, False) if key in block else default

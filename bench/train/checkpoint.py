@@ -30,6 +30,7 @@ from flax import serialization
 FORMAT = 1
 CHECKPOINT_FILE = "checkpoint.msgpack"
 CONFIG_FILE = "config.json"
+REQUIRED = {"format", "params", "opt_state", "step", "jax_key", "numpy_rng", "config", "extra"}
 
 
 @dataclass
@@ -102,7 +103,14 @@ def load_checkpoint(folder: str | Path, params_template=None, opt_state_template
         path = path / CHECKPOINT_FILE
     if not path.is_file():
         raise FileNotFoundError(f"{path}: no checkpoint here (expected {CHECKPOINT_FILE})")
-    raw = serialization.msgpack_restore(path.read_bytes())
+    try:
+        raw = serialization.msgpack_restore(path.read_bytes())
+    except Exception as e:  # msgpack raises ValueError, TypeError, its own FormatError/StackError, ...
+        raise ValueError(f"{path}: not a readable checkpoint ({type(e).__name__}: {' '.join(str(e).split())}); "
+                         "the file is truncated or corrupt: train again or restore it from a copy") from None  # fmt: skip
+    if not isinstance(raw, dict) or not REQUIRED <= set(raw):
+        raise ValueError(f"{path}: not a bench checkpoint (needs the entries {', '.join(sorted(REQUIRED))}); "
+                         "pass a folder written by `bench train`")  # fmt: skip
     if raw.get("format") != FORMAT:
         raise ValueError(f"{path}: checkpoint format {raw.get('format')!r}, this code reads {FORMAT}")
     params, opt_state = raw["params"], raw["opt_state"]

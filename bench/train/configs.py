@@ -74,7 +74,8 @@ def train_config(preset: str, model: str, scene: str, spec: dict[str, Any] | Non
     unknown = sorted(set(values) - known)
     if unknown:
         raise ConfigError(
-            f"experiments/train.yaml ({preset}/{model}/{scene}): unknown key(s) {', '.join(unknown)}; "
+            f"experiments/train.yaml ({preset}/{model}/{scene}): unknown key(s) "
+            f"{', '.join(k if k.isidentifier() else repr(k) for k in unknown)}; "
             f"known keys: {', '.join(sorted(known))}"
         )
     return TrainConfig(**values)

@@ -16,17 +16,18 @@ import numpy as np
 DEFAULT_STEPS = (-1, 20000, 300000, 400000)
 DEFAULT_UNROLLS = (0, 1, 2, 3)
 DEFAULT_PROBS = (18, 2, 1, 1)
+FIX = "fix them in experiments/train.yaml"
 _STREAM = 1  # numpy seed [seed, _STREAM], apart from the data order's [seed, 0, epoch]
 
 
 def validate_pushforward(steps: Sequence[int], unrolls: Sequence[int], probs: Sequence[float]) -> None:
     if not (len(steps) == len(unrolls) == len(probs)) or not steps:
         lengths = f"{len(steps)}/{len(unrolls)}/{len(probs)}"
-        raise ValueError(f"pushforward steps/unrolls/probs need the same non-zero length, got {lengths}")
+        raise ValueError(f"pushforward_steps/pushforward_unrolls/pushforward_probs need the same non-zero length, got {lengths}; {FIX}")
     if list(steps) != sorted(steps) or steps[0] >= 0:
-        raise ValueError(f"pushforward steps must be ascending and start below 0 (e.g. -1), got {list(steps)}")
+        raise ValueError(f"pushforward_steps must be ascending and start below 0 (e.g. -1), got {list(steps)}; {FIX}")
     if any(u < 0 for u in unrolls) or any(p <= 0 for p in probs):
-        raise ValueError("pushforward unrolls must be >= 0 and probs > 0")
+        raise ValueError(f"pushforward_unrolls must be >= 0 and pushforward_probs > 0, got {list(unrolls)} / {list(probs)}; {FIX}")
 
 
 class PushforwardSampler:

@@ -26,6 +26,7 @@ import functools
 import json
 import logging
 import math
+import shutil
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -37,6 +38,7 @@ import numpy as np
 import optax
 from tqdm.auto import tqdm
 
+from bench.atomic import first_missing, remove_empty_parents
 from bench.data.h5format import read_split
 from bench.data.metadata import load_metadata
 from bench.data.windows import eval_chunks, train_windows
@@ -44,7 +46,7 @@ from bench.models.gns import GNS
 from bench.models.segnn import segnn_for
 from bench.scenes import scene_from_metadata
 from bench.train import neighbors as nb
-from bench.train.checkpoint import load_checkpoint, save_checkpoint
+from bench.train.checkpoint import CHECKPOINT_FILE, load_checkpoint, save_checkpoint
 from bench.train.external_force import ForceTreatment, resolve_force_treatment
 from bench.train.features import (
     FeatureConfig,
@@ -64,6 +66,39 @@ MAX_REALLOCATIONS = 20  # per step / rollout, before giving up
 
 
 # ---- configuration -----------------------------------------------------------------------------
+# the lowest value of the numeric TrainConfig fields that have one (0 disables the *_every ones)
+_MINIMUM = {"latent_size": 1, "num_mp_steps": 1, "blocks_per_step": 1, "lr_start": 0, "lr_decay_steps": 1,
+            "lr_decay_rate": 0, "lr_end": 0, "weight_decay": 0, "noise_std": 0, "batch_size": 1, "step_max": 0,
+            "input_seq_length": 2, "capacity_multiplier": 1, "eval_every": 0, "eval_n_trajs": -1,
+            "eval_rollout_steps": 1, "log_every": 0, "checkpoint_every": 0}  # fmt: skip
+
+
+def _check_field(name: str, annotation: str, v: Any) -> None:
+    """A TrainConfig value of the annotated type (int, float, bool, str, optional, tuple of numbers)."""
+
+    def number(x, integer: bool) -> bool:
+        if isinstance(x, bool) or not isinstance(x, (int, np.integer) if integer else (int, float, np.integer, np.floating)):
+            return False
+        try:
+            return integer or math.isfinite(x)
+        except OverflowError:  # an integer beyond float range
+            return False
+
+    def numbers(x, integer: bool) -> bool:
+        return isinstance(x, (list, tuple)) and all(number(e, integer) for e in x)
+
+    if v is None and "None" in str(annotation):
+        return
+    check, what = {
+        "int": (lambda: number(v, True), "an integer"), "float": (lambda: number(v, False), "a finite number"),
+        "bool": (lambda: isinstance(v, (bool, np.bool_)), "true or false"), "str": (lambda: isinstance(v, str), "a string"),
+        "tuple[int, ...]": (lambda: numbers(v, True), "a list of integers"),
+        "tuple[float, ...]": (lambda: numbers(v, False), "a list of finite numbers"),
+    }.get(str(annotation).replace(" | None", ""), (lambda: True, ""))  # fmt: skip
+    if not check():
+        raise ValueError(f"TrainConfig {name} must be {what}, got {v!r}; fix {name} in experiments/train.yaml")
+
+
 @dataclass(frozen=True)
 class TrainConfig:
     # "baseline" or "g" (external force removed from the target, added back at inference)
@@ -99,6 +134,8 @@ class TrainConfig:
     checkpoint_every: int = 10_000
 
     def __post_init__(self):
+        for f in dataclasses.fields(self):
+            _check_field(f.name, f.type, getattr(self, f.name))
         for name in ("pushforward_steps", "pushforward_unrolls", "pushforward_probs"):
             object.__setattr__(self, name, tuple(getattr(self, name)))
         validate_pushforward(self.pushforward_steps, self.pushforward_unrolls, self.pushforward_probs)
@@ -106,8 +143,11 @@ class TrainConfig:
             raise ValueError(f"model must be 'gns' or 'segnn', got {self.model!r}")
         if self.variant not in ("baseline", "g"):
             raise ValueError(f"variant must be 'baseline' or 'g', got {self.variant!r}")
-        if self.batch_size < 1 or self.step_max < 0 or self.eval_rollout_steps < 1:
-            raise ValueError("batch_size and eval_rollout_steps must be >= 1, step_max >= 0")
+        for name, lowest in _MINIMUM.items():
+            v = getattr(self, name)
+            if v is not None and v < lowest:
+                fix = "pass --steps N >= 0 or fix step_max" if name == "step_max" else f"fix {name}"
+                raise ValueError(f"TrainConfig {name} must be >= {lowest:g}, got {v!r}; {fix} in experiments/train.yaml")
 
     @property
     def max_unroll(self) -> int:
@@ -440,8 +480,18 @@ class Trainer:
     def restore(self, folder: str | Path, batch: Batch | None = None) -> TrainState:
         """A state from a checkpoint, onto this trainer's pytree structure; the neighbour list gets
         the saved capacity exactly (built on the batch of the step it resumes at)."""
+        raw = load_checkpoint(folder)
+        theirs = (raw.config.get("model"), raw.config.get("variant"), raw.extra.get("scene"), raw.extra.get("dim"))
+        ours = (self.config.model, self.config.variant, self.scene.name if self.scene else None, int(self.metadata["dim"]))
+        if any(t is not None and o is not None and t != o for t, o in zip(theirs, ours)):
+            raise ValueError(f"{folder}: a checkpoint of {_run_label(*theirs)}, this training is {_run_label(*ours)}; "
+                             "move that checkpoint away or pass another --out")  # fmt: skip
         template = self.init_state()
-        ckpt = load_checkpoint(folder, template.params, template.opt_state)
+        try:
+            ckpt = load_checkpoint(folder, template.params, template.opt_state)
+        except (ValueError, KeyError, TypeError) as e:
+            raise ValueError(f"{folder}: the checkpoint does not fit this training's model ({' '.join(str(e).split())}); "
+                             "move it away or pass another --out") from None  # fmt: skip
         saved = TrainConfig.from_dict(ckpt.config)
         now = self.config.to_dict()
         diff = {k for k, v in saved.to_dict().items() if k != "step_max" and now[k] != v}
@@ -456,6 +506,10 @@ class Trainer:
             batch = batch if batch is not None else self.batch(state.step)
             state.nbrs = nb.allocate(self.graph, self._last_input(batch), capacity=cap)
         return state
+
+
+def _run_label(model, variant, scene, dim) -> str:
+    return f"{model} {variant} on {scene} ({dim}D)"
 
 
 # ---- the loop ----------------------------------------------------------------------------------
@@ -484,10 +538,23 @@ def train(
     """Train a GNS up to config.step_max steps; checkpoints in out_dir/latest/ (every
     checkpoint_every steps and at the end) and out_dir/best/ (best validation loss)."""
     out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    (out_dir / "config.json").write_text(json.dumps(config.to_dict(), indent=2) + "\n")
+    # the dataset and the checkpoint to resume are read and checked before anything is written
     trainer = Trainer(config, dataset_dir)
     state = trainer.restore(resume_from) if resume_from is not None else trainer.init_state()
+    created = first_missing(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    try:
+        (out_dir / "config.json").write_text(json.dumps(config.to_dict(), indent=2) + "\n")
+        return _train_loop(trainer, state, config, out_dir, progress)
+    except BaseException:
+        # a run folder this call created that holds no checkpoint yet is nothing to resume: remove it
+        if created is not None and not any((out_dir / d / CHECKPOINT_FILE).is_file() for d in ("latest", "best")):
+            shutil.rmtree(out_dir, ignore_errors=True)
+            remove_empty_parents(out_dir.parent, created)
+        raise
+
+
+def _train_loop(trainer: Trainer, state: TrainState, config: TrainConfig, out_dir: Path, progress: bool) -> TrainResult:
     result = TrainResult(state.params, state.step, state.step, [], out_dir=out_dir)
     t0 = time.perf_counter()
     t_log, s_log = t0, state.step
