@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import argparse
+import errno
+import os
 import sys
 import time
 from pathlib import Path
@@ -10,10 +12,34 @@ from pathlib import Path
 from bench.scenes import DEFAULT_PRESET, PRESETS, SCENES
 
 DEFAULT_DATA_DIR = Path("datasets")
+SPEC_HELP = "the experiment grid (default: experiments/benchmark.yaml)"
 
 
 class CommandError(Exception):
     """A user-facing error: printed as one line, exit status 1."""
+
+
+def _check_writable(path: str | Path, flag: str = "--out") -> None:
+    """Refuse an output location that cannot be written, before any work (creates nothing)."""
+    from bench.atomic import first_missing
+
+    top = first_missing(path)
+    existing = top.parent if top is not None else Path(path).absolute()
+    if not existing.is_dir() or not os.access(existing, os.W_OK | os.X_OK):
+        why = "is not a folder" if not existing.is_dir() else "is not writable"
+        raise CommandError(f"{path}: cannot write here ({existing} {why}); pass {flag} a writable folder")
+
+
+def _os_error(e: OSError) -> str:
+    """One line for an operating-system error (no permission, disk full, ...) with the fix."""
+    if e.errno in (errno.ENOSPC, errno.EDQUOT):
+        fix = "free disk space or pass --out a folder on a disk with room"
+    elif e.errno in (errno.EACCES, errno.EPERM, errno.EROFS, errno.ENOTDIR, errno.EISDIR):
+        fix = "pass --out a writable folder (and check the permissions of the inputs)"
+    else:
+        fix = "check the path and retry"
+    what = f"{e.filename}: {e.strerror}" if e.filename and e.strerror else " ".join(str(e).split())
+    return f"{what}; {fix}"
 
 
 # ---- bench scenes ---------------------------------------------------------------------------
@@ -89,6 +115,7 @@ def cmd_datasets_generate(args: argparse.Namespace) -> int:
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     names = list(SCENES) if args.scene == "all" else [args.scene]
     scenes = [get_scene(n) for n in names]  # fail on a bad name before any work
+    _check_writable(args.out)
     options = GenerateOptions(
         preset=args.preset, out=Path(args.out), seed=args.seed, float64=not args.float32,
         neighbor_skin=args.skin, progress=not args.no_progress,
@@ -137,6 +164,7 @@ def cmd_train(args: argparse.Namespace) -> int:
     overrides = {"variant": args.variant, **({"step_max": args.steps} if args.steps is not None else {})}
     config = train_config(args.preset, args.model, scene.name, **overrides)
     out = Path(args.out) / args.preset / f"{scene.name}_{args.model}_{args.variant}"
+    _check_writable(out)
     latest = out / "latest"
     resume = latest if (latest / "checkpoint.msgpack").is_file() else None
     logging.basicConfig(level=logging.WARNING)
@@ -162,6 +190,7 @@ def cmd_rollout(args: argparse.Namespace) -> int:
 
     logging.basicConfig(level=logging.WARNING)
     relax = RelaxParams(loops=args.loops, alpha=args.alpha, beta=args.beta)
+    _check_writable(args.out)
     sim, trainer = load_simulator(args.checkpoint, args.dataset)
     n_steps = args.steps
     if n_steps is None:  # the dataset's preset horizon (a foreign dataset: 20, LagrangeBench's validation)
@@ -239,7 +268,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     try:
         results = run_all(args.preset, args.runs_dir, args.data_dir, args.reports, executor,
                           scenes=args.scenes.split(",") if args.scenes else None,
-                          echo=lambda m: print(m, flush=True))  # fmt: skip
+                          echo=lambda m: print(m, flush=True), spec_path=args.spec)  # fmt: skip
     except StageFailed as e:
         raise CommandError(str(e)) from None
     finally:
@@ -271,7 +300,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
     from bench.harness.pipeline import plan
     from bench.harness.spec import load_spec
 
-    spec = load_spec(args.preset, scenes=args.scenes.split(",") if args.scenes else None)
+    spec = load_spec(args.preset, args.spec, scenes=args.scenes.split(",") if args.scenes else None)
     entries = plan(spec, args.runs_dir, args.data_dir)
     print(f"plan for preset {spec.preset}: scenes {', '.join(spec.scenes)}; models {', '.join(spec.models)} "
           f"(tuned on {', '.join(spec.tune_models)}); alpha grid {list(spec.alpha_grid)}, loops grid "
@@ -452,6 +481,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("run", help="run the whole chain: datasets -> training -> tuning -> evaluation -> reports")
     p.add_argument("target", choices=["all"], help="what to run (all)")
     harness_options(p, executor=True)
+    p.add_argument("--spec", help=SPEC_HELP)
     p.set_defaults(func=cmd_run)
 
     p = sub.add_parser("stability", help="stability report: relaxation alpha limits, long horizons, stiff SPH, extreme inputs, float32 vs float64")
@@ -461,6 +491,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("plan", help="list every run of `bench run all`, its status and an estimated cost")
     harness_options(p)
+    p.add_argument("--spec", help=SPEC_HELP)
     p.set_defaults(func=cmd_plan)
 
     p = sub.add_parser("runs", help="list the run store (or `bench runs show KEY`)")
@@ -489,6 +520,11 @@ def main(argv: list[str] | None = None) -> int:
         return args.func(args)
     except (CommandError, DatasetError, ValueError) as e:
         print(f"bench: error: {e}", file=sys.stderr)
+        return 1
+    except OSError as e:
+        if e.errno is None:  # not an operating-system error: a bug, keep the traceback
+            raise
+        print(f"bench: error: {_os_error(e)}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:
         print("bench: interrupted", file=sys.stderr)
