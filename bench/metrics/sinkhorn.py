@@ -21,6 +21,12 @@ the xy, xx and yy problems), computed differently where that pays on a CPU:
 
 Potentials and sums are float64 when jax_enable_x64 is on (every bench task runs so): the
 divergence is a difference of terms ~1e5 times larger than itself.
+
+The divergence can be negative on periodic boxes: the minimum-image cost makes exp(-C/eps) a
+kernel that is not positive definite once the blur sqrt(eps) is a sizeable part of the box, so
+the positivity of Feydy et al. does not hold. On rpf3d at paper resolution (benchmarks/
+metric_cost.py) ours, a converged reference and LagrangeBench's ott-jax 0.4.6 all give -6.0e-6.
+It is the paper's definition, so it is kept; the tables report it as computed.
 """
 
 from __future__ import annotations
