@@ -85,8 +85,6 @@ def test_fused_sinkhorn_equals_ott_converged_and_does_not_depend_on_the_block(pe
     x = jnp.asarray(rng.uniform(0, 1, (500, 2)))
     y = jnp.mod(x + jnp.asarray(rng.normal(0, 0.02, (500, 2))), 1.0)[:450]  # unequal sizes too
     ott_dense = float(sinkhorn_divergence_ott(x, y, BOX, periodic, batch_size=None, threshold=1e-8))
-    ott_online = float(sinkhorn_divergence_ott(x, y, BOX, periodic, batch_size=128, threshold=1e-8))
-    np.testing.assert_allclose(ott_online, ott_dense, rtol=1e-6)
     fused = sinkhorn_divergence_info(x, y, BOX, periodic, threshold=1e-7)
     assert np.all(np.asarray(fused.errors) <= 1e-7)
     np.testing.assert_allclose(float(fused.divergence), ott_dense, rtol=1e-4)

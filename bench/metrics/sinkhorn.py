@@ -193,7 +193,19 @@ def sinkhorn_divergence_info(x: jax.Array, y: jax.Array, box, periodic, *, epsil
     acc = jnp.promote_types(x.dtype, jnp.float64)  # float64 under x64, else float32
     if kernel_dtype is None:
         kernel_dtype = jnp.float32 if epsilon_scale >= 0.01 else acc
-    geom = _Geometry(jnp.asarray(box, acc), periodic, int(min(block, max(x.shape[0], y.shape[0]))), kernel_dtype)
+    block = int(min(block, max(x.shape[0], y.shape[0])))
+    static = dict(epsilon_scale=float(epsilon_scale), threshold=float(threshold), max_iterations=int(max_iterations),
+                  block=block, kernel_dtype=jnp.dtype(kernel_dtype), momentum=float(momentum), periodic=periodic)  # fmt: skip
+    try:
+        box = tuple(float(b) for b in box)  # concrete: compile once per shape and settings
+    except (TypeError, jax.errors.ConcretizationTypeError):
+        return _solve(x, y, jnp.asarray(box, acc), **static)  # a traced box: inline
+    return _solve_jit(x, y, box, **static)
+
+
+def _solve(x, y, box, *, epsilon_scale, threshold, max_iterations, block, kernel_dtype, momentum, periodic) -> SinkhornInfo:
+    acc = jnp.promote_types(x.dtype, jnp.float64)
+    geom = _Geometry(jnp.asarray(box, acc), periodic, block, kernel_dtype)
     xt, yt = jnp.asarray(x, acc).T, jnp.asarray(y, acc).T
     eps = epsilon_scale * mean_cost(xt, yt, geom, acc)
     # all costs zero (both clouds one and the same point): any epsilon gives 0; avoid 0/0
@@ -203,6 +215,10 @@ def sinkhorn_divergence_info(x: jax.Array, y: jax.Array, box, periodic, *, epsil
     v_xy, it_xy, e_xy = _cross(eps, xt, yt, f_xx, g_yy, geom, threshold, max_iterations, momentum)
     div = v_xy - 0.5 * (v_xx + v_yy)
     return SinkhornInfo(div, eps, jnp.stack([it_xy, it_xx, it_yy]), jnp.stack([e_xy, e_xx, e_yy]))
+
+
+_solve_jit = jax.jit(_solve, static_argnums=2, static_argnames=("epsilon_scale", "threshold", "max_iterations", "block",
+                                                                "kernel_dtype", "momentum", "periodic"))  # fmt: skip
 
 
 def sinkhorn_divergence(x: jax.Array, y: jax.Array, box, periodic, **kwargs) -> jax.Array:
