@@ -151,3 +151,14 @@ def test_plan_for_the_paper_preset_lists_the_full_grid(tmp_path):
     assert all(e["est_s"] > 0 for e in entries) and all(e["status"] == "pending" or e["status"].startswith("after") for e in entries)
     gns_train = [e for e in stages["train"] if "GNS-10-128" in e["run"]]
     assert gns_train and all("500000 steps" in e["run"] for e in gns_train)
+
+
+def test_cached_simulators_are_dropped_when_memory_mappings_crowd(monkeypatch):
+    from bench.harness import tasks
+
+    assert 0.0 <= tasks.map_pressure() < 1.0
+    monkeypatch.setitem(tasks._SIMULATORS, ("ckpt", "data"), object())
+    monkeypatch.setattr(tasks, "map_pressure", lambda: 0.1)
+    assert not tasks.release_compiled_if_crowded() and tasks._SIMULATORS
+    monkeypatch.setattr(tasks, "map_pressure", lambda: 0.9)
+    assert tasks.release_compiled_if_crowded() and not tasks._SIMULATORS

@@ -25,6 +25,41 @@ _SIMULATORS: dict[tuple[str, str], Any] = {}
 MAX_CACHED_SIMULATORS = 24
 
 
+# Every compiled XLA executable holds memory mappings; a long in-process run (tuning waves of many
+# scenes, each overflow recompiling a rollout) reached vm.max_map_count (65530), after which LLVM
+# failed with "Cannot allocate memory" and the process segfaulted. Past this share of the limit the
+# cached simulators and jax's compilation caches are dropped (recompiling is cheaper than a crash).
+MAP_PRESSURE_LIMIT = 0.5
+
+
+def map_pressure() -> float:
+    """This process's memory mappings as a share of vm.max_map_count (0 where /proc is missing)."""
+    try:
+        with open("/proc/self/maps", "rb") as f:
+            used = sum(1 for _ in f)
+        with open("/proc/sys/vm/max_map_count") as f:
+            return used / max(int(f.read().strip()), 1)
+    except (OSError, ValueError):
+        return 0.0
+
+
+def release_compiled_if_crowded(limit: float = MAP_PRESSURE_LIMIT) -> bool:
+    """Drop cached simulators and compiled executables when mappings near the kernel's limit."""
+    if map_pressure() <= limit:
+        return False
+    import gc
+
+    import jax
+
+    before = map_pressure()
+    _SIMULATORS.clear()
+    jax.clear_caches()
+    gc.collect()
+    log.warning("memory mappings at %.0f%% of vm.max_map_count: dropped cached simulators and compiled "
+                "executables (now %.0f%%)", 100 * before, 100 * map_pressure())  # fmt: skip
+    return True
+
+
 def code_version() -> str:
     import bench
 
@@ -70,6 +105,7 @@ def _evaluate(task: dict[str, Any], tmp_folder_holder: dict) -> dict[str, Any]:
     from bench.rollout import load_simulator
 
     c = task["config"]
+    release_compiled_if_crowded()
     cache_key = (task["checkpoint"], task["dataset"])
     if cache_key not in _SIMULATORS:
         if len(_SIMULATORS) >= MAX_CACHED_SIMULATORS:
