@@ -1,8 +1,8 @@
 """`bench stability`: the report (reports/PRESET/stability.md, .json and a figure).
 
 Per scene, on the trained GNS baseline of the run store (`bench run all` trains it) and the first
-test trajectory: the largest stable alpha per loop count next to the tuned alpha (from the last
-`bench run all` results, where they exist) and its margin; free-running rollouts 3x the test
+test trajectory: the largest stable alpha per loop count next to the tuned alpha (the run store's
+tuning, completed here if `bench run all` stopped before it) and its margin; free-running rollouts 3x the test
 horizon, baseline and relaxed; float32 against float64. Then the stiff SPH runs and the extreme
 configurations, which need no trained model.
 """
@@ -26,32 +26,27 @@ from bench.stability import extreme, rollouts, stiff
 LONG_FACTOR = 3
 
 
-def tuned_relaxation(reports_dir: Path, scene: str) -> RelaxParams | None:
-    """The tuned GNS relaxation of a scene (its baseline chain, else its `_g` chain)."""
-    f = reports_dir / "results.json"
-    if not f.is_file():
-        return None
-    tuning = json.loads(f.read_text()).get("tuning", [])
-    for variant in ("baseline", "g"):
-        for t in tuning:
-            if t["scene"] == scene and t["model"] == "gns" and t["variant"] == variant and t.get("p"):
-                return RelaxParams(**t["p"])
-    return None
+def tuned_relaxations(pipe: Pipeline) -> dict[str, RelaxParams]:
+    """The tuned GNS relaxation per scene (its baseline chain, else its `_g` chain), from the run
+    store: the tuning stage of `bench run all`, which runs here whatever of it is missing."""
+    choices = pipe.tune()
+    out: dict[str, RelaxParams] = {}
+    for variant in ("g", "baseline"):  # baseline last: it wins where a scene has both
+        for (scene, model, v), ch in choices.items():
+            if model == "gns" and v == variant and ch.p is not None:
+                out[scene] = ch.p
+    return out
 
 
-def scene_stability(pipe: Pipeline, scene: str, echo: Callable[[str], None]) -> dict:
+def scene_stability(pipe: Pipeline, scene: str, tuned: RelaxParams | None, echo: Callable[[str], None]) -> dict:
     from bench.data.h5format import read_split
     from bench.rollout import load_simulator
 
     rec = pipe.store.get(pipe.train_task(scene, "gns", "baseline")["key"])
-    if rec is None or rec.status != "done":
-        raise ValueError(f"{scene}: no trained GNS baseline in {pipe.runs_dir}; run `bench run all --preset "
-                         f"{pipe.spec.preset} --scenes {scene}` first")  # fmt: skip
     sim, trainer = load_simulator(rec.result["checkpoint"], pipe.dataset(scene))
     first = read_split(trainer.dataset_dir, "test")[0]
     traj, ptype = np.swapaxes(first.position, 0, 1), np.asarray(first.particle_type, np.int32)  # (N, T, dim)
     n_steps = min(pipe.spec.n_steps(scene), traj.shape[1] - sim.isl)
-    tuned = tuned_relaxation(pipe.reports_dir, scene)
     out: dict = {"scene": scene, "n_steps": n_steps, "tuned": tuned.__dict__ if tuned else None, "alpha_limits": []}
     for loops in rollouts.LOOP_COUNTS:
         t0 = time.perf_counter()
@@ -81,9 +76,16 @@ def run_stability(preset: str, scenes: list[str] | None = None, *, runs_dir="run
     pipe = Pipeline(spec, runs_dir, data_dir, reports_dir, echo=echo)
     t0 = time.perf_counter()
     result: dict = {"preset": preset, "scenes": []}
+    for scene in spec.scenes:  # trained baselines first: a clear error before any tuning runs
+        rec = pipe.store.get(pipe.train_task(scene, "gns", "baseline")["key"])
+        if rec is None or rec.status != "done":
+            raise ValueError(f"{scene}: no trained GNS baseline in {pipe.runs_dir}; run `bench run all --preset "
+                             f"{preset} --scenes {scene}` first")  # fmt: skip
+    echo("[stability] tuned relaxations (the run store's tuning stage)")
+    tuned = tuned_relaxations(pipe)
     for scene in spec.scenes:
         echo(f"[stability] {scene}")
-        result["scenes"].append(scene_stability(pipe, scene, echo))
+        result["scenes"].append(scene_stability(pipe, scene, tuned.get(scene), echo))
     echo("[stability] stiff SPH ground truth (tgv2d)")
     result["stiff"] = stiff.stiff_cases(preset)
     echo("[stability] extreme configurations")
