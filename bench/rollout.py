@@ -168,6 +168,9 @@ class Simulator:
                     relaxed.block_until_ready()
                     if not bool(new_rlx_nbrs.did_buffer_overflow):
                         break
+                    if not bool(jnp.all(jnp.isfinite(relaxed))):
+                        collapsed = True  # blew up inside the loops: no list size can hold it
+                        break
                     # the overflow happened inside the loops: size the list on the densest state seen
                     candidates = [nxt] + ([relaxed] if bool(jnp.all(jnp.isfinite(relaxed))) else [])
                     extra = 4 * (attempt + 1)

@@ -83,9 +83,23 @@ def run_stability(preset: str, scenes: list[str] | None = None, *, runs_dir="run
                              f"{preset} --scenes {scene}` first")  # fmt: skip
     echo("[stability] tuned relaxations (the run store's tuning stage)")
     tuned = tuned_relaxations(pipe)
+    parts = pipe.reports_dir / "stability_parts"
     for scene in spec.scenes:
+        # one file per finished scene, keyed by its training and tuned relaxation: an interrupted
+        # report resumes without redoing the scenes it finished
+        key = {"train": pipe.train_task(scene, "gns", "baseline")["key"], "tuned": getattr(tuned.get(scene), "__dict__", None)}
+        part = parts / f"{scene}.json"
+        if part.is_file() and json.loads(part.read_text()).get("key") == key:
+            echo(f"[stability] {scene}: kept from {part}")
+            result["scenes"].append(json.loads(part.read_text())["result"])
+            continue
         echo(f"[stability] {scene}")
-        result["scenes"].append(scene_stability(pipe, scene, tuned.get(scene), echo))
+        one = finite_or_none(scene_stability(pipe, scene, tuned.get(scene), echo))
+        with atomic_folder(parts / f".{scene}") as tmp:
+            (tmp / "part.json").write_text(json.dumps({"key": key, "result": one}, default=str))
+        (parts / f".{scene}" / "part.json").replace(part)
+        (parts / f".{scene}").rmdir()
+        result["scenes"].append(one)
     echo("[stability] stiff SPH ground truth (tgv2d)")
     result["stiff"] = stiff.stiff_cases(preset)
     echo("[stability] extreme configurations")
