@@ -47,7 +47,9 @@ def scene_stability(pipe: Pipeline, scene: str, tuned: RelaxParams | None, echo:
     first = read_split(trainer.dataset_dir, "test")[0]
     traj, ptype = np.swapaxes(first.position, 0, 1), np.asarray(first.particle_type, np.int32)  # (N, T, dim)
     n_steps = min(pipe.spec.n_steps(scene), traj.shape[1] - sim.isl)
-    out: dict = {"scene": scene, "n_steps": n_steps, "tuned": tuned.__dict__ if tuned else None, "alpha_limits": []}
+    out: dict = {"scene": scene, "n_steps": n_steps, "tuned": tuned.__dict__ if tuned else None, "alpha_limits": [],
+                 # where the model alone diverges inside the horizon, no alpha can be "stable" over it
+                 "baseline_diverged_at": rollouts.diverged_step(sim, traj, ptype, n_steps, RelaxParams())}
     for loops in rollouts.LOOP_COUNTS:
         t0 = time.perf_counter()
         lim = rollouts.alpha_limit(sim, traj, ptype, n_steps, loops)
@@ -129,13 +131,15 @@ def markdown(r: dict) -> str:
              "## Largest stable alpha per loop count", "",
              "alpha on a log grid 1e-3 .. 1 (ratio 1.58), bisection; stable = not diverged over the test horizon "
              "(non-finite, out of the domain, relaxation collapse, kinetic energy 100x the truth's running maximum).", "",
-             "| scene | steps | " + " | ".join(f"α_max @ {n} loops" for n in rollouts.LOOP_COUNTS) + " | tuned (loops, α, β) | margin α_max/α_tuned |",
-             "|---|---|" + "---|" * len(rollouts.LOOP_COUNTS) + "---|---|"]  # fmt: skip
+             "| scene | steps | baseline diverges at | " + " | ".join(f"α_max @ {n} loops" for n in rollouts.LOOP_COUNTS)
+             + " | tuned (loops, α, β) | margin α_max/α_tuned |",
+             "|---|---|---|" + "---|" * len(rollouts.LOOP_COUNTS) + "---|---|"]  # fmt: skip
     for s in r["scenes"]:
         t = s["tuned"]
         margin = next((a["margin"] for a in s["alpha_limits"] if a["margin"] is not None), None)
         tuned = f"({t['loops']}, {t['alpha']:g}, {t['beta']:g})" if t else "— (no tuning results yet)"
-        lines.append(f"| {s['scene']} | {s['n_steps']} | " + " | ".join(a["label"] for a in s["alpha_limits"])
+        base = s.get("baseline_diverged_at")
+        lines.append(f"| {s['scene']} | {s['n_steps']} | {'—' if base is None else base} | " + " | ".join(a["label"] for a in s["alpha_limits"])
                      + f" | {tuned} | {_fmt(margin, '.2f') + 'x' if margin else '—'} |")  # fmt: skip
     lines += ["", "## Long horizons (free-running past the ground truth)", "",
               f"{LONG_FACTOR}x the test horizon; past the truth the walls stay at their last true position and only "
@@ -184,7 +188,8 @@ def figure(r: dict, path: Path) -> None:
         if s["tuned"]:
             ax.plot([s["tuned"]["loops"]], [s["tuned"]["alpha"]], "x", color=line.get_color(), ms=10)
     ax.set_xscale("log")
-    ax.set_yscale("log")
+    if any(a["alpha_max"] for s in r["scenes"] for a in s["alpha_limits"]):  # all None: nothing to log-scale
+        ax.set_yscale("log")
     ax.set_xlabel("loops")
     ax.set_ylabel("largest stable α (x: tuned)")
     ax.legend(fontsize=7)
