@@ -180,7 +180,9 @@ class Simulator:
                         collapsed = True
                         break
                 else:
-                    raise RuntimeError(f"relaxation neighbour list still overflows after {MAX_REALLOCATIONS} re-allocations")
+                    # no capacity holds the state (particles out of the cell grid, or clustered past
+                    # what the growth reaches): a degenerate state, the rollout's divergence
+                    collapsed = True
                 if not collapsed:
                     rlx_nbrs = new_rlx_nbrs
                 nxt = relaxed
@@ -190,7 +192,7 @@ class Simulator:
             if collapsed:
                 diverged = t
                 log.warning("rollout diverged at step %d: the relaxation collapsed particles into clusters "
-                            "(3 dx neighbour buffer > %dx its initial size)", t, COLLAPSE_FACTOR)  # fmt: skip
+                            "(3 dx neighbour buffer > %dx its initial size, or no size holds the state)", t, COLLAPSE_FACTOR)  # fmt: skip
                 break
             frame = np.asarray(nxt)
             out[t] = frame
