@@ -16,7 +16,6 @@ from typing import Callable
 
 import numpy as np
 
-from bench.atomic import atomic_folder
 from bench.evaluate import finite_or_none
 from bench.harness.pipeline import Pipeline
 from bench.harness.spec import load_spec
@@ -97,10 +96,8 @@ def run_stability(preset: str, scenes: list[str] | None = None, *, runs_dir="run
             continue
         echo(f"[stability] {scene}")
         one = finite_or_none(scene_stability(pipe, scene, tuned.get(scene), echo))
-        with atomic_folder(parts / f".{scene}") as tmp:
-            (tmp / "part.json").write_text(json.dumps({"key": key, "result": one}, default=str))
-        (parts / f".{scene}" / "part.json").replace(part)
-        (parts / f".{scene}").rmdir()
+        parts.mkdir(parents=True, exist_ok=True)
+        _write_replacing(part, lambda f: f.write_text(json.dumps({"key": key, "result": one}, default=str)))
         result["scenes"].append(one)
     echo("[stability] stiff SPH ground truth (tgv2d)")
     result["stiff"] = stiff.stiff_cases(preset)
@@ -110,15 +107,20 @@ def run_stability(preset: str, scenes: list[str] | None = None, *, runs_dir="run
     target = pipe.reports_dir
     target.mkdir(parents=True, exist_ok=True)
     names = ("stability.md", "stability.json", "stability_alpha_limits.png")
-    with atomic_folder(target / ".stability") as tmp:
-        (tmp / names[0]).write_text(markdown(result))
-        (tmp / names[1]).write_text(json.dumps(finite_or_none(result), indent=2, default=str) + "\n")
-        figure(result, tmp / names[2])
-    staged = target / ".stability"
-    for n in names:  # each file replaced in one rename
-        (staged / n).replace(target / n)
-    staged.rmdir()
+    _write_replacing(target / names[0], lambda f: f.write_text(markdown(result)))
+    _write_replacing(target / names[1], lambda f: f.write_text(json.dumps(finite_or_none(result), indent=2, default=str) + "\n"))
+    _write_replacing(target / names[2], lambda f: figure(result, f))
     return [target / n for n in names]
+
+
+def _write_replacing(path: Path, write: Callable[[Path], None]) -> None:
+    """write(tmp) to a sibling, then one rename: a reader never sees half a file."""
+    tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")  # the suffix keeps matplotlib's format
+    try:
+        write(tmp)
+        tmp.replace(path)
+    finally:
+        tmp.unlink(missing_ok=True)
 
 
 def _fmt(v, spec=".3g") -> str:
