@@ -31,6 +31,7 @@ than half the skin (benchmarks/relax_timing.py measures the trade-off).
 
 from __future__ import annotations
 
+import functools
 import math
 import numbers
 from dataclasses import dataclass
@@ -135,10 +136,12 @@ class RelaxGeometry:
         return r_hat * self.dx + jnp.asarray(self.lower, r_hat.dtype)
 
 
+@functools.lru_cache(maxsize=64)
 def neighbor_fns(geometry: RelaxGeometry, skin: float = DEFAULT_SKIN, capacity_multiplier: float = 1.25):
     """The 3 dx list: jax-md's cell list where the box is fully periodic with >= 3 cells per axis,
     else bench/sph/cell_list.py (which also handles particles that left a walled box: they are
-    clipped into the border cells, not wrapped, so no pair is lost)."""
+    clipped into the border cells, not wrapped, so no pair is lost). One object per geometry:
+    the list's functions are static data of jitted code, so rollouts share compilations."""
     displacement, _ = box_space(geometry.box, geometry.periodic)
     few_cells = any(b / (CUTOFF + skin) < 3 for b in geometry.box)
     if all(geometry.periodic) and not few_cells:
@@ -146,6 +149,15 @@ def neighbor_fns(geometry: RelaxGeometry, skin: float = DEFAULT_SKIN, capacity_m
             displacement, jnp.asarray(geometry.box), CUTOFF, dr_threshold=skin,
             capacity_multiplier=capacity_multiplier, mask_self=False, format=partition.Sparse,
         )  # fmt: skip
+    return CellListFns(displacement, geometry.box, geometry.periodic, CUTOFF, skin, capacity_multiplier)
+
+
+@functools.lru_cache(maxsize=64)
+def cell_list_fns(geometry: RelaxGeometry, skin: float = 0.0, capacity_multiplier: float = 1.25) -> CellListFns:
+    """The 3 dx list from bench's cell list for any box: its allocation is compiled whole, where
+    jax-md's runs dozens of eager operations, so it suits lists allocated once per frame or
+    trajectory (metrics, renders)."""
+    displacement, _ = box_space(geometry.box, geometry.periodic)
     return CellListFns(displacement, geometry.box, geometry.periodic, CUTOFF, skin, capacity_multiplier)
 
 

@@ -10,22 +10,24 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any, Sequence
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
 from bench.metrics.density import density_and_gradient
-from bench.relax import RelaxGeometry, neighbor_fns
+from bench.relax import RelaxGeometry, cell_list_fns
 from bench.sph.space import box_space
 
 BAND = (0.98, 1.02)
+_density_jit = jax.jit(density_and_gradient, static_argnums=2)  # one compilation, not one per operation
 
 
 def particle_density(frame: np.ndarray, metadata: dict[str, Any]) -> np.ndarray:
     geometry = RelaxGeometry.from_metadata(metadata)
     disp, _ = box_space(geometry.box, geometry.periodic)
     r_hat = geometry.to_dx(jnp.asarray(frame, jnp.float64 if frame.dtype == np.float64 else jnp.float32))
-    nbrs = neighbor_fns(geometry, skin=0.0).allocate(r_hat)
-    rho, _ = density_and_gradient(r_hat, nbrs.idx, disp)
+    nbrs = cell_list_fns(geometry).allocate(r_hat)
+    rho, _ = _density_jit(r_hat, nbrs.idx, disp)
     return np.asarray(rho)
 
 

@@ -17,6 +17,7 @@ train_throughput.py measured batched gathers/scatters at 0.4-0.8x), so there is 
 
 from __future__ import annotations
 
+import collections
 import functools
 import logging
 import time
@@ -29,7 +30,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from bench.metrics.divergence import OUTSIDE_MARGIN
-from bench.relax import Relaxation, RelaxParams, relaxation_for
+from bench.relax import RelaxGeometry, Relaxation, RelaxParams, relaxation_for
 from bench.train import neighbors as nb
 from bench.train.features import build_features, integrate, kinematic_mask
 
@@ -79,6 +80,28 @@ def _model_step(st: _StepStatic) -> Callable:
     return step
 
 
+_RELAXATIONS: collections.OrderedDict = collections.OrderedDict()
+_RELAXATIONS_KEPT = 4
+
+
+def compiled_relaxation(metadata: dict[str, Any], scene, ptype: np.ndarray, viscous: bool) -> tuple[Relaxation, Callable]:
+    """The relaxation of a dataset's particle set and its jitted `relax`, shared by every simulator
+    of that dataset (a model and its `_g` variant relax alike), the last few kept."""
+    ptype = np.asarray(ptype, np.int32)
+    key = (RelaxGeometry.from_metadata(metadata), getattr(scene, "name", None), ptype.tobytes(), bool(viscous))
+    if key not in _RELAXATIONS:
+        rlx = relaxation_for(metadata, scene, ptype)
+        _RELAXATIONS[key] = (rlx, jax.jit(functools.partial(rlx.relax, viscous=bool(viscous))))
+        while len(_RELAXATIONS) > _RELAXATIONS_KEPT:
+            _RELAXATIONS.popitem(last=False)
+    _RELAXATIONS.move_to_end(key)
+    return _RELAXATIONS[key]
+
+
+def clear_compiled_relaxations() -> None:
+    _RELAXATIONS.clear()
+
+
 class Simulator:
     """A learned simulator bound to one dataset: model, parameters, statistics, graph and force
     treatment (everything `Trainer` resolved), plus the relaxation of that dataset."""
@@ -88,7 +111,6 @@ class Simulator:
         self.fcfg, self.graph, self.force = fcfg, graph, force
         self.metadata, self.scene, self.isl = metadata, scene, isl
         self._step = _model_step(_StepStatic(model, fcfg, graph, force, isl))
-        self._relax_cache: dict[tuple, tuple[Relaxation, Callable]] = {}
         self.metric_computers: dict = {}  # bench.evaluate keeps its MetricComputers here (compiled once)
 
     @classmethod
@@ -97,12 +119,7 @@ class Simulator:
                    trainer.metadata, trainer.scene, trainer.config.input_seq_length)  # fmt: skip
 
     def relaxation(self, ptype: np.ndarray, viscous: bool) -> tuple[Relaxation, Callable]:
-        key = (ptype.tobytes(), viscous)
-        if key not in self._relax_cache:
-            rlx = relaxation_for(self.metadata, self.scene, ptype)
-            fn = jax.jit(functools.partial(rlx.relax, viscous=viscous))
-            self._relax_cache = {key: (rlx, fn)}  # one particle set at a time
-        return self._relax_cache[key]
+        return compiled_relaxation(self.metadata, self.scene, ptype, viscous)
 
     def rollout(
         self,
@@ -265,9 +282,9 @@ def load_simulator(checkpoint: str | Path, dataset_dir: str | Path | None = None
         raise ValueError(f"checkpoint {checkpoint} was trained on {want_scene}; dataset {dataset_dir} is {scene.name}: "
                          f"evaluate it on a {want_scene} dataset")  # fmt: skip
     trainer = Trainer(config, dataset_dir)
-    template = trainer.init_state()
+    params_shape, opt_state_shape = trainer.parameter_shapes()
     try:
-        ckpt = load_checkpoint(checkpoint, template.params, template.opt_state)
+        ckpt = load_checkpoint(checkpoint, params_shape, opt_state_shape)
     except (ValueError, KeyError, TypeError) as e:
         raise ValueError(
             f"checkpoint {checkpoint} does not fit dataset {dataset_dir} ({config.model}, "

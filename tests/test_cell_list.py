@@ -62,3 +62,40 @@ def test_overflow_is_flagged():
     nbrs = fns.allocate(r)
     crowded = 0.5 + 0.3 * (r - 0.5)
     assert bool(nbrs.update(crowded).did_buffer_overflow)
+
+
+def test_bucket_rounds_up_by_at_most_an_eighth():
+    from bench.sph.cell_list import bucket, bucket_cell_slots
+
+    for n in range(1, 200):
+        assert n <= bucket_cell_slots(n) <= n + 3 or bucket_cell_slots(n) == bucket(n)
+
+    for n in list(range(1, 300)) + [1000, 4097, 12345, 10**6 + 1]:
+        b = bucket(n)
+        assert n <= b <= max(16, 1.125 * n + 1), (n, b)
+        assert bucket(b) == b  # a bucket is its own bucket: grown lists stay on the grid
+    assert len({bucket(n) for n in range(1000, 1100)}) <= 2
+
+
+def test_nearby_frames_share_a_list_shape_and_its_compilation():
+    """Allocations on two perturbed copies of a lattice give the same buffers, so code compiled
+    for the first list runs the second without recompiling (each capacity was a new compile)."""
+    import jax
+    import jax.numpy as jnp
+
+    box = np.array([1.0, 1.0])
+    g = (np.arange(40) + 0.5) / 40
+    lattice = np.stack(np.meshgrid(g, g), -1).reshape(-1, 2)
+    rng = np.random.default_rng(1)
+    disp, _ = box_space(box, (True, True))
+    fns = CellListFns(disp, box, (True, True), cutoff=3 / 40, skin=0.0)
+    a = fns.allocate(np.mod(lattice + rng.normal(0, 0.02 / 40, lattice.shape), 1.0))
+    b = fns.allocate(np.mod(lattice + rng.normal(0, 0.05 / 40, lattice.shape), 1.0))
+    assert a.grid == b.grid and a.idx.shape == b.idx.shape
+
+    @jax.jit
+    def n_pairs(nbrs):
+        return jnp.sum(nbrs.idx[1] < len(lattice))
+
+    assert int(n_pairs(a)) > 0 and int(n_pairs(b)) > 0
+    assert n_pairs._cache_size() == 1

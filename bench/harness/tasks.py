@@ -52,7 +52,10 @@ def release_compiled_if_crowded(limit: float = MAP_PRESSURE_LIMIT) -> bool:
     import jax
 
     before = map_pressure()
+    from bench.rollout import clear_compiled_relaxations
+
     _SIMULATORS.clear()
+    clear_compiled_relaxations()
     jax.clear_caches()
     gc.collect()
     log.warning("memory mappings at %.0f%% of vm.max_map_count: dropped cached simulators and compiled "

@@ -12,7 +12,7 @@ from __future__ import annotations
 import functools
 import logging
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Callable
 
 import jax
 import jax.numpy as jnp
@@ -26,7 +26,8 @@ from bench.metrics.kinetic_energy import kinetic_energy_sq_error
 from bench.metrics.position import position_mse
 from bench.metrics.sinkhorn import THRESHOLD as SINKHORN_THRESHOLD
 from bench.metrics.sinkhorn import sinkhorn_divergence_info
-from bench.relax import RelaxGeometry, neighbor_fns
+from bench.relax import DEFAULT_SKIN as DENSITY_SKIN
+from bench.relax import RelaxGeometry, cell_list_fns
 from bench.scenes import FLUID
 from bench.sph.space import box_space
 
@@ -62,6 +63,19 @@ class TrajectoryMetrics:
         return float(np.mean(v)) if len(v) else float("nan")
 
 
+@functools.lru_cache(maxsize=16)
+def _compiled_density_metrics(displacement: Callable, dx: float) -> Callable:
+    """(nbrs, r_hat) -> (rho-MAE, Dirichlet energy, nbrs), jitted once per box and dx."""
+
+    @jax.jit
+    def f(nbrs, r_hat):
+        nbrs = nbrs.update(r_hat)
+        rho, grad = density_and_gradient(r_hat, nbrs.idx, displacement)
+        return density_mae(rho), dirichlet_energy(grad, dx), nbrs
+
+    return f
+
+
 class MetricComputer:
     """Resolved once per dataset (box, periodicity, dx, frame time)."""
 
@@ -77,21 +91,13 @@ class MetricComputer:
         self.periodic = np.asarray(periodic_axes(metadata)[:dim], dtype=bool)
         self.displacement, _ = box_space(tuple(self.box), tuple(self.periodic))
         self.geometry = RelaxGeometry.from_metadata(metadata)
-        self._density_nbrs_fn = neighbor_fns(self.geometry)
+        self._density_nbrs_fn = cell_list_fns(self.geometry, DENSITY_SKIN)
         self._disp_hat, _ = box_space(self.geometry.box, self.geometry.periodic)
 
     # -- density field (dx units) with its own 3 dx list, re-allocated on overflow
-    @functools.cached_property
+    @property
     def _density_fn(self):
-        disp = self._disp_hat
-
-        @jax.jit
-        def f(nbrs, r_hat):
-            nbrs = nbrs.update(r_hat)
-            rho, grad = density_and_gradient(r_hat, nbrs.idx, disp)
-            return density_mae(rho), dirichlet_energy(grad, self.dx), nbrs
-
-        return f
+        return _compiled_density_metrics(self._disp_hat, self.dx)
 
     def density_metrics(self, frames: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(rho-MAE, Dirichlet energy) per frame of frames (K, N, dim)."""
@@ -114,8 +120,10 @@ class MetricComputer:
 
     @functools.cached_property
     def _sinkhorn_fn(self):
+        # sinkhorn_divergence_info compiles once per shape and box for all callers; a jit around
+        # it here would compile again for every MetricComputer
         box, periodic, thr = tuple(self.box), tuple(bool(p) for p in self.periodic), self.config.sinkhorn_threshold
-        return jax.jit(lambda x, y: sinkhorn_divergence_info(x, y, box, periodic, threshold=thr))
+        return functools.partial(sinkhorn_divergence_info, box=box, periodic=periodic, threshold=thr)
 
     def sinkhorn(self, pred: np.ndarray, target: np.ndarray) -> np.ndarray:
         out = []

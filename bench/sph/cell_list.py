@@ -69,6 +69,23 @@ def _axis_offsets(n: int, periodic: bool) -> list[int]:
     return list(range(n))  # 1 cell: itself; 2 cells: both, each once
 
 
+def bucket(n: int) -> int:
+    """n rounded up to m * 2^e with 8 <= m < 16 (at most 12.5% more): buffer sizes from nearby
+    frames then coincide, and everything compiled for one list's shapes is reused by the next."""
+    n = int(n)
+    if n <= 16:
+        return max(n, 1)
+    e = n.bit_length() - 4
+    return -(-n >> e) << e
+
+
+def bucket_cell_slots(n: int) -> int:
+    """A cell's slot count rounded up to a multiple of 4 (below 32; `bucket` above), for the same
+    reason as `bucket`: occupancies of nearby frames differ by a particle or two."""
+    n = int(n)
+    return 4 * -(-n // 4) if n < 32 else bucket(n)
+
+
 def make_grid(box, periodic, cutoff: float, skin: float, cell_capacity: int, pair_capacity: int) -> CellGrid:
     box = np.asarray(box, dtype=float)
     reach = cutoff + skin
@@ -91,7 +108,9 @@ def _flat(c, n_cells):
     return flat
 
 
-def _build(r, grid: CellGrid, displacement):
+def _candidates(r, grid: CellGrid, displacement):
+    """Candidate partners j (N, K*C) from the neighbouring cells, padded with N, and which are
+    within the cutoff; plus whether a cell held more particles than its capacity."""
     r = jnp.asarray(r)
     n_particles = r.shape[0]
     n_cells = grid.n_cells
@@ -119,7 +138,12 @@ def _build(r, grid: CellGrid, displacement):
     rj = r[jnp.minimum(j, n_particles - 1)]
     d = displacement(r[:, None, :], rj)
     close = (jnp.sum(d * d, axis=-1) < grid.cutoff**2) & (j < n_particles)
+    return j, close, cell_overflow
 
+
+def _build(r, grid: CellGrid, displacement):
+    n_particles = r.shape[0]
+    j, close, cell_overflow = _candidates(r, grid, displacement)
     flat_close = close.reshape(-1)
     position = jnp.cumsum(flat_close) - 1
     n_pairs = position[-1] + 1
@@ -132,8 +156,24 @@ def _build(r, grid: CellGrid, displacement):
     return jnp.stack([idx_j, idx_i]), overflow
 
 
+def _count_pairs(r, grid: CellGrid, displacement) -> jax.Array:
+    """The number of pairs within the cutoff, without a pair buffer (sizes `allocate`'s)."""
+    return jnp.sum(_candidates(r, grid, displacement)[1])
+
+
+# Allocation runs outside any jit; compiled whole, each new shape costs one compilation instead of
+# one per jnp operation (the tiny chain compiled ~50 small executables per allocation).
+_build_jit = jax.jit(_build, static_argnums=(1, 2))
+_count_pairs = jax.jit(_count_pairs, static_argnums=(1, 2))
+
+
 class CellListFns:
-    """`allocate` / `update` like jax-md's NeighborListFns."""
+    """`allocate` / `update` like jax-md's NeighborListFns.
+
+    An allocation reuses the buffer sizes of the previous one for the same particle count when
+    they hold the new frame and are less than twice what it needs: consumers of the list
+    compile once per shape, and padding entries do not change any sum over real pairs.
+    """
 
     def __init__(self, displacement, box, periodic, cutoff: float, skin: float, capacity_multiplier: float = 1.25):
         self.displacement = displacement
@@ -142,18 +182,22 @@ class CellListFns:
         self.cutoff = cutoff
         self.skin = skin
         self.capacity_multiplier = capacity_multiplier
+        self._last_grid: dict[int, CellGrid] = {}  # particle count -> grid of the last allocation
 
     def allocate(self, r, extra_capacity: int = 0) -> CellNeighborList:
         r_np = np.asarray(r)
+        n = len(r_np)
         probe = make_grid(self.box, self.periodic, self.cutoff, self.skin, 1, 1)
         cells = np.clip(np.floor(r_np / np.asarray(probe.cell_size)).astype(int), 0, np.asarray(probe.n_cells) - 1)
         _, occupancy = np.unique(cells, axis=0, return_counts=True)
-        cell_capacity = int(np.ceil(occupancy.max() * self.capacity_multiplier)) + 1
-        grid = make_grid(self.box, self.periodic, self.cutoff, self.skin, cell_capacity, 1)
-        big = dataclasses.replace(grid, pair_capacity=len(r_np) * len(grid.offsets) * cell_capacity)
-        idx, _ = _build(jnp.asarray(r), big, self.displacement)
-        n_pairs = int((np.asarray(idx[1]) < len(r_np)).sum())
-        pair_capacity = int(n_pairs * self.capacity_multiplier) + len(r_np) * extra_capacity
-        grid = dataclasses.replace(grid, pair_capacity=pair_capacity)
-        idx, overflow = _build(jnp.asarray(r), grid, self.displacement)
+        cell_need = int(np.ceil(occupancy.max() * self.capacity_multiplier)) + 1
+        last = self._last_grid.get(n)
+        reuse_cells = last is not None and cell_need <= last.cell_capacity < 2 * cell_need
+        grid = last if reuse_cells else make_grid(self.box, self.periodic, self.cutoff, self.skin, bucket_cell_slots(cell_need), 1)
+        n_pairs = int(_count_pairs(jnp.asarray(r), dataclasses.replace(grid, pair_capacity=1), self.displacement))
+        pair_need = int(n_pairs * self.capacity_multiplier) + n * extra_capacity
+        if not (reuse_cells and pair_need <= last.pair_capacity < 2 * pair_need):
+            grid = dataclasses.replace(grid, pair_capacity=bucket(pair_need))
+        self._last_grid[n] = grid
+        idx, overflow = _build_jit(jnp.asarray(r), grid, self.displacement)
         return CellNeighborList(idx, jnp.asarray(r), overflow, grid, self.displacement)

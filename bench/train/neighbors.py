@@ -22,7 +22,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from bench.data.metadata import box_size, periodic_axes
-from bench.sph.cell_list import CellListFns, CellNeighborList
+from bench.sph.cell_list import CellListFns, CellNeighborList, bucket, bucket_cell_slots
 from bench.sph.space import box_space
 
 DEFAULT_MULTIPLIER = 1.25
@@ -92,8 +92,9 @@ def grow(spec: GraphSpec, old: CellNeighborList, r, growth: float = GROWTH) -> C
     Every new capacity recompiles what takes the list: rollouts grow by more than training steps."""
     fresh = neighbor_fns(spec).allocate(np.asarray(r))
     cap = {
-        "cell": max(fresh.grid.cell_capacity, old.grid.cell_capacity + 1, math.ceil(old.grid.cell_capacity * math.sqrt(growth))),
-        "pair": max(fresh.grid.pair_capacity, math.ceil(old.grid.pair_capacity * growth)),
+        "cell": bucket_cell_slots(max(fresh.grid.cell_capacity, old.grid.cell_capacity + 1,
+                           math.ceil(old.grid.cell_capacity * math.sqrt(growth)))),
+        "pair": bucket(max(fresh.grid.pair_capacity, math.ceil(old.grid.pair_capacity * growth))),
     }
     return allocate(spec, r, cap)
 

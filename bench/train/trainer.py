@@ -385,6 +385,19 @@ class Trainer:
                                      self.config.pushforward_probs, self.config.seed)  # fmt: skip
         return TrainState(params, opt_state, 0, key, sampler, nbrs)
 
+    def parameter_shapes(self) -> tuple[Any, Any]:
+        """(params, opt_state) as shape/dtype pytrees: a checkpoint's target structure, traced and
+        never run (an eager init compiles dozens of small executables per particle count)."""
+        batch = self.batch(0)
+        nbrs = nb.allocate(self.graph, self._last_input(batch))
+        feats = self.fns["init_features"](self.stats, nbrs, batch.positions[0], batch.particle_type[0])
+
+        def init(key, feats, particle_type):
+            params = self.model.init(key, feats, particle_type)
+            return params, self.optimizer.init(params)
+
+        return jax.eval_shape(init, jax.random.PRNGKey(self.config.seed), feats, batch.particle_type[0])
+
     def _ensure_nbrs(self, state: TrainState, batch: Batch) -> None:
         if state.nbrs is None:
             state.nbrs = nb.allocate(self.graph, self._last_input(batch))
