@@ -90,6 +90,11 @@ def test_fused_sinkhorn_equals_ott_converged_and_does_not_depend_on_the_block(pe
     np.testing.assert_allclose(float(fused.divergence), ott_dense, rtol=1e-4)
     other_block = float(sinkhorn_divergence(x, y, BOX, periodic, threshold=1e-7, block=96))  # 96 divides neither
     np.testing.assert_allclose(other_block, float(fused.divergence), rtol=1e-9)
+    # the over-relaxed xy iteration (no Anderson) reaches the same value, in more iterations
+    plain = sinkhorn_divergence_info(x, y, BOX, periodic, threshold=1e-7, anderson=0)
+    assert np.all(np.asarray(plain.errors) <= 1e-7)
+    np.testing.assert_allclose(float(plain.divergence), ott_dense, rtol=1e-4)
+    assert int(fused.iterations[0]) <= int(plain.iterations[0])
 
 
 def test_fused_sinkhorn_falls_back_to_the_exact_log_sum_exp_where_the_kernel_underflows():

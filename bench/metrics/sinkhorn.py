@@ -13,8 +13,9 @@ the xy, xx and yy problems), computed differently where that pays on a CPU:
   `sinkhorn_divergence_info`) and contracted with float64 weights; a row whose sum underflows is
   redone exactly with a per-row maximum, so the shortcut never loses a row silently.
 - xx and yy are solved with the averaged symmetric update f <- (f + T(f)) / 2, which converges
-  in a few iterations; xy starts from (f_xx, g_yy), its solution when x = y, and uses
-  over-relaxation (momentum omega = 1.5 after a few plain iterations).
+  in a few iterations; xy starts from g_yy (its solution when x = y) and is Anderson-accelerated
+  (memory 5): 8 iterations instead of 14 with over-relaxation (omega = 1.5, still available as
+  `anderson=0`) on rpf2d at N = 3200, 8 instead of 11 on rpf3d at 8000, same value to 1e-6.
 - Stopping is ott's criterion: the L1 error of the marginal that the last update did not fix.
   Values are the semi-dual objective <T(g), a> + <g, b>, stationary at the optimum, so the
   divergence is second-order in the potentials' error.
@@ -43,6 +44,7 @@ MAX_ITERATIONS = 500
 BLOCK = 256
 MOMENTUM = 1.5
 MOMENTUM_START = 3
+ANDERSON = 5  # memory of the Anderson acceleration of xy; 0: over-relaxation with MOMENTUM instead
 
 
 class SinkhornInfo(NamedTuple):
@@ -128,7 +130,8 @@ def _marginal_error(f_old: jax.Array, f_new: jax.Array, eps: jax.Array) -> jax.A
 
 
 def _symmetric(eps, z, geom, threshold, max_iter):
-    """OT_eps(z, z): averaged fixed-point iteration; returns (value, f, iterations, error)."""
+    """OT_eps(z, z): averaged fixed-point iteration; returns (value, f, iterations, error).
+    (Anderson acceleration of this map was tried: more iterations, 10 vs 7 on rpf2d.)"""
     lw = -jnp.log(z.shape[1])
     t = lambda f: softmin(eps, z, z, lw + f / eps, geom)  # noqa: E731
 
@@ -172,9 +175,55 @@ def _cross(eps, x, y, f0, g0, geom, threshold, max_iter, momentum):
     return jnp.mean(tf) + jnp.mean(g), it, err
 
 
+def _anderson_update(g, gg, hist_g, hist_r, it, memory):
+    """One Anderson (type II, Tikhonov-regularised) step of a fixed point g = G(g), given gg = G(g)
+    and the last `memory` iterates and residuals: (next g, updated histories)."""
+    r = gg - g
+    # least squares over the differences to the stored iterates; unfilled slots get gamma = 0
+    filled = jnp.arange(memory) < jnp.minimum(it, memory)
+    d_r = jnp.where(filled[:, None], r[None] - hist_r, 0.0)
+    d_g = jnp.where(filled[:, None], gg[None] - (hist_g + hist_r), 0.0)
+    gram = d_r @ d_r.T
+    reg = 1e-10 * jnp.trace(gram) + jnp.finfo(g.dtype).tiny
+    gamma = jnp.linalg.solve(gram + jnp.diag(jnp.where(filled, reg, 1.0)), d_r @ r)
+    g_next = gg - gamma @ d_g
+    g_next = jnp.where(jnp.all(jnp.isfinite(g_next)), g_next, gg)  # a singular solve: plain step
+    hist_g = jnp.roll(hist_g, 1, axis=0).at[0].set(g)
+    hist_r = jnp.roll(hist_r, 1, axis=0).at[0].set(r)
+    return g_next, hist_g, hist_r
+
+
+def _cross_anderson(eps, x, y, g0, geom, threshold, max_iter, memory):
+    """OT_eps(x, y) by Anderson acceleration of the fixed point g = G(g), G = (c-transform of y
+    from x) o (c-transform of x from y), started from g0.
+
+    Each iteration is one G (two passes, as an alternating Sinkhorn step). The error is the column
+    marginal of the plan (T(g), g), whose rows are exact: ott's criterion with the roles swapped.
+    The value is the semi-dual at the last evaluated g, so no extra pass is needed."""
+    la, lb = -jnp.log(x.shape[1]), -jnp.log(y.shape[1])
+
+    def cond(state):
+        it, err = state[5], state[6]
+        return (err > threshold) & (it < max_iter)
+
+    def body(state):
+        g, _, _, hist_g, hist_r, it, _ = state
+        f = softmin(eps, x, y, lb + g / eps, geom)
+        gg = softmin(eps, y, x, la + f / eps, geom)
+        err = _marginal_error(g, gg, eps)
+        g_next, hist_g, hist_r = _anderson_update(g, gg, hist_g, hist_r, it, memory)
+        return g_next, g, f, hist_g, hist_r, it + 1, err
+
+    zeros = jnp.zeros((memory, y.shape[1]), eps.dtype)
+    init = (g0, g0, jnp.zeros(x.shape[1], eps.dtype), zeros, zeros, jnp.array(0), jnp.array(jnp.inf, eps.dtype))
+    _, g, f, _, _, it, err = jax.lax.while_loop(cond, body, init)
+    return jnp.mean(f) + jnp.mean(g), it, err
+
+
 def sinkhorn_divergence_info(x: jax.Array, y: jax.Array, box, periodic, *, epsilon_scale: float = EPSILON_SCALE,
                              threshold: float = THRESHOLD, max_iterations: int = MAX_ITERATIONS,
-                             block: int = BLOCK, kernel_dtype=None, momentum: float = MOMENTUM) -> SinkhornInfo:  # fmt: skip
+                             block: int = BLOCK, kernel_dtype=None, momentum: float = MOMENTUM,
+                             anderson: int = ANDERSON) -> SinkhornInfo:  # fmt: skip
     """Sinkhorn divergence of clouds x (N, dim) and y (M, dim) with its diagnostics. Jittable;
     `periodic` must be static (a sequence of bools).
 
@@ -195,7 +244,8 @@ def sinkhorn_divergence_info(x: jax.Array, y: jax.Array, box, periodic, *, epsil
         kernel_dtype = jnp.float32 if epsilon_scale >= 0.01 else acc
     block = int(min(block, max(x.shape[0], y.shape[0])))
     static = dict(epsilon_scale=float(epsilon_scale), threshold=float(threshold), max_iterations=int(max_iterations),
-                  block=block, kernel_dtype=jnp.dtype(kernel_dtype), momentum=float(momentum), periodic=periodic)  # fmt: skip
+                  block=block, kernel_dtype=jnp.dtype(kernel_dtype), momentum=float(momentum), anderson=int(anderson),
+                  periodic=periodic)  # fmt: skip
     try:
         box = tuple(float(b) for b in box)  # concrete: compile once per shape and settings
     except (TypeError, jax.errors.ConcretizationTypeError):
@@ -203,7 +253,7 @@ def sinkhorn_divergence_info(x: jax.Array, y: jax.Array, box, periodic, *, epsil
     return _solve_jit(x, y, box, **static)
 
 
-def _solve(x, y, box, *, epsilon_scale, threshold, max_iterations, block, kernel_dtype, momentum, periodic) -> SinkhornInfo:
+def _solve(x, y, box, *, epsilon_scale, threshold, max_iterations, block, kernel_dtype, momentum, anderson, periodic) -> SinkhornInfo:
     acc = jnp.promote_types(x.dtype, jnp.float64)
     geom = _Geometry(jnp.asarray(box, acc), periodic, block, kernel_dtype)
     xt, yt = jnp.asarray(x, acc).T, jnp.asarray(y, acc).T
@@ -212,13 +262,16 @@ def _solve(x, y, box, *, epsilon_scale, threshold, max_iterations, block, kernel
     eps = jnp.where(eps > 0, eps, 1.0)
     v_xx, f_xx, it_xx, e_xx = _symmetric(eps, xt, geom, threshold, max_iterations)
     v_yy, g_yy, it_yy, e_yy = _symmetric(eps, yt, geom, threshold, max_iterations)
-    v_xy, it_xy, e_xy = _cross(eps, xt, yt, f_xx, g_yy, geom, threshold, max_iterations, momentum)
+    if anderson:
+        v_xy, it_xy, e_xy = _cross_anderson(eps, xt, yt, g_yy, geom, threshold, max_iterations, anderson)
+    else:
+        v_xy, it_xy, e_xy = _cross(eps, xt, yt, f_xx, g_yy, geom, threshold, max_iterations, momentum)
     div = v_xy - 0.5 * (v_xx + v_yy)
     return SinkhornInfo(div, eps, jnp.stack([it_xy, it_xx, it_yy]), jnp.stack([e_xy, e_xx, e_yy]))
 
 
 _solve_jit = jax.jit(_solve, static_argnums=2, static_argnames=("epsilon_scale", "threshold", "max_iterations", "block",
-                                                                "kernel_dtype", "momentum", "periodic"))  # fmt: skip
+                                                                "kernel_dtype", "momentum", "anderson", "periodic"))  # fmt: skip
 
 
 def sinkhorn_divergence(x: jax.Array, y: jax.Array, box, periodic, **kwargs) -> jax.Array:
