@@ -62,7 +62,8 @@ def test_stability_report_flags_limitations_and_missing_tuning(tmp_path):
              "long": {"baseline": {"n_steps": 30, "n_true": 10, "diverged_at": 12, "reason": "rho-MAE > 0.1"},
                       "relaxed": {"n_steps": 30, "n_true": 10, "diverged_at": None, "reason": "stable"},
                       "relaxed_with": {"loops": 3, "alpha": 0.01, "beta": 0.0}},
-             "precision": {"gap_dx_at": {0: 1e-6}, "metric_rel_diff": {"mse": 1e-5}, "relax_only_gap_dx": None}}  # fmt: skip
+             # no gap at the last step: the rollout diverged before it (stored as null)
+             "precision": {"gap_dx_at": {0: 1e-6, 9: None}, "metric_rel_diff": {"mse": 1e-5}, "relax_only_gap_dx": None}}  # fmt: skip
     stiff = [{"c0_over_u_ref": 10.0, "viscosity": 0.01, "dt": 1e-3, "dt_limit": 1e-3, "binding": "convective", "steps": 5,
               "above_limit_refused": True, "max_density_deviation": 0.03, "mean_density_deviation": 0.01, "in_band": False,
               "energy_rel_error_end": -0.2, "wall_s": 1.0}]  # fmt: skip
@@ -72,5 +73,6 @@ def test_stability_report_flags_limitations_and_missing_tuning(tmp_path):
     assert "| tgv2d | 10 | 7 | < 0.001" in md and "no tuning results yet" in md
     assert "12 (rho-MAE > 0.1)" in md and "| stable |" in md
     assert "known limitation** — why" in md and "**NO**" in md
+    assert "| 1e-06, — |" in md
     figure({"scenes": [scene]}, tmp_path / "f.png")
     assert (tmp_path / "f.png").stat().st_size > 0

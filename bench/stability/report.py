@@ -159,7 +159,8 @@ def markdown(r: dict) -> str:
               "| scene | max position gap / dx at step 1, 10, 100, last | relaxation alone, one frame (dx) | largest metric rel. diff |", "|---|---|---|---|"]  # fmt: skip
     for s in r["scenes"]:
         p = s["precision"]
-        gaps = ", ".join(f"{v:.2g}" for v in p["gap_dx_at"].values())
+        # a step past the rollout's divergence has no gap (NaN positions, stored as null)
+        gaps = ", ".join(_fmt(v, ".2g") for v in p["gap_dx_at"].values())
         worst = max(p["metric_rel_diff"].items(), key=lambda kv: kv[1]) if p["metric_rel_diff"] else ("—", None)
         lines.append(f"| {s['scene']} | {gaps} | {_fmt(p['relax_only_gap_dx'], '.2g')} | {worst[0]} {_fmt(worst[1], '.2g')} |")
     lines += ["", "## Stiff SPH ground truth (tgv2d)", "",
