@@ -30,13 +30,6 @@ WALLED_MULTIPLIER = 2.0
 GROWTH = 1.25  # minimum growth of the pair buffer on an overflow
 
 
-@functools.lru_cache(maxsize=None)
-def cached_space(box: tuple[float, ...], periodic: tuple[bool, ...]) -> tuple[Callable, Callable]:
-    """box_space, one function object per box: the neighbour list holds `displacement` as static
-    pytree data, so reusing the object lets jit reuse its compilations across runs."""
-    return box_space(box, periodic)
-
-
 @dataclass(frozen=True)
 class GraphSpec:
     box: tuple[float, ...]
@@ -45,7 +38,7 @@ class GraphSpec:
     capacity_multiplier: float
 
     def space(self) -> tuple[Callable, Callable]:
-        return cached_space(self.box, self.periodic)
+        return box_space(self.box, self.periodic)  # one function object per box (box_space caches)
 
 
 def graph_spec(metadata: dict[str, Any], capacity_multiplier: float | None = None) -> GraphSpec:
