@@ -192,10 +192,30 @@ class Relaxation:
         self.wall_velocity = jnp.asarray(u * g.frame_time / g.dx)
         self.skin = float(skin)
         self.neighbor_fn = neighbor_fns(g, skin, capacity_multiplier)
+        self._first_list = None  # the last list `first_list` allocated (its buffer sizes are reused)
 
     # ---- neighbours (not jittable: allocation) ------------------------------------------------
     def allocate(self, r: jax.Array, extra_capacity: int = 0):
         return self.neighbor_fn.allocate(self.geometry.to_dx(jnp.asarray(r)), extra_capacity=extra_capacity)
+
+    def first_list(self, r: jax.Array):
+        """The list a rollout starts from: the previous start's buffers rebuilt on r while they
+        hold it, else a new allocation. Every new buffer size recompiles the jitted relaxation (and
+        jax-md's eager allocation compiles its own operations), so rollouts of one dataset keep one
+        shape; padding changes no sum over real pairs."""
+        r_hat = self.geometry.to_dx(jnp.asarray(r))
+        if self._first_list is not None:
+            nbrs = self._first_list.update(r_hat)
+            if not bool(nbrs.did_buffer_overflow):
+                return nbrs
+        self._first_list = self.neighbor_fn.allocate(r_hat)
+        return self._first_list
+
+    def keep_list(self, nbrs) -> None:
+        """A list grown during a rollout: later rollouts start from its buffer sizes (so a tuning
+        grid compiles each grown size once, not once per rollout that overflows)."""
+        if self._first_list is None or nbrs.idx.shape[1] > self._first_list.idx.shape[1]:
+            self._first_list = nbrs
 
     # ---- physics (pure, jittable) -------------------------------------------------------------
     def density(self, r_hat: jax.Array, idx: jax.Array) -> jax.Array:

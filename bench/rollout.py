@@ -149,7 +149,7 @@ class Simulator:
         rlx = rlx_fn = rlx_nbrs = None
         if relax.enabled:
             rlx, rlx_fn = self.relaxation(ptype, relax.viscous)
-            rlx_nbrs = rlx.allocate(window[:, isl - 1])
+            rlx_nbrs = rlx.first_list(window[:, isl - 1])
             rlx_pairs0 = rlx_nbrs.idx.shape[1]
         alpha, beta, loops = jnp.asarray(relax.alpha, dtype), jnp.asarray(relax.beta, dtype), jnp.int32(relax.loops)
         lower = np.asarray(self.fcfg.bounds_lo)
@@ -201,6 +201,8 @@ class Simulator:
                     # what the growth reaches): a degenerate state, the rollout's divergence
                     collapsed = True
                 if not collapsed:
+                    if new_rlx_nbrs.idx.shape != rlx_nbrs.idx.shape or attempt:
+                        rlx.keep_list(new_rlx_nbrs)
                     rlx_nbrs = new_rlx_nbrs
                 nxt = relaxed
                 relax_s[t] = time.perf_counter() - t0

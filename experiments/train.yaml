@@ -34,8 +34,13 @@ presets:
     # tgv3d 3.7, rpf3d 2.3, ldc3d 2.2; SEGNN 12, 11, 8.6, 3.8, 2.8, 1.6, 1.5) for ~80 s of steps
     # each, plus compilation and validation. The schedule below is for step_max; a scene's own
     # step_max scales it (pushforward switches, validation, checkpoints, lr decay).
+    # Neighbour capacity 1.25 on every scene, not LagrangeBench's 2.0 for the walled ones: the
+    # trainer grows the list on an overflow and redoes the step, so the multiplier only sets the
+    # padding, and padded edges cost as much as real ones (benchmarks/train_capacity.py: GNS-5-64
+    # step on dam2d 1.55x, ldc3d 1.45x, SEGNN-3-32 on dam2d 1.52x faster; the sums are the same).
     scale_schedule_with_steps: true
     gns:
+      capacity_multiplier: 1.25
       latent_size: 64
       num_mp_steps: 5
       lr_start: 5.0e-4
@@ -48,6 +53,7 @@ presets:
       checkpoint_every: 500
       log_every: 100
     segnn:
+      capacity_multiplier: 1.25
       latent_size: 32
       num_mp_steps: 3
       lr_start: 5.0e-4

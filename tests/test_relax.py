@@ -155,3 +155,33 @@ def test_viscous_term_damps_relative_velocity():
 def test_bad_relaxation_parameters_are_refused(kwargs, match):
     with pytest.raises(RelaxationConfigError, match=match):
         RelaxParams(**kwargs)
+
+
+@pytest.mark.parametrize("walled", [False, True], ids=["periodic (jax-md list)", "walled (bench cell list)"])
+def test_rollout_starts_reuse_the_list_shape_and_give_the_fresh_lists_result(walled):
+    """Every new buffer size recompiles the jitted relaxation: starts of later rollouts take the
+    previous start's sizes when they hold the new frame, and relax exactly as a fresh list would."""
+    rng = np.random.default_rng(0)
+    if walled:
+        r0, tags, rlx = walled_channel(layers=3)
+    else:
+        r0, rlx = lattice(16, 16), periodic_box(16)
+        tags = np.zeros(len(r0), int)
+    fluid = (tags == FLUID)[:, None]
+    frames = [np.where(fluid, r0 + rng.normal(0, 0.05 * DX, r0.shape), r0) for _ in range(2)]
+    traces = []
+    relax_jit = jax.jit(lambda r, nbrs: (traces.append(1), rlx.relax(r, r, nbrs, 0.01, 0.0, 2))[1])
+    shapes = []
+    for r in frames:
+        nbrs = rlx.first_list(jnp.asarray(r))
+        shapes.append(nbrs.idx.shape)
+        out, after = relax_jit(jnp.asarray(r), nbrs)
+        assert not bool(after.did_buffer_overflow)
+        fresh, _ = rlx.relax(jnp.asarray(r), jnp.asarray(r), rlx.allocate(jnp.asarray(r)), 0.01, 0.0, 2)
+        np.testing.assert_allclose(np.asarray(out), np.asarray(fresh), rtol=0, atol=1e-12)
+    assert shapes[0] == shapes[1]
+    assert len(traces) == 1, "the second rollout start recompiled the relaxation"
+    # a list grown in a rollout becomes the next start's size
+    bigger = rlx.allocate(jnp.asarray(frames[0]), extra_capacity=64)
+    rlx.keep_list(bigger)
+    assert rlx.first_list(jnp.asarray(frames[1])).idx.shape == bigger.idx.shape
