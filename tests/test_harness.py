@@ -126,6 +126,31 @@ def test_tables_flag_divergence_and_failures_never_nan():
     assert ratio[("GNS_p / GNS", "Sinkhorn")][3] == f"{1.7e-8 / 5.4e-7:.2f}"
 
 
+@pytest.mark.parametrize("paper, ours, diverged, verdict", [
+    (0.5, 0.6, False, "reproduced"),            # log sizes 0.22 vs 0.30: more than half
+    (0.01, 0.71, False, "weaker"),              # the right way, but 0.15 of the paper's 2 decades
+    (0.5, 1.05, False, "NOT reproduced"),       # no change where the paper halves
+    (0.5, 2.0, False, "NOT reproduced"),        # the other way
+    (0.5, 0.01, False, "reproduced"),           # a stronger effect still reproduces
+    (1.02, 0.5, False, "paper: no change; ours lower"),
+    (0.5, 0.4, True, "diverged"),               # means over different steps: not compared
+])
+def test_finding_verdicts_weigh_direction_and_size(paper, ours, diverged, verdict):
+    from bench.reports.tables import finding_verdict
+
+    assert finding_verdict(paper, ours, diverged).startswith(verdict)
+
+
+def test_ratio_table_does_not_compare_a_diverged_baseline():
+    res = _results()
+    res["rows"][0]["summary"] = json.loads(json.dumps(res["rows"][0]["summary"]))
+    res["rows"][0]["summary"]["metrics"]["diverged"] = {"count": 1, "first_step": 7, "n_trajectories": 4}
+    tables = {t.name: t for t in all_tables(res)}
+    row = {(r[1], r[2]): r for r in tables["paper_vs_ours"].rows}[("GNS_p / GNS", "Sinkhorn")]
+    assert row[5].startswith("diverged") and "baseline diverged@7" in row[5]
+    assert "diverged 3" in tables["paper_vs_ours"].notes
+
+
 def test_tables_from_results_json_round_trip(tmp_path):
     from bench.reports.tables import write_all_tables
 

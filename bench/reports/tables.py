@@ -148,7 +148,7 @@ def table4(results: dict[str, Any]) -> Table:
 
 def ratio_table(results: dict[str, Any]) -> Table:
     """variant / baseline per metric, the paper's next to ours, and whether the direction agrees."""
-    rows = []
+    rows, counts = [], {}
     for model in results["models"]:
         paper = paper_values(model)
         ours = {(r["scene"], r["label"]): r for r in _rows_of(results, model)}
@@ -166,19 +166,37 @@ def ratio_table(results: dict[str, Any]) -> Table:
                     b = ob["summary"]["metrics"].get(metric, {}).get("mean")
                     if a is not None and b and math.isfinite(a) and math.isfinite(b):
                         o_ratio = a / b
-                if o_ratio is None:
-                    verdict = "not run" if ov is None else "n/a"
-                elif abs(math.log10(p_ratio)) < math.log10(1.1):
-                    verdict = "paper: no change; ours " + ("same" if abs(math.log10(max(o_ratio, 1e-300))) < math.log10(1.1) else ("lower" if o_ratio < 1 else "higher"))
-                else:
-                    verdict = "reproduced" if (o_ratio < 1) == (p_ratio < 1) else "NOT reproduced"
                 flag = divergence_flag(ov.get("summary")) if ov else ""
+                base_flag = divergence_flag(ob.get("summary")) if ob else ""
+                flag += f" (baseline{base_flag})" if base_flag else ""
+                verdict = finding_verdict(p_ratio, o_ratio, bool(flag)) if o_ratio is not None else ("not run" if ov is None else "n/a")
+                category = "paper: no change" if verdict.startswith("paper: no change") else verdict.split(":")[0].split(" (")[0]
+                counts[category] = counts.get(category, 0) + 1
                 rows.append([SCENE_LABEL[scene], f"{label} / {base_label}", head, f"{p_ratio:.2f}",
                              f"{o_ratio:.2f}" if o_ratio is not None else "n/a", verdict + flag])  # fmt: skip
     return Table("paper_vs_ours", "The paper's findings at this scale: ratio variant / baseline per metric",
                  ["Scene", "Ratio", "Metric", "paper", "ours", "verdict"], rows,
-                 "Below 1: the variant improves on the baseline. 'reproduced': the same direction as the paper "
-                 "(the paper's change of less than 10% counts as no change).")  # fmt: skip
+                 "Below 1: the variant improves on the baseline. A change of less than 10% counts as no change. "
+                 "'reproduced': the paper's direction with at least half its size in log scale; 'weaker': the "
+                 "paper's direction, less than half its size; 'NOT reproduced': no change or the other way; "
+                 "'diverged': a rollout of the variant or the baseline diverged, so the means cover different "
+                 "steps and are not compared. Counts: "
+                 + (", ".join(f"{k} {v}" for k, v in sorted(counts.items())) or "none") + ".")  # fmt: skip
+
+
+NO_CHANGE = math.log10(1.1)
+
+
+def finding_verdict(paper_ratio: float, our_ratio: float, diverged: bool = False) -> str:
+    """Whether our ratio variant/baseline reproduces the paper's, in direction and (log) size."""
+    if diverged:
+        return "diverged: not compared"
+    lp, lo = math.log10(paper_ratio), math.log10(max(our_ratio, 1e-300))
+    if abs(lp) < NO_CHANGE:
+        return "paper: no change; ours " + ("same" if abs(lo) < NO_CHANGE else ("lower" if lo < 0 else "higher"))
+    if abs(lo) < NO_CHANGE or (lo < 0) != (lp < 0):
+        return "NOT reproduced"
+    return "reproduced" if abs(lo) >= 0.5 * abs(lp) else "weaker (same direction, less than half the size)"
 
 
 def pareto_table(results: dict[str, Any]) -> Table:
