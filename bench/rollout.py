@@ -201,7 +201,7 @@ class Simulator:
                     # what the growth reaches): a degenerate state, the rollout's divergence
                     collapsed = True
                 if not collapsed:
-                    if new_rlx_nbrs.idx.shape != rlx_nbrs.idx.shape or attempt:
+                    if attempt:  # re-allocated in this step: later rollouts start from this size
                         rlx.keep_list(new_rlx_nbrs)
                     rlx_nbrs = new_rlx_nbrs
                 nxt = relaxed
