@@ -4,6 +4,7 @@ A port of ``lagrangebench.models.gns.GNS`` (LagrangeBench 0.2.0, Haiku + jraph):
 encode -> ``num_mp_steps`` unshared GraphNetwork blocks with residuals -> decode.
 """
 
+import math
 from typing import Dict, Sequence
 
 import jax
@@ -27,7 +28,9 @@ def haiku_linear_init(key, shape, dtype=jnp.float32):
     than haiku's Linear.  We therefore sample haiku's way explicitly.
     """
     fan_in = shape[0]
-    return jax.random.truncated_normal(key, -2.0, 2.0, shape, dtype) / np.sqrt(fan_in)
+    # a Python float, weakly typed: a numpy float64 scalar would make every kernel float64 under
+    # jax_enable_x64 (which every bench task turns on) and the whole model would run in float64
+    return jax.random.truncated_normal(key, -2.0, 2.0, shape, dtype) / math.sqrt(fan_in)
 
 
 def haiku_embed_init(key, shape, dtype=jnp.float32):
@@ -73,7 +76,7 @@ class EdgeMLP(nn.Module):
     def __call__(self, h, e, senders, receivers):
         width = h.shape[-1]
         kernel = self.param("kernel", haiku_linear_init, (2 * width + e.shape[-1], self.sizes[0]))
-        bias = self.param("bias", nn.initializers.zeros, (self.sizes[0],))
+        bias = self.param("bias", nn.initializers.zeros, (self.sizes[0],), jnp.float32)  # not float_ (float64 under x64)
         proj_s = h @ kernel[:width]
         proj_r = h @ kernel[width : 2 * width]
         x = jnp.take(proj_s, senders, axis=0, mode="clip") + jnp.take(proj_r, receivers, axis=0, mode="clip")
