@@ -27,51 +27,54 @@ presets:
       checkpoint_every: 10000
       log_every: 1000
   cpu:
-    # GNS-5-64 (LagrangeBench's small GNS) and SEGNN-3-32, sized for a 2-core CPU: all 20
-    # trainings of `bench run all --preset cpu` (7 scenes x 2 models + _g for RPF 2D/3D and DAM 2D)
-    # in about 40 minutes together. Steps per scene from measured rates
-    # (benchmarks/cpu_training_sizes.py, steps/s: GNS tgv2d 22, rpf2d 13, ldc2d 9, dam2d 6,
-    # tgv3d 3.7, rpf3d 2.3, ldc3d 2.2; SEGNN 12, 11, 8.6, 3.8, 2.8, 1.6, 1.5) for ~80 s of steps
-    # each, plus compilation and validation. The schedule below is for step_max; a scene's own
-    # step_max scales it (pushforward switches, validation, checkpoints, lr decay).
+    # GNS-5-64 (LagrangeBench's small GNS) and SEGNN-3-32, sized for a 2-core CPU: the 20 trainings
+    # of `bench run all --preset cpu` (7 scenes x 2 models + _g for RPF 2D/3D and DAM 2D) in about
+    # 25 minutes together, so that the whole chain takes about an hour. Steps per scene from measured
+    # rates (benchmarks/cpu_training_sizes.py, float64 enabled as in every bench task; steps/s with
+    # bench 0.4: GNS tgv2d 14, rpf2d 13, ldc2d 14, dam2d 7.6, tgv3d 6.0; SEGNN tgv2d 8.3, rpf2d 8.0,
+    # ldc2d 8.7, dam2d 5.1) plus compilation (GNS ~13 s, SEGNN ~25-30 s) and validation.
+    # The schedule below is for step_max; a scene's own step_max scales it (pushforward switches,
+    # validation, checkpoints, lr decay).
     # Neighbour capacity 1.25 on every scene, not LagrangeBench's 2.0 for the walled ones: the
     # trainer grows the list on an overflow and redoes the step, so the multiplier only sets the
     # padding, and padded edges cost as much as real ones (benchmarks/train_capacity.py: GNS-5-64
     # step on dam2d 1.55x, ldc3d 1.45x, SEGNN-3-32 on dam2d 1.52x faster; the sums are the same).
+    # Validation on 2 chunks of 20 steps: an early SEGNN clusters particles, and its validation
+    # rollouts then cost more than its training steps (dam2d: 36 s for 4 chunks).
     scale_schedule_with_steps: true
     gns:
       capacity_multiplier: 1.25
       latent_size: 64
       num_mp_steps: 5
       lr_start: 5.0e-4
-      lr_decay_steps: 5000
-      step_max: 2000
-      pushforward_steps: [-1, 500, 1200, 1600]
-      eval_every: 500
-      eval_n_trajs: 4
+      lr_decay_steps: 3750
+      step_max: 1500
+      pushforward_steps: [-1, 375, 900, 1200]
+      eval_every: 375
+      eval_n_trajs: 2
       eval_rollout_steps: 20
-      checkpoint_every: 500
-      log_every: 100
+      checkpoint_every: 375
+      log_every: 75
     segnn:
       capacity_multiplier: 1.25
       latent_size: 32
       num_mp_steps: 3
       lr_start: 5.0e-4
-      lr_decay_steps: 2500
-      step_max: 1000
-      pushforward_steps: [-1, 300, 700, 900]
-      eval_every: 250
-      eval_n_trajs: 4
+      lr_decay_steps: 1500
+      step_max: 600
+      pushforward_steps: [-1, 180, 420, 540]
+      eval_every: 150
+      eval_n_trajs: 2
       eval_rollout_steps: 20
-      checkpoint_every: 250
-      log_every: 50
+      checkpoint_every: 150
+      log_every: 30
     scenes:
-      rpf2d: {gns: {step_max: 1200}}
-      ldc2d: {gns: {step_max: 1000}, segnn: {step_max: 800}}
-      dam2d: {gns: {step_max: 600}, segnn: {step_max: 400}}
-      tgv3d: {gns: {step_max: 400}, segnn: {step_max: 300}}
-      rpf3d: {gns: {step_max: 250}, segnn: {step_max: 170}}
-      ldc3d: {gns: {step_max: 250}, segnn: {step_max: 160}}
+      rpf2d: {gns: {step_max: 900}}
+      ldc2d: {gns: {step_max: 750}, segnn: {step_max: 480}}
+      dam2d: {gns: {step_max: 450}, segnn: {step_max: 240}}
+      tgv3d: {gns: {step_max: 300}, segnn: {step_max: 180}}
+      rpf3d: {gns: {step_max: 190}, segnn: {step_max: 100}}
+      ldc3d: {gns: {step_max: 190}, segnn: {step_max: 100}}
   tiny:
     gns:
       latent_size: 16

@@ -24,6 +24,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import jax
 import numpy as np
 from flax import serialization
 
@@ -95,6 +96,12 @@ def save_checkpoint(
     return path
 
 
+def _as_template_dtypes(template, tree):
+    # checkpoints of bench < 0.4 hold float64 GNS parameters (an init bug under jax_enable_x64):
+    # restored as they were, the model would run in float64, twice as slow
+    return jax.tree.map(lambda t, x: np.asarray(x, dtype=t.dtype) if hasattr(t, "dtype") else x, template, tree)
+
+
 def load_checkpoint(folder: str | Path, params_template=None, opt_state_template=None) -> Checkpoint:
     """Read a checkpoint folder (or its msgpack file). With templates, params/opt_state come back as
     those pytrees (optax state namedtuples included); without, as the raw nested dicts."""
@@ -115,9 +122,9 @@ def load_checkpoint(folder: str | Path, params_template=None, opt_state_template
         raise ValueError(f"{path}: checkpoint format {raw.get('format')!r}, this code reads {FORMAT}")
     params, opt_state = raw["params"], raw["opt_state"]
     if params_template is not None:
-        params = serialization.from_state_dict(params_template, params)
+        params = _as_template_dtypes(params_template, serialization.from_state_dict(params_template, params))
     if opt_state_template is not None:
-        opt_state = serialization.from_state_dict(opt_state_template, opt_state)
+        opt_state = _as_template_dtypes(opt_state_template, serialization.from_state_dict(opt_state_template, opt_state))
     return Checkpoint(
         params=params,
         opt_state=opt_state,
