@@ -53,3 +53,25 @@ def test_models_stay_float32_under_x64(dim):
                 return jnp.sum(model.apply(p, feats, ptype)["acc"] ** 2)
 
             assert not _float64_matmuls(jax.grad(loss), params), f"{type(model).__name__}: float64 matmuls"
+
+
+def test_a_float64_checkpoint_restores_as_float32(tmp_path):
+    """Checkpoints written before 0.4.0 hold float64 GNS kernels; restored onto the model's
+    (float32) template they come back float32 with the same values."""
+    import numpy as np
+    import optax
+
+    from bench.train.checkpoint import load_checkpoint, save_checkpoint
+
+    feats, ptype = random_graph_features(jax.random.PRNGKey(0), 2, 10, 30)
+    model = GNS(particle_dimension=2, latent_size=8, num_mp_steps=1)
+    params = model.init(jax.random.PRNGKey(1), feats, ptype)
+    opt = optax.adamw(1e-3)
+    wide = jax.tree.map(lambda x: np.asarray(x, np.float64), params)
+    save_checkpoint(tmp_path, params=wide, opt_state=opt.init(wide), step=3, jax_key=np.zeros(2, np.uint32),
+                    numpy_rng={}, config={})  # fmt: skip
+    template = jax.eval_shape(lambda: params)
+    ckpt = load_checkpoint(tmp_path, template, jax.eval_shape(lambda: opt.init(params)))
+    assert {x.dtype for x in jax.tree.leaves(ckpt.params)} == {np.dtype(np.float32)}
+    for a, b in zip(jax.tree.leaves(ckpt.params), jax.tree.leaves(params)):
+        np.testing.assert_array_equal(a, b)
