@@ -5,10 +5,13 @@ parameter makes that parameter float64, and then every matmul it touches runs in
 
 import jax
 import jax.numpy as jnp
+import numpy as np
+import optax
 import pytest
 
 from bench.models.gns import GNS
 from bench.models.segnn import segnn_for
+from bench.train.checkpoint import load_checkpoint, save_checkpoint
 
 from random_graph import random_graph_features
 
@@ -58,11 +61,6 @@ def test_models_stay_float32_under_x64(dim):
 def test_a_float64_checkpoint_restores_as_float32(tmp_path):
     """Checkpoints written before 0.4.0 hold float64 GNS kernels; restored onto the model's
     (float32) template they come back float32 with the same values."""
-    import numpy as np
-    import optax
-
-    from bench.train.checkpoint import load_checkpoint, save_checkpoint
-
     feats, ptype = random_graph_features(jax.random.PRNGKey(0), 2, 10, 30)
     model = GNS(particle_dimension=2, latent_size=8, num_mp_steps=1)
     params = model.init(jax.random.PRNGKey(1), feats, ptype)
