@@ -250,8 +250,15 @@ def cmd_render(args: argparse.Namespace) -> int:
 # ---- bench run all / plan / runs / table / plot ------------------------------------------------
 def _executor(args: argparse.Namespace):
     from bench.harness.executors import make_executor
+    from bench.harness.spec import load_spec
 
-    return make_executor(args.executor, args.workers, args.scheduler)
+    workers = args.workers
+    if workers is None:
+        try:
+            workers = load_spec(args.preset, args.spec).workers if args.executor == "local" else 1
+        except ValueError as e:
+            raise CommandError(str(e)) from None
+    return make_executor(args.executor, workers, args.scheduler)
 
 
 def cmd_run(args: argparse.Namespace) -> int:
@@ -475,7 +482,8 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--scenes", help="comma-separated subset of the scenes (default: all seven)")
         if executor:
             p.add_argument("--executor", choices=["local", "dask"], default="local", help="local (default) or a Dask cluster")
-            p.add_argument("--workers", type=int, default=1, help="local process-pool size (default 1: in this process)")
+            p.add_argument("--workers", type=int, default=None,
+                           help="local process-pool size (default: the preset's `workers`, 1 = in this process)")
             p.add_argument("--scheduler", help="Dask scheduler address (with --executor dask), e.g. tcp://host:8786")
 
     p = sub.add_parser("run", help="run the whole chain: datasets -> training -> tuning -> evaluation -> reports")

@@ -34,6 +34,10 @@ presets:
     test_trajs: 4
     metric_stride: 10
     timing_loops: [0, 1, 3, 5]
+    # two processes on this 2-core machine: 1.48x the throughput of one for rollouts (two dam2d
+    # validation rollouts side by side 64 s, one alone 48 s), 1.27x for the SPH solver; Table 4's
+    # timing runs still run alone, in the main process
+    workers: 2
   tiny:
     models: [gns]
     tune_models: [gns]

@@ -174,6 +174,8 @@ def test_plan_for_the_paper_preset_lists_the_full_grid(tmp_path):
     rows = [e["run"] for e in stages["evaluate"] if e["run"].startswith("test")]
     assert "test rpf2d GNS_g,p,ν" in rows and "test dam2d SEGNN_g,p" in rows
     assert all(e["est_s"] > 0 for e in entries) and all(e["status"] == "pending" or e["status"].startswith("after") for e in entries)
+    # Table 4's runs are a stage of their own (run in-process, one at a time, whatever the executor)
+    assert len(stages["timing"]) == len(spec.timing_scenes()) * 2 * 4 and all(e["run"].startswith("timing") for e in stages["timing"])
     gns_train = [e for e in stages["train"] if "GNS-10-128" in e["run"]]
     assert gns_train and all("500000 steps" in e["run"] for e in gns_train)
 
@@ -187,3 +189,30 @@ def test_cached_simulators_are_dropped_when_memory_mappings_crowd(monkeypatch):
     assert not tasks.release_compiled_if_crowded() and tasks._SIMULATORS
     monkeypatch.setattr(tasks, "map_pressure", lambda: 0.9)
     assert tasks.release_compiled_if_crowded() and not tasks._SIMULATORS
+
+
+CACHE_PROBE = """
+import sys, jax, jax.numpy as jnp
+from bench.compile_cache import enable_compilation_cache
+print(enable_compilation_cache(sys.argv[1]))
+jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+jax.jit(lambda x: jnp.sin(x) @ x.T)(jnp.ones((7, 5))).block_until_ready()
+"""
+
+
+@pytest.mark.parametrize("from_env", [False, True])
+def test_compiled_executables_persist_beside_the_run_store(tmp_path, from_env):
+    import os
+    import subprocess
+    import sys
+
+    env = {k: v for k, v in os.environ.items() if not k.startswith("JAX_")}
+    expected = tmp_path / "runs" / "xla_cache"
+    if from_env:  # an explicit JAX_COMPILATION_CACHE_DIR wins over the run store's folder
+        expected = tmp_path / "shared_cache"
+        env["JAX_COMPILATION_CACHE_DIR"] = str(expected)
+    out = subprocess.run([sys.executable, "-c", CACHE_PROBE, str(tmp_path / "runs")], env=env, capture_output=True,
+                         text=True, timeout=120, check=True)  # fmt: skip
+    assert out.stdout.strip() == str(expected)
+    assert any(expected.iterdir()), f"no cache entry written under {expected}"
+    assert from_env != (tmp_path / "runs" / "xla_cache").exists()

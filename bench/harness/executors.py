@@ -18,6 +18,7 @@ Done = Callable[[dict[str, Any]], None]
 
 class InProcessExecutor:
     name = "in-process"
+    parallelism = 1
 
     def run(self, tasks: list[dict[str, Any]], runs_dir: str) -> Iterator[dict[str, Any]]:
         for task in tasks:
@@ -35,7 +36,7 @@ class ProcessPoolExecutor:
     def __init__(self, workers: int):
         if workers < 1:
             raise ValueError(f"--workers must be >= 1, got {workers}")
-        self.workers = workers
+        self.workers = self.parallelism = workers
         self.pool = cf.ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"))
 
     def run(self, tasks, runs_dir):
@@ -61,6 +62,11 @@ class DaskExecutor:
             raise RuntimeError("the Dask executor needs `pip install dask distributed`") from e
         self._own = not isinstance(scheduler, Client)
         self.client = Client(scheduler) if self._own else scheduler
+
+    @property
+    def parallelism(self) -> int:
+        """Worker threads of the cluster now (for the ETA; at least 1)."""
+        return max(1, sum(self.client.nthreads().values()))
 
     def run(self, tasks, runs_dir):
         from distributed import as_completed

@@ -17,7 +17,7 @@ from typing import Any, Callable
 
 from bench.data.assemble import dataset_path
 from bench.evaluate import finite_or_none
-from bench.harness import tuning
+from bench.harness import cost, tuning
 from bench.harness.executors import InProcessExecutor
 from bench.harness.spec import Row, Spec, TIMING_ALPHA, load_spec
 from bench.harness.store import RunStore, dataset_fingerprint
@@ -74,6 +74,11 @@ class Pipeline:
         task["checkpoints"] = str(self.runs_dir / "train" / self.spec.preset / f"{scene}_{model}_{variant}-{task['key'][:8]}")
         return task
 
+    def train_cost_s(self, scene: str, model: str, variant: str) -> float:
+        from bench.train.configs import train_config
+
+        return cost.train_s(scene, self.spec.preset, model, train_config(self.spec.preset, model, scene, variant=variant).to_dict())
+
     def eval_task(self, scene: str, model: str, variant: str, split: str, relax: RelaxParams, purpose: str,
                   n_trajs: int | None = None, keep_positions: bool = False) -> dict[str, Any]:  # fmt: skip
         train = self.train_task(scene, model, variant)
@@ -90,22 +95,23 @@ class Pipeline:
         return task
 
     # ---- running a stage -------------------------------------------------------------------------
-    def run_stage(self, name: str, tasks: list[dict[str, Any]]) -> dict[str, dict[str, Any]]:
-        """Run the tasks; {key: outcome}. Raises StageFailed when a later stage would lack inputs."""
+    def run_stage(self, name: str, tasks: list[dict[str, Any]], executor=None) -> dict[str, dict[str, Any]]:
+        """Run the tasks (on `executor`, default the pipeline's); {key: outcome}."""
+        executor = executor or self.executor
         t0 = time.perf_counter()
         n = len(tasks)
         todo = [t for t in tasks if not self.store.is_done(t["key"])]
         done_before = n - len(todo)
         out = {t["key"]: {"key": t["key"], "status": "done", "result": self.store.get(t["key"]).result, "cached": True}
                for t in tasks if t not in todo}  # fmt: skip
-        self.echo(f"[{name}] {n} runs, {done_before} already done, {len(todo)} to run ({self.executor.name})")
+        self.echo(f"[{name}] {n} runs, {done_before} already done, {len(todo)} to run ({executor.name})")
         by_key = {t["key"]: t for t in todo}
         spent, finished = 0.0, 0
-        for outcome in self.executor.run(todo, str(self.runs_dir)):
+        for outcome in executor.run(todo, str(self.runs_dir)):
             out[outcome["key"]] = outcome
             finished += 1
             spent += outcome.get("wall_s") or 0.0
-            eta = spent / finished * (len(todo) - finished)
+            eta = spent / finished * (len(todo) - finished) / executor.parallelism
             t = by_key.get(outcome["key"], {})
             what = _describe(t)
             status = outcome["status"] + (f" ({outcome['error'].splitlines()[0]})" if outcome.get("error") else "")
@@ -120,10 +126,13 @@ class Pipeline:
     def run(self) -> dict[str, Any]:
         spec = self.spec
         t_start = time.perf_counter()
-        gen = self.run_stage("datasets", [self.generate_task(s) for s in spec.scenes])
+        # longest first: a pool of workers then ends a stage together, not waiting on a late long task
+        scenes = sorted(spec.scenes, key=lambda s: -cost.generate_s(s, spec.preset))
+        gen = self.run_stage("datasets", [self.generate_task(s) for s in scenes])
         if any(o["status"] != "done" for o in gen.values()):
             raise StageFailed("dataset generation failed; see `bench runs --status failed`")
-        self.run_stage("train", [self.train_task(*t) for t in spec.trainings()])
+        trainings = sorted(spec.trainings(), key=lambda t: -self.train_cost_s(*t))
+        self.run_stage("train", [self.train_task(*t) for t in trainings])
         choices = self.tune()
         results = self.evaluate(choices)
         results["stage_s"] = dict(self.stage_times)
@@ -212,15 +221,17 @@ class Pipeline:
                     t = self.eval_task(scene, model, row.variant, "test", relax, f"test:{row.label}", keep_positions=True)
                     tasks.append(t)
                     rows.append((row, relax, t["key"]))
-        timing = []
+        timing, timing_tasks = [], []
         for scene in spec.timing_scenes():
             for model in spec.models:
                 for loops in spec.timing_loops:
                     relax = RelaxParams(loops, TIMING_ALPHA) if loops else RelaxParams()
                     t = self.eval_task(scene, model, "baseline", "test", relax, f"timing:l{loops}", n_trajs=1)
-                    tasks.append(t)
+                    timing_tasks.append(t)
                     timing.append((scene, model, loops, t["key"]))
         outcomes = self.run_stage("evaluate", tasks)
+        # Table 4's times per step: one run at a time in this process, never beside another worker
+        outcomes.update(self.run_stage("timing", timing_tasks, InProcessExecutor()))
         solver = self.solver_timings()
         out_rows = []
         for row, relax, key in rows:
@@ -281,7 +292,6 @@ def plan(spec: Spec, runs_dir="runs", data_dir="datasets") -> list[dict[str, Any
     """Every run `bench run all` would do, its status in the store and an estimated cost.
 
     Tuning steps 2 and 3 depend on step 1's choice: listed by count until step 1 is done."""
-    from bench.harness import cost
     from bench.train.configs import train_config
 
     pipe = Pipeline(spec, runs_dir, data_dir, echo=lambda _: None)
@@ -331,6 +341,6 @@ def plan(spec: Spec, runs_dir="runs", data_dir="datasets") -> list[dict[str, Any
         for m in spec.models:
             c = train_config(spec.preset, m, s).to_dict()
             for loops in spec.timing_loops:
-                entries.append({"stage": "evaluate", "run": f"timing {s} {m} loops={loops}", "key": None, "status": "pending",
+                entries.append({"stage": "timing", "run": f"timing {s} {m} loops={loops}", "key": None, "status": "pending",
                                 "est_s": cost.evaluate_s(s, spec.preset, m, c, loops, 1, spec.n_steps(s), spec.metric_stride)})  # fmt: skip
     return entries

@@ -18,7 +18,7 @@ from bench.scenes import PRESETS, SCENES, Scene
 
 DEFAULT_SPEC = Path(__file__).resolve().parents[2] / "experiments" / "benchmark.yaml"
 KEYS = {"models", "tune_models", "alpha_grid", "loops_grid", "beta_grid", "viscous_min_gain", "valid_trajs",
-        "test_trajs", "metric_stride", "timing_loops", "scenes"}  # fmt: skip
+        "test_trajs", "metric_stride", "timing_loops", "scenes", "workers"}  # fmt: skip
 MODELS = ("gns", "segnn")
 MODEL_LABEL = {"gns": "GNS", "segnn": "SEGNN"}
 TIMING_SCENES = ("rpf2d", "rpf3d")  # the paper's Table 4
@@ -55,6 +55,7 @@ class Spec:
     test_trajs: int
     metric_stride: int
     timing_loops: tuple[int, ...]
+    workers: int = 1  # local process-pool size of `bench run all` when --workers is not given
 
     def scene(self, name: str) -> Scene:
         return SCENES[name]
@@ -133,6 +134,7 @@ def load_spec(preset: str, path: str | Path | None = None, scenes: list[str] | N
         test_trajs=_number(block, "test_trajs", int, where, -1, minimum=-1),
         metric_stride=_number(block, "metric_stride", int, where, 10, minimum=1),
         timing_loops=_seq(block, "timing_loops", int, where, (0, 1, 3, 5), minimum=0),
+        workers=_number(block, "workers", int, where, 1, minimum=1),
     )  # fmt: skip
 
 

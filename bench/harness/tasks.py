@@ -15,6 +15,7 @@ import traceback
 from pathlib import Path
 from typing import Any
 
+from bench.compile_cache import enable_compilation_cache
 from bench.harness.store import RunStore, dataset_fingerprint, run_key
 
 log = logging.getLogger(__name__)
@@ -129,6 +130,7 @@ def execute_task(task: dict[str, Any], runs_dir: str) -> dict[str, Any]:
     # the same numerics in every process: float64 enabled as generation needs it (models and stored
     # positions stay float32); a fresh Dask or pool worker would otherwise run float32 statistics
     jax.config.update("jax_enable_x64", True)
+    enable_compilation_cache(runs_dir)
     store = RunStore(runs_dir)
     key, kind = task["key"], task["kind"]
     existing = store.get(key)
