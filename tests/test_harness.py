@@ -216,3 +216,26 @@ def test_compiled_executables_persist_beside_the_run_store(tmp_path, from_env):
     assert out.stdout.strip() == str(expected)
     assert any(expected.iterdir()), f"no cache entry written under {expected}"
     assert from_env != (tmp_path / "runs" / "xla_cache").exists()
+
+
+def test_timing_runs_alone_in_the_main_process_whatever_the_executor(tmp_path, monkeypatch):
+    from bench.harness.executors import InProcessExecutor
+    from bench.harness.pipeline import Pipeline
+
+    class Pool:  # stands in for a process pool or a Dask cluster
+        name, parallelism = "pool", 2
+
+    spec = load_spec("tiny")
+    pipe = Pipeline(spec, tmp_path / "runs", tmp_path / "data", tmp_path / "reports", executor=Pool(), echo=lambda _: None)
+    calls = []
+    monkeypatch.setattr(pipe, "run_stage", lambda name, tasks, executor=None: calls.append((name, executor, tasks)) or {})
+    monkeypatch.setattr(pipe, "solver_timings", lambda: {})
+    pipe.evaluate({})
+    stages = {name: (executor, tasks) for name, executor, tasks in calls}
+    assert set(stages) == {"evaluate", "timing"}
+    assert stages["evaluate"][0] is None  # the pipeline's own executor
+    timing_executor, timing_tasks = stages["timing"]
+    assert isinstance(timing_executor, InProcessExecutor)
+    assert len(timing_tasks) == len(spec.timing_scenes()) * len(spec.models) * len(spec.timing_loops)
+    assert all(t["purpose"].startswith("timing") for t in timing_tasks)
+    assert not any(t["purpose"].startswith("timing") for t in stages["evaluate"][1])
