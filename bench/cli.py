@@ -323,6 +323,9 @@ def cmd_plan(args: argparse.Namespace) -> int:
         counts[e["stage"]] = counts.get(e["stage"], 0) + 1
     print(f"{len(entries)} entries ({', '.join(f'{k}: {v}' for k, v in counts.items())}); estimated "
           f"{_duration(total)} in all, {_duration(todo)} still to run (rough, from this machine's throughputs)")  # fmt: skip
+    if spec.workers > 1:
+        print(f"(the sum over runs one after another; preset {spec.preset} runs {spec.workers} workers, which on this "
+              f"2-core machine gave 1.2-1.5x the throughput of one)")  # fmt: skip
     return 0
 
 

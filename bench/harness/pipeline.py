@@ -341,6 +341,8 @@ def plan(spec: Spec, runs_dir="runs", data_dir="datasets") -> list[dict[str, Any
         for m in spec.models:
             c = train_config(spec.preset, m, s).to_dict()
             for loops in spec.timing_loops:
-                entries.append({"stage": "timing", "run": f"timing {s} {m} loops={loops}", "key": None, "status": "pending",
+                relax = RelaxParams(loops, TIMING_ALPHA) if loops else RelaxParams()
+                key = pipe.eval_task(s, m, "baseline", "test", relax, "timing", n_trajs=1)["key"]
+                entries.append({"stage": "timing", "run": f"timing {s} {m} loops={loops}", "key": key, "status": status(key),
                                 "est_s": cost.evaluate_s(s, spec.preset, m, c, loops, 1, spec.n_steps(s), spec.metric_stride)})  # fmt: skip
     return entries
