@@ -527,6 +527,14 @@ def main(argv: list[str] | None = None) -> int:
     from bench.data.errors import DatasetError
 
     args = build_parser().parse_args(argv)
+    import jax
+
+    # every command with the numerics of a `bench run all` task (bench/harness/tasks.py): float64
+    # enabled, models float32. Without it `bench rollout` computed the Sinkhorn potentials and
+    # `bench train` the statistics in float32 (jax warned about each truncated float64 array), so
+    # their numbers differed from the harness's for the same checkpoint. Set before anything is
+    # built: jitted and cached functions keep the dtypes of their first call.
+    jax.config.update("jax_enable_x64", True)
     try:
         return args.func(args)
     except (CommandError, DatasetError, ValueError) as e:

@@ -18,6 +18,11 @@ def trained(tmp_path_factory):
     from conftest import synthetic_runs
     from bench.data.assemble import assemble_dataset
 
+    import jax
+
+    # as `bench train` runs (every bench command enables float64): `bench rollout` below reuses the
+    # cached neighbour functions of this process, which keep the dtypes they were built with
+    jax.config.update("jax_enable_x64", True)
     root = tmp_path_factory.mktemp("cli_rollout")
     out = {}
     for scene_name in ("ldc2d", "tgv2d"):
@@ -78,3 +83,21 @@ def test_rollout_of_a_missing_checkpoint_names_the_fix(trained, capsys):
     _, run = runs["tgv2d"]
     assert main(["rollout", str(run)]) == 1
     assert "best/ or latest/" in capsys.readouterr().err
+
+
+def test_rollout_runs_with_the_numerics_of_a_harness_task(trained):
+    """A fresh `bench rollout` process enables float64 as `bench run all` tasks do: no float64 array
+    (Sinkhorn potentials, statistics) is truncated to float32, which jax warns about."""
+    import os
+    import subprocess
+    import sys
+
+    root, runs = trained
+    folder, run = runs["tgv2d"]
+    env = {k: v for k, v in os.environ.items() if k != "JAX_ENABLE_X64"}
+    proc = subprocess.run([sys.executable, "-m", "bench.cli", "rollout", str(run / "latest"), "--steps", "4", "--stride", "2",
+                           "--out", str(root / "x64"), "--no-progress"], env=env, capture_output=True, text=True, timeout=300)  # fmt: skip
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "sinkhorn" in proc.stdout
+    truncated = [line for line in proc.stderr.splitlines() if "float64" in line and "not available" in line]
+    assert not truncated, truncated
