@@ -93,7 +93,7 @@ def test_rollout_runs_with_the_numerics_of_a_harness_task(trained):
     import sys
 
     root, runs = trained
-    folder, run = runs["tgv2d"]
+    _, run = runs["tgv2d"]
     env = {k: v for k, v in os.environ.items() if k != "JAX_ENABLE_X64"}
     proc = subprocess.run([sys.executable, "-m", "bench.cli", "rollout", str(run / "latest"), "--steps", "4", "--stride", "2",
                            "--out", str(root / "x64"), "--no-progress"], env=env, capture_output=True, text=True, timeout=300)  # fmt: skip
