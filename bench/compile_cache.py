@@ -31,7 +31,6 @@ def enable_compilation_cache(runs_dir: str | Path) -> Path:
     env = os.environ.get("JAX_COMPILATION_CACHE_DIR")
     folder = Path(env) if env else Path(runs_dir) / CACHE_FOLDER
     folder.mkdir(parents=True, exist_ok=True)
-    if jax.config.jax_compilation_cache_dir != str(folder):
-        jax.config.update("jax_compilation_cache_dir", str(folder))
+    jax.config.update("jax_compilation_cache_dir", str(folder))
     jax.config.update("jax_persistent_cache_min_compile_time_secs", MIN_COMPILE_TIME_S)
     return folder

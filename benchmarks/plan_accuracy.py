@@ -43,6 +43,7 @@ def main() -> None:
     estimated: dict[str, float] = defaultdict(float)
     for e in entries:
         stage = e["stage"].split()[0]
+        stage = "evaluate" if stage == "timing" else stage  # the store does not tell timing runs apart
         estimated[stage] += e["est_s"]
         if e["stage"] == "train" and e["key"]:
             r = store.get(e["key"])
