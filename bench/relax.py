@@ -211,6 +211,10 @@ class Relaxation:
         self._first_list = self.neighbor_fn.allocate(r_hat)
         return self._first_list
 
+    def forget_lists(self) -> None:
+        """The next rollout allocates its list from its own first frame (see CellListFns)."""
+        self._first_list = None
+
     def keep_list(self, nbrs) -> None:
         """A list grown during a rollout: later rollouts start from its buffer sizes (so a tuning
         grid compiles each grown size once, not once per rollout that overflows)."""

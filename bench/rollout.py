@@ -102,6 +102,19 @@ def clear_compiled_relaxations() -> None:
     _RELAXATIONS.clear()
 
 
+def forget_neighbour_buffer_sizes() -> None:
+    """Every neighbour list the next rollout, training or metric allocates is sized from its own
+    frames: the cached relaxations drop the lists they kept and every cell list its remembered
+    sizes. The compiled functions stay (a size seen before is still compiled). The harness calls
+    this before each task, so that a run's numbers depend on its inputs, not on the runs before
+    it in the same process (buffer lengths change the order of floating-point sums)."""
+    from bench.sph.cell_list import forget_buffer_sizes
+
+    for rlx, _ in _RELAXATIONS.values():
+        rlx.forget_lists()
+    forget_buffer_sizes()
+
+
 class Simulator:
     """A learned simulator bound to one dataset: model, parameters, statistics, graph and force
     treatment (everything `Trainer` resolved), plus the relaxation of that dataset."""

@@ -137,6 +137,11 @@ def execute_task(task: dict[str, Any], runs_dir: str) -> dict[str, Any]:
     if existing is not None and existing.status == "done":
         return {"key": key, "kind": kind, "status": "done", "result": existing.result, "error": None, "cached": True}
     store.mark_running(key, kind, task["config"])
+    from bench.rollout import forget_neighbour_buffer_sizes
+
+    # a run's numbers must not depend on which runs this process did before it (pool or Dask
+    # workers take tasks in any order): neighbour buffers sized from this task's frames only
+    forget_neighbour_buffer_sizes()
     started = time.time()
     holder: dict[str, Any] = {}
     try:

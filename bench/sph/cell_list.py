@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
+import weakref
 from typing import Callable
 
 import jax
@@ -167,12 +168,24 @@ _build_jit = jax.jit(_build, static_argnums=(1, 2))
 _count_pairs = jax.jit(_count_pairs, static_argnums=(1, 2))
 
 
+_INSTANCES: "weakref.WeakSet[CellListFns]" = weakref.WeakSet()
+
+
+def forget_buffer_sizes() -> None:
+    """Every cell list of the process forgets the buffer sizes of its earlier allocations."""
+    for fns in list(_INSTANCES):
+        fns.forget_sizes()
+
+
 class CellListFns:
     """`allocate` / `update` like jax-md's NeighborListFns.
 
     An allocation reuses the buffer sizes of the previous one for the same particle count when
     they hold the new frame and are less than twice what it needs: consumers of the list
-    compile once per shape, and padding entries do not change any sum over real pairs.
+    compile once per shape. Padding adds no pair, but a buffer of another length can change the
+    order of floating-point sums (a float32 training drifts ~1e-4 in 60 steps), so the harness
+    calls `forget_buffer_sizes` before every task: a run's sizes depend on its own inputs only,
+    not on what ran before it in the process.
     """
 
     def __init__(self, displacement, box, periodic, cutoff: float, skin: float, capacity_multiplier: float = 1.25):
@@ -183,6 +196,11 @@ class CellListFns:
         self.skin = skin
         self.capacity_multiplier = capacity_multiplier
         self._last_grid: dict[int, CellGrid] = {}  # particle count -> grid of the last allocation
+        _INSTANCES.add(self)
+
+    def forget_sizes(self) -> None:
+        """The next allocation sizes its buffers from its own frame, as on a new object."""
+        self._last_grid.clear()
 
     def allocate(self, r, extra_capacity: int = 0) -> CellNeighborList:
         r_np = np.asarray(r)
