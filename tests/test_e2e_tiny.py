@@ -76,6 +76,23 @@ def test_tiny_chain_writes_every_table_with_the_right_rows(tiny):
     assert "done in" in stdout
 
 
+def test_plan_after_the_chain_lists_every_run_it_did_as_done(tiny):
+    """`bench plan` replays the tuning recipe on the store: after a finished chain no step is left
+    as a placeholder ("after alpha", "after tuning") and every listed run is one the chain did."""
+    from bench.harness.pipeline import plan
+    from bench.harness.spec import load_spec
+
+    root, _ = tiny
+    entries = plan(load_spec("tiny", scenes=SCENES.split(",")), root / "runs", root / "datasets")
+    assert [e for e in entries if e["status"] != "done"] == []
+    stages = {e["stage"] for e in entries}
+    assert {"tune baseline", "tune alpha", "tune loops", "tune beta", "evaluate", "timing"} <= stages
+    done = {r.key for r in RunStore(root / "runs").records() if r.status == "done"}
+    assert {e["key"] for e in entries} <= done
+    relaxed = [e for e in entries if e["stage"] == "evaluate" and ("_p" in e["run"] or ",p" in e["run"])]
+    assert relaxed and all(e["key"] for e in relaxed)
+
+
 def _records(runs):
     return {r.key: r for r in RunStore(runs).records()}
 

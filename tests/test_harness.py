@@ -180,6 +180,33 @@ def test_plan_for_the_paper_preset_lists_the_full_grid(tmp_path):
     assert gns_train and all("500000 steps" in e["run"] for e in gns_train)
 
 
+def test_plan_lists_the_next_tuning_step_by_key_once_the_step_before_is_stored(tmp_path):
+    """With the baseline and alpha waves in the store, `bench plan` knows each chain's alpha: the
+    loops runs appear by key at that alpha, beta waits as a placeholder, test rows after tuning."""
+    from bench.harness.pipeline import Pipeline
+
+    spec = load_spec("tiny", scenes=["tgv2d"])
+    pipe = Pipeline(spec, tmp_path / "runs", tmp_path / "data", echo=lambda _: None)
+    (chain,) = spec.chains()
+    better = {0.01: 1e-3, 0.03: 1e-5}  # alpha 0.03 scores lower: the loops wave must use it
+    for step, p in [("baseline", RelaxParams())] + [("alpha", q) for q in tuning.alpha_candidates(spec.alpha_grid)]:
+        t = pipe.eval_task(*chain, "valid", p, f"tune:{step}")
+        v = better.get(p.alpha, 1e-2)
+        metrics = {name: {"mean": v} for name in tuning.SCORE_METRICS}
+        pipe.store.write(t["key"], "evaluate", t["config"], "done", {"metrics": metrics, "timing": {}}, None, 0.0)
+    entries = plan(spec, tmp_path / "runs", tmp_path / "data")
+    by_stage = {}
+    for e in entries:
+        by_stage.setdefault(e["stage"], []).append(e)
+    assert all(e["status"] == "done" for e in by_stage["tune baseline"] + by_stage["tune alpha"])
+    loops = by_stage["tune loops"]
+    assert [e["run"].split()[-1] for e in loops] == ["l1_a0.03"] + [f"l{n}_a0.03" for n in spec.loops_grid]
+    # loops = 1 at that alpha is the alpha step's own run (same key), the others are to run
+    assert all(e["key"] for e in loops) and [e["status"] for e in loops] == ["done"] + ["pending"] * len(spec.loops_grid)
+    assert [e["status"] for e in by_stage["tune beta"]] == ["after loops"] and "tune loops, beta" not in by_stage
+    assert {e["status"] for e in by_stage["evaluate"] if "_p" in e["run"]} == {"after tuning"}
+
+
 def test_cached_simulators_are_dropped_when_memory_mappings_crowd(monkeypatch):
     from bench.harness import tasks
 

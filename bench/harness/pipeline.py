@@ -166,29 +166,40 @@ class Pipeline:
             out.append((RelaxParams(**t["config"]["relax"]), metrics, timing))
         return out
 
-    def tune(self) -> dict[tuple[str, str, str], ChainChoice]:
+    def _run_wave(self, name: str, candidates: dict[tuple, list[RelaxParams]]) -> dict[tuple, list[tuple[RelaxParams, dict, dict]]]:
+        tasks = {c: [self.eval_task(*c, "valid", p, f"tune:{name}") for p in ps] for c, ps in candidates.items()}
+        outcomes = self.run_stage(f"tune {name}", [t for ts in tasks.values() for t in ts])
+        return {c: self._summaries(outcomes, ts) for c, ts in tasks.items()}
+
+    def tune(self, wave: Callable | None = None) -> dict[tuple[str, str, str], ChainChoice] | None:
+        """The three-step recipe on every chain, one wave of runs per step. `wave(name, {chain:
+        candidates})` gives each chain's (relaxation, metrics, timing); by default it runs them.
+        `bench plan` passes one that reads the store and returns None where a wave is not done:
+        the recipe then stops there and this returns None."""
         spec = self.spec
         chains = spec.chains()
         choices = {c: ChainChoice() for c in chains}
-
-        def wave(name: str, candidates: dict[tuple, list[RelaxParams]]) -> dict[tuple, list[tuple[RelaxParams, dict, dict]]]:
-            tasks = {c: [self.eval_task(*c, "valid", p, f"tune:{name}") for p in ps] for c, ps in candidates.items()}
-            outcomes = self.run_stage(f"tune {name}", [t for ts in tasks.values() for t in ts])
-            return {c: self._summaries(outcomes, ts) for c, ts in tasks.items()}
+        wave = wave or self._run_wave
 
         base = wave("baseline", {c: [RelaxParams()] for c in chains})
         step1 = wave("alpha (loops=1)", {c: tuning.alpha_candidates(spec.alpha_grid) for c in chains})
+        if base is None or step1 is None:
+            return None
         for c in chains:
             ch = choices[c]
             ch.trace += [_trace("baseline", *e) for e in base[c]] + [_trace("alpha", *e) for e in step1[c]]
             ch.p, ch.p_score = tuning.best([(p, m) for p, m, _ in step1[c]])
         step2 = wave("loops", {c: tuning.loops_candidates(choices[c].p.alpha, spec.loops_grid) for c in chains})
+        if step2 is None:
+            return None
         for c in chains:
             ch = choices[c]
             ch.trace += [_trace("loops", *e) for e in step2[c]]
             ch.p, ch.p_score = tuning.best([(p, m) for p, m, _ in step2[c]])
         if spec.beta_grid:
             step3 = wave("beta", {c: tuning.beta_candidates(choices[c].p, spec.beta_grid) for c in chains})
+            if step3 is None:
+                return None
             for c in chains:
                 ch = choices[c]
                 ch.trace += [_trace("beta", *e) for e in step3[c]]
@@ -291,7 +302,8 @@ def run_all(preset: str, runs_dir="runs", data_dir="datasets", reports_dir="repo
 def plan(spec: Spec, runs_dir="runs", data_dir="datasets") -> list[dict[str, Any]]:
     """Every run `bench run all` would do, its status in the store and an estimated cost.
 
-    Tuning steps 2 and 3 depend on step 1's choice: listed by count until step 1 is done."""
+    Each tuning step depends on the choice of the one before: its runs are listed by key once
+    the store holds that step, as placeholders before; the relaxed test rows likewise."""
     from bench.train.configs import train_config
 
     pipe = Pipeline(spec, runs_dir, data_dir, echo=lambda _: None)
@@ -314,29 +326,51 @@ def plan(spec: Spec, runs_dir="runs", data_dir="datasets") -> list[dict[str, Any
         entries.append({"stage": "train", "run": f"train {s} {m.upper()}-{c['num_mp_steps']}-{c['latent_size']} {v} "
                         f"({c['step_max']} steps)", "key": t["key"], "status": status(t["key"]),
                         "est_s": cost.train_s(s, spec.preset, m, c)})  # fmt: skip
-    for s, m, v in spec.chains():
+    def eval_cost(s: str, m: str, v: str, loops: int, n_trajs: int) -> float:
         c = train_config(spec.preset, m, s, variant=v).to_dict()
-        n_steps = spec.n_steps(s)
-        cands = [("baseline", RelaxParams())] + [("alpha", p) for p in tuning.alpha_candidates(spec.alpha_grid)]
-        for step, p in cands:
-            t = pipe.eval_task(s, m, v, "valid", p, f"tune:{step}")
-            entries.append({"stage": f"tune {step}", "run": f"{s} {m} {v} valid {p.label()}", "key": t["key"],
-                            "status": status(t["key"]), "est_s": cost.evaluate_s(s, spec.preset, m, c, p.loops,
-                            spec.valid_trajs, n_steps, spec.metric_stride)})  # fmt: skip
-        n_later = len(spec.loops_grid) + len(spec.beta_grid)
-        entries.append({"stage": "tune loops, beta", "run": f"{s} {m} {v} valid: loops {list(spec.loops_grid)} at the best "
-                        f"alpha, then beta {list(spec.beta_grid)}", "key": None, "status": "after alpha",
-                        "est_s": n_later * cost.evaluate_s(s, spec.preset, m, c, max(spec.loops_grid or (1,)),
-                                                           spec.valid_trajs, n_steps, spec.metric_stride)})  # fmt: skip
+        return cost.evaluate_s(s, spec.preset, m, c, loops, n_trajs, spec.n_steps(s), spec.metric_stride)
+
+    # the recipe replayed on the store: a step's runs are listed once the step before it is done
+    stopped_at: list[str] = []
+
+    def stored_wave(name: str, candidates: dict[tuple, list[RelaxParams]]):
+        outcomes, complete = {}, True
+        tasks = {}
+        for ch, ps in candidates.items():
+            tasks[ch] = [pipe.eval_task(*ch, "valid", p, f"tune:{name}") for p in ps]
+            for p, t in zip(ps, tasks[ch]):
+                st = status(t["key"])
+                entries.append({"stage": f"tune {name.split()[0]}", "run": f"{ch[0]} {ch[1]} {ch[2]} valid {p.label()}",
+                                "key": t["key"], "status": st, "est_s": eval_cost(*ch, p.loops, spec.valid_trajs)})  # fmt: skip
+                if st == "done":
+                    outcomes[t["key"]] = {"status": "done", "result": store.get(t["key"]).result}
+                complete = complete and st == "done"
+        if not complete:
+            stopped_at.append(name.split()[0])
+            return None
+        return {ch: pipe._summaries(outcomes, ts) for ch, ts in tasks.items()}
+
+    choices = pipe.tune(stored_wave)
+    loops_max = max(spec.loops_grid or (1,))
+    for s, m, v in spec.chains() if choices is None else ():
+        if stopped_at[0] in ("baseline", "alpha"):
+            entries.append({"stage": "tune loops, beta", "run": f"{s} {m} {v} valid: loops {list(spec.loops_grid)} at the best "
+                            f"alpha, then beta {list(spec.beta_grid)}", "key": None, "status": "after alpha",
+                            "est_s": (len(spec.loops_grid) + len(spec.beta_grid)) * eval_cost(s, m, v, loops_max, spec.valid_trajs)})  # fmt: skip
+        elif stopped_at[0] == "loops" and spec.beta_grid:
+            entries.append({"stage": "tune beta", "run": f"{s} {m} {v} valid: beta {list(spec.beta_grid)} at the best loops",
+                            "key": None, "status": "after loops",
+                            "est_s": len(spec.beta_grid) * eval_cost(s, m, v, loops_max, spec.valid_trajs)})  # fmt: skip
     for s in spec.scenes:
         for m in spec.models:
-            c = train_config(spec.preset, m, s).to_dict()
             for row in spec.rows(s, m):
-                entries.append({"stage": "evaluate", "run": f"test {s} {row.label}", "key": None,
-                                "status": "after tuning" if row.relax != "none" else status(
-                                    pipe.eval_task(s, m, row.variant, "test", RelaxParams(), "", keep_positions=True)["key"]),
-                                "est_s": cost.evaluate_s(s, spec.preset, m, c, 3 if row.relax != "none" else 0,
-                                                         spec.test_trajs, spec.n_steps(s), spec.metric_stride)})  # fmt: skip
+                relax = RelaxParams() if row.relax == "none" else (pipe.relax_for(row, choices) if choices else None)
+                if choices is not None and relax is None:
+                    continue  # a _nu row where tuning kept no viscous term (as `bench run all` skips it)
+                key = pipe.eval_task(s, m, row.variant, "test", relax, "", keep_positions=True)["key"] if relax else None
+                entries.append({"stage": "evaluate", "run": f"test {s} {row.label}" + (f" {relax.label()}" if relax and row.relax != "none" else ""),
+                                "key": key, "status": status(key) if key else "after tuning",
+                                "est_s": eval_cost(s, m, row.variant, relax.loops if relax else 3, spec.test_trajs)})  # fmt: skip
     for s in spec.timing_scenes():
         for m in spec.models:
             c = train_config(spec.preset, m, s).to_dict()
