@@ -112,6 +112,20 @@ def _results(diverged=False, failed=False):
             "timing": [], "solver_ms_per_frame": {}}  # fmt: skip
 
 
+def test_table3_marks_a_choice_on_the_edge_of_its_grid():
+    res = _results()
+    tuned = res["tuning"][0]
+    tuned["trace"] += [{"step": "alpha", "relax": {"loops": 1, "alpha": a, "beta": 0}} for a in (0.005, 0.01)]
+    tuned["trace"] += [{"step": "loops", "relax": {"loops": n, "alpha": 0.02, "beta": 0}} for n in (1, 3, 5)]
+    row = {t.name: t for t in all_tables(res)}["table3"].rows[0]
+    assert row[-1] == "α = top of grid"  # alpha 0.02 the largest tried, loops 3 inside [1, 5]
+    tuned["p"] = {"loops": 5, "alpha": 0.005, "beta": 0.0}
+    row = {t.name: t for t in all_tables(res)}["table3"].rows[0]
+    assert row[-1] == "α = bottom of grid, loops = top of grid"
+    tuned["p"] = {"loops": 3, "alpha": 0.01, "beta": 0.0}
+    assert {t.name: t for t in all_tables(res)}["table3"].rows[0][-1] == "—"
+
+
 def test_tables_flag_divergence_and_failures_never_nan():
     res = _results(diverged=True, failed=True)
     tables = {t.name: t for t in all_tables(res)}

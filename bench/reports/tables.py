@@ -103,6 +103,20 @@ def _steps(results: dict[str, Any], scene: str) -> str:
     return "?"
 
 
+def grid_edges(trace: list[dict[str, Any]], p: dict[str, Any] | None) -> str:
+    """Where a choice sits on the edge of its tuning grid (a value beyond it was never tried)."""
+    if not p:
+        return "—"
+    notes = []
+    for step, name, label in (("alpha", "alpha", "α"), ("loops", "loops", "loops")):
+        grid = sorted({e["relax"][name] for e in trace if e["step"] == step})
+        if len(grid) > 1 and p[name] == grid[-1]:
+            notes.append(f"{label} = top of grid")
+        elif len(grid) > 1 and p[name] == grid[0] and step == "alpha":
+            notes.append(f"{label} = bottom of grid")
+    return ", ".join(notes) or "—"
+
+
 def table3(results: dict[str, Any]) -> Table:
     rows = []
     for t in results["tuning"]:
@@ -111,12 +125,14 @@ def table3(results: dict[str, Any]) -> Table:
         paper_s = f"{paper[0]} / {paper[1]} / {paper[2] if paper[2] else '—'}" if paper else ""
         rows.append([SCENE_LABEL[t["scene"]], MODEL_LABEL[t["model"]] + ("_g" if t["variant"] == "g" else ""),
                      p["loops"] if p else "—", f"{p['alpha']:g}" if p else "—", f"{nu['beta']:g}" if nu else "—",
-                     paper_s, t["nu_reason"]])  # fmt: skip
+                     paper_s, t["nu_reason"], grid_edges(t.get("trace", []), p)])  # fmt: skip
     models = ", ".join(MODEL_LABEL[m] for m in results["tune_models"])
     return Table("table3", f"Table 3: relaxation parameters chosen by the three-step recipe (tuned on {models})",
-                 ["Scene", "Tuned on", "loops", "α", "β", "paper (loops / α / β)", "viscous step"], rows,
+                 ["Scene", "Tuned on", "loops", "α", "β", "paper (loops / α / β)", "viscous step", "grid edge"], rows,
                  "Selection on the validation split by the mean of log10(MSE, Sinkhorn, MSE_Ekin); "
-                 "diverged configurations excluded. Models not tuned reuse these values, as the paper.")  # fmt: skip
+                 "diverged configurations excluded. Models not tuned reuse these values, as the paper. "
+                 "Grid edge: the choice is the largest (or smallest) value tried, so one beyond the grid "
+                 "may score better; widen the preset's grid in experiments/benchmark.yaml to find out.")  # fmt: skip
 
 
 def table4(results: dict[str, Any]) -> Table:
