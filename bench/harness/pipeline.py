@@ -367,10 +367,10 @@ def plan(spec: Spec, runs_dir="runs", data_dir="datasets") -> list[dict[str, Any
                 relax = RelaxParams() if row.relax == "none" else (pipe.relax_for(row, choices) if choices else None)
                 if choices is not None and relax is None:
                     continue  # a _nu row where tuning kept no viscous term (as `bench run all` skips it)
-                key = pipe.eval_task(s, m, row.variant, "test", relax, "", keep_positions=True)["key"] if relax else None
-                entries.append({"stage": "evaluate", "run": f"test {s} {row.label}" + (f" {relax.label()}" if relax and row.relax != "none" else ""),
+                key = pipe.eval_task(s, m, row.variant, "test", relax, "", keep_positions=True)["key"] if relax is not None else None
+                entries.append({"stage": "evaluate", "run": f"test {s} {row.label}" + (f" {relax.label()}" if relax is not None and row.relax != "none" else ""),
                                 "key": key, "status": status(key) if key else "after tuning",
-                                "est_s": eval_cost(s, m, row.variant, relax.loops if relax else 3, spec.test_trajs)})  # fmt: skip
+                                "est_s": eval_cost(s, m, row.variant, relax.loops if relax is not None else 3, spec.test_trajs)})  # fmt: skip
     for s in spec.timing_scenes():
         for m in spec.models:
             c = train_config(spec.preset, m, s).to_dict()
