@@ -10,7 +10,7 @@ from bench.harness.pipeline import plan
 from bench.harness.spec import load_spec
 from bench.harness.store import RunStore, run_key
 from bench.relax import RelaxParams
-from bench.reports.tables import all_tables, cell, pareto_front
+from bench.reports.tables import all_tables, pareto_front
 
 
 def metrics(mse, sink, ekin, diverged=0):
