@@ -334,19 +334,19 @@ def plan(spec: Spec, runs_dir="runs", data_dir="datasets") -> list[dict[str, Any
     stopped_at: list[str] = []
 
     def stored_wave(name: str, candidates: dict[tuple, list[RelaxParams]]):
-        outcomes, complete = {}, True
-        tasks = {}
+        step = name.split()[0]
+        outcomes, tasks = {}, {}
         for ch, ps in candidates.items():
             tasks[ch] = [pipe.eval_task(*ch, "valid", p, f"tune:{name}") for p in ps]
             for p, t in zip(ps, tasks[ch]):
-                st = status(t["key"])
-                entries.append({"stage": f"tune {name.split()[0]}", "run": f"{ch[0]} {ch[1]} {ch[2]} valid {p.label()}",
-                                "key": t["key"], "status": st, "est_s": eval_cost(*ch, p.loops, spec.valid_trajs)})  # fmt: skip
-                if st == "done":
-                    outcomes[t["key"]] = {"status": "done", "result": store.get(t["key"]).result}
-                complete = complete and st == "done"
-        if not complete:
-            stopped_at.append(name.split()[0])
+                rec = store.get(t["key"])
+                entries.append({"stage": f"tune {step}", "run": f"{ch[0]} {ch[1]} {ch[2]} valid {p.label()}", "key": t["key"],
+                                "status": rec.status if rec is not None else "pending",
+                                "est_s": eval_cost(*ch, p.loops, spec.valid_trajs)})  # fmt: skip
+                if rec is not None and rec.status == "done":
+                    outcomes[t["key"]] = {"status": "done", "result": rec.result}
+        if any(t["key"] not in outcomes for ts in tasks.values() for t in ts):
+            stopped_at.append(step)
             return None
         return {ch: pipe._summaries(outcomes, ts) for ch, ts in tasks.items()}
 
@@ -364,7 +364,7 @@ def plan(spec: Spec, runs_dir="runs", data_dir="datasets") -> list[dict[str, Any
     for s in spec.scenes:
         for m in spec.models:
             for row in spec.rows(s, m):
-                relax = RelaxParams() if row.relax == "none" else (pipe.relax_for(row, choices) if choices else None)
+                relax = RelaxParams() if row.relax == "none" else (pipe.relax_for(row, choices) if choices is not None else None)
                 if choices is not None and relax is None:
                     continue  # a _nu row where tuning kept no viscous term (as `bench run all` skips it)
                 key = pipe.eval_task(s, m, row.variant, "test", relax, "", keep_positions=True)["key"] if relax is not None else None
