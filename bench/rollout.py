@@ -182,7 +182,7 @@ class Simulator:
                 nxt.block_until_ready()
                 if not bool(new_nbrs.did_buffer_overflow):
                     break
-                nbrs = nb.grow(self.graph, nbrs, np.asarray(window[:, isl - 1]), growth=1.5)
+                nbrs = nb.grow(self.graph, nbrs, np.asarray(window[:, isl - 1]), growth=1.5, short=int(new_nbrs.overflow))
                 reallocs += 1
             else:
                 raise RuntimeError(f"graph neighbour list still overflows after {MAX_REALLOCATIONS} re-allocations")

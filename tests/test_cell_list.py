@@ -99,3 +99,50 @@ def test_nearby_frames_share_a_list_shape_and_its_compilation():
 
     assert int(n_pairs(a)) > 0 and int(n_pairs(b)) > 0
     assert n_pairs._cache_size() == 1
+
+
+def _spread_and_piled(n: int = 200, piled: int = 14):
+    """A spread 2D configuration, and the same with `piled` particles moved into one cell apart
+    from the others: the cell overflows, the pair count stays within the 1.25x headroom."""
+    rng = np.random.default_rng(3)
+    r = rng.uniform(0.0, 1.0, (n, 2))
+    r = r[np.argsort(r[:, 0])]
+    far = np.array([0.92, 0.95])  # the pile: x 0.92 ... 0.985, inside cell (9, 9)
+    r = r[np.linalg.norm(r - far, axis=1) > 0.25][:n - piled]  # keep the pile's corner empty
+    pile = far + 0.005 * np.arange(piled)[:, None] * np.array([[1.0, 0.0]])
+    spread = np.concatenate([r, rng.uniform(0.1, 0.6, (piled, 2))])
+    return spread, np.concatenate([r, pile])
+
+
+def test_overflow_says_which_buffer_ran_short():
+    from bench.sph.cell_list import CELL_SHORT, PAIR_SHORT
+
+    box = np.array([1.0, 1.0])
+    disp, _ = box_space(box, (False, False))
+    fns = CellListFns(disp, box, (False, False), 0.1, 0.0)
+    spread, piled = _spread_and_piled()
+    nbrs = fns.allocate(spread)
+    assert int(nbrs.overflow) == 0
+    assert int(nbrs.update(piled).overflow) == CELL_SHORT
+    dense = 0.5 + 0.2 * (spread - 0.5)  # everything within a few cutoffs: many more pairs per cell
+    assert int(nbrs.update(dense).overflow) & PAIR_SHORT
+    # sticky: a later frame that fits does not clear the flag of an earlier one
+    assert int(nbrs.update(piled).update(spread).overflow) == CELL_SHORT
+
+
+def test_graph_grow_enlarges_only_the_buffer_that_ran_short():
+    from bench.train import neighbors as nb
+
+    spec = nb.GraphSpec(box=(1.0, 1.0), periodic=(False, False), cutoff=0.1, capacity_multiplier=1.25)
+    spread, piled = _spread_and_piled()
+    old = nb.allocate(spec, spread)
+    short = int(old.update(piled).overflow)
+    grown = nb.grow(spec, old, piled, growth=1.5, short=short)
+    assert grown.grid.cell_capacity > old.grid.cell_capacity
+    assert grown.grid.pair_capacity == old.grid.pair_capacity  # before: grown 1.5x with the cells
+    assert not bool(grown.update(piled).did_buffer_overflow)
+    assert pair_set(grown.update(piled).idx, len(piled)) == reference_pairs(piled, np.ones(2), np.zeros(2, bool), 0.1)
+    # without the bits (an overflow seen elsewhere, e.g. inside a jitted rollout) both grow
+    both = nb.grow(spec, old, piled, growth=1.5)
+    assert both.grid.pair_capacity >= 1.5 * old.grid.pair_capacity
+    assert both.grid.cell_capacity > old.grid.cell_capacity

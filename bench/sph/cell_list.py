@@ -8,7 +8,9 @@ preset) have one or two. Here the neighbouring cells along each axis are dedupli
 The list has jax-md's sparse layout and interface: `idx` is (2, capacity) holding (j, i) with
 i ascending and padding index N; `update(r)` rebuilds only when a particle moved more than half
 the skin since the last build; `did_buffer_overflow` is set when a cell or the pair buffer was
-too small, and the caller must re-allocate.
+too small, and the caller must re-allocate. `overflow` says which (CELL_SHORT | PAIR_SHORT), so
+the caller grows only that buffer: padded pairs cost as much as real ones, and particles piling
+into one cell must not inflate the pair buffer.
 """
 
 from __future__ import annotations
@@ -21,6 +23,9 @@ from typing import Callable
 import jax
 import jax.numpy as jnp
 import numpy as np
+
+CELL_SHORT = 1  # bits of CellNeighborList.overflow: a cell held more particles than its slots
+PAIR_SHORT = 2  # more pairs within the cutoff than the pair buffer holds
 
 
 @dataclasses.dataclass(frozen=True)
@@ -40,13 +45,13 @@ class CellGrid:
 class CellNeighborList:
     idx: jax.Array
     reference_position: jax.Array
-    overflow: jax.Array
+    overflow: jax.Array  # int32 bit mask of CELL_SHORT / PAIR_SHORT, sticky until re-allocation
     grid: CellGrid = dataclasses.field(metadata=dict(static=True))
     displacement: Callable = dataclasses.field(metadata=dict(static=True))
 
     @property
     def did_buffer_overflow(self) -> jax.Array:
-        return self.overflow
+        return self.overflow != 0
 
     def update(self, r: jax.Array) -> "CellNeighborList":
         r = jnp.asarray(r, dtype=self.reference_position.dtype)
@@ -153,8 +158,8 @@ def _build(r, grid: CellGrid, displacement):
     j_all = j.reshape(-1).astype(jnp.int32)
     idx_i = jnp.full(grid.pair_capacity, n_particles, jnp.int32).at[target].set(i_all, mode="drop")
     idx_j = jnp.full(grid.pair_capacity, n_particles, jnp.int32).at[target].set(j_all, mode="drop")
-    overflow = cell_overflow | (n_pairs > grid.pair_capacity)
-    return jnp.stack([idx_j, idx_i]), overflow
+    overflow = jnp.where(cell_overflow, CELL_SHORT, 0) | jnp.where(n_pairs > grid.pair_capacity, PAIR_SHORT, 0)
+    return jnp.stack([idx_j, idx_i]), overflow.astype(jnp.int32)
 
 
 def _count_pairs(r, grid: CellGrid, displacement) -> jax.Array:

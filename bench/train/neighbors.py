@@ -22,7 +22,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from bench.data.metadata import box_size, periodic_axes
-from bench.sph.cell_list import CellListFns, CellNeighborList, bucket, bucket_cell_slots
+from bench.sph.cell_list import CELL_SHORT, PAIR_SHORT, CellListFns, CellNeighborList, bucket, bucket_cell_slots
 from bench.sph.space import box_space
 
 DEFAULT_MULTIPLIER = 1.25
@@ -75,20 +75,28 @@ def allocate(spec: GraphSpec, r, capacity: dict[str, int] | None = None) -> Cell
         n = np.asarray(r).shape[0]
         # placeholders of the new shapes (update's lax.cond needs both branches alike); skin 0: update rebuilds
         idx = jnp.full((2, grid.pair_capacity), n, jnp.int32)
-        nbrs = dataclasses.replace(nbrs, grid=grid, idx=idx, overflow=jnp.zeros((), bool)).update(jnp.asarray(r))
+        nbrs = dataclasses.replace(nbrs, grid=grid, idx=idx, overflow=jnp.zeros((), jnp.int32)).update(jnp.asarray(r))
     return nbrs
 
 
-def grow(spec: GraphSpec, old: CellNeighborList, r, growth: float = GROWTH) -> CellNeighborList:
-    """Re-allocate after an overflow from positions r, never smaller than `old` and with at least
-    `growth` times its pair buffer (and one more cell slot), so repeated overflows terminate.
-    Every new capacity recompiles what takes the list: rollouts grow by more than training steps."""
+def grow(spec: GraphSpec, old: CellNeighborList, r, growth: float = GROWTH, short: int | None = None) -> CellNeighborList:
+    """Re-allocate after an overflow from positions r, never smaller than `old` and at least what r
+    needs. The buffer that overflowed (`short`, the list's `overflow` bits; both when None) grows to
+    at least `growth` times its size (a cell: sqrt(growth), and one slot more), so repeated
+    overflows terminate; the other keeps its size unless r needs more. Every new capacity
+    recompiles what takes the list: rollouts grow by more than training steps.
+
+    Growing only the short buffer matters when particles pile into a few cells (a model pushing
+    fluid through a wall): before, each cell overflow also grew the pair buffer 1.5x, and a dam2d
+    validation rollout ended with 31x the pairs it needed, every padded pair computed each step."""
     fresh = neighbor_fns(spec).allocate(np.asarray(r))
-    cap = {
-        "cell": bucket_cell_slots(max(fresh.grid.cell_capacity, old.grid.cell_capacity + 1,
-                           math.ceil(old.grid.cell_capacity * math.sqrt(growth)))),
-        "pair": bucket(max(fresh.grid.pair_capacity, math.ceil(old.grid.pair_capacity * growth))),
-    }
+    short = CELL_SHORT | PAIR_SHORT if not short else int(short)
+    cell, pair = old.grid.cell_capacity, old.grid.pair_capacity
+    if short & CELL_SHORT:
+        cell = max(cell + 1, math.ceil(cell * math.sqrt(growth)))
+    if short & PAIR_SHORT:
+        pair = math.ceil(pair * growth)
+    cap = {"cell": bucket_cell_slots(max(fresh.grid.cell_capacity, cell)), "pair": bucket(max(fresh.grid.pair_capacity, pair))}
     return allocate(spec, r, cap)
 
 

@@ -232,7 +232,7 @@ def _compiled(st: _Static):
 
         # starts from the clean window (LagrangeBench), first features noisy
         _, feats, nbrs_s = jax.lax.fori_loop(0, unroll, body, (pos[:, :isl], feats, nbrs_s))
-        return jax.lax.stop_gradient(feats), target, nbrs_s.did_buffer_overflow
+        return jax.lax.stop_gradient(feats), target, nbrs_s.overflow  # which buffer ran short (bits)
 
     def batch_loss(params, feats, targets, ptypes):
         # lax.map, not vmap: a vmapped model batches its gathers and segment sums, which XLA on
@@ -248,7 +248,7 @@ def _compiled(st: _Static):
             lambda args: prepare(params, stats, nbrs, *args, unroll), (pos, ptypes, keys)
         )
         loss, grads = jax.value_and_grad(batch_loss)(params, feats, targets, ptypes)
-        return loss, grads, jnp.any(overflow)
+        return loss, grads, jnp.bitwise_or.reduce(overflow)
 
     @jax.jit
     def train_step(params, opt_state, stats, nbrs, pos, ptypes, keys, unroll):
@@ -277,7 +277,7 @@ def _compiled(st: _Static):
             return (window, nbrs_s), jnp.mean(disp(nxt, gt) ** 2)
 
         (_, nbrs_s), mse = jax.lax.scan(step, (traj[:, :isl], nbrs), truth)
-        return mse, nbrs_s.did_buffer_overflow
+        return mse, nbrs_s.overflow
 
     return dict(optimizer=optimizer, loss_and_grad=loss_and_grad, train_step=train_step,
                 init_features=init_features, rollout=rollout)  # fmt: skip
@@ -402,10 +402,10 @@ class Trainer:
         if state.nbrs is None:
             state.nbrs = nb.allocate(self.graph, self._last_input(batch))
 
-    def _grow(self, state: TrainState, batch: Batch, what: str) -> None:
+    def _grow(self, state: TrainState, batch: Batch, what: str, short: int) -> None:
         self.n_reallocations += 1
         old = nb.capacity(state.nbrs)
-        state.nbrs = nb.grow(self.graph, state.nbrs, self._last_input(batch))
+        state.nbrs = nb.grow(self.graph, state.nbrs, self._last_input(batch), short=short)
         logger.warning("neighbour list overflow (%s, step %d): re-allocated %s -> %s, redoing the step",
                        what, state.step, old, nb.capacity(state.nbrs))  # fmt: skip
 
@@ -419,7 +419,7 @@ class Trainer:
             )
             if not bool(overflow):
                 return float(loss), grads
-            self._grow(state, batch, "loss")
+            self._grow(state, batch, "loss", int(overflow))
         raise RuntimeError(f"neighbour list still overflows after {MAX_REALLOCATIONS} re-allocations")
 
     def update(self, state: TrainState, batch: Batch, unroll: int) -> float:
@@ -435,7 +435,7 @@ class Trainer:
                 state.params, state.opt_state = params, opt_state
                 state.step += 1
                 return float(loss)
-            self._grow(state, batch, f"train, unroll {unroll}")
+            self._grow(state, batch, f"train, unroll {unroll}", int(overflow))
         raise RuntimeError(f"neighbour list still overflows after {MAX_REALLOCATIONS} re-allocations")
 
     # -- evaluation
@@ -473,7 +473,7 @@ class Trainer:
                     break
                 self.n_reallocations += 1
                 # a clustering model overflows again soon: grow 2x (each new capacity recompiles the rollout)
-                self._eval_nbrs = nb.grow(self.graph, self._eval_nbrs, traj[:, isl - 1], growth=2.0)
+                self._eval_nbrs = nb.grow(self.graph, self._eval_nbrs, traj[:, isl - 1], growth=2.0, short=int(overflow))
                 logger.warning("neighbour list overflow in evaluation: re-allocated, redoing the rollout")
             else:
                 raise RuntimeError(f"neighbour list still overflows after {MAX_REALLOCATIONS} re-allocations")
