@@ -29,8 +29,8 @@ presets:
   cpu:
     # GNS-5-64 (LagrangeBench's small GNS) and SEGNN-3-32, sized for a 2-core CPU: the 20 trainings
     # of `bench run all --preset cpu` (7 scenes x 2 models + _g for RPF 2D/3D and DAM 2D) in about
-    # 25 minutes together (measured at 0.5.0: 27.6 min with 2 workers; the whole chain 79.5 min, of
-    # which the datasets take 23). Steps per scene from measured
+    # 25 minutes together (measured at 0.5.1: 24.1 min with 2 workers; the whole chain 71.9 min, of
+    # which the datasets take 20.5). Steps per scene from measured
     # rates (benchmarks/cpu_training_sizes.py, float64 enabled as in every bench task; steps/s with
     # bench 0.4: GNS tgv2d 14, rpf2d 13, ldc2d 14, dam2d 7.6, tgv3d 6.0; SEGNN tgv2d 8.3, rpf2d 8.0,
     # ldc2d 8.7, dam2d 5.1) plus compilation (GNS ~13 s, SEGNN ~25-30 s) and validation.
