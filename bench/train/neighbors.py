@@ -88,7 +88,7 @@ def grow(spec: GraphSpec, old: CellNeighborList, r, growth: float = GROWTH, shor
 
     Growing only the short buffer matters when particles pile into a few cells (a model pushing
     fluid through a wall): before, each cell overflow also grew the pair buffer 1.5x, and a dam2d
-    validation rollout ended with 31x the pairs it needed, every padded pair computed each step."""
+    validation rollout ended with 30x the pairs it needed, every padded pair computed each step."""
     fresh = neighbor_fns(spec).allocate(np.asarray(r))
     short = CELL_SHORT | PAIR_SHORT if not short else int(short)
     cell, pair = old.grid.cell_capacity, old.grid.pair_capacity
