@@ -70,13 +70,16 @@ def allocate(spec: GraphSpec, r, capacity: dict[str, int] | None = None) -> Cell
     """A list built on positions r (N, dim). With `capacity`, exactly those buffer sizes (a restored
     run); an overflow then shows in `did_buffer_overflow` and is handled like any other."""
     nbrs = neighbor_fns(spec).allocate(np.asarray(r))
-    if capacity is not None:
-        grid = dataclasses.replace(nbrs.grid, cell_capacity=int(capacity["cell"]), pair_capacity=int(capacity["pair"]))
-        n = np.asarray(r).shape[0]
-        # placeholders of the new shapes (update's lax.cond needs both branches alike); skin 0: update rebuilds
-        idx = jnp.full((2, grid.pair_capacity), n, jnp.int32)
-        nbrs = dataclasses.replace(nbrs, grid=grid, idx=idx, overflow=jnp.zeros((), jnp.int32)).update(jnp.asarray(r))
-    return nbrs
+    return nbrs if capacity is None else _resized(nbrs, r, capacity)
+
+
+def _resized(nbrs: CellNeighborList, r, capacity: dict[str, int]) -> CellNeighborList:
+    """`nbrs` (a list of this graph) rebuilt on r with exactly the given buffer sizes."""
+    grid = dataclasses.replace(nbrs.grid, cell_capacity=int(capacity["cell"]), pair_capacity=int(capacity["pair"]))
+    n = np.asarray(r).shape[0]
+    # placeholders of the new shapes (update's lax.cond needs both branches alike); skin 0: update rebuilds
+    idx = jnp.full((2, grid.pair_capacity), n, jnp.int32)
+    return dataclasses.replace(nbrs, grid=grid, idx=idx, overflow=jnp.zeros((), jnp.int32)).update(jnp.asarray(r))
 
 
 def grow(spec: GraphSpec, old: CellNeighborList, r, growth: float = GROWTH, short: int | None = None) -> CellNeighborList:
@@ -97,7 +100,7 @@ def grow(spec: GraphSpec, old: CellNeighborList, r, growth: float = GROWTH, shor
     if short & PAIR_SHORT:
         pair = math.ceil(pair * growth)
     cap = {"cell": bucket_cell_slots(max(fresh.grid.cell_capacity, cell)), "pair": bucket(max(fresh.grid.pair_capacity, pair))}
-    return allocate(spec, r, cap)
+    return _resized(fresh, r, cap)  # from the list just built: a second allocation would count r's pairs again
 
 
 def edges(nbrs: CellNeighborList):
