@@ -8,7 +8,7 @@ Walls are set before relaxing (the relaxation pushes fluid against the true wall
 
 The model step and the relaxation are jitted separately and timed separately (per step, after
 `block_until_ready`). Either neighbour list overflowing re-allocates it and redoes the step. A
-rollout that produces a non-finite position, a particle far outside a walled domain, or a
+rollout that produces a non-finite position, fluid beyond the walls (bench.metrics.divergence), or a
 relaxation that collapses particles into clusters (COLLAPSE_FACTOR) stops there and is marked
 diverged at that step (the remaining frames are NaN; metrics stop at that step).
 Trajectories run one after another: on CPU a vmapped model is slower than a loop (benchmarks/
@@ -29,7 +29,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from bench.metrics.divergence import OUTSIDE_MARGIN
+from bench.metrics.divergence import outside_walls
 from bench.relax import RelaxGeometry, Relaxation, RelaxParams, relaxation_for
 from bench.train import neighbors as nb
 from bench.train.features import build_features, integrate, kinematic_mask
@@ -165,10 +165,9 @@ class Simulator:
             rlx_nbrs = rlx.first_list(window[:, isl - 1])
             rlx_pairs0 = rlx_nbrs.idx.shape[1]
         alpha, beta, loops = jnp.asarray(relax.alpha, dtype), jnp.asarray(relax.beta, dtype), jnp.int32(relax.loops)
-        lower = np.asarray(self.fcfg.bounds_lo)
-        upper = np.asarray(self.fcfg.bounds_hi)
-        walled = ~np.asarray(self.fcfg.periodic)
-        span = upper - lower
+        lower, upper = np.asarray(self.fcfg.bounds_lo), np.asarray(self.fcfg.bounds_hi)
+        periodic, dx = np.asarray(self.fcfg.periodic), float(self.metadata["dx"])
+        fluid = ~kin[:, 0]
         out = np.full((n_steps, n, dim), np.nan, dtype=np.asarray(traj_j[:1, :1]).dtype)
         model_s = np.zeros(n_steps)
         relax_s = np.zeros(n_steps)
@@ -228,8 +227,7 @@ class Simulator:
                 break
             frame = np.asarray(nxt)
             out[t] = frame
-            outside = walled & ((frame < lower - OUTSIDE_MARGIN * span) | (frame > upper + OUTSIDE_MARGIN * span))
-            if not np.isfinite(frame).all() or outside.any():
+            if not np.isfinite(frame).all() or outside_walls(frame, lower, upper, periodic, dx, fluid):
                 diverged = t
                 out[t:] = np.nan
                 log.warning("rollout diverged at step %d (%s)", t, "non-finite" if not np.isfinite(frame).all() else "left the domain")

@@ -7,6 +7,7 @@ import pytest
 
 from bench.metrics.aggregate import per_step_curves, summarize
 from bench.metrics.chamfer import chamfer_distance
+from bench.metrics.divergence import first_diverged_step
 from bench.metrics.evaluate import MetricComputer, MetricConfig, TrajectoryMetrics
 from bench.metrics.kinetic_energy import kinetic_energy
 from bench.metrics.position import position_mse
@@ -195,6 +196,29 @@ def test_trajectory_metrics_are_zero_for_the_truth_and_flag_divergence():
     hot = truth.copy()
     hot[4] = np.mod(hot[3] + 0.3 * rng.normal(size=x.shape), 1.0)  # 100x the kinetic energy at pair (3, 4)
     assert mc.trajectory(hot, truth, ptype).diverged_at is not None
+
+
+def test_fluid_beyond_the_walls_is_diverged_a_wall_particle_or_a_periodic_axis_is_not():
+    # a walled 1 x 1 box (bounds enclose the wall layers); dam2d GNS_g put fluid 1.7 box lengths
+    # out, well inside the former half-a-box-length allowance for a tank of length 5.6
+    mc = MetricComputer(metadata(periodic=False), MetricConfig(stride=2))
+    x = lattice()
+    truth = np.stack([x] * 6)
+    ptype = np.zeros(len(x), int)
+    ptype[:20] = 1  # a row of wall particles
+    left = truth.copy()
+    left[2:, 30, 0] = 1.0 + 3 * DX  # a fluid particle 3 dx past the outer face, from frame 2 on
+    assert mc.trajectory(left, truth, ptype).diverged_at == 2
+    grazing = truth.copy()
+    grazing[2:, 30, 0] = 1.0 + 1 * DX  # 1 dx past: within the allowance
+    assert mc.trajectory(grazing, truth, ptype).diverged_at is None
+    wall_out = truth.copy()
+    wall_out[2:, 5, 1] = -3 * DX  # a wall particle is not fluid leaving the tank
+    assert mc.trajectory(wall_out, truth, ptype).diverged_at is None
+    periodic = MetricComputer(metadata(periodic=True), MetricConfig(stride=2))
+    assert periodic.trajectory(left, truth, ptype).diverged_at is None
+    assert first_diverged_step(left, [0, 0], [1, 1], [True, False], DX) is None  # out along a periodic axis only
+    assert first_diverged_step(left, [0, 0], [1, 1], [False, True], DX) == 2
 
 
 def test_aggregation_time_mean_then_quantiles_and_divergence_count():

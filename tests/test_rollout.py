@@ -80,3 +80,27 @@ def test_a_too_large_alpha_is_flagged_diverged_not_nan(make_dataset):
     # a small alpha on the oracle stays sane
     ok = sim.rollout(pos, traj.particle_type, n_steps, RelaxParams(loops=1, alpha=0.001), params_for_step=oracle)
     assert mc.trajectory(ok.positions, truth, traj.particle_type, ok.diverged_at).diverged_at is None
+
+
+def test_fluid_pushed_through_a_wall_stops_the_rollout_there(make_dataset):
+    # the oracle, except that at step 3 one fluid particle is kicked 3 dx past the right bound (the
+    # outer face of the wall layers): far less than the half box length the old test allowed
+    folder, _, _ = make_dataset("ldc2d", n_runs=3, n_frames=30)
+    sim, _ = simulator(folder, oracle=True)
+    traj = read_split(folder, "test")[0]
+    pos = np.swapaxes(traj.position, 0, 1).astype(np.float64)
+    n_steps = pos.shape[1] - sim.isl
+    oracle = oracle_params_for_step(sim, pos)
+    fluid = np.flatnonzero(traj.particle_type == FLUID)
+    j = fluid[np.argmax(pos[fluid, sim.isl + 3, 0])]
+    upper, dx = sim.fcfg.bounds_hi[0], float(sim.metadata["dx"])
+    kick = (upper - pos[j, sim.isl + 3, 0] + 3 * dx) / float(sim.stats.acc_std[0])
+
+    def kicked(t):
+        acc = oracle(t)
+        return acc.at[j, 0].add(kick) if t == 3 else acc
+
+    res = sim.rollout(pos, traj.particle_type, n_steps, params_for_step=kicked)
+    assert res.diverged_at == 3
+    assert np.isfinite(res.positions[:3]).all() and np.isnan(res.positions[3:]).all()
+    assert upper + 2 * dx < upper + 0.5 * (upper - sim.fcfg.bounds_lo[0])  # the old test would not have seen it

@@ -1,5 +1,11 @@
-"""When a rollout has diverged: the first step with a non-finite position, a particle far outside
-the domain, or a kinetic energy 100x above the ground truth's.
+"""When a rollout has diverged: the first step with a non-finite position, a fluid particle that
+has left a walled domain, or a kinetic energy 100x above the ground truth's.
+
+Leaving the domain: on a walled axis the dataset's bounds enclose the wall layers (bench and
+LagrangeBench datasets alike), so a fluid particle beyond a bound has passed through the wall
+particles and out of the tank; OUTSIDE_MARGIN_DX dx past the outer face allows for a particle
+that only grazes it. The true flow never gets there (the SPH walls hold it), so a model that puts
+fluid there is no longer simulating the scene, whatever its MSE says.
 
 The energy test compares with the running maximum of the true energy (up to that step), not its
 current value: in a decaying flow (TGV loses 99% of its energy over a cpu rollout) a model that
@@ -15,26 +21,40 @@ from __future__ import annotations
 import numpy as np
 
 ENERGY_FACTOR = 100.0
-OUTSIDE_MARGIN = 0.5  # in box lengths beyond a walled boundary
+OUTSIDE_MARGIN_DX = 2.0  # in dx beyond the outer face of the wall layers (the dataset's bounds)
 
 
-def first_diverged_step(pred: np.ndarray, lower, upper, periodic, e_pred: np.ndarray | None = None,
-                        e_target: np.ndarray | None = None, energy_stride: int = 1) -> int | None:  # fmt: skip
+def outside_walls(frames: np.ndarray, lower, upper, periodic, dx: float, fluid: np.ndarray | None = None) -> np.ndarray:
+    """Per frame of frames (..., N, dim): does a (fluid) particle lie more than OUTSIDE_MARGIN_DX dx
+    beyond the bounds on a walled axis? Periodic axes never count; NaN positions count as inside
+    (the non-finite test catches them). `fluid` (N,) bool restricts the test to those particles."""
+    frames = np.asarray(frames)
+    walled = ~np.asarray(periodic, bool)
+    if not walled.any():
+        return np.zeros(frames.shape[:-2], bool)
+    margin = OUTSIDE_MARGIN_DX * float(dx)
+    lower, upper = np.asarray(lower, float), np.asarray(upper, float)
+    with np.errstate(invalid="ignore"):
+        out = ((frames < lower - margin) | (frames > upper + margin)) & walled
+    per_particle = out.any(axis=-1)
+    if fluid is not None:
+        per_particle = per_particle & np.asarray(fluid, bool)
+    return per_particle.any(axis=-1)
+
+
+def first_diverged_step(pred: np.ndarray, lower, upper, periodic, dx: float, e_pred: np.ndarray | None = None,
+                        e_target: np.ndarray | None = None, energy_stride: int = 1,
+                        fluid: np.ndarray | None = None) -> int | None:  # fmt: skip
     """Index of the first diverged predicted frame of pred (T, N, dim), or None.
 
     e_pred/e_target: kinetic energies on the frame pairs (k, k+1), k = 0, s, 2s, ...; energy
-    divergence at pair k marks frame k + 1.
+    divergence at pair k marks frame k + 1. fluid (N,): the particles the wall test applies to
+    (default all; kinematic particles follow the truth anyway).
     """
     pred = np.asarray(pred)
     t = pred.shape[0]
     bad = ~np.isfinite(pred).all(axis=(1, 2))
-    lower, upper = np.asarray(lower, float), np.asarray(upper, float)
-    walled = ~np.asarray(periodic, bool)
-    if walled.any():
-        span = upper - lower
-        with np.errstate(invalid="ignore"):
-            out = (pred < lower - OUTSIDE_MARGIN * span) | (pred > upper + OUTSIDE_MARGIN * span)
-        bad |= (out & walled).any(axis=(1, 2))
+    bad |= outside_walls(pred, lower, upper, periodic, dx, fluid)
     if e_pred is not None and e_target is not None:
         e_pred, e_target = np.asarray(e_pred), np.asarray(e_target)
         reference = np.maximum.accumulate(np.where(np.isfinite(e_target), e_target, 0.0)) if e_target.size else e_target

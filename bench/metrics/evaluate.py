@@ -154,7 +154,8 @@ class MetricComputer:
         # energy first: it can mark a divergence the rollout did not see (e.g. wrapped in a periodic box)
         e_p, e_t, e_err = (np.asarray(a) for a in kinetic_energy_sq_error(
             jnp.asarray(pred), jnp.asarray(target), self.displacement, self.frame_time, self.dx, s))  # fmt: skip
-        k = first_diverged_step(pred, self.lower, self.upper, self.periodic, e_p, e_t, s)
+        k = first_diverged_step(pred, self.lower, self.upper, self.periodic, self.dx, e_p, e_t, s,
+                                fluid=np.asarray(ptype) == FLUID)
         if diverged_at is not None:
             k = diverged_at if k is None else min(k, diverged_at)
         out.diverged_at = k
