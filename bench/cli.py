@@ -161,7 +161,7 @@ def cmd_train(args: argparse.Namespace) -> int:
     folder = Path(args.path) if args.path else dataset_path(args.data_dir, scene, args.preset)
     if not folder.is_dir():
         raise CommandError(f"{folder}: no dataset; generate it with `bench datasets generate {scene.name} --preset {args.preset}`")
-    overrides = {"variant": args.variant, **({"step_max": args.steps} if args.steps is not None else {})}
+    overrides = {"variant": args.variant, "steps": args.steps}
     config = train_config(args.preset, args.model, scene.name, **overrides)
     out = Path(args.out) / args.preset / f"{scene.name}_{args.model}_{args.variant}"
     _check_writable(out)

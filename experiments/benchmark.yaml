@@ -11,6 +11,10 @@
 # Sinkhorn and MSE_Ekin (the paper's three headline metrics; a scale-free geometric mean), a
 # diverged configuration is never selected. tune_models: the models tuned; the others reuse the
 # first model's values (the paper tuned on GNS-10-128 and reused them for SEGNN).
+# alpha_margin m: a configuration (loops, alpha) is chosen only if the same loops at m x alpha
+# also keep every validation rollout alive (the probes run beside each step; bench/harness/tuning.py).
+# The paper's recipe has none (paper: 1); on the few validation rollouts of a short training a
+# choice at the edge of the stable range falls over on the test split (cpu, tiny: 2).
 presets:
   paper:
     models: [gns, segnn]
@@ -19,6 +23,7 @@ presets:
     loops_grid: [3, 5, 7, 10]
     beta_grid: [0.1, 0.2, 0.5, 1.0]
     viscous_min_gain: 0.01
+    alpha_margin: 1.0
     valid_trajs: -1
     test_trajs: -1
     metric_stride: 10
@@ -30,6 +35,7 @@ presets:
     loops_grid: [3, 5]
     beta_grid: [0.2, 1.0]
     viscous_min_gain: 0.01
+    alpha_margin: 2.0
     valid_trajs: 2
     test_trajs: 4
     metric_stride: 10
@@ -45,6 +51,7 @@ presets:
     loops_grid: [3]
     beta_grid: [0.2]
     viscous_min_gain: 0.01
+    alpha_margin: 2.0
     valid_trajs: 1
     test_trajs: 2
     metric_stride: 2

@@ -86,3 +86,18 @@ def test_cpu_trainings_scale_their_schedule_with_the_scene_step_count():
     assert train_config("cpu", "gns", "ldc2d").noise_std == 1e-3 == train_config("paper", "gns", "ldc2d").noise_std
     paper = train_config("paper", "gns", "rpf3d")
     assert (paper.step_max, paper.latent_size, paper.num_mp_steps) == (500000, 128, 10)
+
+
+def test_steps_scales_the_schedule_as_a_scene_step_count_does():
+    # `bench train ldc2d --steps N` gets the schedule the preset would give a scene of N steps:
+    # learning-rate warm-up and decay, pushforward switches, validations, checkpoints
+    from bench.train.configs import train_config
+
+    own = train_config("cpu", "gns", "ldc2d")
+    longer = train_config("cpu", "gns", "ldc2d", steps=3 * own.step_max)
+    assert longer.step_max == 3 * own.step_max
+    assert longer.lr_decay_steps == 3 * own.lr_decay_steps and longer.lr_warmup_steps == 3 * own.lr_warmup_steps
+    assert longer.pushforward_steps == tuple(s if s < 0 else 3 * s for s in own.pushforward_steps)
+    assert longer.eval_every == 3 * own.eval_every and longer.checkpoint_every == 3 * own.checkpoint_every
+    # asking for the scene's own count changes nothing
+    assert train_config("cpu", "gns", "ldc2d", steps=own.step_max) == own

@@ -1,5 +1,6 @@
 """The experiment harness: spec expansion, tuning selection, run store, tables (no heavy runs)."""
 
+import dataclasses
 import json
 import math
 
@@ -53,6 +54,65 @@ def test_score_and_selection_exclude_diverged_and_prefer_the_geometric_mean():
     # ties keep the first (simpler) candidate
     assert tuning.best([(a, metrics(1e-2, 1e-6, 1e-4)), (b, metrics(1e-2, 1e-6, 1e-4))])[0] == a
     assert tuning.loops_candidates(0.02, [3, 5])[0] == RelaxParams(1, 0.02)
+
+
+def test_the_margin_keeps_a_choice_whose_doubled_alpha_survives():
+    # 0.03 scores best but 0.06 (its probe) diverges: with a margin of 2 the choice is 0.02, whose
+    # probe 0.04 survived; without a margin the recipe takes the edge of the stable range
+    grid = tuning.alpha_candidates([0.01, 0.02, 0.03])
+    runs = tuning.with_probes(grid, 2.0)
+    assert [p.alpha for p in runs] == [0.01, 0.02, 0.03, 0.04, 0.06]
+    score = {0.01: 1e-3, 0.02: 1e-4, 0.03: 1e-5, 0.04: 1e-1, 0.06: None}
+    results = [(p, metrics(score[p.alpha] or 1, 1e-6, 1e-4, diverged=int(score[p.alpha] is None))) for p in runs]
+    assert tuning.best_with_margin(results, grid, 1.0)[0] == RelaxParams(1, 0.03)
+    chosen, s, why = tuning.best_with_margin(results, grid, 2.0)
+    assert chosen == RelaxParams(1, 0.02) and math.isfinite(s) and why == "2x alpha (0.04 at 1 loop) survives"
+    assert tuning.largest_surviving_alpha(results, 1) == (0.04, True)
+    # a probe never becomes the choice, even when it scores best
+    assert tuning.best_with_margin([(p, metrics(1e-9 if p.alpha == 0.04 else 1e-2, 1e-6, 1e-4)) for p in runs], grid, 2.0)[0].alpha != 0.04
+    # no surviving candidate keeps the margin: the best surviving one, and Table 3 says so
+    no_margin = [(p, metrics(1e-3, 1e-6, 1e-4, diverged=int(p.alpha >= 0.02))) for p in runs]
+    chosen, _, why = tuning.best_with_margin(no_margin, grid, 2.0)
+    assert chosen == RelaxParams(1, 0.01) and why.startswith("not met")
+    assert tuning.largest_surviving_alpha(no_margin, 1) == (0.01, True)
+    assert tuning.largest_surviving_alpha([(p, metrics(1, 1, 1)) for p in runs], 1) == (0.06, False)
+
+
+def test_tuning_chain_with_a_stability_limit_keeps_the_margin_through_the_loops_step(tmp_path):
+    # a fabricated validation split on which (loops, alpha) diverges once loops x alpha > 0.13 and
+    # which otherwise scores better the stronger the relaxation: the recipe without a margin ends
+    # on the limit, with one it keeps loops at 2 alpha alive
+    from bench.harness.pipeline import Pipeline
+    from bench.reports.tables import table3
+
+    def fake_wave(seen):
+        def wave(name, candidates):
+            out = {}
+            for c, ps in candidates.items():
+                seen.extend(ps)
+                out[c] = [(p, metrics(1e-3 / (1 + 100 * p.loops * p.alpha), 1e-6, 1e-4,
+                                      diverged=int(p.loops * p.alpha > 0.13)), {}) for p in ps]  # fmt: skip
+            return out
+
+        return wave
+
+    spec = load_spec("cpu", scenes=["tgv2d"])
+    assert spec.alpha_grid == (0.005, 0.01, 0.02, 0.03) and spec.loops_grid == (3, 5) and spec.alpha_margin == 2
+    seen = []
+    choices = Pipeline(spec, tmp_path / "runs", tmp_path / "data", echo=lambda _: None).tune(fake_wave(seen))
+    (ch,) = choices.values()
+    p = ch.p
+    # alpha 0.03 keeps its margin at 1 loop (0.06); 3 loops at 0.03 survive (0.09) but not at 0.06
+    assert (p.loops, p.alpha) == (1, 0.03) and RelaxParams(3, 0.06) in seen
+    assert ch.margin == "2x alpha (0.06 at 1 loop) survives" and ch.alpha_limit == "0.06 (none tried diverged)"
+    unguarded = Pipeline(dataclasses.replace(spec, alpha_margin=1.0), tmp_path / "r2", tmp_path / "data", echo=lambda _: None)
+    (free,) = unguarded.tune(fake_wave([])).values()
+    assert (free.p.loops, free.p.alpha) == (3, 0.03)
+    res = {"tune_models": ["gns"], "alpha_margin": 2.0, "tuning": [{"scene": "tgv2d", "model": "gns", "variant": "baseline",
+           "p": dataclasses.asdict(p), "nu": None, "nu_reason": "", "margin": ch.margin, "alpha_limit": ch.alpha_limit,
+           "trace": ch.trace}]}  # fmt: skip
+    t3 = table3(res)
+    assert t3.rows[0][6] == ch.margin and "2x its α" in t3.notes
 
 
 def test_viscous_step_is_kept_only_with_a_gain():
@@ -203,7 +263,9 @@ def test_plan_lists_the_next_tuning_step_by_key_once_the_step_before_is_stored(t
     pipe = Pipeline(spec, tmp_path / "runs", tmp_path / "data", echo=lambda _: None)
     (chain,) = spec.chains()
     better = {0.01: 1e-3, 0.03: 1e-5}  # alpha 0.03 scores lower: the loops wave must use it
-    for step, p in [("baseline", RelaxParams())] + [("alpha", q) for q in tuning.alpha_candidates(spec.alpha_grid)]:
+    step1 = tuning.with_probes(tuning.alpha_candidates(spec.alpha_grid), spec.alpha_margin)  # with the margin probes
+    assert spec.alpha_margin == 2 and [q.alpha for q in step1] == [0.01, 0.03, 0.02, 0.06]
+    for step, p in [("baseline", RelaxParams())] + [("alpha", q) for q in step1]:
         t = pipe.eval_task(*chain, "valid", p, f"tune:{step}")
         v = better.get(p.alpha, 1e-2)
         metrics = {name: {"mean": v} for name in tuning.SCORE_METRICS}
@@ -214,9 +276,11 @@ def test_plan_lists_the_next_tuning_step_by_key_once_the_step_before_is_stored(t
         by_stage.setdefault(e["stage"], []).append(e)
     assert all(e["status"] == "done" for e in by_stage["tune baseline"] + by_stage["tune alpha"])
     loops = by_stage["tune loops"]
-    assert [e["run"].split()[-1] for e in loops] == ["l1_a0.03"] + [f"l{n}_a0.03" for n in spec.loops_grid]
+    # then the probes at 2 x alpha for the loop counts (1 loop at 0.06 is the alpha step's probe)
+    assert [e["run"].split()[-1] for e in loops] == (["l1_a0.03"] + [f"l{n}_a0.03" for n in spec.loops_grid]
+                                                    + [f"l{n}_a0.06" for n in spec.loops_grid])  # fmt: skip
     # loops = 1 at that alpha is the alpha step's own run (same key), the others are to run
-    assert all(e["key"] for e in loops) and [e["status"] for e in loops] == ["done"] + ["pending"] * len(spec.loops_grid)
+    assert all(e["key"] for e in loops) and [e["status"] for e in loops] == ["done"] + ["pending"] * 2 * len(spec.loops_grid)
     assert [e["status"] for e in by_stage["tune beta"]] == ["after loops"] and "tune loops, beta" not in by_stage
     assert {e["status"] for e in by_stage["evaluate"] if "_p" in e["run"]} == {"after tuning"}
 

@@ -80,7 +80,8 @@ def test_resume_is_bit_identical(dataset, tmp_path):
     init = Trainer(TrainConfig(**base, step_max=0), dataset).init_state().params
     assert not all(np.array_equal(a, b) for a, b in zip(jax.tree_util.tree_leaves(init), leaves_full))
     # evaluation ran and a best checkpoint exists
-    assert [s for s, _ in full.eval_history] == [4, 8, 12]
+    assert [e["step"] for e in full.eval_history] == [4, 8, 12]
+    assert all(0 < a["wall_s"] < b["wall_s"] for a, b in zip(full.eval_history, full.eval_history[1:]))
     assert np.isfinite(full.best_val_loss)
     assert load_checkpoint(tmp_path / "full" / "best").step == full.best_step
 

@@ -41,6 +41,8 @@ class ChainChoice:
     p_score: float = math.inf
     nu: RelaxParams | None = None
     nu_reason: str = ""
+    margin: str = ""  # what the stability margin check said of p (tuning.best_with_margin)
+    alpha_limit: str = ""  # the largest surviving alpha at 1 loop on the validation split
     trace: list[dict[str, Any]] = field(default_factory=list)
 
 
@@ -182,20 +184,32 @@ class Pipeline:
         wave = wave or self._run_wave
 
         base = wave("baseline", {c: [RelaxParams()] for c in chains})
-        step1 = wave("alpha (loops=1)", {c: tuning.alpha_candidates(spec.alpha_grid) for c in chains})
+        m = spec.alpha_margin
+        alphas = tuning.alpha_candidates(spec.alpha_grid)
+        step1 = wave("alpha (loops=1)", {c: tuning.with_probes(alphas, m) for c in chains})
         if base is None or step1 is None:
             return None
+
+        def traced(step: str, entries, grid: list[RelaxParams]) -> list[dict[str, Any]]:
+            on_grid = {tuning._key(p) for p in grid}
+            return [_trace(step if tuning._key(e[0]) in on_grid else f"{step} probe", *e) for e in entries]
+
         for c in chains:
             ch = choices[c]
-            ch.trace += [_trace("baseline", *e) for e in base[c]] + [_trace("alpha", *e) for e in step1[c]]
-            ch.p, ch.p_score = tuning.best([(p, m) for p, m, _ in step1[c]])
-        step2 = wave("loops", {c: tuning.loops_candidates(choices[c].p.alpha, spec.loops_grid) for c in chains})
+            ch.trace += [_trace("baseline", *e) for e in base[c]] + traced("alpha", step1[c], alphas)
+            ch.p, ch.p_score, ch.margin = tuning.best_with_margin([(p, mt) for p, mt, _ in step1[c]], alphas, m)
+            limit, found = tuning.largest_surviving_alpha([(p, mt) for p, mt, _ in step1[c]], 1)
+            ch.alpha_limit = ("none survives" if limit is None else f"{limit:g}") + ("" if found or limit is None else " (none tried diverged)")
+        loops = {c: tuning.loops_candidates(choices[c].p.alpha, spec.loops_grid) for c in chains}
+        step2 = wave("loops", {c: tuning.with_probes(loops[c], m, [p for p, _, _ in step1[c]]) for c in chains})
         if step2 is None:
             return None
         for c in chains:
             ch = choices[c]
-            ch.trace += [_trace("loops", *e) for e in step2[c]]
-            ch.p, ch.p_score = tuning.best([(p, m) for p, m, _ in step2[c]])
+            ch.trace += traced("loops", step2[c], loops[c])
+            # the 1-loop candidates of step 1 keep their probes' results
+            known = [(p, mt) for p, mt, _ in step1[c]] + [(p, mt) for p, mt, _ in step2[c]]
+            ch.p, ch.p_score, ch.margin = tuning.best_with_margin(known, loops[c], m)
         if spec.beta_grid:
             step3 = wave("beta", {c: tuning.beta_candidates(choices[c].p, spec.beta_grid) for c in chains})
             if step3 is None:
@@ -259,9 +273,10 @@ class Pipeline:
         tuned = []
         for (scene, model, variant), ch in choices.items():
             tuned.append({"scene": scene, "model": model, "variant": variant, "p": asdict(ch.p) if ch.p else None,
-                          "nu": asdict(ch.nu) if ch.nu else None, "nu_reason": ch.nu_reason, "trace": ch.trace})  # fmt: skip
+                          "nu": asdict(ch.nu) if ch.nu else None, "nu_reason": ch.nu_reason, "margin": ch.margin,
+                          "alpha_limit": ch.alpha_limit, "trace": ch.trace})  # fmt: skip
         return {"preset": spec.preset, "scenes": list(spec.scenes), "models": list(spec.models),
-                "tune_models": list(spec.tune_models), "rows": out_rows, "tuning": tuned, "timing": out_timing,
+                "tune_models": list(spec.tune_models), "alpha_margin": spec.alpha_margin, "rows": out_rows, "tuning": tuned, "timing": out_timing,
                 "solver_ms_per_frame": solver}  # fmt: skip
 
     def solver_timings(self) -> dict[str, float]:
@@ -356,7 +371,8 @@ def plan(spec: Spec, runs_dir="runs", data_dir="datasets") -> list[dict[str, Any
         if stopped_at[0] in ("baseline", "alpha"):
             entries.append({"stage": "tune loops, beta", "run": f"{s} {m} {v} valid: loops {list(spec.loops_grid)} at the best "
                             f"alpha, then beta {list(spec.beta_grid)}", "key": None, "status": "after alpha",
-                            "est_s": (len(spec.loops_grid) + len(spec.beta_grid)) * eval_cost(s, m, v, loops_max, spec.valid_trajs)})  # fmt: skip
+                            "est_s": ((2 if spec.alpha_margin > 1 else 1) * len(spec.loops_grid) + len(spec.beta_grid))
+                                     * eval_cost(s, m, v, loops_max, spec.valid_trajs)})  # fmt: skip
         elif stopped_at[0] == "loops" and spec.beta_grid:
             entries.append({"stage": "tune beta", "run": f"{s} {m} {v} valid: beta {list(spec.beta_grid)} at the best loops",
                             "key": None, "status": "after loops",

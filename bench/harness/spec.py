@@ -17,7 +17,7 @@ import yaml
 from bench.scenes import PRESETS, SCENES, Scene
 
 DEFAULT_SPEC = Path(__file__).resolve().parents[2] / "experiments" / "benchmark.yaml"
-KEYS = {"models", "tune_models", "alpha_grid", "loops_grid", "beta_grid", "viscous_min_gain", "valid_trajs",
+KEYS = {"models", "tune_models", "alpha_grid", "loops_grid", "beta_grid", "viscous_min_gain", "alpha_margin", "valid_trajs",
         "test_trajs", "metric_stride", "timing_loops", "scenes", "workers"}  # fmt: skip
 MODELS = ("gns", "segnn")
 MODEL_LABEL = {"gns": "GNS", "segnn": "SEGNN"}
@@ -51,6 +51,7 @@ class Spec:
     loops_grid: tuple[int, ...]
     beta_grid: tuple[float, ...]
     viscous_min_gain: float
+    alpha_margin: float  # a choice needs its loops at alpha_margin x alpha to survive too (1: no margin)
     valid_trajs: int
     test_trajs: int
     metric_stride: int
@@ -130,6 +131,7 @@ def load_spec(preset: str, path: str | Path | None = None, scenes: list[str] | N
     return Spec(
         preset=preset, scenes=names, models=models, tune_models=tune, alpha_grid=alpha, loops_grid=loops,
         beta_grid=beta, viscous_min_gain=_number(block, "viscous_min_gain", float, where, 0.01, minimum=0),
+        alpha_margin=_number(block, "alpha_margin", float, where, 1.0, minimum=1),
         valid_trajs=_number(block, "valid_trajs", int, where, -1, minimum=-1),
         test_trajs=_number(block, "test_trajs", int, where, -1, minimum=-1),
         metric_stride=_number(block, "metric_stride", int, where, 10, minimum=1),

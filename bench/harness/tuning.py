@@ -9,6 +9,14 @@ Score: mean of log10 of MSE, Sinkhorn and MSE_Ekin, i.e. the log of their geomet
 three metrics of the paper's tables, none allowed to dominate by its scale. A configuration
 with any diverged validation rollout scores +inf and is never chosen; ties keep the earlier
 (simpler) candidate.
+
+Stability margin (`alpha_margin` m > 1 in experiments/benchmark.yaml): a configuration (loops,
+alpha) is chosen only if the same loops at m x alpha also kept every validation rollout alive.
+Each step therefore also runs these probes (those not already on its grid); they are never
+chosen themselves. An alpha that merely survives the few validation rollouts sits at the edge of
+the stable range, and the test split, or a longer horizon, then falls over it (0.5.1 chose for
+ldc3d an alpha 10x above what keeps its first test trajectory alive). Where no candidate keeps
+the margin, the best surviving one is chosen and Table 3 says the margin is not met.
 """
 
 from __future__ import annotations
@@ -42,6 +50,66 @@ def best(candidates: Sequence[tuple[RelaxParams, dict[str, Any]]]) -> tuple[Rela
         if chosen is None or s < chosen_score:
             chosen, chosen_score = params, s
     return chosen, chosen_score
+
+
+def _key(p: RelaxParams) -> tuple:
+    return (p.loops, float(f"{p.alpha:.12g}"), float(f"{p.beta:.12g}"))
+
+
+def probe(p: RelaxParams, margin: float) -> RelaxParams:
+    """The configuration whose survival gives p its margin: the same loops and beta at margin x alpha."""
+    return RelaxParams(p.loops, float(f"{margin * p.alpha:.12g}"), p.beta)
+
+
+def with_probes(candidates: Sequence[RelaxParams], margin: float, already: Sequence[RelaxParams] = ()) -> list[RelaxParams]:
+    """The candidates, then the margin probes neither among them nor `already` run (none for margin <= 1)."""
+    out = list(candidates)
+    if margin > 1:
+        seen = {_key(p) for p in (*out, *already)}
+        for p in candidates:
+            q = probe(p, margin)
+            if _key(q) not in seen:
+                seen.add(_key(q))
+                out.append(q)
+    return out
+
+
+def survived(metrics: dict[str, Any]) -> bool:
+    """Every rollout of the run stayed alive (no divergence, finite scores)."""
+    return math.isfinite(score(metrics))
+
+
+def best_with_margin(results: Sequence[tuple[RelaxParams, dict[str, Any]]], candidates: Sequence[RelaxParams],
+                     margin: float) -> tuple[RelaxParams, float, str]:  # fmt: skip
+    """(choice, its score, what Table 3 says of the margin) among `candidates`, using the results
+    of the candidates and their probes. Without a margin (m <= 1) this is `best`."""
+    by = {_key(p): m for p, m in results}
+    pool = [(p, by[_key(p)]) for p in candidates if _key(p) in by]
+    if margin <= 1:
+        p, s = best(pool)
+        return p, s, "no margin asked"
+    kept = [(p, m) for p, m in pool if survived(by.get(_key(probe(p, margin)), {"diverged": {"count": 1}}))]
+    if kept:
+        p, s = best(kept)
+        if math.isfinite(s):
+            q = probe(p, margin)
+            return p, s, f"{margin:g}x alpha ({q.alpha:g} at {q.loops} loop{'s' if q.loops > 1 else ''}) survives"
+    p, s = best(pool)
+    if not math.isfinite(s):
+        return p, s, "no configuration survives"
+    return p, s, f"not met: {margin:g}x alpha diverges for every surviving configuration"
+
+
+def largest_surviving_alpha(results: Sequence[tuple[RelaxParams, dict[str, Any]]], loops: int) -> tuple[float | None, bool]:
+    """(the largest alpha at `loops` below which every tried alpha survived, whether a larger one
+    was tried and diverged): the stability limit as the validation split shows it."""
+    tried = sorted((p.alpha, survived(m)) for p, m in results if p.loops == loops and p.beta == 0 and p.alpha > 0)
+    limit = None
+    for a, ok in tried:
+        if not ok:
+            return limit, True
+        limit = a
+    return limit, False
 
 
 def alpha_candidates(alpha_grid: Sequence[float]) -> list[RelaxParams]:

@@ -118,6 +118,7 @@ def grid_edges(trace: list[dict[str, Any]], p: dict[str, Any] | None) -> str:
 
 
 def table3(results: dict[str, Any]) -> Table:
+    margin = results.get("alpha_margin", 1.0)
     rows = []
     for t in results["tuning"]:
         p, nu = t["p"], t["nu"]
@@ -125,12 +126,18 @@ def table3(results: dict[str, Any]) -> Table:
         paper_s = f"{paper[0]} / {paper[1]} / {paper[2] if paper[2] else '—'}" if paper else ""
         rows.append([SCENE_LABEL[t["scene"]], MODEL_LABEL[t["model"]] + ("_g" if t["variant"] == "g" else ""),
                      p["loops"] if p else "—", f"{p['alpha']:g}" if p else "—", f"{nu['beta']:g}" if nu else "—",
-                     paper_s, t["nu_reason"], grid_edges(t.get("trace", []), p)])  # fmt: skip
+                     paper_s, t.get("margin") or "—", t.get("alpha_limit") or "—", t["nu_reason"],
+                     grid_edges(t.get("trace", []), p)])  # fmt: skip
     models = ", ".join(MODEL_LABEL[m] for m in results["tune_models"])
     return Table("table3", f"Table 3: relaxation parameters chosen by the three-step recipe (tuned on {models})",
-                 ["Scene", "Tuned on", "loops", "α", "β", "paper (loops / α / β)", "viscous step", "grid edge"], rows,
+                 ["Scene", "Tuned on", "loops", "α", "β", "paper (loops / α / β)", "stability margin",
+                  "largest surviving α (1 loop)", "viscous step", "grid edge"], rows,
                  "Selection on the validation split by the mean of log10(MSE, Sinkhorn, MSE_Ekin); "
                  "diverged configurations excluded. Models not tuned reuse these values, as the paper. "
+                 f"Stability margin: the choice's loops at {margin:g}x its α kept every validation rollout alive "
+                 "too (probes beyond the grid are run for this, never chosen); 'not met' where no surviving "
+                 "configuration has that margin. Largest surviving α: every α up to it, at 1 loop, kept the "
+                 "validation rollouts alive, the stability limit as the validation split shows it. "
                  "Grid edge: the choice is the largest (or smallest) value tried, so one beyond the grid "
                  "may score better; widen the preset's grid in experiments/benchmark.yaml to find out.")  # fmt: skip
 

@@ -31,7 +31,7 @@ def load_spec(path: str | Path = DEFAULT_SPEC) -> dict[str, Any]:
     return spec
 
 
-SCHEDULE_KEYS = ("eval_every", "checkpoint_every", "log_every", "lr_decay_steps")
+SCHEDULE_KEYS = ("eval_every", "checkpoint_every", "log_every", "lr_decay_steps", "lr_warmup_steps")
 
 
 def _rescale_schedule(values: dict[str, Any], factor: float) -> dict[str, Any]:
@@ -47,8 +47,13 @@ def _rescale_schedule(values: dict[str, Any], factor: float) -> dict[str, Any]:
     return out
 
 
-def train_config(preset: str, model: str, scene: str, spec: dict[str, Any] | None = None, **overrides) -> TrainConfig:
-    """The TrainConfig for (preset, model, scene); unknown keys name the file and the fix."""
+def train_config(preset: str, model: str, scene: str, spec: dict[str, Any] | None = None, *,
+                 steps: int | None = None, **overrides) -> TrainConfig:  # fmt: skip
+    """The TrainConfig for (preset, model, scene); unknown keys name the file and the fix.
+
+    steps: train that many steps instead of the scene's step_max, with the schedule (learning-rate
+    warm-up and decay, pushforward switches, validation, checkpoints) scaled along, as a scene's
+    own step_max scales the preset's; a `step_max` override keeps the schedule as it is."""
     spec = load_spec() if spec is None else spec
     if model not in MODELS:
         raise ConfigError(f"model {model!r} is not trainable yet; choose one of {', '.join(MODELS)}")
@@ -68,6 +73,11 @@ def train_config(preset: str, model: str, scene: str, spec: dict[str, Any] | Non
         values.update(scene_model)
     if preset_block.get("scale_schedule_with_steps") and base_steps and values.get("step_max") != base_steps:
         values = _rescale_schedule(values, values["step_max"] / base_steps)
+    if steps is not None:
+        own = values.get("step_max")
+        if own and isinstance(steps, int) and steps > 0:  # a bad count is TrainConfig's error, naming the fix
+            values = _rescale_schedule(values, steps / own)
+        values["step_max"] = steps
     values.update(overrides)
     values["model"] = model
     known = {f.name for f in dataclasses.fields(TrainConfig)}

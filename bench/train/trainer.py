@@ -30,7 +30,7 @@ import shutil
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import jax
 import jax.numpy as jnp
@@ -67,7 +67,7 @@ MAX_REALLOCATIONS = 20  # per step / rollout, before giving up
 
 # ---- configuration -----------------------------------------------------------------------------
 # the lowest value of the numeric TrainConfig fields that have one (0 disables the *_every ones)
-_MINIMUM = {"latent_size": 1, "num_mp_steps": 1, "blocks_per_step": 1, "lr_start": 0, "lr_decay_steps": 1,
+_MINIMUM = {"latent_size": 1, "num_mp_steps": 1, "blocks_per_step": 1, "lr_start": 0, "lr_decay_steps": 1, "lr_warmup_steps": 0,
             "lr_decay_rate": 0, "lr_end": 0, "weight_decay": 0, "noise_std": 0, "batch_size": 1, "step_max": 0,
             "input_seq_length": 2, "capacity_multiplier": 1, "eval_every": 0, "eval_n_trajs": -1,
             "eval_rollout_steps": 1, "log_every": 0, "checkpoint_every": 0}  # fmt: skip
@@ -108,11 +108,15 @@ class TrainConfig:
     latent_size: int = 128
     num_mp_steps: int = 10
     blocks_per_step: int = 2
-    # optimiser: adamw(exponential_decay(lr_start, lr_decay_steps, lr_decay_rate, end_value=lr_end))
+    # optimiser: adamw(exponential_decay(lr_start, lr_decay_steps, lr_decay_rate, end_value=lr_end)),
+    # LagrangeBench's; with lr_warmup_steps > 0 the rate first rises linearly from 0 to lr_start
+    # over those steps and the decay starts after them (a short training cannot afford the early
+    # Adam steps at the full rate on untrained normalisation-scale outputs)
     lr_start: float = 5e-4
     lr_decay_steps: int = 100_000
     lr_decay_rate: float = 0.1
     lr_end: float = 1e-6
+    lr_warmup_steps: int = 0
     weight_decay: float = 1e-8
     # data
     noise_std: float = 3e-4
@@ -169,12 +173,24 @@ class TrainConfig:
         return cls(**d)
 
 
-def make_optimizer(config: TrainConfig) -> optax.GradientTransformation:
-    schedule = optax.exponential_decay(
-        init_value=config.lr_start, transition_steps=config.lr_decay_steps,
-        decay_rate=config.lr_decay_rate, end_value=config.lr_end,
-    )  # fmt: skip
-    return optax.adamw(schedule, weight_decay=config.weight_decay)
+def optimizer_settings(config: TrainConfig) -> tuple:
+    """The optimiser's hashable settings (part of the jitted step's static key)."""
+    return (config.lr_start, config.lr_decay_steps, config.lr_decay_rate, config.lr_end, config.lr_warmup_steps,
+            config.weight_decay)  # fmt: skip
+
+
+def learning_rate_schedule(lr_start: float, decay_steps: int, rate: float, end: float, warmup: int = 0) -> optax.Schedule:
+    """Exponential decay from lr_start (LagrangeBench), after a linear warm-up from 0 when warmup > 0."""
+    decay = optax.exponential_decay(init_value=lr_start, transition_steps=decay_steps, decay_rate=rate, end_value=end)
+    if warmup <= 0:
+        return decay
+    return optax.join_schedules([optax.linear_schedule(0.0, lr_start, warmup), decay], [warmup])
+
+
+def make_optimizer(settings: tuple) -> optax.GradientTransformation:
+    """adamw on the schedule of `optimizer_settings(config)`."""
+    lr_start, decay_steps, rate, end, warmup, wd = settings
+    return optax.adamw(learning_rate_schedule(lr_start, decay_steps, rate, end, warmup), weight_decay=wd)
 
 
 # ---- loss --------------------------------------------------------------------------------------
@@ -194,7 +210,7 @@ class _Static:
     graph: nb.GraphSpec
     noise_std: float
     isl: int
-    optimizer_key: tuple  # (lr_start, decay_steps, rate, end, weight_decay)
+    optimizer_key: tuple  # optimizer_settings(config)
     force: ForceTreatment
 
 
@@ -202,11 +218,7 @@ class _Static:
 def _compiled(st: _Static):
     model, fcfg, isl = st.model, st.fcfg, st.isl
     disp, shift = st.graph.space()
-    lr_start, decay_steps, rate, end, wd = st.optimizer_key
-    optimizer = optax.adamw(
-        optax.exponential_decay(init_value=lr_start, transition_steps=decay_steps, decay_rate=rate, end_value=end),
-        weight_decay=wd,
-    )
+    optimizer = make_optimizer(st.optimizer_key)
 
     def graph_features(window, ptype, nbrs, stats):
         nbrs = nbrs.update(window[:, isl - 1])
@@ -320,9 +332,7 @@ class Trainer:
         self.graph = nb.graph_spec(self.metadata, config.capacity_multiplier)
         self.train_trajs = read_split(self.dataset_dir, "train")
         self.model = self._build_model(config)
-        static = _Static(self.model, self.fcfg, self.graph, float(config.noise_std), isl,
-                         (config.lr_start, config.lr_decay_steps, config.lr_decay_rate, config.lr_end, config.weight_decay),
-                         self.force)  # fmt: skip
+        static = _Static(self.model, self.fcfg, self.graph, float(config.noise_std), isl, optimizer_settings(config), self.force)
         self.fns = _compiled(static)
         self.optimizer = self.fns["optimizer"]
 
@@ -532,7 +542,9 @@ class TrainResult:
     step: int
     start_step: int
     train_losses: list[float]  # one per step run by this call (steps start_step .. step-1)
-    eval_history: list[tuple[int, float]] = field(default_factory=list)
+    # one entry per validation: {"step", "val_loss", "wall_s" (since this call began, validation
+    # included)} and what `on_eval` returned
+    eval_history: list[dict[str, Any]] = field(default_factory=list)
     best_step: int = -1
     best_val_loss: float = math.inf
     n_reallocations: int = 0
@@ -547,9 +559,14 @@ def train(
     *,
     resume_from: str | Path | None = None,
     progress: bool = True,
+    on_eval: Callable[[Trainer, int, Any], dict[str, Any]] | None = None,
 ) -> TrainResult:
     """Train a GNS up to config.step_max steps; checkpoints in out_dir/latest/ (every
-    checkpoint_every steps and at the end) and out_dir/best/ (best validation loss)."""
+    checkpoint_every steps and at the end) and out_dir/best/ (best validation loss).
+
+    on_eval(trainer, step, params), called after each validation, adds its dict to that step's entry of
+    the eval history (a learning-curve benchmark rolls the model out there); its time is not
+    counted in the entries' wall_s."""
     out_dir = Path(out_dir)
     # the dataset and the checkpoint to resume are read and checked before anything is written
     trainer = Trainer(config, dataset_dir)
@@ -558,7 +575,7 @@ def train(
     out_dir.mkdir(parents=True, exist_ok=True)
     try:
         (out_dir / "config.json").write_text(json.dumps(config.to_dict(), indent=2) + "\n")
-        return _train_loop(trainer, state, config, out_dir, progress)
+        return _train_loop(trainer, state, config, out_dir, progress, on_eval)
     except BaseException:
         # a run folder this call created that holds no checkpoint yet is nothing to resume: remove it
         if created is not None and not any((out_dir / d / CHECKPOINT_FILE).is_file() for d in ("latest", "best")):
@@ -567,9 +584,11 @@ def train(
         raise
 
 
-def _train_loop(trainer: Trainer, state: TrainState, config: TrainConfig, out_dir: Path, progress: bool) -> TrainResult:
+def _train_loop(trainer: Trainer, state: TrainState, config: TrainConfig, out_dir: Path, progress: bool,
+                on_eval: Callable[[Trainer, int, Any], dict[str, Any]] | None = None) -> TrainResult:  # fmt: skip
     result = TrainResult(state.params, state.step, state.step, [], out_dir=out_dir)
     t0 = time.perf_counter()
+    outside_s = 0.0  # time spent in on_eval, not training
     t_log, s_log = t0, state.step
     bar = tqdm(total=config.step_max, initial=state.step, disable=not progress, desc="train", dynamic_ncols=True)
     saved_at = -1
@@ -588,7 +607,12 @@ def _train_loop(trainer: Trainer, state: TrainState, config: TrainConfig, out_di
                 logger.info("step %d loss %.6g (%.1f steps/s)", state.step, loss, rate)
             if config.eval_every and state.step % config.eval_every == 0:
                 val = trainer.evaluate(state.params)
-                result.eval_history.append((state.step, val))
+                entry = {"step": state.step, "val_loss": val, "wall_s": time.perf_counter() - t0 - outside_s}
+                if on_eval is not None:
+                    t_cb = time.perf_counter()
+                    entry.update(on_eval(trainer, state.step, state.params))
+                    outside_s += time.perf_counter() - t_cb
+                result.eval_history.append(entry)
                 logger.info("step %d val/loss %.6g", state.step, val)
                 if val < state.best_val_loss:
                     state.best_val_loss, state.best_step = val, state.step
@@ -603,5 +627,5 @@ def _train_loop(trainer: Trainer, state: TrainState, config: TrainConfig, out_di
     result.params, result.step = state.params, state.step
     result.best_step, result.best_val_loss = state.best_step, state.best_val_loss
     result.n_reallocations = trainer.n_reallocations
-    result.wall_s = time.perf_counter() - t0
+    result.wall_s = time.perf_counter() - t0 - outside_s
     return result

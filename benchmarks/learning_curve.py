@@ -1,0 +1,115 @@
+"""Learning curve of one training: validation MSE_20 and the survival of validation rollouts over
+the preset's test horizon, against training steps and wall time.
+
+At every validation of the training (its eval_every), the model is also rolled out without
+relaxation on the first --n-trajs validation chunks over the scene's rollout horizon, and the
+first diverged step of each (bench.metrics.divergence: non-finite, fluid beyond the walls,
+kinetic energy 100x the truth's) is recorded. That rollout's time is not counted in wall_s.
+Recipes are compared by passing TrainConfig fields with --set (the rest is the preset's config
+for the scene, scaled to --steps as `bench train --steps` scales it).
+
+    python benchmarks/learning_curve.py --scene ldc2d --model gns --steps 4000 \\
+        [--set lr_start=1e-3 --set lr_warmup_steps=100] [--data-dir datasets] [--out curve.json]
+
+Output: one JSON object (config, entries [{step, val_loss, wall_s, diverged_at: [...],
+horizon_mse: [...]}], wall_s), also printed as a table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import tempfile
+import time
+from pathlib import Path
+
+import jax
+
+jax.config.update("jax_enable_x64", True)  # as every bench task runs
+
+import numpy as np  # noqa: E402
+
+from bench.data.assemble import dataset_path  # noqa: E402
+from bench.evaluate import split_chunks  # noqa: E402
+from bench.metrics.evaluate import MetricComputer, MetricConfig  # noqa: E402
+from bench.relax import RelaxParams  # noqa: E402
+from bench.rollout import Simulator  # noqa: E402
+from bench.scenes import SCENES  # noqa: E402
+from bench.train.configs import train_config  # noqa: E402
+from bench.train.trainer import train  # noqa: E402
+
+
+def parse_value(text: str):
+    for cast in (int, float):
+        try:
+            return cast(text)
+        except ValueError:
+            pass
+    if text.startswith("[") and text.endswith("]"):
+        return [parse_value(t.strip()) for t in text[1:-1].split(",") if t.strip()]
+    return {"true": True, "false": False}.get(text.lower(), text)
+
+
+def survival_probe(dataset: Path, n_steps: int, n_trajs: int):
+    """on_eval for `train`: the first diverged step (None = survived) of each validation chunk."""
+    chunks, mc = None, None
+
+    def on_eval(trainer, step, params):
+        nonlocal chunks, mc
+        if chunks is None:
+            chunks = split_chunks(dataset, "valid", trainer.config.input_seq_length, n_steps, n_trajs)
+            mc = MetricComputer(trainer.metadata, MetricConfig(stride=1, metrics=("mse",)))
+        sim = Simulator.from_trainer(trainer, params)
+        diverged, mses = [], []
+        for traj, ptype in chunks:
+            res = sim.rollout(traj, ptype, n_steps, RelaxParams())
+            truth = np.transpose(np.asarray(traj)[:, sim.isl : sim.isl + n_steps], (1, 0, 2))
+            tm = mc.trajectory(res.positions, truth, ptype, res.diverged_at)
+            diverged.append(tm.diverged_at)
+            mses.append(tm.time_mean("mse") if tm.diverged_at != 0 else None)
+        return {"diverged_at": diverged, "horizon_mse": mses}
+
+    return on_eval
+
+
+def main(argv=None) -> dict:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--scene", required=True, choices=sorted(SCENES))
+    p.add_argument("--model", default="gns", choices=["gns", "segnn"])
+    p.add_argument("--variant", default="baseline", choices=["baseline", "g"])
+    p.add_argument("--preset", default="cpu")
+    p.add_argument("--steps", type=int, help="training steps (default: the preset's for the scene)")
+    p.add_argument("--eval-every", type=int, help="validation interval (default: the scaled schedule's)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="a TrainConfig field")
+    p.add_argument("--n-trajs", type=int, default=2, help="validation chunks rolled out over the horizon")
+    p.add_argument("--horizon", type=int, help="rollout steps (default: the scene's test horizon)")
+    p.add_argument("--data-dir", default="datasets")
+    p.add_argument("--out", help="JSON output path")
+    args = p.parse_args(argv)
+    scene = SCENES[args.scene]
+    overrides = dict(kv.split("=", 1) for kv in args.set)
+    overrides = {k: parse_value(v) for k, v in overrides.items()}
+    config = train_config(args.preset, args.model, args.scene, steps=args.steps, variant=args.variant, **overrides)
+    if args.eval_every:
+        config = type(config)(**{**config.to_dict(), "eval_every": args.eval_every})
+    dataset = dataset_path(args.data_dir, scene, args.preset)
+    horizon = args.horizon or scene.preset(args.preset).n_rollout_steps
+    t0 = time.perf_counter()
+    with tempfile.TemporaryDirectory() as out:
+        result = train(config, dataset, out, progress=False, on_eval=survival_probe(dataset, horizon, args.n_trajs))
+    report = {"scene": args.scene, "model": args.model, "variant": args.variant, "set": overrides,
+              "config": config.to_dict(), "horizon": horizon, "train_wall_s": result.wall_s,
+              "total_wall_s": time.perf_counter() - t0, "entries": result.eval_history}  # fmt: skip
+    print(f"{args.scene} {args.model} {args.variant} {overrides or 'preset recipe'}: {config.step_max} steps, "
+          f"train {result.wall_s:.0f} s, horizon {horizon}")
+    print("step  wall_s  val_MSE20  survived  diverged_at")
+    for e in result.eval_history:
+        alive = sum(d is None for d in e["diverged_at"])
+        print(f"{e['step']:>5} {e['wall_s']:7.0f}  {e['val_loss']:.3e}  {alive}/{len(e['diverged_at'])}  {e['diverged_at']}")
+    if args.out:
+        Path(args.out).write_text(json.dumps(report, indent=1, default=float) + "\n")
+    return report
+
+
+if __name__ == "__main__":
+    main()
