@@ -52,7 +52,7 @@ def test_tiny_chain_writes_every_table_with_the_right_rows(tiny):
         for ext in ("md", "csv", "tex"):
             assert (reports / f"{name}.{ext}").is_file(), f"{name}.{ext}"
     rows = read_csv(reports / "table1.csv")
-    assert rows[0] == ["Scene", "Model", "MSE_400", "Sinkhorn", "MSE_Ekin"]
+    assert rows[0] == ["Scene", "Model", "n", "MSE_n", "Sinkhorn", "MSE_Ekin"]
     by_scene = {}
     for scene_label, label, *values in rows[1:]:
         by_scene.setdefault(scene_label, set()).add(label)
@@ -67,6 +67,11 @@ def test_tiny_chain_writes_every_table_with_the_right_rows(tiny):
         assert must <= got and got - must <= {"GNS_p,ν", "GNS_g,p,ν"}, (scene, got)
     t3 = read_csv(reports / "table3.csv")
     assert len(t3) == 1 + 4  # tuning chains: TGV 2D, RPF 2D (_g only, as the paper), LDC 2D, TGV 3D
+    tr = read_csv(reports / "training.csv")
+    results_json = json.loads((reports / "results.json").read_text())
+    assert len(tr) == 1 + len(results_json["trainings"]) and all(r[-1].endswith(" over " + r[-1].split()[-1]) for r in tr[1:])
+    assert all(t["eval_history"] and t["valid_trajectories"] for t in results_json["trainings"])
+    assert (reports / "figures" / "learning_curves.png").is_file()
     t4 = read_csv(reports / "table4.csv")
     assert {r[0] for r in t4[1:]} == {"2D RPF"}
     assert any(p.suffix == ".png" for p in (reports / "figures").iterdir())

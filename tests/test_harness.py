@@ -115,6 +115,26 @@ def test_tuning_chain_with_a_stability_limit_keeps_the_margin_through_the_loops_
     assert t3.rows[0][6] == ch.margin and "2x its α" in t3.notes
 
 
+def test_training_table_says_which_models_hold_the_horizon(tmp_path):
+    from bench.reports.plots import learning_curves
+    from bench.reports.tables import training_table
+
+    curve = [{"step": 100 * k, "val_loss": 1e-3 / k, "wall_s": 10.0 * k} for k in (1, 2, 3)]
+    res = {"preset": "cpu", "trainings": [
+        {"scene": "ldc2d", "model": "gns", "variant": "baseline", "architecture": "GNS-5-64", "steps": 300,
+         "train_wall_s": 31.0, "best_val_loss": 3.3e-4, "best_step": 300, "eval_rollout_steps": 20, "eval_history": curve,
+         "valid_horizon": 100, "valid_trajectories": 2, "valid_diverged": 1, "valid_first_diverged": 41},
+        {"scene": "dam2d", "model": "segnn", "variant": "g", "architecture": "SEGNN-3-32", "steps": 200,
+         "train_wall_s": 12.0, "best_val_loss": None, "best_step": -1, "eval_rollout_steps": 20, "eval_history": [],
+         "valid_horizon": 195, "valid_trajectories": None, "valid_diverged": None, "valid_first_diverged": None}]}  # fmt: skip
+    t = training_table(res)
+    assert t.header[4] == "best validation MSE_20 @ step"
+    assert t.rows[0] == ["2D LDC", "GNS-5-64", 300, "31", "3.3e-04 @ 300", "1/2 (first diverged@41) over 100"]
+    assert t.rows[1][1] == "SEGNN-3-32_g" and t.rows[1][4] == "n/a" and t.rows[1][5] == "n/a over 195"
+    (png,) = learning_curves(res, tmp_path)
+    assert png.stat().st_size > 1000
+
+
 def test_viscous_step_is_kept_only_with_a_gain():
     nu = RelaxParams(3, 0.02, 0.2)
     kept, why = tuning.viscous_decision(-5.0, nu, -5.1, 0.01)
@@ -191,8 +211,9 @@ def test_tables_flag_divergence_and_failures_never_nan():
     tables = {t.name: t for t in all_tables(res)}
     t1 = tables["table1"]
     assert [r[1] for r in t1.rows] == ["GNS", "GNS_p"]
-    assert t1.rows[0][2] == "failed"
-    assert "diverged@7 (1/4)" in t1.rows[1][2]
+    assert t1.header[2:4] == ["n", "MSE_n"] and t1.rows[1][2] == "10"
+    assert t1.rows[0][3] == "failed"
+    assert "diverged@7 (1/4)" in t1.rows[1][3]
     text = "".join(t.markdown() + t.csv() + t.latex() for t in tables.values())
     assert "nan" not in text.lower()
     assert tables["table3"].rows[0][2:5] == [3, "0.02", "—"]

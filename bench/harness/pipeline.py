@@ -58,6 +58,7 @@ class Pipeline:
         self.echo = echo
         self.stage_times: dict[str, float] = {}
         self.failures: list[dict[str, Any]] = []
+        self.baseline_valid: dict[tuple[str, str, str], dict[str, Any]] | None = None  # set by tune()
 
     # ---- tasks ---------------------------------------------------------------------------------
     def dataset(self, scene: str) -> Path:
@@ -137,6 +138,7 @@ class Pipeline:
         self.run_stage("train", [self.train_task(*t) for t in trainings])
         choices = self.tune()
         results = self.evaluate(choices)
+        results["trainings"] = self.training_summaries()
         results["stage_s"] = dict(self.stage_times)
         results["total_s"] = time.perf_counter() - t_start
         results["failures"] = self.failures
@@ -155,6 +157,25 @@ class Pipeline:
         (self.reports_dir / "results.json").write_text(json.dumps(finite_or_none(results), indent=2, default=str) + "\n")
         results["written"] = [str(p) for p in written]
         return results
+
+    def training_summaries(self) -> list[dict[str, Any]]:
+        """Per training: steps, wall time, best validation MSE over its validation rollouts, the
+        learning curve, and how its validation rollouts (no relaxation) fared over the horizon."""
+        out = []
+        for t in self.spec.trainings():
+            rec = self.store.get(self.train_task(*t)["key"])
+            r = rec.result if rec is not None and rec.status == "done" else {}
+            config = train_config_dict(self.spec.preset, *t)
+            valid = (self.baseline_valid or {}).get(t) or {}
+            div = valid.get("diverged") or {}
+            out.append({"scene": t[0], "model": t[1], "variant": t[2], "status": rec.status if rec else "missing",
+                        "architecture": f"{t[1].upper()}-{config['num_mp_steps']}-{config['latent_size']}",
+                        "steps": r.get("steps"), "train_wall_s": r.get("train_wall_s"),
+                        "best_val_loss": r.get("best_val_loss"), "best_step": r.get("best_step"),
+                        "eval_rollout_steps": config["eval_rollout_steps"], "eval_history": r.get("eval_history") or [],
+                        "valid_horizon": self.spec.n_steps(t[0]), "valid_trajectories": div.get("n_trajectories"),
+                        "valid_diverged": div.get("count"), "valid_first_diverged": div.get("first_step")})  # fmt: skip
+        return out
 
     def _summaries(self, outcomes: dict[str, dict[str, Any]], tasks: list[dict[str, Any]]) -> list[tuple[RelaxParams, dict, dict]]:
         """(relaxation, metrics summary, timing) per task; a failed task counts as diverged."""
@@ -183,7 +204,10 @@ class Pipeline:
         choices = {c: ChainChoice() for c in chains}
         wave = wave or self._run_wave
 
-        base = wave("baseline", {c: [RelaxParams()] for c in chains})
+        # every trained model rolled out without relaxation on the validation split: the chains'
+        # baselines, and for the training table whether each model holds the horizon
+        base = wave("baseline", {t: [RelaxParams()] for t in spec.trainings()})
+        self.baseline_valid = None if base is None else {t: base[t][0][1] for t in base}
         m = spec.alpha_margin
         alphas = tuning.alpha_candidates(spec.alpha_grid)
         step1 = wave("alpha (loops=1)", {c: tuning.with_probes(alphas, m) for c in chains})
@@ -276,14 +300,21 @@ class Pipeline:
                           "nu": asdict(ch.nu) if ch.nu else None, "nu_reason": ch.nu_reason, "margin": ch.margin,
                           "alpha_limit": ch.alpha_limit, "trace": ch.trace})  # fmt: skip
         return {"preset": spec.preset, "scenes": list(spec.scenes), "models": list(spec.models),
-                "tune_models": list(spec.tune_models), "alpha_margin": spec.alpha_margin, "rows": out_rows, "tuning": tuned, "timing": out_timing,
-                "solver_ms_per_frame": solver}  # fmt: skip
+                "tune_models": list(spec.tune_models), "alpha_margin": spec.alpha_margin,
+                "n_steps": {s: spec.n_steps(s) for s in spec.scenes}, "rows": out_rows, "tuning": tuned,
+                "timing": out_timing, "solver_ms_per_frame": solver}  # fmt: skip
 
     def solver_timings(self) -> dict[str, float]:
         """Ground-truth SPH time for one stored frame (write_every solver steps) of the timing scenes."""
         from bench.harness.solver_timing import solver_ms_per_frame
 
         return {s: solver_ms_per_frame(s, self.spec.preset) for s in self.spec.timing_scenes()}
+
+
+def train_config_dict(preset: str, scene: str, model: str, variant: str) -> dict[str, Any]:
+    from bench.train.configs import train_config
+
+    return train_config(preset, model, scene, variant=variant).to_dict()
 
 
 def _trace(step: str, p: RelaxParams, metrics: dict[str, Any], timing: dict[str, Any]) -> dict[str, Any]:

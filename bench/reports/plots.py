@@ -6,7 +6,9 @@
 - error_vs_time_<scene>.png: every tuning configuration, time per step against the score, the
   Pareto front drawn;
 - velocity_<scene>_<model>.png: velocity-magnitude histograms at the last step (Fig. 4);
-- density_<scene>_<model>.png: density snapshots of the first test trajectory, last step (Fig. 1/5).
+- density_<scene>_<model>.png: density snapshots of the first test trajectory, last step (Fig. 1/5);
+- learning_curves.png: validation MSE over the trainer's validation rollouts against training
+  wall time and steps, one line per training, one panel per scene.
 """
 
 from __future__ import annotations
@@ -181,8 +183,41 @@ def velocity_and_density(results: dict[str, Any], store: RunStore, folder: Path)
     return out
 
 
+def learning_curves(results: dict[str, Any], folder: Path) -> list[Path]:
+    """Validation MSE_k (k = the trainer's validation rollout length) against wall time, per scene."""
+    trainings = [t for t in results.get("trainings", []) if any(isinstance(e, dict) for e in t.get("eval_history", []))]
+    if not trainings:
+        return []
+    plt = _plt()
+    scenes = list(dict.fromkeys(t["scene"] for t in trainings))
+    cols = min(4, len(scenes))
+    rows = math.ceil(len(scenes) / cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(3.6 * cols, 2.9 * rows), squeeze=False)
+    for ax, scene in zip(axes.flat, scenes):
+        for t in [t for t in trainings if t["scene"] == scene]:
+            es = [e for e in t["eval_history"] if isinstance(e, dict) and e.get("val_loss") is not None
+                  and math.isfinite(e["val_loss"])]  # fmt: skip
+            if not es:
+                continue
+            alive = "" if t.get("valid_diverged") is None else (
+                f", {t['valid_trajectories'] - t['valid_diverged']}/{t['valid_trajectories']} hold {t['valid_horizon']}")
+            ax.plot([e["wall_s"] for e in es], [e["val_loss"] for e in es], "o-", ms=3,
+                    label=f"{t['architecture']}{'_g' if t['variant'] == 'g' else ''} ({es[-1]['step']} st{alive})")  # fmt: skip
+        ax.set_yscale("log")
+        ax.set_xlabel("training wall time [s]", fontsize=8)
+        ax.set_title(SCENE_LABEL[scene], fontsize=9)
+        ax.legend(fontsize=6)
+    for ax in list(axes.flat)[len(scenes):]:
+        ax.axis("off")
+    k = trainings[0].get("eval_rollout_steps", 20)
+    axes[0][0].set_ylabel(f"validation MSE_{k}", fontsize=8)
+    fig.suptitle(f"Learning curves, preset `{results['preset']}`: validation MSE over {k}-step rollouts; the legend "
+                 "gives the steps and how many validation rollouts hold the test horizon", fontsize=9)  # fmt: skip
+    return [_save(fig, folder / "learning_curves.png")]
+
+
 def write_all_plots(results: dict[str, Any], store: RunStore, folder: str | Path) -> list[Path]:
     folder = Path(folder) / "figures"
     folder.mkdir(parents=True, exist_ok=True)
     return curves(results, store, folder) + tuning_traces(results, folder) + error_vs_time(results, folder) + \
-        velocity_and_density(results, store, folder)  # fmt: skip
+        velocity_and_density(results, store, folder) + learning_curves(results, folder)  # fmt: skip

@@ -17,8 +17,10 @@ from typing import Any, Sequence
 from bench.harness.spec import MODEL_LABEL
 from bench.reports.paper_numbers import TABLE3, TABLE4, paper_values
 
-TABLE_METRICS = (("mse", "MSE_400"), ("sinkhorn", "Sinkhorn"), ("ekin", "MSE_Ekin"))
-EXTENDED_METRICS = (("mse_fluid", "MSE (fluid)"), ("rho_mae", "ρ-MAE"), ("dirichlet", "Dirichlet"), ("chamfer", "Chamfer"))
+# MSE_n: the time mean of the per-step MSE over the n steps the preset rolls out (the paper's
+# MSE_400 at paper scale; n is the scene's horizon, given in each row)
+TABLE_METRICS = (("mse", "MSE_n"), ("sinkhorn", "Sinkhorn"), ("ekin", "MSE_Ekin"))
+EXTENDED_METRICS = (("mse_fluid", "MSE_n (fluid)"), ("rho_mae", "ρ-MAE"), ("dirichlet", "Dirichlet"), ("chamfer", "Chamfer"))
 SCENE_LABEL = {"tgv2d": "2D TGV", "rpf2d": "2D RPF", "ldc2d": "2D LDC", "dam2d": "2D DAM", "tgv3d": "3D TGV",
                "rpf3d": "3D RPF", "ldc3d": "3D LDC"}  # fmt: skip
 
@@ -87,16 +89,19 @@ def _rows_of(results: dict[str, Any], model: str) -> list[dict[str, Any]]:
 def model_table(results: dict[str, Any], model: str, metrics=TABLE_METRICS, name=None, title=None) -> Table:
     rows = []
     for r in _rows_of(results, model):
-        rows.append([SCENE_LABEL[r["scene"]], r["label"], *[cell(r, m) for m, _ in metrics]])
+        rows.append([SCENE_LABEL[r["scene"]], r["label"], _steps(results, r["scene"]), *[cell(r, m) for m, _ in metrics]])
     n = {"gns": 1, "segnn": 2}[model]
-    steps = ", ".join(f"{SCENE_LABEL[s]} {_steps(results, s)}" for s in results["scenes"])
     return Table(name or f"table{n}", title or f"Table {n}: {MODEL_LABEL[model]} at preset `{results['preset']}`",
-                 ["Scene", "Model", *[h for _, h in metrics]], rows,
-                 f"Means over the test trajectories of the time means over the rollout ({steps} steps); "
-                 "MSE over all particles and dimensions, E_kin without the 1/2 (as the paper).")  # fmt: skip
+                 ["Scene", "Model", "n", *[h for _, h in metrics]], rows,
+                 "Means over the test trajectories of the time means over the n rollout steps of the preset "
+                 "(MSE_n; the paper's MSE_400 at paper scale); MSE over all particles and dimensions, E_kin "
+                 "without the 1/2 (as the paper).")  # fmt: skip
 
 
 def _steps(results: dict[str, Any], scene: str) -> str:
+    """The scene's rollout horizon at this preset (results of an older run store: from its rows)."""
+    if scene in results.get("n_steps", {}):
+        return str(results["n_steps"][scene])
     for r in results["rows"]:
         if r["scene"] == scene and r.get("summary"):
             return str(r["summary"]["n_steps"])
@@ -250,8 +255,30 @@ def pareto_front(points: Sequence[tuple[float, float]]) -> set[int]:
     return front
 
 
+def training_table(results: dict[str, Any]) -> Table:
+    """Per training: steps, wall time, best validation MSE, and whether its validation rollouts
+    (no relaxation) hold the preset's test horizon."""
+    rows = []
+    for t in results.get("trainings", []):
+        n, d = t.get("valid_trajectories"), t.get("valid_diverged")
+        alive = "n/a" if n is None or d is None else f"{n - d}/{n}" + (f" (first diverged@{t['valid_first_diverged']})" if d else "")
+        best = "n/a" if t.get("best_val_loss") is None else f"{fmt(t['best_val_loss'])} @ {t['best_step']}"
+        rows.append([SCENE_LABEL[t["scene"]], t["architecture"] + ("_g" if t["variant"] == "g" else ""),
+                     t.get("steps") if t.get("steps") is not None else t.get("status", "n/a"),
+                     f"{t['train_wall_s']:.0f}" if t.get("train_wall_s") is not None else "n/a", best,
+                     f"{alive} over {t['valid_horizon']}"])  # fmt: skip
+    k = next((t.get("eval_rollout_steps") for t in results.get("trainings", [])), 20)
+    return Table("training", f"Trainings at preset `{results['preset']}`",
+                 ["Scene", "Model", "steps", "wall [s]", f"best validation MSE_{k} @ step",
+                  "validation rollouts alive over the horizon"], rows,
+                 f"Best validation MSE_{k}: the trainer's validation, the mean position MSE over {k}-step rollouts of its "
+                 "validation chunks, at the step of the kept checkpoint. Alive: the kept model rolled out without "
+                 "relaxation on the validation split over the test horizon; diverged = non-finite, fluid beyond the "
+                 "walls, or 100x the true kinetic energy. Wall time on this machine, validation included.")  # fmt: skip
+
+
 def all_tables(results: dict[str, Any]) -> list[Table]:
-    tables = []
+    tables = [training_table(results)] if results.get("trainings") else []
     for model in results["models"]:
         n = {"gns": 1, "segnn": 2}[model]
         tables.append(model_table(results, model))
