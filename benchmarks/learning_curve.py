@@ -4,7 +4,9 @@ the preset's test horizon, against training steps and wall time.
 At every validation of the training (its eval_every), the model is also rolled out without
 relaxation on the first --n-trajs validation chunks over the scene's rollout horizon, and the
 first diverged step of each (bench.metrics.divergence: non-finite, fluid beyond the walls,
-kinetic energy 100x the truth's) is recorded. That rollout's time is not counted in wall_s.
+kinetic energy 100x the truth's) is recorded. Where the trainer does this itself to select its
+checkpoint (select_rollout_steps), its rollouts are used and counted in wall_s; otherwise this
+probe's time is not counted.
 Recipes are compared by passing TrainConfig fields with --set (the rest is the preset's config
 for the scene, scaled to --steps as `bench train --steps` scales it).
 
@@ -56,6 +58,8 @@ def survival_probe(dataset: Path, n_steps: int, n_trajs: int):
 
     def on_eval(trainer, step, params):
         nonlocal chunks, mc
+        if trainer.selection_horizon() == n_steps:
+            return {}  # the trainer rolled these out already to select its checkpoint
         if chunks is None:
             chunks = split_chunks(dataset, "valid", trainer.config.input_seq_length, n_steps, n_trajs)
             mc = MetricComputer(trainer.metadata, MetricConfig(stride=1, metrics=("mse",)))

@@ -37,7 +37,7 @@ presets:
     viscous_min_gain: 0.01
     alpha_margin: 2.0
     valid_trajs: 2
-    test_trajs: 4
+    test_trajs: -1  # every test chunk (2 or fewer per cpu dataset)
     metric_stride: 10
     timing_loops: [0, 1, 3, 5]
     # two processes on this 2-core machine: 1.48x the throughput of one for rollouts (two dam2d

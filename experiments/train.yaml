@@ -27,55 +27,62 @@ presets:
       checkpoint_every: 10000
       log_every: 1000
   cpu:
-    # GNS-5-64 (LagrangeBench's small GNS) and SEGNN-3-32, sized for a 2-core CPU: the 20 trainings
-    # of `bench run all --preset cpu` (7 scenes x 2 models + _g for RPF 2D/3D and DAM 2D) in about
-    # 25 minutes together (measured at 0.5.1: 24.1 min with 2 workers; the whole chain 71.9 min, of
-    # which the datasets take 20.5). Steps per scene from measured
-    # rates (benchmarks/cpu_training_sizes.py, float64 enabled as in every bench task; steps/s with
-    # bench 0.4: GNS tgv2d 14, rpf2d 13, ldc2d 14, dam2d 7.6, tgv3d 6.0; SEGNN tgv2d 8.3, rpf2d 8.0,
-    # ldc2d 8.7, dam2d 5.1) plus compilation (GNS ~13 s, SEGNN ~25-30 s) and validation.
-    # The schedule below is for step_max; a scene's own step_max scales it (pushforward switches,
-    # validation, checkpoints, lr decay).
+    # GNS-5-64 (LagrangeBench's small GNS) and SEGNN-3-32, trained for rollouts that hold the test
+    # horizon rather than for minutes. The recipe for short budgets, chosen on the validation split
+    # (benchmarks/learning_curve.py, ldc2d GNS, 3000 steps; figures in the README):
+    # - learning rate 5e-4 after a linear warm-up over the first 2% of the steps, then decayed
+    #   10x per half of the training (0.01x at the end): LagrangeBench's schedule (10x per 100k of
+    #   500k steps) left a short training at 0.4x the start rate, still noisy at its end;
+    # - pushforward unrolls 1/2/3 admitted from 10/30/50% of the steps (LagrangeBench: 4/60/80%),
+    #   so the model trains on its own rollouts for half of a short budget;
+    # - the kept checkpoint is the one whose validation rollouts hold the test horizon
+    #   (select_rollout_steps -1), the validation MSE deciding between equals;
+    # - batch size 1 and LagrangeBench's noise (3e-4; 1e-3 for LDC/DAM 2D): kept.
+    # The schedule below is for step_max; a scene's own step_max (and `bench train --steps`)
+    # scales it: warm-up, decay, pushforward switches, validations, checkpoints.
     # Neighbour capacity 1.25 on every scene, not LagrangeBench's 2.0 for the walled ones: the
     # trainer grows the list on an overflow and redoes the step, so the multiplier only sets the
-    # padding, and padded edges cost as much as real ones (benchmarks/train_capacity.py: GNS-5-64
-    # step on dam2d 1.55x, ldc3d 1.45x, SEGNN-3-32 on dam2d 1.52x faster; the sums are the same).
-    # Validation on 2 chunks of 20 steps: an early SEGNN clusters particles, and its validation
-    # rollouts then cost more than its training steps (dam2d: 36 s for 4 chunks).
+    # padding, and padded edges cost as much as real ones (benchmarks/train_capacity.py).
+    # Validation on 2 chunks of 20 steps (plus their rollouts over the horizon for the selection).
     scale_schedule_with_steps: true
     gns:
       capacity_multiplier: 1.25
       latent_size: 64
       num_mp_steps: 5
       lr_start: 5.0e-4
-      lr_decay_steps: 3750
-      step_max: 1500
-      pushforward_steps: [-1, 375, 900, 1200]
+      lr_warmup_steps: 60
+      lr_decay_steps: 1500
+      step_max: 3000
+      pushforward_steps: [-1, 300, 900, 1500]
       eval_every: 375
       eval_n_trajs: 2
       eval_rollout_steps: 20
+      select_rollout_steps: -1
       checkpoint_every: 375
-      log_every: 75
+      log_every: 150
     segnn:
       capacity_multiplier: 1.25
       latent_size: 32
       num_mp_steps: 3
       lr_start: 5.0e-4
-      lr_decay_steps: 1500
-      step_max: 600
-      pushforward_steps: [-1, 180, 420, 540]
-      eval_every: 150
+      lr_warmup_steps: 30
+      lr_decay_steps: 750
+      step_max: 1500
+      pushforward_steps: [-1, 150, 450, 750]
+      eval_every: 188
       eval_n_trajs: 2
       eval_rollout_steps: 20
-      checkpoint_every: 150
-      log_every: 30
+      select_rollout_steps: -1
+      checkpoint_every: 188
+      log_every: 75
+    # steps per scene: the 2D scenes first (their rollouts must hold 100-195 steps), dam2d at about
+    # half the step rate of the other 2D scenes, the 3D ones as the remaining budget allows
     scenes:
-      rpf2d: {gns: {step_max: 900}}
-      ldc2d: {gns: {step_max: 750}, segnn: {step_max: 480}}
-      dam2d: {gns: {step_max: 450}, segnn: {step_max: 240}}
-      tgv3d: {gns: {step_max: 300}, segnn: {step_max: 180}}
-      rpf3d: {gns: {step_max: 190}, segnn: {step_max: 100}}
-      ldc3d: {gns: {step_max: 190}, segnn: {step_max: 100}}
+      ldc2d: {gns: {step_max: 4000}, segnn: {step_max: 2000}}
+      dam2d: {gns: {step_max: 2500}, segnn: {step_max: 1000}}
+      tgv3d: {gns: {step_max: 600}, segnn: {step_max: 300}}
+      rpf3d: {gns: {step_max: 400}, segnn: {step_max: 200}}
+      ldc3d: {gns: {step_max: 400}, segnn: {step_max: 200}}
   tiny:
     gns:
       latent_size: 16
@@ -89,6 +96,7 @@ presets:
       eval_every: 20
       eval_n_trajs: 2
       eval_rollout_steps: 10
+      select_rollout_steps: -1
       checkpoint_every: 20
       log_every: 10
     segnn:
@@ -103,6 +111,7 @@ presets:
       eval_every: 10
       eval_n_trajs: 2
       eval_rollout_steps: 10
+      select_rollout_steps: -1
       checkpoint_every: 10
       log_every: 5
 scenes:

@@ -86,6 +86,39 @@ def test_resume_is_bit_identical(dataset, tmp_path):
     assert load_checkpoint(tmp_path / "full" / "best").step == full.best_step
 
 
+def test_the_kept_checkpoint_prefers_rollouts_that_hold_the_horizon(dataset, tmp_path, monkeypatch):
+    # scripted survival: the first validation's rollout holds the horizon, the later ones leave the
+    # domain; whatever their MSE, best/ is the step whose rollout held
+    scripted = iter([[None], [2], [1]])
+    monkeypatch.setattr(Trainer, "horizon_survival", lambda self, params: next(scripted))
+    cfg = TrainConfig(**TINY, lr_start=3e-3, noise_std=0.0, eval_every=2, step_max=6, checkpoint_every=0,
+                      select_rollout_steps=4, pushforward_steps=(-1,), pushforward_unrolls=(0,), pushforward_probs=(1,))  # fmt: skip
+    res = train(cfg, dataset, tmp_path / "run", progress=False)
+    assert [e["diverged_at"] for e in res.eval_history] == [[None], [2], [1]]
+    assert all(e["horizon"] == 4 for e in res.eval_history)
+    assert res.eval_history[-1]["val_loss"] < res.eval_history[0]["val_loss"]  # the later ones fit better...
+    assert res.best_step == 2 and load_checkpoint(tmp_path / "run" / "best").step == 2  # ...but do not hold
+    # the real survival rollout on this dataset: one entry per validation chunk, None or a step < 4
+    trainer = Trainer(cfg, dataset)
+    monkeypatch.undo()
+    out = trainer.horizon_survival(trainer.init_state().params)
+    assert len(out) == 1 and (out[0] is None or 0 <= out[0] < 4)
+    with pytest.raises(ValueError, match="select_rollout_steps"):
+        Trainer(TrainConfig(**{**TINY, "select_rollout_steps": -2}), dataset)
+
+
+def test_survival_counts_only_near_the_best_validation_mse():
+    from bench.train.trainer import better_checkpoint
+
+    inf = float("inf")
+    assert better_checkpoint(0, 1e-3, 0, inf, 1e-3)  # anything finite beats nothing kept
+    assert not better_checkpoint(2, float("nan"), 0, inf, 1e-3)
+    assert better_checkpoint(2, 1.5e-4, 0, 1e-4, 1e-4)  # alive, within 2x of the lowest: wins over a lower MSE
+    assert not better_checkpoint(2, 3e-4, 0, 1e-4, 1e-4)  # alive but 3x the lowest MSE: survival does not count
+    assert better_checkpoint(0, 1e-4, 2, 7e-4, 1e-4)  # the kept one's survival no longer counts (7x the lowest)
+    assert better_checkpoint(2, 1e-4, 2, 1.2e-4, 1e-4) and not better_checkpoint(1, 1e-4, 2, 1.2e-4, 1e-4)
+
+
 # ---- (c) pushforward sampler -----------------------------------------------------------------
 def test_pushforward_sampler_support_and_probabilities():
     sampler = PushforwardSampler(seed=0)  # steps [-1, 20000, 300000, 400000], probs 18:2:1:1

@@ -14,9 +14,8 @@ Stability margin (`alpha_margin` m > 1 in experiments/benchmark.yaml): a configu
 alpha) is chosen only if the same loops at m x alpha also kept every validation rollout alive.
 Each step therefore also runs these probes (those not already on its grid); they are never
 chosen themselves. An alpha that merely survives the few validation rollouts sits at the edge of
-the stable range, and the test split, or a longer horizon, then falls over it (0.5.1 chose for
-ldc3d an alpha 10x above what keeps its first test trajectory alive). Where no candidate keeps
-the margin, the best surviving one is chosen and Table 3 says the margin is not met.
+the stable range, and the test split, or a longer horizon, then falls over it. Where no
+candidate keeps the margin, the best surviving one is chosen and Table 3 says the margin is not met.
 """
 
 from __future__ import annotations

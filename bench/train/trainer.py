@@ -63,6 +63,7 @@ from bench.train.pushforward import DEFAULT_PROBS, DEFAULT_STEPS, DEFAULT_UNROLL
 
 logger = logging.getLogger(__name__)
 MAX_REALLOCATIONS = 20  # per step / rollout, before giving up
+SELECT_MSE_FACTOR = 2.0  # see TrainConfig.select_rollout_steps
 
 
 # ---- configuration -----------------------------------------------------------------------------
@@ -70,7 +71,7 @@ MAX_REALLOCATIONS = 20  # per step / rollout, before giving up
 _MINIMUM = {"latent_size": 1, "num_mp_steps": 1, "blocks_per_step": 1, "lr_start": 0, "lr_decay_steps": 1, "lr_warmup_steps": 0,
             "lr_decay_rate": 0, "lr_end": 0, "weight_decay": 0, "noise_std": 0, "batch_size": 1, "step_max": 0,
             "input_seq_length": 2, "capacity_multiplier": 1, "eval_every": 0, "eval_n_trajs": -1,
-            "eval_rollout_steps": 1, "log_every": 0, "checkpoint_every": 0}  # fmt: skip
+            "eval_rollout_steps": 1, "select_rollout_steps": -1, "log_every": 0, "checkpoint_every": 0}  # fmt: skip
 
 
 def _check_field(name: str, annotation: str, v: Any) -> None:
@@ -134,6 +135,14 @@ class TrainConfig:
     eval_every: int = 10_000
     eval_n_trajs: int = 50  # -1: every validation chunk
     eval_rollout_steps: int = 20
+    # which checkpoint is kept as best/: 0 the lowest validation MSE (LagrangeBench); N > 0 the
+    # validation chunks are also rolled out over N steps at each validation, and a checkpoint with
+    # more of them alive (bench.metrics.divergence) beats one with fewer, the MSE deciding between
+    # equals; -1 N = the scene's test horizon at the dataset's preset. A short training's
+    # rollouts flicker between holding and leaving the domain from one validation to the next.
+    # Survival counts only for a validation MSE within SELECT_MSE_FACTOR of the lowest seen: an
+    # early model that barely moves its particles holds any horizon.
+    select_rollout_steps: int = 0
     log_every: int = 1000
     checkpoint_every: int = 10_000
 
@@ -306,6 +315,7 @@ class TrainState:
     nbrs: Any = None  # training neighbour list (capacity carried across steps and checkpoints)
     best_val_loss: float = math.inf
     best_step: int = -1
+    best_alive: int = 0  # validation chunks alive over the selection horizon at best_step
 
 
 @dataclass
@@ -344,6 +354,7 @@ class Trainer:
         self.steps_per_epoch = len(self.windows) // config.batch_size  # drop_last
         self._valid = None
         self._eval_nbrs = None
+        self._horizon_chunks = self._horizon_metrics = None
         self.n_reallocations = 0
 
     def _build_model(self, config: TrainConfig):
@@ -490,11 +501,41 @@ class Trainer:
             losses.append(float(jnp.mean(mse)))
         return float(np.mean(losses))
 
+    def selection_horizon(self) -> int:
+        """The rollout length of `select_rollout_steps` (0: selection by validation MSE alone)."""
+        n = self.config.select_rollout_steps
+        if n >= 0:
+            return n
+        preset = (self.metadata.get("bench") or {}).get("preset")
+        if self.scene is None or preset is None:
+            raise ValueError(f"{self.dataset_dir}: select_rollout_steps -1 needs the scene's test horizon, but the "
+                             "metadata names no bench scene/preset; set select_rollout_steps to a step count")  # fmt: skip
+        return self.scene.preset(preset).n_rollout_steps
+
+    def horizon_survival(self, params) -> list[int | None]:
+        """First diverged step (None: alive) of each of the first eval_n_trajs validation chunks
+        rolled out without relaxation over `selection_horizon()` steps."""
+        from bench.evaluate import split_chunks
+        from bench.metrics.evaluate import MetricComputer, MetricConfig
+        from bench.rollout import Simulator
+
+        n = self.selection_horizon()
+        if self._horizon_chunks is None:
+            self._horizon_chunks = split_chunks(self.dataset_dir, "valid", self.config.input_seq_length, n, self.config.eval_n_trajs)
+            self._horizon_metrics = MetricComputer(self.metadata, MetricConfig(stride=1, metrics=("mse",)))
+        sim = Simulator.from_trainer(self, params)
+        out = []
+        for traj, ptype in self._horizon_chunks:
+            res = sim.rollout(traj, ptype, n)
+            truth = np.transpose(np.asarray(traj)[:, sim.isl : sim.isl + n], (1, 0, 2))
+            out.append(self._horizon_metrics.trajectory(res.positions, truth, ptype, res.diverged_at).diverged_at)
+        return out
+
     # -- checkpoints
     def save(self, state: TrainState, folder: str | Path, extra: dict | None = None) -> Path:
         info = {"neighbor_capacity": nb.capacity(state.nbrs) if state.nbrs is not None else None,
                 "best_val_loss": state.best_val_loss if math.isfinite(state.best_val_loss) else None,
-                "best_step": state.best_step, "dataset_dir": str(self.dataset_dir.resolve()),
+                "best_step": state.best_step, "best_alive": state.best_alive, "dataset_dir": str(self.dataset_dir.resolve()),
                 "scene": self.scene.name, "dim": int(self.metadata["dim"]), **(extra or {})}  # fmt: skip
         return save_checkpoint(folder, params=state.params, opt_state=state.opt_state, step=state.step,
                                jax_key=state.key, numpy_rng=state.sampler.state, config=self.config.to_dict(),
@@ -524,6 +565,7 @@ class Trainer:
         state = TrainState(ckpt.params, ckpt.opt_state, ckpt.step, jnp.asarray(ckpt.jax_key), template.sampler)
         state.best_val_loss = ckpt.extra.get("best_val_loss") or math.inf
         state.best_step = ckpt.extra.get("best_step", -1)
+        state.best_alive = ckpt.extra.get("best_alive", 0)
         cap = ckpt.extra.get("neighbor_capacity")
         if cap is not None:
             batch = batch if batch is not None else self.batch(state.step)
@@ -536,6 +578,21 @@ def _run_label(model, variant, scene, dim) -> str:
 
 
 # ---- the loop ----------------------------------------------------------------------------------
+def better_checkpoint(alive: int, val: float, best_alive: int, best_val: float, lowest_val: float) -> bool:
+    """Does a validation (alive rollouts over the selection horizon, validation MSE) beat the kept
+    checkpoint's? More alive first, then the lower MSE; survival counts only within
+    SELECT_MSE_FACTOR of the lowest validation MSE seen (an early, nearly static model holds any
+    horizon). A non-finite MSE never wins."""
+    if not math.isfinite(val):
+        return False
+
+    def counted(n: int, v: float) -> int:
+        return n if v <= SELECT_MSE_FACTOR * lowest_val else 0
+
+    return (-counted(alive, val), val) < (-counted(best_alive, best_val), best_val)
+
+
+
 @dataclass
 class TrainResult:
     params: Any
@@ -607,15 +664,22 @@ def _train_loop(trainer: Trainer, state: TrainState, config: TrainConfig, out_di
                 logger.info("step %d loss %.6g (%.1f steps/s)", state.step, loss, rate)
             if config.eval_every and state.step % config.eval_every == 0:
                 val = trainer.evaluate(state.params)
-                entry = {"step": state.step, "val_loss": val, "wall_s": time.perf_counter() - t0 - outside_s}
+                alive = 0
+                entry = {"step": state.step, "val_loss": val}
+                if trainer.selection_horizon():
+                    diverged = trainer.horizon_survival(state.params)
+                    alive = sum(d is None for d in diverged)
+                    entry.update(horizon=trainer.selection_horizon(), diverged_at=diverged)
+                entry["wall_s"] = time.perf_counter() - t0 - outside_s
                 if on_eval is not None:
                     t_cb = time.perf_counter()
                     entry.update(on_eval(trainer, state.step, state.params))
                     outside_s += time.perf_counter() - t_cb
                 result.eval_history.append(entry)
                 logger.info("step %d val/loss %.6g", state.step, val)
-                if val < state.best_val_loss:
-                    state.best_val_loss, state.best_step = val, state.step
+                lowest = min([state.best_val_loss] + [e["val_loss"] for e in result.eval_history if math.isfinite(e["val_loss"])])
+                if better_checkpoint(alive, val, state.best_alive, state.best_val_loss, lowest):
+                    state.best_val_loss, state.best_step, state.best_alive = val, state.step, alive
                     trainer.save(state, out_dir / "best", {"val_loss": val})
             if config.checkpoint_every and state.step % config.checkpoint_every == 0:
                 trainer.save(state, out_dir / "latest")
