@@ -13,8 +13,9 @@ for the scene, scaled to --steps as `bench train --steps` scales it).
     python benchmarks/learning_curve.py --scene ldc2d --model gns --steps 4000 \\
         [--set lr_start=1e-3 --set lr_warmup_steps=100] [--data-dir datasets] [--out curve.json]
 
-Output: one JSON object (config, entries [{step, val_loss, wall_s, diverged_at: [...],
-horizon_mse: [...]}], wall_s), also printed as a table.
+Output: one JSON object (config, entries [{step, val_loss, wall_s, eval_s, diverged_at: [...]}],
+wall_s), also printed as a table; wall_s - eval_s is the training time without validation, the
+clock of benchmarks/peer_lagrangebench_curve.py.
 """
 
 from __future__ import annotations
@@ -64,14 +65,13 @@ def survival_probe(dataset: Path, n_steps: int, n_trajs: int):
             chunks = split_chunks(dataset, "valid", trainer.config.input_seq_length, n_steps, n_trajs)
             mc = MetricComputer(trainer.metadata, MetricConfig(stride=1, metrics=("mse",)))
         sim = Simulator.from_trainer(trainer, params)
-        diverged, mses = [], []
+        diverged = []
         for traj, ptype in chunks:
             res = sim.rollout(traj, ptype, n_steps, RelaxParams())
             truth = np.transpose(np.asarray(traj)[:, sim.isl : sim.isl + n_steps], (1, 0, 2))
             tm = mc.trajectory(res.positions, truth, ptype, res.diverged_at)
             diverged.append(tm.diverged_at)
-            mses.append(tm.time_mean("mse") if tm.diverged_at != 0 else None)
-        return {"diverged_at": diverged, "horizon_mse": mses}
+        return {"diverged_at": diverged}
 
     return on_eval
 
@@ -106,10 +106,11 @@ def main(argv=None) -> dict:
               "total_wall_s": time.perf_counter() - t0, "entries": result.eval_history}  # fmt: skip
     print(f"{args.scene} {args.model} {args.variant} {overrides or 'preset recipe'}: {config.step_max} steps, "
           f"train {result.wall_s:.0f} s, horizon {horizon}")
-    print("step  wall_s  val_MSE20  survived  diverged_at")
+    print("step  wall_s  train_s  val_MSE20  survived  diverged_at")
     for e in result.eval_history:
         alive = sum(d is None for d in e["diverged_at"])
-        print(f"{e['step']:>5} {e['wall_s']:7.0f}  {e['val_loss']:.3e}  {alive}/{len(e['diverged_at'])}  {e['diverged_at']}")
+        print(f"{e['step']:>5} {e['wall_s']:7.0f} {e['wall_s'] - e['eval_s']:8.0f}  {e['val_loss']:.3e}  "
+              f"{alive}/{len(e['diverged_at'])}  {e['diverged_at']}")
     if args.out:
         Path(args.out).write_text(json.dumps(report, indent=1, default=float) + "\n")
     return report

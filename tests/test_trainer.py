@@ -82,6 +82,7 @@ def test_resume_is_bit_identical(dataset, tmp_path):
     # evaluation ran and a best checkpoint exists
     assert [e["step"] for e in full.eval_history] == [4, 8, 12]
     assert all(0 < a["wall_s"] < b["wall_s"] for a, b in zip(full.eval_history, full.eval_history[1:]))
+    assert all(0 < e["eval_s"] < e["wall_s"] for e in full.eval_history)
     assert np.isfinite(full.best_val_loss)
     assert load_checkpoint(tmp_path / "full" / "best").step == full.best_step
 

@@ -600,7 +600,8 @@ class TrainResult:
     start_step: int
     train_losses: list[float]  # one per step run by this call (steps start_step .. step-1)
     # one entry per validation: {"step", "val_loss", "wall_s" (since this call began, validation
-    # included)} and what `on_eval` returned
+    # included), "eval_s" (of which validation so far)}, the selection rollouts' "horizon" and
+    # "diverged_at" where select_rollout_steps asks for them, and what `on_eval` returned
     eval_history: list[dict[str, Any]] = field(default_factory=list)
     best_step: int = -1
     best_val_loss: float = math.inf
@@ -646,6 +647,7 @@ def _train_loop(trainer: Trainer, state: TrainState, config: TrainConfig, out_di
     result = TrainResult(state.params, state.step, state.step, [], out_dir=out_dir)
     t0 = time.perf_counter()
     outside_s = 0.0  # time spent in on_eval, not training
+    eval_s = 0.0  # time spent in validation (part of wall_s)
     t_log, s_log = t0, state.step
     bar = tqdm(total=config.step_max, initial=state.step, disable=not progress, desc="train", dynamic_ncols=True)
     saved_at = -1
@@ -663,6 +665,7 @@ def _train_loop(trainer: Trainer, state: TrainState, config: TrainConfig, out_di
                 bar.set_postfix(loss=f"{loss:.4g}", steps_s=f"{rate:.1f}")
                 logger.info("step %d loss %.6g (%.1f steps/s)", state.step, loss, rate)
             if config.eval_every and state.step % config.eval_every == 0:
+                t_eval = time.perf_counter()
                 val = trainer.evaluate(state.params)
                 alive = 0
                 entry = {"step": state.step, "val_loss": val}
@@ -670,7 +673,9 @@ def _train_loop(trainer: Trainer, state: TrainState, config: TrainConfig, out_di
                     diverged = trainer.horizon_survival(state.params)
                     alive = sum(d is None for d in diverged)
                     entry.update(horizon=trainer.selection_horizon(), diverged_at=diverged)
+                eval_s += time.perf_counter() - t_eval
                 entry["wall_s"] = time.perf_counter() - t0 - outside_s
+                entry["eval_s"] = eval_s
                 if on_eval is not None:
                     t_cb = time.perf_counter()
                     entry.update(on_eval(trainer, state.step, state.params))
