@@ -215,15 +215,15 @@ class Pipeline:
             return None
 
         def traced(step: str, entries, grid: list[RelaxParams]) -> list[dict[str, Any]]:
-            on_grid = {tuning._key(p) for p in grid}
-            return [_trace(step if tuning._key(e[0]) in on_grid else f"{step} probe", *e) for e in entries]
+            on_grid = {tuning.relax_key(p) for p in grid}
+            return [_trace(step if tuning.relax_key(e[0]) in on_grid else f"{step} probe", *e) for e in entries]
 
         for c in chains:
             ch = choices[c]
             ch.trace += [_trace("baseline", *e) for e in base[c]] + traced("alpha", step1[c], alphas)
             ch.p, ch.p_score, ch.margin = tuning.best_with_margin([(p, mt) for p, mt, _ in step1[c]], alphas, m)
             limit, found = tuning.largest_surviving_alpha([(p, mt) for p, mt, _ in step1[c]], 1)
-            ch.alpha_limit = ("none survives" if limit is None else f"{limit:g}") + ("" if found or limit is None else " (none tried diverged)")
+            ch.alpha_limit = "none survives" if limit is None else f"{limit:g}" + ("" if found else " (none tried diverged)")
         loops = {c: tuning.loops_candidates(choices[c].p.alpha, spec.loops_grid) for c in chains}
         step2 = wave("loops", {c: tuning.with_probes(loops[c], m, [p for p, _, _ in step1[c]]) for c in chains})
         if step2 is None:

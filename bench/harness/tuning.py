@@ -51,7 +51,8 @@ def best(candidates: Sequence[tuple[RelaxParams, dict[str, Any]]]) -> tuple[Rela
     return chosen, chosen_score
 
 
-def _key(p: RelaxParams) -> tuple:
+def relax_key(p: RelaxParams) -> tuple:
+    """(loops, alpha, beta) rounded to 12 digits: equal for a probe and the grid value it lands on."""
     return (p.loops, float(f"{p.alpha:.12g}"), float(f"{p.beta:.12g}"))
 
 
@@ -64,11 +65,11 @@ def with_probes(candidates: Sequence[RelaxParams], margin: float, already: Seque
     """The candidates, then the margin probes neither among them nor `already` run (none for margin <= 1)."""
     out = list(candidates)
     if margin > 1:
-        seen = {_key(p) for p in (*out, *already)}
+        seen = {relax_key(p) for p in (*out, *already)}
         for p in candidates:
             q = probe(p, margin)
-            if _key(q) not in seen:
-                seen.add(_key(q))
+            if relax_key(q) not in seen:
+                seen.add(relax_key(q))
                 out.append(q)
     return out
 
@@ -82,12 +83,12 @@ def best_with_margin(results: Sequence[tuple[RelaxParams, dict[str, Any]]], cand
                      margin: float) -> tuple[RelaxParams, float, str]:  # fmt: skip
     """(choice, its score, what Table 3 says of the margin) among `candidates`, using the results
     of the candidates and their probes. Without a margin (m <= 1) this is `best`."""
-    by = {_key(p): m for p, m in results}
-    pool = [(p, by[_key(p)]) for p in candidates if _key(p) in by]
+    by = {relax_key(p): m for p, m in results}
+    pool = [(p, by[relax_key(p)]) for p in candidates if relax_key(p) in by]
     if margin <= 1:
         p, s = best(pool)
         return p, s, "no margin asked"
-    kept = [(p, m) for p, m in pool if survived(by.get(_key(probe(p, margin)), {"diverged": {"count": 1}}))]
+    kept = [(p, m) for p, m in pool if survived(by.get(relax_key(probe(p, margin)), {"diverged": {"count": 1}}))]
     if kept:
         p, s = best(kept)
         if math.isfinite(s):
