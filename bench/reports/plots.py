@@ -202,7 +202,7 @@ def learning_curves(results: dict[str, Any], folder: Path) -> list[Path]:
             alive = "" if t.get("valid_diverged") is None else (
                 f", {t['valid_trajectories'] - t['valid_diverged']}/{t['valid_trajectories']} hold {t['valid_horizon']}")
             ax.plot([e["wall_s"] for e in es], [e["val_loss"] for e in es], "o-", ms=3,
-                    label=f"{t['architecture']}{'_g' if t['variant'] == 'g' else ''} ({es[-1]['step']} st{alive})")  # fmt: skip
+                    label=f"{t['architecture']}{'_g' if t['variant'] == 'g' else ''} ({t.get('steps') or es[-1]['step']} steps{alive})")  # fmt: skip
         ax.set_yscale("log")
         ax.set_xlabel("training wall time [s]", fontsize=8)
         ax.set_title(SCENE_LABEL[scene], fontsize=9)
