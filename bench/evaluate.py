@@ -54,6 +54,7 @@ class Evaluation:
             "relax_label": self.relax.label(),
             "metric_stride": self.metric_config.stride,
             "metrics": summarize(self.trajectories),
+            "trajectories": [{"trajectory": k, "diverged_at": t.diverged_at} for k, t in enumerate(self.trajectories)],
             "timing": {
                 "model_s_per_step_median": float(np.median(steps)) if steps.size else None,
                 "relax_s_per_step_median": float(np.median(rel)) if rel.size else None,
@@ -99,6 +100,9 @@ def evaluate(
         cache[metric_config] = MetricComputer(sim.metadata, metric_config)
     mc = cache[metric_config]
     ev = Evaluation(split, n_steps, relax, metric_config)
+    # what a reader of the folder needs to find the truth of trajectory k again: split_chunks(
+    # dataset, split, input_seq_length, n_steps, n_trajs)[k]
+    ev.info.update({"dataset": str(Path(dataset_dir).resolve()), "input_seq_length": sim.isl, "n_trajs": n_trajs})
     for k, (traj, ptype) in enumerate(chunks):
         res = sim.rollout(traj, ptype, n_steps, relax, walls_first=walls_first)
         truth = np.swapaxes(traj[:, sim.isl : sim.isl + n_steps], 0, 1)

@@ -8,7 +8,6 @@ run with the stage, run i of n and an ETA from the stage's mean run time.
 
 from __future__ import annotations
 
-import json
 import math
 import time
 from dataclasses import asdict, dataclass, field
@@ -16,7 +15,6 @@ from pathlib import Path
 from typing import Any, Callable
 
 from bench.data.assemble import dataset_path
-from bench.evaluate import finite_or_none
 from bench.harness import cost, tuning
 from bench.harness.executors import InProcessExecutor
 from bench.harness.spec import Row, Spec, TIMING_ALPHA, load_spec
@@ -24,6 +22,7 @@ from bench.harness.store import RunStore, dataset_fingerprint
 from bench.harness.tasks import make_task
 from bench.metrics.version import METRICS_VERSION
 from bench.relax import RelaxParams
+from bench.results import write_results
 from bench.scenes import SCENES
 
 Print = Callable[[str], None]
@@ -142,8 +141,7 @@ class Pipeline:
         results["stage_s"] = dict(self.stage_times)
         results["total_s"] = time.perf_counter() - t_start
         results["failures"] = self.failures
-        self.reports_dir.mkdir(parents=True, exist_ok=True)
-        (self.reports_dir / "results.json").write_text(json.dumps(finite_or_none(results), indent=2, default=str) + "\n")
+        write_results(results, self.reports_dir / "results.json")
         from bench.reports.tables import write_all_tables
 
         t0 = time.perf_counter()
@@ -154,7 +152,7 @@ class Pipeline:
         self.stage_times["report"] = time.perf_counter() - t0
         results["stage_s"] = dict(self.stage_times)
         results["total_s"] = time.perf_counter() - t_start
-        (self.reports_dir / "results.json").write_text(json.dumps(finite_or_none(results), indent=2, default=str) + "\n")
+        write_results(results, self.reports_dir / "results.json")
         results["written"] = [str(p) for p in written]
         return results
 
@@ -299,7 +297,7 @@ class Pipeline:
             tuned.append({"scene": scene, "model": model, "variant": variant, "p": asdict(ch.p) if ch.p else None,
                           "nu": asdict(ch.nu) if ch.nu else None, "nu_reason": ch.nu_reason, "margin": ch.margin,
                           "alpha_limit": ch.alpha_limit, "trace": ch.trace})  # fmt: skip
-        return {"preset": spec.preset, "scenes": list(spec.scenes), "models": list(spec.models),
+        return {"preset": spec.preset, "runs_dir": str(self.runs_dir.resolve()), "scenes": list(spec.scenes), "models": list(spec.models),
                 "tune_models": list(spec.tune_models), "alpha_margin": spec.alpha_margin,
                 "n_steps": {s: spec.n_steps(s) for s in spec.scenes}, "rows": out_rows, "tuning": tuned,
                 "timing": out_timing, "solver_ms_per_frame": solver}  # fmt: skip

@@ -119,6 +119,7 @@ def _evaluate(task: dict[str, Any], tmp_folder_holder: dict) -> dict[str, Any]:
     relax = RelaxParams(**c["relax"])
     ev = evaluate(sim, task["dataset"], c["split"], relax, c["n_steps"], c["n_trajs"], MetricConfig(stride=c["stride"]),
                   walls_first=c.get("walls_first", True), keep_positions=c.get("keep_positions", False))  # fmt: skip
+    ev.info["checkpoint"] = str(task["checkpoint"])
     tmp_folder_holder["evaluation"] = ev
     return ev.summary()
 

@@ -1,21 +1,26 @@
 """Tables 1-4 (and the extended metrics, the error-time front and paper-vs-ours ratios) from a
-pipeline's results.json, as Markdown, CSV and LaTeX in reports/<preset>/.
+pipeline's results.json, as Markdown, CSV, LaTeX and HTML in reports/<preset>/.
 
-A value of a run with diverged trajectories carries the flag "diverged@k (n/m)": the earliest
-divergence step and how many of the trajectories diverged; its number is the mean over the
-trajectories up to their divergence. A run that failed shows "failed"; nothing is shown as NaN.
+Each table is two pandas frames over the same rows: `data`, the numbers (the CSV: floats, counts,
+flags in their own columns, empty where there is no value), and `display`, what a reader sees (the
+Markdown, LaTeX and HTML: numbers formatted, a value of a run with diverged trajectories flagged
+"diverged@k (n/m)" with the earliest divergence step and how many of the trajectories diverged;
+its number is the mean over the trajectories up to their divergence). A run that failed shows
+"failed"; nothing is shown as NaN. The model tables are built from `bench.results.summary`.
 """
 
 from __future__ import annotations
 
-import csv
-import io
+import html
 import math
 from pathlib import Path
 from typing import Any, Sequence
 
+import pandas as pd
+
 from bench.harness.spec import MODEL_LABEL
 from bench.reports.paper_numbers import TABLE3, TABLE4, paper_values
+from bench.results import summary
 
 # MSE_n: the time mean of the per-step MSE over the n steps the preset rolls out (the paper's
 # MSE_400 at paper scale; n is the scene's horizon, given in each row)
@@ -23,32 +28,63 @@ TABLE_METRICS = (("mse", "MSE_n"), ("sinkhorn", "Sinkhorn"), ("ekin", "MSE_Ekin"
 EXTENDED_METRICS = (("mse_fluid", "MSE_n (fluid)"), ("rho_mae", "ρ-MAE"), ("dirichlet", "Dirichlet"), ("chamfer", "Chamfer"))
 SCENE_LABEL = {"tgv2d": "2D TGV", "rpf2d": "2D RPF", "ldc2d": "2D LDC", "dam2d": "2D DAM", "tgv3d": "3D TGV",
                "rpf3d": "3D RPF", "ldc3d": "3D LDC"}  # fmt: skip
+LATEX_SYMBOLS = {"ρ": r"$\rho$", "ν": r"$\nu$", "α": r"$\alpha$", "β": r"$\beta$", "—": "--"}
 
 
 class Table:
-    def __init__(self, name: str, title: str, header: Sequence[str], rows: list[Sequence[str]], notes: str = ""):
-        self.name, self.title, self.header, self.rows, self.notes = name, title, list(header), rows, notes
+    """A table's rows twice: `data` (numbers, for the CSV and for sorting) and `display` (text)."""
+
+    def __init__(self, name: str, title: str, data: pd.DataFrame, display: pd.DataFrame, notes: str = ""):
+        if len(data) != len(display):
+            raise ValueError(f"table {name}: {len(data)} data rows but {len(display)} display rows")
+        self.name, self.title, self.data, self.display, self.notes = name, title, data, display, notes
+
+    @property
+    def header(self) -> list[str]:
+        return [str(c) for c in self.display.columns]
+
+    @property
+    def rows(self) -> list[list[Any]]:
+        return self.display.astype(object).values.tolist()
 
     def markdown(self) -> str:
-        lines = [f"## {self.title}", "", "| " + " | ".join(self.header) + " |", "|" + "---|" * len(self.header)]
-        lines += ["| " + " | ".join(str(c) for c in r) + " |" for r in self.rows]
-        if self.notes:
-            lines += ["", self.notes]
-        return "\n".join(lines) + "\n"
+        body = self.display.to_markdown(index=False, tablefmt="github", disable_numparse=True) if len(self.display) else \
+            "| " + " | ".join(self.header) + " |\n|" + "---|" * len(self.header)  # fmt: skip
+        text = f"## {self.title}\n\n{body}\n"
+        return text + (f"\n{self.notes}\n" if self.notes else "")
 
     def csv(self) -> str:
-        buf = io.StringIO()
-        w = csv.writer(buf)
-        w.writerow(self.header)
-        w.writerows(self.rows)
-        return buf.getvalue()
+        return self.data.to_csv(index=False, float_format="%.6g")
 
     def latex(self) -> str:
-        esc = lambda s: str(s).replace("_", r"\_").replace("%", r"\%").replace("ρ", r"$\rho$").replace("ν", r"$\nu$").replace("α", r"$\alpha$").replace("β", r"$\beta$")  # noqa: E731
-        lines = [r"\begin{tabular}{" + "l" * len(self.header) + "}", r"\hline", " & ".join(esc(h) for h in self.header) + r" \\", r"\hline"]
-        lines += [" & ".join(esc(c) for c in r) + r" \\" for r in self.rows]
-        lines += [r"\hline", r"\end{tabular}"]
-        return "\n".join(lines) + "\n"
+        text = self.display.astype(str).to_latex(index=False, escape=True)
+        for k, v in LATEX_SYMBOLS.items():
+            text = text.replace(k, v)
+        return text
+
+    def html(self, table_id: str | None = None) -> str:
+        """A sortable <table>: every cell carries its number (data-sort) where the data frame has
+        one; cells of diverged or failed runs are marked (class "diverged" / "failed")."""
+        numeric = {c: self.data[c] for c in self.data.columns if c in self.display.columns}
+        head = "".join(f'<th scope="col">{html.escape(h)}</th>' for h in self.header)
+        body = []
+        for i in range(len(self.display)):
+            cells = []
+            for c in self.display.columns:
+                text = str(self.display.iloc[i][c])
+                attrs = ""
+                v = numeric[c].iloc[i] if c in numeric else None
+                if isinstance(v, (int, float)) and not isinstance(v, bool) and not pd.isna(v):
+                    attrs += f' data-sort="{float(v):.17g}"'
+                if "diverged" in text:
+                    attrs += ' class="diverged"'
+                elif text in ("failed", "missing"):
+                    attrs += ' class="failed"'
+                cells.append(f"<td{attrs}>{html.escape(text)}</td>")
+            body.append("<tr>" + "".join(cells) + "</tr>")
+        tid = f' id="{html.escape(table_id)}"' if table_id else ""
+        return (f'<table class="sortable"{tid}><caption>{html.escape(self.title)}</caption>'
+                f"<thead><tr>{head}</tr></thead><tbody>{''.join(body)}</tbody></table>")  # fmt: skip
 
     def write(self, folder: Path) -> list[Path]:
         folder.mkdir(parents=True, exist_ok=True)
@@ -60,8 +96,16 @@ class Table:
         return out
 
 
+def frames(records: list[tuple[dict[str, Any], dict[str, Any]]], data_columns: Sequence[str] = (),
+           display_columns: Sequence[str] = ()) -> tuple[pd.DataFrame, pd.DataFrame]:  # fmt: skip
+    """(data, display) frames from (data row, display row) pairs (columns kept when there are no rows)."""
+    data = pd.DataFrame([d for d, _ in records], columns=list(data_columns) or None)
+    display = pd.DataFrame([v for _, v in records], columns=list(display_columns) or None, dtype=object)
+    return data, display
+
+
 def fmt(v: float | None) -> str:
-    if v is None or not math.isfinite(v):
+    if v is None or pd.isna(v) or not math.isfinite(v):
         return "n/a"
     return f"{v:.1e}"
 
@@ -75,37 +119,60 @@ def divergence_flag(summary: dict[str, Any] | None) -> str:
     return ""
 
 
-def cell(row: dict[str, Any], metric: str) -> str:
-    if row["status"] != "done" or not row.get("summary"):
-        return row["status"]
-    m = row["summary"]["metrics"].get(metric)
-    return fmt(m["mean"] if m else None) + divergence_flag(row["summary"])
+def _flag(cell: pd.Series) -> str:
+    """The divergence flag of one row of bench.results.summary."""
+    if pd.isna(cell["n_diverged"]) or not cell["n_diverged"]:
+        return ""
+    return f" diverged@{cell['first_diverged']} ({cell['n_diverged']}/{cell['n_trajectories']})"
 
 
 def _rows_of(results: dict[str, Any], model: str) -> list[dict[str, Any]]:
     return [r for r in results["rows"] if r["model"] == model]
 
 
+def _int_or_none(v) -> int | None:
+    return None if v is None or pd.isna(v) else int(v)
+
+
 def model_table(results: dict[str, Any], model: str, metrics=TABLE_METRICS, name=None, title=None) -> Table:
-    rows = []
-    for r in _rows_of(results, model):
-        rows.append([SCENE_LABEL[r["scene"]], r["label"], _steps(results, r["scene"]), *[cell(r, m) for m, _ in metrics]])
+    """One row per evaluated variant of `model`: the metrics' means over the test trajectories;
+    the CSV adds status, diverged trajectories (of how many) and the first diverged step."""
+    cells = summary(results)
+    cells = cells[cells["model"] == model]
+    records = []
+    for (scene, label), g in cells.groupby(["scene", "label"], sort=False):
+        by_metric = {m: g[g["metric"] == m].iloc[0] for m in g["metric"]}
+        first = g.iloc[0]
+        n = _steps(results, scene)
+        done = first["status"] == "done"
+        data = {"Scene": SCENE_LABEL[scene], "Model": label, "n": _int_or_none(n)}
+        shown = {"Scene": SCENE_LABEL[scene], "Model": label, "n": str(n) if n is not None else "?"}
+        for m, head in metrics:
+            c = by_metric.get(m)
+            data[head] = c["mean"] if c is not None and done else float("nan")
+            shown[head] = first["status"] if not done else fmt(data[head]) + _flag(first)
+        data.update({"status": first["status"], "diverged": _int_or_none(first["n_diverged"]),
+                     "trajectories": _int_or_none(first["n_trajectories"]),
+                     "first diverged step": _int_or_none(first["first_diverged"])})  # fmt: skip
+        records.append((data, shown))
+    heads = ["Scene", "Model", "n", *[h for _, h in metrics]]
+    data, display = frames(records, [*heads, "status", "diverged", "trajectories", "first diverged step"], heads)
     n = {"gns": 1, "segnn": 2}[model]
     return Table(name or f"table{n}", title or f"Table {n}: {MODEL_LABEL[model]} at preset `{results['preset']}`",
-                 ["Scene", "Model", "n", *[h for _, h in metrics]], rows,
+                 data, display,
                  "Means over the test trajectories of the time means over the n rollout steps of the preset "
                  "(MSE_n; the paper's MSE_400 at paper scale); MSE over all particles and dimensions, E_kin "
                  "without the 1/2 (as the paper).")  # fmt: skip
 
 
-def _steps(results: dict[str, Any], scene: str) -> str:
+def _steps(results: dict[str, Any], scene: str) -> int | None:
     """The scene's rollout horizon at this preset (results of an older run store: from its rows)."""
     if scene in results.get("n_steps", {}):
-        return str(results["n_steps"][scene])
+        return int(results["n_steps"][scene])
     for r in results["rows"]:
         if r["scene"] == scene and r.get("summary"):
-            return str(r["summary"]["n_steps"])
-    return "?"
+            return int(r["summary"]["n_steps"])
+    return None
 
 
 def grid_edges(trace: list[dict[str, Any]], p: dict[str, Any] | None) -> str:
@@ -122,21 +189,44 @@ def grid_edges(trace: list[dict[str, Any]], p: dict[str, Any] | None) -> str:
     return ", ".join(notes) or "—"
 
 
+def _alpha_limit_value(text: str | None) -> float | None:
+    """The number at the start of Table 3's "largest surviving α" ("0.06 (none tried diverged)")."""
+    try:
+        return float(str(text).split()[0])
+    except (ValueError, IndexError):
+        return None
+
+
 def table3(results: dict[str, Any]) -> Table:
     margin = results.get("alpha_margin", 1.0)
-    rows = []
+    records = []
     for t in results["tuning"]:
         p, nu = t["p"], t["nu"]
         paper = TABLE3.get(t["scene"])
         paper_s = f"{paper[0]} / {paper[1]} / {paper[2] if paper[2] else '—'}" if paper else ""
-        rows.append([SCENE_LABEL[t["scene"]], MODEL_LABEL[t["model"]] + ("_g" if t["variant"] == "g" else ""),
-                     p["loops"] if p else "—", f"{p['alpha']:g}" if p else "—", f"{nu['beta']:g}" if nu else "—",
-                     paper_s, t.get("margin") or "—", t.get("alpha_limit") or "—", t["nu_reason"],
-                     grid_edges(t.get("trace", []), p)])  # fmt: skip
+        tuned_on = MODEL_LABEL[t["model"]] + ("_g" if t["variant"] == "g" else "")
+        edges = grid_edges(t.get("trace", []), p)
+        data = {"Scene": SCENE_LABEL[t["scene"]], "Tuned on": tuned_on, "loops": p["loops"] if p else None,
+                "α": p["alpha"] if p else None, "β": nu["beta"] if nu else None,
+                "paper loops": paper[0] if paper else None, "paper α": paper[1] if paper else None,
+                "paper β": paper[2] if paper else None, "stability margin": t.get("margin") or "",
+                "largest surviving α (1 loop)": _alpha_limit_value(t.get("alpha_limit")),
+                "largest surviving α, note": t.get("alpha_limit") or "", "viscous step": t["nu_reason"],
+                "grid edge": "" if edges == "—" else edges}  # fmt: skip
+        shown = {"Scene": SCENE_LABEL[t["scene"]], "Tuned on": tuned_on, "loops": p["loops"] if p else "—",
+                 "α": f"{p['alpha']:g}" if p else "—", "β": f"{nu['beta']:g}" if nu else "—",
+                 "paper (loops / α / β)": paper_s, "stability margin": t.get("margin") or "—",
+                 "largest surviving α (1 loop)": t.get("alpha_limit") or "—", "viscous step": t["nu_reason"],
+                 "grid edge": edges}  # fmt: skip
+        records.append((data, shown))
+    data, display = frames(records,
+                           ["Scene", "Tuned on", "loops", "α", "β", "paper loops", "paper α", "paper β", "stability margin",
+                            "largest surviving α (1 loop)", "largest surviving α, note", "viscous step", "grid edge"],
+                           ["Scene", "Tuned on", "loops", "α", "β", "paper (loops / α / β)", "stability margin",
+                            "largest surviving α (1 loop)", "viscous step", "grid edge"])  # fmt: skip
     models = ", ".join(MODEL_LABEL[m] for m in results["tune_models"])
     return Table("table3", f"Table 3: relaxation parameters chosen by the three-step recipe (tuned on {models})",
-                 ["Scene", "Tuned on", "loops", "α", "β", "paper (loops / α / β)", "stability margin",
-                  "largest surviving α (1 loop)", "viscous step", "grid edge"], rows,
+                 data, display,
                  "Selection on the validation split by the mean of log10(MSE, Sinkhorn, MSE_Ekin); "
                  "diverged configurations excluded. Models not tuned reuse these values, as the paper. "
                  f"Stability margin: the choice's loops at {margin:g}x its α kept every validation rollout alive "
@@ -152,7 +242,7 @@ def table4(results: dict[str, Any]) -> Table:
     for t in results["timing"]:
         by.setdefault((t["scene"], t["model"]), {})[t["loops"]] = t["timing"]
     loops = sorted({t["loops"] for t in results["timing"]})
-    rows = []
+    records = []
     for (scene, model), per in by.items():
         gt = results["solver_ms_per_frame"].get(scene)
         times = []
@@ -161,22 +251,33 @@ def table4(results: dict[str, Any]) -> Table:
             times.append(tm["step_s_median"] * 1e3 if tm and tm.get("step_s_median") else None)
         t0 = times[0] if loops and loops[0] == 0 else None
         factors = [f"{t / t0:.2f}x" if t and t0 else "n/a" for t in times]
-        share = [f"{100 * per[n]['relax_share']:.0f}%" if per.get(n) and per[n].get("relax_share") is not None else "n/a" for n in loops]
+        shares = [per[n]["relax_share"] if per.get(n) and per[n].get("relax_share") is not None else None for n in loops]
         paper = TABLE4.get((scene, model))
-        rows.append([SCENE_LABEL[scene], MODEL_LABEL[model], f"{gt:.1f}" if gt else "n/a",
-                     *[f"{t:.2f} ({f}, relax {s})" if t else "n/a" for t, f, s in zip(times, factors, share)],
-                     f"{gt / t0:.1f}x" if gt and t0 else "n/a",
-                     f"{paper[0]:g} / " + ", ".join(f"{v:g}" for v in paper[1]) if paper else ""])  # fmt: skip
+        data = {"Scene": SCENE_LABEL[scene], "Model": MODEL_LABEL[model], "t_gt [ms]": gt}
+        shown = {"Scene": SCENE_LABEL[scene], "Model": MODEL_LABEL[model], "t_gt [ms]": f"{gt:.1f}" if gt else "n/a"}
+        for n, t, f, sh in zip(loops, times, factors, shares):
+            data[f"t_l={n} [ms]"] = t
+            data[f"relaxation share l={n}"] = sh
+            shown[f"t_l={n} [ms]"] = f"{t:.2f} ({f}, relax {100 * sh:.0f}%)" if t and sh is not None else (f"{t:.2f} ({f})" if t else "n/a")
+        data["speed-up t_gt/t_l=0"] = gt / t0 if gt and t0 else None
+        shown["speed-up t_gt/t_l=0"] = f"{gt / t0:.1f}x" if gt and t0 else "n/a"
+        data["paper GPU t_gt [ms]"] = paper[0] if paper else None
+        for n, v in zip((0, 1, 3, 5), paper[1] if paper else ()):
+            data[f"paper GPU t_l={n} [ms]"] = v
+        shown["paper GPU: t_gt / t_l"] = f"{paper[0]:g} / " + ", ".join(f"{v:g}" for v in paper[1]) if paper else ""
+        records.append((data, shown))
+    heads = ["Scene", "Model", "t_gt [ms]", *[f"t_l={n} [ms]" for n in loops], "speed-up t_gt/t_l=0", "paper GPU: t_gt / t_l"]
+    data, display = frames(records, display_columns=heads)
     return Table("table4", f"Table 4: time per rollout step on this machine (preset `{results['preset']}`)",
-                 ["Scene", "Model", "t_gt [ms]", *[f"t_l={n} [ms]" for n in loops], "speed-up t_gt/t_l=0", "paper GPU: t_gt / t_l"],
-                 rows, "t_gt: the ground-truth SPH solver for one stored frame (write_every steps, float64). t_l: median "
+                 data, display,
+                 "t_gt: the ground-truth SPH solver for one stored frame (write_every steps, float64). t_l: median "
                  "wall time of one learned step (model + integration + l relaxation loops, alpha=0.001) after compilation; "
                  "in brackets the factor over l=0 and the relaxation's share.")  # fmt: skip
 
 
 def ratio_table(results: dict[str, Any]) -> Table:
     """variant / baseline per metric, the paper's next to ours, and whether the direction agrees."""
-    rows, counts = [], {}
+    records, counts = [], {}
     for model in results["models"]:
         paper = paper_values(model)
         ours = {(r["scene"], r["label"]): r for r in _rows_of(results, model)}
@@ -194,16 +295,23 @@ def ratio_table(results: dict[str, Any]) -> Table:
                     b = ob["summary"]["metrics"].get(metric, {}).get("mean")
                     if a is not None and b and math.isfinite(a) and math.isfinite(b):
                         o_ratio = a / b
-                flag = divergence_flag(ov.get("summary")) if ov else ""
+                variant_flag = divergence_flag(ov.get("summary")) if ov else ""
                 base_flag = divergence_flag(ob.get("summary")) if ob else ""
-                flag += f" (baseline{base_flag})" if base_flag else ""
+                flag = variant_flag + (f" (baseline{base_flag})" if base_flag else "")
                 verdict = finding_verdict(p_ratio, o_ratio, bool(flag)) if o_ratio is not None else ("not run" if ov is None else "n/a")
                 category = "paper: no change" if verdict.startswith("paper: no change") else verdict.split(":")[0].split(" (")[0]
                 counts[category] = counts.get(category, 0) + 1
-                rows.append([SCENE_LABEL[scene], f"{label} / {base_label}", head, f"{p_ratio:.2f}",
-                             f"{o_ratio:.2f}" if o_ratio is not None else "n/a", verdict + flag])  # fmt: skip
+                data = {"Scene": SCENE_LABEL[scene], "Ratio": f"{label} / {base_label}", "Metric": head, "paper": p_ratio,
+                        "ours": o_ratio, "verdict": category, "variant diverged": bool(variant_flag),
+                        "baseline diverged": bool(base_flag)}  # fmt: skip
+                shown = {"Scene": SCENE_LABEL[scene], "Ratio": f"{label} / {base_label}", "Metric": head,
+                         "paper": f"{p_ratio:.2f}", "ours": f"{o_ratio:.2f}" if o_ratio is not None else "n/a",
+                         "verdict": verdict + flag}  # fmt: skip
+                records.append((data, shown))
+    data, display = frames(records, ["Scene", "Ratio", "Metric", "paper", "ours", "verdict", "variant diverged", "baseline diverged"],
+                           ["Scene", "Ratio", "Metric", "paper", "ours", "verdict"])  # fmt: skip
     return Table("paper_vs_ours", "The paper's findings at this scale: ratio variant / baseline per metric",
-                 ["Scene", "Ratio", "Metric", "paper", "ours", "verdict"], rows,
+                 data, display,
                  "Below 1: the variant improves on the baseline. A change of less than 10% counts as no change. "
                  "'reproduced': the paper's direction with at least half its size in log scale; 'weaker': the "
                  "paper's direction, less than half its size; 'NOT reproduced': no change or the other way; "
@@ -230,19 +338,27 @@ def finding_verdict(paper_ratio: float, our_ratio: float, diverged: bool = False
 def pareto_table(results: dict[str, Any]) -> Table:
     """Every tuning configuration (validation split): time per step and the selection score, the
     Pareto front (no other configuration both faster and better) marked."""
-    rows = []
+    records = []
     for t in results["tuning"]:
         pts = [(e["step_s"], e["score"], e) for e in t["trace"]
                if e.get("step_s") is not None and e.get("score") is not None and math.isfinite(e["score"])]  # fmt: skip
         front = pareto_front([(a, b) for a, b, _ in pts])
+        model = MODEL_LABEL[t["model"]] + ("_g" if t["variant"] == "g" else "")
         for k, (time_s, score, e) in enumerate(pts):
             r = e["relax"]
             label = "none" if not r["loops"] else f"l={r['loops']} α={r['alpha']:g}" + (f" β={r['beta']:g}" if r["beta"] else "")
-            rows.append([SCENE_LABEL[t["scene"]], MODEL_LABEL[t["model"]] + ("_g" if t["variant"] == "g" else ""),
-                         e["step"], label, f"{time_s * 1e3:.2f}", f"{10 ** score:.2e}", "yes" if k in front else ""])  # fmt: skip
-    return Table("error_vs_time", "Error against run time (validation split, every tuning configuration)",
-                 ["Scene", "Model", "tuning step", "relaxation", "ms / step", "geo-mean(MSE, Sinkhorn, MSE_Ekin)", "Pareto"],
-                 rows, "Pareto: no other configuration of the same chain is both faster and more accurate.")  # fmt: skip
+            data = {"Scene": SCENE_LABEL[t["scene"]], "Model": model, "tuning step": e["step"], "loops": r["loops"],
+                    "α": r["alpha"], "β": r["beta"], "ms / step": time_s * 1e3,
+                    "geo-mean(MSE, Sinkhorn, MSE_Ekin)": 10**score, "Pareto": k in front}  # fmt: skip
+            shown = {"Scene": SCENE_LABEL[t["scene"]], "Model": model, "tuning step": e["step"], "relaxation": label,
+                     "ms / step": f"{time_s * 1e3:.2f}", "geo-mean(MSE, Sinkhorn, MSE_Ekin)": f"{10**score:.2e}",
+                     "Pareto": "yes" if k in front else ""}  # fmt: skip
+            records.append((data, shown))
+    data, display = frames(records, ["Scene", "Model", "tuning step", "loops", "α", "β", "ms / step",
+                                     "geo-mean(MSE, Sinkhorn, MSE_Ekin)", "Pareto"],
+                           ["Scene", "Model", "tuning step", "relaxation", "ms / step", "geo-mean(MSE, Sinkhorn, MSE_Ekin)", "Pareto"])  # fmt: skip
+    return Table("error_vs_time", "Error against run time (validation split, every tuning configuration)", data, display,
+                 "Pareto: no other configuration of the same chain is both faster and more accurate.")
 
 
 def pareto_front(points: Sequence[tuple[float, float]]) -> set[int]:
@@ -258,19 +374,31 @@ def pareto_front(points: Sequence[tuple[float, float]]) -> set[int]:
 def training_table(results: dict[str, Any]) -> Table:
     """Per training: steps, wall time, best validation MSE, and whether its validation rollouts
     (no relaxation) hold the preset's test horizon."""
-    rows = []
+    records = []
     for t in results.get("trainings", []):
         n, d = t.get("valid_trajectories"), t.get("valid_diverged")
         alive = "n/a" if n is None or d is None else f"{n - d}/{n}" + (f" (first diverged@{t['valid_first_diverged']})" if d else "")
         best = "n/a" if t.get("best_val_loss") is None else f"{fmt(t['best_val_loss'])} @ {t['best_step']}"
-        rows.append([SCENE_LABEL[t["scene"]], t["architecture"] + ("_g" if t["variant"] == "g" else ""),
-                     t.get("steps") if t.get("steps") is not None else t.get("status", "n/a"),
-                     f"{t['train_wall_s']:.0f}" if t.get("train_wall_s") is not None else "n/a", best,
-                     f"{alive} over {t['valid_horizon']}"])  # fmt: skip
+        model = t["architecture"] + ("_g" if t["variant"] == "g" else "")
+        wall = t.get("train_wall_s")
+        data = {"Scene": SCENE_LABEL[t["scene"]], "Model": model, "status": t.get("status"), "steps": t.get("steps"),
+                "wall [s]": wall, "best validation MSE": t.get("best_val_loss"),
+                "best step": t.get("best_step") if t.get("best_val_loss") is not None else None,
+                "validation rollouts alive": None if n is None or d is None else n - d, "validation rollouts": n,
+                "first diverged step": t.get("valid_first_diverged"), "horizon": t.get("valid_horizon")}  # fmt: skip
+        shown = {"Scene": SCENE_LABEL[t["scene"]], "Model": model,
+                 "steps": t.get("steps") if t.get("steps") is not None else t.get("status", "n/a"),
+                 "wall [s]": f"{wall:.0f}" if wall is not None else "n/a", "best": best,
+                 "alive": f"{alive} over {t['valid_horizon']}"}  # fmt: skip
+        records.append((data, shown))
     k = next((t.get("eval_rollout_steps") for t in results.get("trainings", [])), 20)
-    return Table("training", f"Trainings at preset `{results['preset']}`",
-                 ["Scene", "Model", "steps", "wall [s]", f"best validation MSE_{k} @ step",
-                  "validation rollouts alive over the horizon"], rows,
+    heads = ["Scene", "Model", "steps", "wall [s]", f"best validation MSE_{k} @ step", "validation rollouts alive over the horizon"]
+    data, display = frames(records, ["Scene", "Model", "status", "steps", "wall [s]", "best validation MSE", "best step",
+                                     "validation rollouts alive", "validation rollouts", "first diverged step", "horizon"],
+                           ["Scene", "Model", "steps", "wall [s]", "best", "alive"])  # fmt: skip
+    display.columns = heads
+    data = data.rename(columns={"best validation MSE": f"best validation MSE_{k}"})
+    return Table("training", f"Trainings at preset `{results['preset']}`", data, display,
                  f"Best validation MSE_{k}: the trainer's validation, the mean position MSE over {k}-step rollouts of its "
                  "validation chunks, at the step of the kept checkpoint. Alive: the kept model rolled out without "
                  "relaxation on the validation split over the test horizon; diverged = non-finite, fluid beyond the "

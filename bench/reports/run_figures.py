@@ -1,0 +1,89 @@
+"""The figures of one evaluated run's report page: per-step curves with quantile bands, density
+snapshots against the truth, and (where the encoder is available) an animation."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from bench.harness.store import RunStore
+from bench.reports.plots import CURVE_METRICS, _plt, _save, load_trajectory_metrics
+from bench.reports.tables import SCENE_LABEL
+
+Assets = Callable[[dict[str, Any], Path], list[tuple[str, str]]]
+
+
+def run_curves(r: dict[str, Any], store: RunStore, out: Path) -> Path | None:
+    from bench.metrics.aggregate import per_step_curves
+
+    f = store.folder(r["key"])
+    if not (f / "metrics.csv").is_file():
+        return None
+    trajs = load_trajectory_metrics(f)
+    plt = _plt()
+    fig, axes = plt.subplots(1, len(CURVE_METRICS), figsize=(3.4 * len(CURVE_METRICS), 2.8))
+    for ax, (metric, title) in zip(axes, CURVE_METRICS):
+        c = per_step_curves(trajs, metric)
+        ax.set_title(title, fontsize=9)
+        ax.set_xlabel("rollout step", fontsize=8)
+        if not len(c["step"]):
+            ax.text(0.5, 0.5, "not measured", ha="center", transform=ax.transAxes, fontsize=8)
+            continue
+        (line,) = ax.plot(c["step"] + 1, c["mean"], lw=1.2)
+        ax.fill_between(c["step"] + 1, c["q25"], c["q75"], color=line.get_color(), alpha=0.25)
+        if (c["mean"] > 0).all():
+            ax.set_yscale("log")
+    fig.suptitle(f"{SCENE_LABEL[r['scene']]} {r['label']}: mean and 0.25-0.75 quantiles over the test trajectories", fontsize=9)
+    return _save(fig, out)
+
+
+def _truth(summary: dict[str, Any], dataset: str, n_steps: int) -> np.ndarray:
+    from bench.evaluate import split_chunks
+
+    isl = int(summary.get("input_seq_length", 6))
+    (traj, _), *_ = split_chunks(dataset, summary.get("split", "test"), isl, n_steps, 1)
+    return np.swapaxes(traj[:, isl : isl + n_steps], 0, 1)  # (n_steps, N, dim)
+
+
+def run_density(r: dict[str, Any], store: RunStore, out: Path) -> Path | None:
+    from bench.data.metadata import load_metadata
+    from bench.render import render_density
+
+    f = store.folder(r["key"]) / "rollout.npz"
+    dataset = r.get("dataset")
+    if not f.is_file() or not dataset:
+        return None
+    pred = np.load(f)["positions"][0]
+    n = len(pred)
+    truth = _truth(r["summary"], dataset, n)
+    last = n - 1
+    finite = [k for k in range(n) if np.isfinite(pred[k]).all()]
+    last_ok = finite[-1] if finite else 0
+    steps = sorted({0, last_ok // 2, last_ok})
+    frames = [truth[last]] + [pred[k] for k in steps]
+    titles = [f"ground truth, step {last + 1}"] + [f"{r['label']}, step {k + 1}" for k in steps]
+    return render_density(frames, titles, load_metadata(dataset), out,
+                          suptitle=f"{SCENE_LABEL[r['scene']]} {r['label']}, test trajectory 0")  # fmt: skip
+
+
+def run_assets(results: dict[str, Any], store: RunStore) -> Assets:
+    """(row, run folder) -> [(path relative to the run pages' folder, caption)]."""
+
+    def assets(r: dict[str, Any], run_folder: Path) -> list[tuple[str, str]]:
+        out = []
+        key = r["key"]
+        p = run_curves(r, store, run_folder / "curves.png")
+        if p is not None:
+            out.append((f"{key}/curves.png", "Per-step test metrics of this run: MSE, Sinkhorn, E_kin error and ρ-MAE, "
+                        "the mean over the test trajectories with the 0.25-0.75 quantile band (a diverged trajectory "
+                        "leaves the band at its divergence)."))  # fmt: skip
+        p = run_density(r, store, run_folder / "density.png")
+        if p is not None:
+            out.append((f"{key}/density.png", "ρ/ρ_ref of test trajectory 0: the ground truth at the last step, then "
+                        "this run at its first, middle and last finite steps; the grey band on the colour bar is "
+                        "0.98-1.02. 3D scenes: the slab |z - z_mid| < dx."))  # fmt: skip
+        return out
+
+    return assets
