@@ -85,6 +85,13 @@ def test_resume_is_bit_identical(dataset, tmp_path):
     assert all(0 < e["eval_s"] < e["wall_s"] for e in full.eval_history)
     assert np.isfinite(full.best_val_loss)
     assert load_checkpoint(tmp_path / "full" / "best").step == full.best_step
+    # the resumed training keeps its learning curve whole: the validation at step 4 of the first
+    # call, then 8 and 12, the same losses as the uninterrupted run, wall times growing across
+    assert [e["step"] for e in second.eval_history] == [4, 8, 12]
+    assert [e["val_loss"] for e in second.eval_history] == [e["val_loss"] for e in full.eval_history]
+    assert second.eval_history[0]["wall_s"] == first.eval_history[0]["wall_s"]
+    assert all(a["wall_s"] < b["wall_s"] and a["eval_s"] < b["eval_s"] for a, b in zip(second.eval_history, second.eval_history[1:]))
+    assert second.wall_s > first.wall_s and second.best_step == full.best_step
 
 
 def test_the_kept_checkpoint_prefers_rollouts_that_hold_the_horizon(dataset, tmp_path, monkeypatch):

@@ -316,6 +316,10 @@ class TrainState:
     best_val_loss: float = math.inf
     best_step: int = -1
     best_alive: int = 0  # validation chunks alive over the selection horizon at best_step
+    # the validations and the training time of the calls before this one (a resumed training
+    # keeps its learning curve and its wall time whole)
+    eval_history: list[dict[str, Any]] = field(default_factory=list)
+    wall_s: float = 0.0
 
 
 @dataclass
@@ -536,7 +540,8 @@ class Trainer:
         info = {"neighbor_capacity": nb.capacity(state.nbrs) if state.nbrs is not None else None,
                 "best_val_loss": state.best_val_loss if math.isfinite(state.best_val_loss) else None,
                 "best_step": state.best_step, "best_alive": state.best_alive, "dataset_dir": str(self.dataset_dir.resolve()),
-                "scene": self.scene.name, "dim": int(self.metadata["dim"]), **(extra or {})}  # fmt: skip
+                "scene": self.scene.name, "dim": int(self.metadata["dim"]), "eval_history": state.eval_history,
+                "wall_s": state.wall_s, **(extra or {})}  # fmt: skip
         return save_checkpoint(folder, params=state.params, opt_state=state.opt_state, step=state.step,
                                jax_key=state.key, numpy_rng=state.sampler.state, config=self.config.to_dict(),
                                extra=info)  # fmt: skip
@@ -566,6 +571,9 @@ class Trainer:
         state.best_val_loss = ckpt.extra.get("best_val_loss") or math.inf
         state.best_step = ckpt.extra.get("best_step", -1)
         state.best_alive = ckpt.extra.get("best_alive", 0)
+        # validations up to the checkpoint's step (a "best" checkpoint is older than the last ones)
+        state.eval_history = [e for e in ckpt.extra.get("eval_history", []) if e["step"] <= ckpt.step]
+        state.wall_s = float(ckpt.extra.get("wall_s", 0.0))
         cap = ckpt.extra.get("neighbor_capacity")
         if cap is not None:
             batch = batch if batch is not None else self.batch(state.step)
@@ -645,9 +653,15 @@ def train(
 def _train_loop(trainer: Trainer, state: TrainState, config: TrainConfig, out_dir: Path, progress: bool,
                 on_eval: Callable[[Trainer, int, Any], dict[str, Any]] | None = None) -> TrainResult:  # fmt: skip
     result = TrainResult(state.params, state.step, state.step, [], out_dir=out_dir)
+    result.eval_history = state.eval_history  # the same list: validations of earlier calls first
+    before_s = state.wall_s  # training time of the calls before this one
     t0 = time.perf_counter()
+
+    def elapsed() -> float:
+        return before_s + time.perf_counter() - t0 - outside_s
+
     outside_s = 0.0  # time spent in on_eval, not training
-    eval_s = 0.0  # time spent in validation (part of wall_s)
+    eval_s = state.eval_history[-1]["eval_s"] if state.eval_history else 0.0  # time in validation (part of wall_s)
     t_log, s_log = t0, state.step
     bar = tqdm(total=config.step_max, initial=state.step, disable=not progress, desc="train", dynamic_ncols=True)
     saved_at = -1
@@ -674,27 +688,30 @@ def _train_loop(trainer: Trainer, state: TrainState, config: TrainConfig, out_di
                     alive = sum(d is None for d in diverged)
                     entry.update(horizon=trainer.selection_horizon(), diverged_at=diverged)
                 eval_s += time.perf_counter() - t_eval
-                entry["wall_s"] = time.perf_counter() - t0 - outside_s
+                entry["wall_s"] = elapsed()
                 entry["eval_s"] = eval_s
                 if on_eval is not None:
                     t_cb = time.perf_counter()
                     entry.update(on_eval(trainer, state.step, state.params))
                     outside_s += time.perf_counter() - t_cb
                 result.eval_history.append(entry)
+                state.wall_s = elapsed()
                 logger.info("step %d val/loss %.6g", state.step, val)
                 lowest = min([state.best_val_loss] + [e["val_loss"] for e in result.eval_history if math.isfinite(e["val_loss"])])
                 if better_checkpoint(alive, val, state.best_alive, state.best_val_loss, lowest):
                     state.best_val_loss, state.best_step, state.best_alive = val, state.step, alive
                     trainer.save(state, out_dir / "best", {"val_loss": val})
             if config.checkpoint_every and state.step % config.checkpoint_every == 0:
+                state.wall_s = elapsed()
                 trainer.save(state, out_dir / "latest")
                 saved_at = state.step
         if saved_at != state.step:
+            state.wall_s = elapsed()
             trainer.save(state, out_dir / "latest")
     finally:
         bar.close()
     result.params, result.step = state.params, state.step
     result.best_step, result.best_val_loss = state.best_step, state.best_val_loss
     result.n_reallocations = trainer.n_reallocations
-    result.wall_s = time.perf_counter() - t0 - outside_s
+    result.wall_s = elapsed()
     return result
