@@ -70,3 +70,23 @@ def atomic_folder(folder: str | Path) -> Iterator[Path]:
         shutil.rmtree(tmp, ignore_errors=True)
         remove_empty_parents(folder.parent, created)
         raise
+
+
+@contextmanager
+def atomic_file(path: str | Path) -> Iterator[Path]:
+    """`with atomic_file(dest) as tmp:` write the file tmp (a dot-name beside dest, with dest's
+    suffix, so tools that pick a format by extension still do); on a clean exit it replaces dest.
+    On an error tmp goes, and so do the (empty) parent folders this call created."""
+    path = Path(path)
+    created = first_missing(path.parent)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.parent / f".{path.stem}.tmp-{uuid.uuid4().hex[:8]}{path.suffix}"
+    try:
+        yield tmp
+        with open(tmp, "rb") as f:
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        remove_empty_parents(path.parent, created)
+        raise

@@ -213,37 +213,69 @@ def cmd_rollout(args: argparse.Namespace) -> int:
     flag = f"; DIVERGED {div['count']}/{div['n_trajectories']} (first at step {div['first_step']})" if div["count"] else ""
     t = summary["timing"]
     print(f"{run_name} {args.split} {relax.label()} {n_steps} steps x {len(ev.trajectories)} trajectories: " + ", ".join(cells) + flag)
-    print(f"  per step: model {1e3 * t['model_s_per_step_median']:.2f} ms, relaxation {1e3 * t['relax_s_per_step_median']:.2f} ms; "
-          f"wrote {out}")  # fmt: skip
+    relax_time = f"relaxation {1e3 * t['relax_s_per_step_median']:.2f} ms" if relax.loops else "no relaxation"
+    print(f"  per step (median after compilation): model {1e3 * t['model_s_per_step_median']:.2f} ms, {relax_time}; wrote {out}")
     return 0
 
 
 def cmd_render(args: argparse.Namespace) -> int:
-    import json
-
-    import numpy as np
-
-    from bench.data.metadata import load_metadata
     from bench.render import render_density
+    from bench.rollout_folder import RolloutFolder
 
-    folder = Path(args.rollout)
-    npz, summary_file = folder / "rollout.npz", folder / "summary.json"
-    if not npz.is_file() or not summary_file.is_file():
-        raise CommandError(f"{folder}: no rollout.npz/summary.json; write one with `bench rollout CHECKPOINT` (without --no-positions)")
-    summary = json.loads(summary_file.read_text())
-    meta = load_metadata(summary["dataset"])
-    positions = np.load(npz)["positions"]  # (n_traj, n_steps, N, dim)
-    if not 0 <= args.trajectory < len(positions):
-        raise CommandError(f"--trajectory {args.trajectory}: the rollout holds trajectories 0..{len(positions) - 1}")
-    traj = positions[args.trajectory]
+    rollout = RolloutFolder.open(args.rollout)
+    folder, summary, meta = rollout.path, rollout.summary, rollout.metadata
+    traj = rollout.trajectory(args.trajectory)
     steps = [int(s) for s in args.steps.split(",")] if args.steps else sorted({0, len(traj) // 2, len(traj) - 1})
     bad = [s for s in steps if not 0 <= s < len(traj)]
     if bad:
         raise CommandError(f"--steps {bad}: the rollout has steps 0..{len(traj) - 1}")
     out = Path(args.out) if args.out else folder / f"density_traj{args.trajectory}.png"
+    name = Path(summary["checkpoint"]).parent.name if summary.get("checkpoint") else folder.name
     render_density([traj[s] for s in steps], [f"step {s + 1}" for s in steps], meta, out,
-                   suptitle=f"{Path(summary['checkpoint']).parent.name} {summary['relax_label']}")  # fmt: skip
+                   suptitle=f"{name} {summary.get('relax_label', '')}")  # fmt: skip
     print(f"wrote {out}")
+    return 0
+
+
+def cmd_animate(args: argparse.Namespace) -> int:
+    from bench.animate import animate
+    from bench.rollout_folder import RolloutFolder
+
+    folders = [RolloutFolder.open(p) for p in args.rollouts]
+    out = Path(args.out) if args.out else folders[0].path / f"animation_traj{args.trajectory}.mp4"
+    if out.is_dir():
+        raise CommandError(f"{out}: is a folder; pass --out a file name ending in .mp4 or .gif")
+    _check_writable(out.parent if out.exists() else out)  # an existing video is replaced
+    result = animate(folders, args.trajectory, out, color=args.color, fps=args.fps, every=args.every,
+                     progress=not args.no_progress)  # fmt: skip
+    if result.note:
+        print(result.note)
+    print(f"wrote {result.path}: {result.n_frames} frames, {result.duration_s:.3g} s at {result.fps:g} fps, "
+          f"{result.size_bytes / 1e6:.2f} MB ({result.format.upper()})")  # fmt: skip
+    return 0
+
+
+def cmd_export_vtk(args: argparse.Namespace) -> int:
+    from bench.export_vtk import detect_input, export_dataset, export_rollout
+    from bench.rollout_folder import RolloutFolder
+
+    kind = detect_input(args.input)
+    if kind == "rollout":
+        rollout = RolloutFolder.open(args.input)
+        if args.split is not None and args.split != rollout.split:
+            raise CommandError(f"--split {args.split}: {args.input} is a rollout of the {rollout.split} split; "
+                               "--split chooses the split of a dataset folder")  # fmt: skip
+        rollout.check_trajectory(args.trajectory)
+        out = Path(args.out) if args.out else rollout.path / f"vtk_traj{args.trajectory}"
+        _check_writable(out)
+        written = export_rollout(rollout, args.trajectory, out, args.every, progress=not args.no_progress)
+    else:
+        split = args.split or "test"
+        out = Path(args.out) if args.out else Path(args.input) / f"vtk_{split}_traj{args.trajectory}"
+        _check_writable(out)
+        written = export_dataset(args.input, split, args.trajectory, out, args.every, progress=not args.no_progress)
+    n_files = sum(1 for p in out.iterdir() if p.suffix == ".vtu")
+    print(f"wrote {out}: {n_files} .vtu files; open {', '.join(p.name for p in written)} in ParaView")
     return 0
 
 
@@ -371,12 +403,9 @@ def cmd_runs(args: argparse.Namespace) -> int:
 
 
 def _results(args: argparse.Namespace) -> dict:
-    import json
+    from bench.results import load_results
 
-    f = Path(args.reports) / args.preset / "results.json"
-    if not f.is_file():
-        raise CommandError(f"{f}: no results yet; run `bench run all --preset {args.preset}` first")
-    return json.loads(f.read_text())
+    return load_results(args.preset, args.reports)  # a ResultsError names the file and the fix
 
 
 def cmd_table(args: argparse.Namespace) -> int:
@@ -396,6 +425,28 @@ def cmd_plot(args: argparse.Namespace) -> int:
 
     written = write_all_plots(_results(args), RunStore(args.runs_dir), Path(args.reports) / args.preset)
     print(f"wrote {len(written)} figures to {Path(args.reports) / args.preset / 'figures'}/")
+    return 0
+
+
+def cmd_report(args: argparse.Namespace) -> int:
+    from bench.harness.store import RunStore
+    from bench.reports.html_report import write_report
+    from bench.reports.plots import write_all_plots
+    from bench.reports.tables import write_all_tables
+
+    results = _results(args)
+    folder = Path(args.reports) / args.preset
+    if not os.access(folder, os.W_OK | os.X_OK):
+        raise CommandError(f"{folder}: not writable; pass --reports a writable folder holding PRESET/results.json")
+    runs = Path(args.runs_dir or results.get("runs_dir") or "runs")
+    if not (runs / "store").is_dir():
+        raise CommandError(f"{runs}: no run store; pass --runs-dir the folder `bench run all --preset {args.preset}` wrote")
+    store = RunStore(runs)
+    tables = write_all_tables(results, folder)
+    figures = write_all_plots(results, store, folder)
+    show = (lambda m: print(f"  {m}", flush=True)) if not args.no_progress else None
+    pages = write_report(results, store, folder, progress=show)
+    print(f"wrote {pages[0]} ({len(pages) - 1} run pages, {len(figures)} figures, {len(tables)} table files)")
     return 0
 
 
@@ -477,6 +528,29 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", help="PNG path (default ROLLOUT/density_trajK.png)")
     p.set_defaults(func=cmd_render)
 
+    p = sub.add_parser("animate", help="MP4 of the ground truth beside stored rollouts (density or speed colouring)")
+    p.add_argument("rollouts", nargs="+", metavar="ROLLOUT", help="folder(s) written by `bench rollout` or `bench run all`, "
+                   "of one dataset, split and number of steps (e.g. the unrelaxed and the relaxed rollout of a model)")
+    p.add_argument("--trajectory", type=int, default=0, help="which trajectory (default 0)")
+    p.add_argument("--color", choices=["density", "speed"], default="density", help="rho/rho_ref (default) or |v|")
+    p.add_argument("--fps", type=float, default=20.0, help="frames per second (default 20)")
+    p.add_argument("--every", type=int, default=1, help="one frame every N rollout steps (default 1)")
+    p.add_argument("--out", help="an .mp4 (or .gif) path (default FIRST_ROLLOUT/animation_trajK.mp4)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_animate)
+
+    p = sub.add_parser("export", help="export a trajectory for other tools (vtk: ParaView time series)")
+    esub = p.add_subparsers(dest="export_command", metavar="FORMAT")
+    esub.required = True
+    q = esub.add_parser("vtk", help="one .vtu file per frame and a .pvd time series (velocity, density, particle_type)")
+    q.add_argument("input", metavar="ROLLOUT_OR_DATASET", help="a rollout folder (model and truth series) or a dataset folder")
+    q.add_argument("--trajectory", type=int, default=0, help="which trajectory (default 0)")
+    q.add_argument("--split", choices=["train", "valid", "test"], help="a dataset folder's split (default test)")
+    q.add_argument("--every", type=int, default=1, help="one file every N frames (default 1)")
+    q.add_argument("--out", help="output folder (default ROLLOUT/vtk_trajK/ or DATASET/vtk_SPLIT_trajK/)")
+    q.add_argument("--no-progress", action="store_true", help="no progress bar")
+    q.set_defaults(func=cmd_export_vtk)
+
     def harness_options(p, executor: bool = False):
         p.add_argument("--preset", choices=PRESETS, default=DEFAULT_PRESET, help=f"scale (default: {DEFAULT_PRESET})")
         p.add_argument("--data-dir", default=str(DEFAULT_DATA_DIR), help="where datasets live (default: datasets/)")
@@ -516,6 +590,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("which", choices=["1", "2", "3", "4", "all"], help="which table")
     harness_options(p)
     p.set_defaults(func=cmd_table)
+
+    p = sub.add_parser("report", help="write the HTML report (reports/PRESET/index.html, one page per run) with its tables and figures")
+    p.add_argument("--preset", choices=PRESETS, default=DEFAULT_PRESET, help=f"scale (default: {DEFAULT_PRESET})")
+    p.add_argument("--reports", default="reports", help="reads REPORTS/PRESET/results.json, writes there (default: reports/)")
+    p.add_argument("--runs-dir", help="the run store (default: the one results.json names, else runs/)")
+    p.add_argument("--no-progress", action="store_true", help="no progress lines")
+    p.set_defaults(func=cmd_report)
 
     p = sub.add_parser("plot", help="regenerate the figures (per-step curves, tuning traces, error vs time, ...)")
     harness_options(p)

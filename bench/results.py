@@ -33,7 +33,11 @@ class ResultsError(ValueError):
 
 def results_file(source: str | Path = "cpu", reports_dir: str | Path = "reports") -> Path:
     """The results.json of a preset name, a reports folder or the file itself."""
+    from bench.scenes import PRESETS
+
     p = Path(source)
+    if str(source) in PRESETS:
+        return Path(reports_dir) / str(source) / "results.json"
     if p.suffix == ".json":
         return p
     if p.is_dir():

@@ -34,3 +34,64 @@ def make_dataset(tmp_path):
         return folder, runs, tags
 
     return make
+
+
+@pytest.fixture
+def make_rollout(make_dataset, tmp_path):
+    """A rollout folder as `bench rollout` writes it (bench.evaluate.write_evaluation), without a
+    trained model: the predictions are the evaluation chunks' truth plus noise of `noise` dx on the
+    fluid. `diverge_at` {trajectory: step}: from that step on its positions are NaN and its
+    metrics stop there, as a diverged rollout's are. Returns (rollout folder, dataset folder)."""
+    from bench.evaluate import Evaluation, split_chunks, write_evaluation
+    from bench.metrics.evaluate import MetricConfig, TrajectoryMetrics
+    from bench.relax import RelaxParams
+
+    def make(scene_name="ldc2d", n_steps=8, isl=6, n_trajs=2, noise=0.3, relax=RelaxParams(), diverge_at=None,
+             dataset=None, name=None, seed=1):  # fmt: skip
+        folder = dataset if dataset is not None else make_dataset(scene_name)[0]
+        chunks = split_chunks(folder, "test", isl, n_steps, n_trajs)
+        dx = get_scene(scene_name).dx("tiny")
+        rng = np.random.default_rng(seed)
+        ev = Evaluation("test", n_steps, relax, MetricConfig())
+        for k, (traj, ptype) in enumerate(chunks):
+            truth = np.swapaxes(traj[:, isl : isl + n_steps], 0, 1)
+            pred = truth + rng.normal(0.0, noise * dx, truth.shape) * (ptype == 0)[:, None]
+            d = (diverge_at or {}).get(k)
+            if d is not None:
+                pred[d:] = np.nan
+            t_end = n_steps if d is None else d
+            mse = ((pred[:t_end] - truth[:t_end]) ** 2).sum(-1).mean(-1)
+            ev.trajectories.append(TrajectoryMetrics({"mse": (np.arange(t_end), mse)}, d))
+            ev.model_s.append(np.zeros(n_steps))
+            ev.relax_s.append(np.zeros(n_steps))
+            ev.positions.append(pred.astype(np.float32))
+        ev.info.update({"dataset": str(folder.resolve()), "input_seq_length": isl, "n_trajs": n_trajs,
+                        "checkpoint": str(tmp_path / "runs" / f"{scene_name}_gns_baseline" / "best"),
+                        "model": "gns", "variant": "baseline"})  # fmt: skip
+        out = tmp_path / (name or f"rollout_{relax.label()}")
+        write_evaluation(ev, out)
+        return out, folder
+
+    return make
+
+
+def cli_fails(capsys, argv, names) -> str:
+    """Run the CLI; assert exit 1 and one `bench: error:` line on stderr naming every input in
+    `names`. Returns the line."""
+    from bench.cli import main
+
+    rc = main([str(a) for a in argv])
+    err = capsys.readouterr().err
+    lines = err.strip().splitlines()
+    assert rc == 1, err
+    assert len(lines) == 1 and lines[0].startswith("bench: error: "), err
+    for name in names:
+        assert str(name) in lines[0], (name, lines[0])
+    return lines[0]
+
+
+def tree(folder) -> set[str]:
+    """Every path under folder (hidden temporaries included), relative to it."""
+    from pathlib import Path
+
+    return {str(p.relative_to(folder)) for p in Path(folder).rglob("*")}

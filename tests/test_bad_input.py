@@ -39,16 +39,11 @@ def world(tmp_path_factory):
 def fails(capsys, argv, names, fix):
     """Run the CLI; assert exit 1 and one `bench: error:` line naming every input in `names` and
     matching the fix `fix` (a regex). Returns the line."""
-    rc = main([str(a) for a in argv])
-    err = capsys.readouterr().err
-    lines = err.strip().splitlines()
-    assert rc == 1, err
-    assert len(lines) == 1 and lines[0].startswith("bench: error: "), err
-    for name in names:
-        assert str(name) in lines[0], (name, lines[0])
-    assert re.search(fix, lines[0]), (fix, lines[0])
-    assert "Traceback" not in err
-    return lines[0]
+    from conftest import cli_fails
+
+    line = cli_fails(capsys, argv, names)  # exit 1, one line (so no traceback), every input named
+    assert re.search(fix, line), (fix, line)
+    return line
 
 
 def nothing_written(out: Path) -> None:

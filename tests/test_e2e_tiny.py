@@ -8,11 +8,13 @@ seven take ~15 minutes here, these four about half (the other three differ only 
 
 import csv
 import json
+import math
 import os
 import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import pytest
 
@@ -30,6 +32,12 @@ def run_bench(args, timeout=1500):
 
 @pytest.fixture(scope="module")
 def tiny(tmp_path_factory):
+    if os.environ.get("BENCH_TINY_ROOT"):  # reuse a finished tiny chain (a developer's shortcut)
+        root = Path(os.environ["BENCH_TINY_ROOT"])
+        out = run_bench(["run", "all", "--preset", "tiny", "--scenes", SCENES, "--data-dir", str(root / "datasets"),
+                         "--runs-dir", str(root / "runs"), "--reports", str(root / "reports")])  # fmt: skip
+        assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-3000:]
+        return root, out.stdout
     root = tmp_path_factory.mktemp("tiny")
     t0 = time.time()
     out = run_bench(["run", "all", "--preset", "tiny", "--scenes", SCENES, "--data-dir", str(root / "datasets"),
@@ -52,13 +60,17 @@ def test_tiny_chain_writes_every_table_with_the_right_rows(tiny):
         for ext in ("md", "csv", "tex"):
             assert (reports / f"{name}.{ext}").is_file(), f"{name}.{ext}"
     rows = read_csv(reports / "table1.csv")
-    assert rows[0] == ["Scene", "Model", "n", "MSE_n", "Sinkhorn", "MSE_Ekin"]
+    assert rows[0] == ["Scene", "Model", "n", "MSE_n", "Sinkhorn", "MSE_Ekin", "status", "diverged", "trajectories",
+                       "first diverged step"]  # fmt: skip
     by_scene = {}
-    for scene_label, label, *values in rows[1:]:
+    for scene_label, label, n, *values, status, diverged, n_trajs, first in rows[1:]:
         by_scene.setdefault(scene_label, set()).add(label)
-        for v in values:  # a number, or a number flagged as diverged; never NaN, never "failed"
-            assert "nan" not in v.lower() and v != "failed"
-            float(v.split()[0])
+        assert status == "done" and int(n) > 0 and 0 <= int(diverged) <= int(n_trajs)
+        assert (first == "") == (int(diverged) == 0)  # the flag in its own column, a step where one diverged
+        for v in values:  # numbers in the CSV: never NaN, never a flag or "failed" inside a cell
+            assert "nan" not in v.lower() and math.isfinite(float(v))
+    md = (reports / "table1.md").read_text()
+    assert "| Scene" in md and "nan" not in md.lower()
     from bench.reports.tables import SCENE_LABEL
 
     assert set(by_scene) == {SCENE_LABEL[s] for s in PAPER_ROWS}
@@ -69,7 +81,12 @@ def test_tiny_chain_writes_every_table_with_the_right_rows(tiny):
     assert len(t3) == 1 + 4  # tuning chains: TGV 2D, RPF 2D (_g only, as the paper), LDC 2D, TGV 3D
     tr = read_csv(reports / "training.csv")
     results_json = json.loads((reports / "results.json").read_text())
-    assert len(tr) == 1 + len(results_json["trainings"]) and all(r[-1].endswith(" over " + r[-1].split()[-1]) for r in tr[1:])
+    assert len(tr) == 1 + len(results_json["trainings"])
+    head = tr[0]
+    for r in tr[1:]:  # alive <= rolled out, over the scene's horizon
+        row = dict(zip(head, r))
+        assert 0 <= int(row["validation rollouts alive"]) <= int(row["validation rollouts"]) and int(row["horizon"]) > 0
+        assert float(row["best validation MSE_10"]) > 0 and int(row["steps"]) == 40
     assert all(t["eval_history"] and t["valid_trajectories"] for t in results_json["trainings"])
     assert (reports / "figures" / "learning_curves.png").is_file()
     t4 = read_csv(reports / "table4.csv")
@@ -159,3 +176,139 @@ def test_dask_local_cluster_gives_the_same_tables(tiny, tmp_path):
             executor.client.close()
     for name in ("table1.csv", "table3.csv"):
         assert (tmp_path / "reports" / "tiny" / name).read_text() == (reference / name).read_text(), name
+
+
+def test_tidy_results_hold_every_evaluated_number(tiny):
+    """bench.results: the per-step frame of every test run and the summary frame agree with the
+    run store's files and with results.json (the table cells)."""
+    from bench import results
+
+    root, _ = tiny
+    res = results.load_results("tiny", root / "reports")
+    cells = results.summary(res)
+    done = [r for r in res["rows"] if r["status"] == "done"]
+    assert len(cells[cells.metric == "mse"]) == len(res["rows"])
+    for r in done:
+        c = cells[(cells.key == r["key"]) & (cells.metric == "sinkhorn")].iloc[0]
+        assert c["mean"] == r["summary"]["metrics"]["sinkhorn"]["mean"] and c["n_trajectories"] >= 1
+    steps = results.load(res)  # the store named in results.json
+    assert set(steps["key"]) == {r["key"] for r in done}
+    r = done[0]
+    with open(root / "runs" / "store" / r["key"] / "metrics.csv") as f:
+        raw = list(csv.DictReader(f))
+    mine = steps[steps.key == r["key"]]
+    assert len(mine) == len(raw)
+    # the time mean of a trajectory's MSE series is the summary's value (one test trajectory at tiny)
+    mse = mine[(mine.metric == "mse") & (mine.trajectory == 0)]["value"]
+    assert r["summary"]["metrics"]["mse"]["n"] == 1 and math.isclose(mse.mean(), r["summary"]["metrics"]["mse"]["mean"], rel_tol=1e-12)
+    curves = results.per_step(steps[steps.metric == "mse"])
+    assert (curves["q25"] <= curves["mean"] + 1e-15).all() and (curves["count"] >= 1).all()
+    with pytest.raises(results.ResultsError, match="not valid JSON"):
+        bad = root / "bad_reports" / "tiny"
+        bad.mkdir(parents=True, exist_ok=True)
+        (bad / "results.json").write_text('{"rows": [')
+        results.load_results("tiny", root / "bad_reports")
+
+
+def test_readme_pandas_example_runs_on_the_tiny_store(tiny):
+    import contextlib
+    import io
+    import re
+    from pathlib import Path
+
+    root, _ = tiny
+    readme = (Path(__file__).parent.parent / "README.md").read_text()
+    block = re.search(r"<!-- pandas example -->\s*```python\n(.*?)```", readme, re.S)
+    assert block, "README.md: the pandas example block is missing"
+    code = block.group(1)
+    assert len(code.strip().splitlines()) <= 6 and code.count('"cpu", reports_dir="reports"') == 2
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out):
+        exec(code.replace('"cpu", reports_dir="reports"', f'"tiny", reports_dir="{root / "reports"}"'), {})
+    text = out.getvalue()
+    print(text)
+    assert "GNS_p" in text and "tgv2d" in text
+
+
+def _chromium():
+    from browser import find_chromium
+
+    exe = find_chromium()
+    if exe is None:
+        pytest.skip("no chromium on this machine (.ci/run installs Debian's package); the report was not opened")
+    return exe
+
+
+def _table_column(b, table_id, col):
+    return b.evaluate(f"Array.from(document.querySelectorAll('#{table_id} tbody tr')).map(r => r.cells[{col}].textContent)")
+
+
+def _check_page(b, folder, page):
+    """No console error or failed load, every image decoded, every link to a file that exists."""
+    assert b.errors() == [], b.errors()
+    broken = b.evaluate("Array.from(document.images).filter(i => !i.complete || i.naturalWidth === 0).map(i => i.getAttribute('src'))")
+    assert broken == []
+    assert b.evaluate("document.images.length") > 0
+    for href in b.evaluate("Array.from(document.querySelectorAll('a[href]')).map(a => a.getAttribute('href'))"):
+        if href.startswith("#"):
+            assert b.evaluate(f"!!document.getElementById({json.dumps(href[1:])})"), href
+        else:
+            assert (page.parent / href).resolve().is_file(), f"{page.name}: broken link {href}"
+
+
+def test_html_report_in_a_real_browser(tiny, tmp_path):
+    """The tiny chain's reports/tiny/index.html in headless Chromium: the tables with their row
+    counts, links that resolve, images that load, a table sorted by a click, a run page reached by
+    its link; screenshots of both pages (BENCH_SCREENSHOTS=DIR keeps them)."""
+    from browser import Browser
+
+    root, _ = tiny
+    reports = root / "reports" / "tiny"
+    res = json.loads((reports / "results.json").read_text())
+    index = reports / "index.html"
+    shots = Path(os.environ.get("BENCH_SCREENSHOTS", tmp_path))
+    with Browser(_chromium()) as b:
+        b.open(index.as_uri())
+        _check_page(b, reports, index)
+        counts = b.evaluate("Object.fromEntries(Array.from(document.querySelectorAll('table.sortable')).map(t => [t.id, t.tBodies[0].rows.length]))")
+        expected = {"training": len(res["trainings"]), "table1": len([r for r in res["rows"] if r["model"] == "gns"]),
+                    "table3": len(res["tuning"]), "table4": len({(t["scene"], t["model"]) for t in res["timing"]}),
+                    "paper_vs_ours": len(read_csv(reports / "paper_vs_ours.csv")) - 1}  # fmt: skip
+        assert {k: counts.get(k) for k in expected} == expected and expected["paper_vs_ours"] > 0
+        # a click on "MSE_n" sorts Table 1 by its numbers, a second click the other way
+        before = _table_column(b, "table1", 3)
+        b.evaluate("document.querySelector('#table1 thead th:nth-child(4)').click()")
+        asc = [float(v.split()[0]) for v in _table_column(b, "table1", 3)]
+        assert asc == sorted(asc) and sorted(asc) == sorted(float(v.split()[0]) for v in before)
+        b.evaluate("document.querySelector('#table1 thead th:nth-child(4)').click()")
+        desc = [float(v.split()[0]) for v in _table_column(b, "table1", 3)]
+        assert desc == sorted(asc, reverse=True)
+        b.screenshot(shots / "report_index.png")
+        # follow the link of a relaxed row to its run page
+        href = b.evaluate("Array.from(document.querySelectorAll('#table1 tbody a')).find(a => a.textContent.endsWith('_p')).getAttribute('href')")
+        b.events.clear()
+        b.evaluate(f"document.querySelector('#table1 a[href=\"{href}\"]').click()")
+        b.wait_for("Page.loadEventFired")
+        assert b.evaluate("location.href") == (reports / href).resolve().as_uri()
+        _check_page(b, reports, reports / href)
+        assert b.evaluate("document.querySelector('h1').textContent").endswith("_p")
+        assert b.evaluate("document.querySelectorAll('#metrics tbody tr').length") >= 6
+        b.screenshot(shots / "report_run.png")
+    assert (shots / "report_index.png").stat().st_size > 10_000
+
+
+def test_the_browser_check_sees_a_missing_image(tiny, tmp_path):
+    """The checks above can fail: a report with one figure removed gives a failed load."""
+    import shutil
+
+    from browser import Browser
+
+    root, _ = tiny
+    copy = tmp_path / "tiny"
+    shutil.copytree(root / "reports" / "tiny", copy)
+    (copy / "figures" / "learning_curves.png").unlink()
+    with Browser(_chromium()) as b:
+        b.open((copy / "index.html").as_uri())
+        assert any("load failed" in e for e in b.errors())
+        broken = b.evaluate("Array.from(document.images).filter(i => !i.complete || i.naturalWidth === 0).map(i => i.getAttribute('src'))")
+        assert broken == ["figures/learning_curves.png"]

@@ -149,6 +149,9 @@ class Pipeline:
         from bench.reports.plots import write_all_plots
 
         written += write_all_plots(results, self.store, self.reports_dir)
+        from bench.reports.html_report import write_report
+
+        written += write_report(results, self.store, self.reports_dir, progress=lambda m: self.echo(f"[report] {m}"))
         self.stage_times["report"] = time.perf_counter() - t0
         results["stage_s"] = dict(self.stage_times)
         results["total_s"] = time.perf_counter() - t_start

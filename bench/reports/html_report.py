@@ -101,7 +101,7 @@ def figure(src: str, caption: str, alt: str | None = None) -> str:
     if src.endswith((".mp4", ".webm")):
         media = f'<video controls loop muted preload="metadata" src="{html.escape(src)}"></video>'
     else:
-        media = f'<img src="{html.escape(src)}" alt="{html.escape(alt or caption)}" loading="lazy">'
+        media = f'<img src="{html.escape(src)}" alt="{html.escape(alt or caption)}">'
     return f"<figure>{media}<figcaption>{html.escape(caption)}</figcaption></figure>"
 
 
