@@ -445,7 +445,7 @@ def cmd_report(args: argparse.Namespace) -> int:
     tables = write_all_tables(results, folder)
     figures = write_all_plots(results, store, folder)
     show = (lambda m: print(f"  {m}", flush=True)) if not args.no_progress else None
-    pages = write_report(results, store, folder, progress=show)
+    pages = write_report(results, store, folder, progress=show, animations=not args.no_animations)
     print(f"wrote {pages[0]} ({len(pages) - 1} run pages, {len(figures)} figures, {len(tables)} table files)")
     return 0
 
@@ -596,6 +596,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--reports", default="reports", help="reads REPORTS/PRESET/results.json, writes there (default: reports/)")
     p.add_argument("--runs-dir", help="the run store (default: the one results.json names, else runs/)")
     p.add_argument("--no-progress", action="store_true", help="no progress lines")
+    p.add_argument("--no-animations", action="store_true", help="run pages without the rollout animations")
     p.set_defaults(func=cmd_report)
 
     p = sub.add_parser("plot", help="regenerate the figures (per-step curves, tuning traces, error vs time, ...)")

@@ -249,11 +249,19 @@ def _check_page(b, folder, page):
     broken = b.evaluate("Array.from(document.images).filter(i => !i.complete || i.naturalWidth === 0).map(i => i.getAttribute('src'))")
     assert broken == []
     assert b.evaluate("document.images.length") > 0
+    for src in b.evaluate("Array.from(document.querySelectorAll('video')).map(v => v.getAttribute('src'))"):
+        assert (page.parent / src).resolve().is_file(), f"{page.name}: missing video {src}"
     for href in b.evaluate("Array.from(document.querySelectorAll('a[href]')).map(a => a.getAttribute('href'))"):
         if href.startswith("#"):
             assert b.evaluate(f"!!document.getElementById({json.dumps(href[1:])})"), href
         else:
             assert (page.parent / href).resolve().is_file(), f"{page.name}: broken link {href}"
+
+
+def href_scene(res, href):
+    """The scene of the run page runs/<key>.html."""
+    key = Path(href).stem
+    return next(r["scene"] for r in res["rows"] if r["key"] == key)
 
 
 def test_html_report_in_a_real_browser(tiny, tmp_path):
@@ -293,6 +301,12 @@ def test_html_report_in_a_real_browser(tiny, tmp_path):
         _check_page(b, reports, reports / href)
         assert b.evaluate("document.querySelector('h1').textContent").endswith("_p")
         assert b.evaluate("document.querySelectorAll('#metrics tbody tr').length") >= 6
+        # the relaxed run's animation (truth | unrelaxed | relaxed) plays: the browser reads its
+        # duration, one frame per rollout step at 10 fps (the tiny horizon is under 40 steps)
+        duration = b.evaluate("""new Promise(done => { const v = document.querySelector('video');
+            if (!v) return done(null); if (v.readyState >= 1) return done(v.duration);
+            v.onloadedmetadata = () => done(v.duration); v.onerror = () => done(-1); setTimeout(() => done(-2), 10000); })""")
+        assert duration is not None and math.isclose(duration, res["n_steps"][href_scene(res, href)] / 10.0, rel_tol=0.06), duration
         b.screenshot(shots / "report_run.png")
     assert (shots / "report_index.png").stat().st_size > 10_000
 

@@ -266,13 +266,14 @@ def write_run_page(r: dict[str, Any], results: dict[str, Any], store: RunStore, 
 
 def write_report(results: dict[str, Any], store: RunStore, folder: str | Path,
                  assets: Callable[[dict[str, Any], Path], list[tuple[str, str]]] | None = None,
-                 progress: Callable[[str], None] | None = None) -> list[Path]:  # fmt: skip
+                 progress: Callable[[str], None] | None = None, animations: bool = True) -> list[Path]:  # fmt: skip
     """index.html and the run pages; `assets(row, run_folder)` draws a run's figures (default:
-    bench.reports.run_figures.run_assets)."""
+    bench.reports.run_figures.run_assets, with an animation of each relaxed run beside its
+    unrelaxed one unless `animations` is False)."""
     from bench.reports.run_figures import run_assets
 
     folder = Path(folder)
-    assets = assets or run_assets(results, store)
+    assets = assets or run_assets(results, store, animations)
     written, pages = [], {}
     done = [r for r in results["rows"] if r.get("status") == "done" and r.get("key")]
     for i, r in enumerate(done):

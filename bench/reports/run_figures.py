@@ -68,12 +68,56 @@ def run_density(r: dict[str, Any], store: RunStore, out: Path) -> Path | None:
                           suptitle=f"{SCENE_LABEL[r['scene']]} {r['label']}, test trajectory 0")  # fmt: skip
 
 
-def run_assets(results: dict[str, Any], store: RunStore) -> Assets:
+ANIMATION_FRAMES = 40  # at most, per animation (every k-th rollout step): a few seconds to draw
+
+
+def _with_positions(store: RunStore, r: dict[str, Any]) -> bool:
+    return r.get("status") == "done" and bool(r.get("key")) and (store.folder(r["key"]) / "rollout.npz").is_file()
+
+
+def animation_pairs(results: dict[str, Any], store: RunStore) -> dict[str, tuple[str, str]]:
+    """relaxed row key -> (unrelaxed key, relaxed key): each relaxed test row beside the unrelaxed
+    row of the same scene, model and variant."""
+    rows = [r for r in results["rows"] if _with_positions(store, r)]
+    plain = {(r["scene"], r["model"], r["variant"]): r["key"] for r in rows if r.get("relax_kind") == "none"}
+    return {r["key"]: (plain[(r["scene"], r["model"], r["variant"])], r["key"]) for r in rows
+            if r.get("relax_kind") != "none" and (r["scene"], r["model"], r["variant"]) in plain}  # fmt: skip
+
+
+def run_animation(store: RunStore, keys: tuple[str, ...], out: Path) -> Path | None:
+    """truth | each run, <= ANIMATION_FRAMES frames; an existing file is kept (run keys hash the
+    runs' configurations, so the same key is the same rollout)."""
+    from bench.animate import animate
+    from bench.rollout_folder import RolloutFolder, RolloutFolderError
+
+    if out.is_file():
+        return out
+    out.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        folders = [RolloutFolder.open(store.folder(k)) for k in keys]
+        every = max(1, -(-folders[0].n_steps // ANIMATION_FRAMES))
+        return animate(folders, 0, out, color="density", fps=10.0, every=every, progress=False).path
+    except RolloutFolderError:  # a folder of an older bench without the fields to find its truth
+        return None
+
+
+def run_assets(results: dict[str, Any], store: RunStore, animations: bool = True) -> Assets:
     """(row, run folder) -> [(path relative to the run pages' folder, caption)]."""
+    pairs = animation_pairs(results, store) if animations else {}
+    label = {r["key"]: r["label"] for r in results["rows"] if r.get("key")}
 
     def assets(r: dict[str, Any], run_folder: Path) -> list[tuple[str, str]]:
         out = []
         key = r["key"]
+        # the animations this run is part of: its own (relaxed) one, or its relaxed partners'
+        for relaxed, pair in pairs.items():
+            if key not in pair:
+                continue
+            video = run_animation(store, pair, run_folder.parent / relaxed / "animation.mp4")
+            if video is not None:
+                out.append((f"{relaxed}/{video.name}", f"Test trajectory 0: ground truth | {label[pair[0]]} | "
+                            f"{label[pair[1]]}, particles coloured by ρ/ρ_ref (0.98-1.02 band marked), walls grey; "
+                            f"at most {ANIMATION_FRAMES} frames (every k-th rollout step), 10 frames per second."))  # fmt: skip
         p = run_curves(r, store, run_folder / "curves.png")
         if p is not None:
             out.append((f"{key}/curves.png", "Per-step test metrics of this run: MSE, Sinkhorn, E_kin error and ρ-MAE, "
