@@ -281,3 +281,32 @@ def test_full_disk_during_training(world, capsys, tmp_path, full_disk):
     out = tmp_path / "out"
     fails(capsys, train(world["ds"]["tgv2d"], out), [str(out), "No space left on device"], "free disk space")
     nothing_written(out)  # no checkpoint was saved: the run folder and its config.json are removed
+
+
+@pytest.mark.parametrize("case", ["missing", "corrupt", "not a results file"])
+@pytest.mark.parametrize("command", [["report", "--no-progress"], ["table", "all"], ["plot"]])
+def test_results_json_missing_or_corrupt(capsys, tmp_path, case, command):
+    from conftest import tree
+
+    reports = tmp_path / "reports"
+    (reports / "tiny").mkdir(parents=True)
+    f = reports / "tiny" / "results.json"
+    if case == "corrupt":
+        f.write_text('{"preset": "tiny", "rows": [')  # cut off mid-write
+    elif case == "not a results file":
+        f.write_text('{"hello": 1}')
+    before = tree(tmp_path)
+    fix = {"missing": "run `bench run all --preset tiny` first", "corrupt": "not valid JSON.*rerun `bench run all --preset tiny`",
+           "not a results file": "not a results file.*rerun"}[case]  # fmt: skip
+    fails(capsys, [*command, "--preset", "tiny", "--reports", reports], [f], fix)
+    assert tree(tmp_path) == before  # no table, figure or page written
+
+
+def test_report_without_its_run_store(capsys, tmp_path):
+    from bench.results import write_results
+
+    reports = tmp_path / "reports"
+    write_results({"preset": "tiny", "rows": [], "models": ["gns"], "scenes": ["tgv2d"], "runs_dir": str(tmp_path / "gone")},
+                  reports / "tiny" / "results.json")  # fmt: skip
+    fails(capsys, ["report", "--preset", "tiny", "--reports", reports], [tmp_path / "gone"], "pass --runs-dir")
+    assert sorted(p.name for p in (reports / "tiny").iterdir()) == ["results.json"]
