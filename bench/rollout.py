@@ -29,6 +29,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from bench.data.metadata import periodic_axes
 from bench.metrics.divergence import outside_walls
 from bench.relax import RelaxGeometry, Relaxation, RelaxParams, relaxation_for
 from bench.train import neighbors as nb
@@ -166,7 +167,8 @@ class Simulator:
             rlx_pairs0 = rlx_nbrs.idx.shape[1]
         alpha, beta, loops = jnp.asarray(relax.alpha, dtype), jnp.asarray(relax.beta, dtype), jnp.int32(relax.loops)
         lower, upper = np.asarray(self.fcfg.bounds_lo), np.asarray(self.fcfg.bounds_hi)
-        periodic, dx = np.asarray(self.fcfg.periodic), float(self.metadata["dx"])
+        # the scene's walls, whatever the model wraps (an imported LagrangeBench model wraps every axis)
+        periodic, dx = np.asarray(periodic_axes(self.metadata)), float(self.metadata["dx"])
         fluid = ~kin[:, 0]
         out = np.full((n_steps, n, dim), np.nan, dtype=np.asarray(traj_j[:1, :1]).dtype)
         model_s = np.zeros(n_steps)

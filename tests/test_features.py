@@ -264,3 +264,29 @@ def test_feature_config_is_static_and_jittable():
     jitted = jax.jit(build_features, static_argnums=5)
     f = jitted(pos, jnp.zeros(3, jnp.int32), jnp.arange(3), jnp.arange(3), stats, cfg)
     assert f["vel_hist"].shape == (3, 10) and f["bound"].shape == (3, 4)
+
+
+@pytest.mark.parametrize(
+    "case, dim, pbc, scene_axes, lagrangebench_axes",
+    [("LDC", 2, [True, True, True], (False, False), (True, True)),         # LagrangeBench's published LDC2D
+     ("LDC", 3, [False, False, True], (False, False, True), (True, True, True)),  # ours: walls x, y; z periodic
+     ("LDC", 2, [False, False], (False, False), (False, False)),            # ours: honest flags
+     ("TGV", 2, [True, True, True], (True, True), (True, True))],
+)
+def test_lagrangebench_feature_periodicity_reads_the_flags_as_lagrangebench(case, dim, pbc, scene_axes, lagrangebench_axes):
+    """LagrangeBench wraps every axis as soon as one flag is periodic and builds `bound` only when
+    none is: an imported LagrangeBench model must see those inputs; the scene mode keeps walls."""
+    from bench.data.metadata import model_periodicity
+
+    meta = _metadata(case=case, dim=dim, pbc=pbc, bounds=[[0.0, 1.0]] * dim)
+    assert model_periodicity(meta, "scene") == scene_axes
+    assert model_periodicity(meta, "lagrangebench") == lagrangebench_axes
+    n = 5
+    pos = jnp.asarray(np.random.default_rng(0).uniform(0.1, 0.9, (n, ISL, dim)), jnp.float32)
+    for mode, axes in (("scene", scene_axes), ("lagrangebench", lagrangebench_axes)):
+        cfg = feature_config(meta, None, periodic=model_periodicity(meta, mode))
+        f = build_features(pos, jnp.zeros(n, jnp.int32), jnp.arange(n), jnp.arange(n), normalization_stats(meta), cfg)
+        walled = sum(not a for a in axes)
+        assert (f["bound"].shape[1] if "bound" in f else 0) == 2 * walled, (mode, axes)
+    with pytest.raises(ValueError, match="feature periodicity 'jax'"):
+        model_periodicity(meta, "jax")

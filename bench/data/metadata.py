@@ -115,6 +115,26 @@ def periodic_axes(metadata: dict[str, Any]) -> tuple[bool, ...]:
     return tuple(bool(p) for p in metadata["periodic_boundary_conditions"][:dim])
 
 
+FEATURE_PERIODICITY = ("scene", "lagrangebench")
+
+
+def model_periodicity(metadata: dict[str, Any], mode: str = "scene") -> tuple[bool, ...]:
+    """The axes a learned model's graph and features wrap.
+
+    "scene": `periodic_axes` (the walls of a known scene are walls). "lagrangebench": as
+    LagrangeBench 0.2.0 reads the metadata (case_setup: `jnp.any(periodic_boundary_conditions)`
+    makes the space periodic on every axis, and the `bound` feature exists only when no axis is
+    periodic); its published LDC and DAM datasets say periodic everywhere, so its models of them
+    saw wrapped walls and no `bound`.
+    """
+    dim = metadata["dim"]
+    if mode == "scene":
+        return periodic_axes(metadata)[:dim]
+    if mode == "lagrangebench":
+        return (any(bool(p) for p in metadata["periodic_boundary_conditions"][:dim]),) * dim
+    raise ValueError(f"feature periodicity {mode!r}: choose one of {', '.join(FEATURE_PERIODICITY)}")
+
+
 def build_metadata(
     scene: Scene,
     preset: str,

@@ -93,8 +93,10 @@ def feature_config(
     force_fn: Callable | None = None,
     *,
     input_seq_length: int = DEFAULT_INPUT_SEQ_LENGTH,
+    periodic: tuple[bool, ...] | None = None,
 ) -> FeatureConfig:
-    """Resolve a FeatureConfig from metadata (periodicity via `periodic_axes`, so walled scenes are not wrapped).
+    """Resolve a FeatureConfig from metadata (periodicity via `periodic_axes`, so walled scenes are
+    not wrapped, unless `periodic` says otherwise: bench.data.metadata.model_periodicity).
 
     The force feature uses `force_fn` when given, else the scene's force (`scene.force_fn(jnp)`) when a
     scene with an external force is passed; with neither there is no force feature.
@@ -105,7 +107,7 @@ def feature_config(
         force_fn = scene.force_fn(xp=jnp)
     return FeatureConfig(
         box=tuple(float(b) for b in box_size(metadata)[:dim]),
-        periodic=tuple(bool(p) for p in periodic_axes(metadata)[:dim]),
+        periodic=tuple(bool(p) for p in (periodic if periodic is not None else periodic_axes(metadata))[:dim]),
         bounds_lo=tuple(float(b) for b in bounds[:, 0]),
         bounds_hi=tuple(float(b) for b in bounds[:, 1]),
         connectivity_radius=float(metadata["default_connectivity_radius"]),

@@ -41,10 +41,12 @@ class GraphSpec:
         return box_space(self.box, self.periodic)  # one function object per box (box_space caches)
 
 
-def graph_spec(metadata: dict[str, Any], capacity_multiplier: float | None = None) -> GraphSpec:
-    """Resolve the graph from metadata; multiplier 2.0 when an axis is walled (not periodic), else 1.25."""
+def graph_spec(metadata: dict[str, Any], capacity_multiplier: float | None = None,
+               periodic: tuple[bool, ...] | None = None) -> GraphSpec:  # fmt: skip
+    """Resolve the graph from metadata; multiplier 2.0 when an axis is walled (not periodic), else 1.25.
+    `periodic` overrides the scene's axes (bench.data.metadata.model_periodicity)."""
     dim = metadata["dim"]
-    periodic = tuple(bool(p) for p in periodic_axes(metadata)[:dim])
+    periodic = tuple(bool(p) for p in (periodic if periodic is not None else periodic_axes(metadata))[:dim])
     if capacity_multiplier is None:
         capacity_multiplier = DEFAULT_MULTIPLIER if all(periodic) else WALLED_MULTIPLIER
     return GraphSpec(

@@ -40,7 +40,7 @@ from tqdm.auto import tqdm
 
 from bench.atomic import first_missing, remove_empty_parents
 from bench.data.h5format import read_split
-from bench.data.metadata import load_metadata
+from bench.data.metadata import FEATURE_PERIODICITY, load_metadata, model_periodicity
 from bench.data.windows import eval_chunks, train_windows
 from bench.models.gns import GNS
 from bench.models.segnn import segnn_for
@@ -126,6 +126,12 @@ class TrainConfig:
     input_seq_length: int = 6
     magnitude_features: bool = False
     capacity_multiplier: float | None = None  # None: 1.25, or 2.0 for walled scenes
+    # which axes the model's graph and features wrap: "scene", the scene's (walls are walls, with a
+    # `bound` feature per walled axis); "lagrangebench", LagrangeBench's reading of the metadata
+    # (every axis periodic as soon as one flag is, `bound` only when none is), for models trained
+    # by LagrangeBench, whose walled datasets say periodic everywhere. The relaxation, the metrics
+    # and the divergence test always keep the scene's walls.
+    feature_periodicity: str = "scene"
     # pushforward
     pushforward_steps: tuple[int, ...] = DEFAULT_STEPS
     pushforward_unrolls: tuple[int, ...] = DEFAULT_UNROLLS
@@ -156,6 +162,8 @@ class TrainConfig:
             raise ValueError(f"model must be 'gns' or 'segnn', got {self.model!r}")
         if self.variant not in ("baseline", "g"):
             raise ValueError(f"variant must be 'baseline' or 'g', got {self.variant!r}")
+        if self.feature_periodicity not in FEATURE_PERIODICITY:
+            raise ValueError(f"feature_periodicity must be one of {', '.join(FEATURE_PERIODICITY)}, got {self.feature_periodicity!r}")
         for name, lowest in _MINIMUM.items():
             v = getattr(self, name)
             if v is not None and v < lowest:
@@ -338,12 +346,14 @@ class Trainer:
         self.scene = scene = scene_from_metadata(self.metadata)
         isl = config.input_seq_length
         self.force = resolve_force_treatment(scene, self.metadata, config.variant, noise_std=config.noise_std)
+        periodic = model_periodicity(self.metadata, config.feature_periodicity)
         self.fcfg = feature_config(
-            self.metadata, scene, config.magnitude_features, force_fn=self.force.input_feature_fn, input_seq_length=isl
+            self.metadata, scene, config.magnitude_features, force_fn=self.force.input_feature_fn, input_seq_length=isl,
+            periodic=periodic,
         )
         # SEGNN uses isotropic statistics (one mean/std for all axes), as LagrangeBench
         self.stats: NormalizationStats = normalization_stats(self.metadata, config.noise_std, isotropic=config.model == "segnn")
-        self.graph = nb.graph_spec(self.metadata, config.capacity_multiplier)
+        self.graph = nb.graph_spec(self.metadata, config.capacity_multiplier, periodic=periodic)
         self.train_trajs = read_split(self.dataset_dir, "train")
         self.model = self._build_model(config)
         static = _Static(self.model, self.fcfg, self.graph, float(config.noise_std), isl, optimizer_settings(config), self.force)
