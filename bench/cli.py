@@ -279,6 +279,27 @@ def cmd_export_vtk(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_models_import(args: argparse.Namespace) -> int:
+    from bench.data.metadata import load_metadata
+    from bench.scenes import scene_from_metadata
+    from bench.train.import_lagrangebench import check_imported, import_checkpoint
+
+    dataset = Path(args.dataset)
+    if not (dataset / "metadata.json").is_file():
+        raise CommandError(f"--dataset {dataset}: no metadata.json; pass the LagrangeBench-format dataset folder the model is for")
+    scene = scene_from_metadata(load_metadata(dataset))
+    name = f"{scene.name if scene else dataset.name}_{Path(args.checkpoint).resolve().name}_lagrangebench"
+    out = Path(args.out) / name
+    _check_writable(out)
+    best = import_checkpoint(args.checkpoint, dataset, out, args.variant)
+    check = check_imported(best, dataset)
+    if not check["finite"]:
+        raise CommandError(f"{best}: the imported model's first step on {dataset} is not finite; the checkpoint does not fit this dataset")
+    print(f"imported {args.checkpoint} -> {best} (one validation step: MSE {check['one_step_mse']:.3g}); "
+          f"roll it out with `bench rollout {best}`")
+    return 0
+
+
 # ---- bench run all / plan / runs / table / plot ------------------------------------------------
 def _executor(args: argparse.Namespace):
     from bench.harness.executors import make_executor
@@ -550,6 +571,18 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--out", help="output folder (default ROLLOUT/vtk_trajK/ or DATASET/vtk_SPLIT_trajK/)")
     q.add_argument("--no-progress", action="store_true", help="no progress bar")
     q.set_defaults(func=cmd_export_vtk)
+
+    p = sub.add_parser("models", help="bring trained models from elsewhere into bench")
+    msub = p.add_subparsers(dest="models_command", metavar="ACTION")
+    msub.required = True
+    q = msub.add_parser("import", help="import a LagrangeBench 0.2.0 GNS/SEGNN checkpoint as a bench checkpoint")
+    q.add_argument("format", choices=["lagrangebench"], help="the checkpoint's format")
+    q.add_argument("checkpoint", help="a LagrangeBench checkpoint folder (the run folder or its best/)")
+    q.add_argument("--dataset", required=True, help="the LagrangeBench-format dataset folder it is evaluated on")
+    q.add_argument("--variant", choices=["baseline", "g"], default="baseline",
+                   help="baseline (LagrangeBench's models) or g (a model trained without the external force)")
+    q.add_argument("--out", default="runs/imported", help="writes OUT/SCENE_NAME_lagrangebench/best (default runs/imported)")
+    q.set_defaults(func=cmd_models_import)
 
     def harness_options(p, executor: bool = False):
         p.add_argument("--preset", choices=PRESETS, default=DEFAULT_PRESET, help=f"scale (default: {DEFAULT_PRESET})")

@@ -109,6 +109,13 @@ class TrainConfig:
     latent_size: int = 128
     num_mp_steps: int = 10
     blocks_per_step: int = 2
+    # SEGNN only (LagrangeBench's model keys): spherical-harmonics orders of the attributes and of
+    # the hidden irreps, how the velocity attribute aggregates the history ("avg" | "last"), and
+    # the decoder's gated blocks (None: blocks_per_step, as LagrangeBench 0.2.0 builds it)
+    segnn_lmax_attributes: int = 1
+    segnn_lmax_hidden: int = 1
+    segnn_velocity_aggregate: str = "avg"
+    segnn_decoder_blocks: int | None = None
     # optimiser: adamw(exponential_decay(lr_start, lr_decay_steps, lr_decay_rate, end_value=lr_end)),
     # LagrangeBench's; with lr_warmup_steps > 0 the rate first rises linearly from 0 to lr_start
     # over those steps and the decay starts after them (a short training cannot afford the early
@@ -162,6 +169,8 @@ class TrainConfig:
             raise ValueError(f"model must be 'gns' or 'segnn', got {self.model!r}")
         if self.variant not in ("baseline", "g"):
             raise ValueError(f"variant must be 'baseline' or 'g', got {self.variant!r}")
+        if self.segnn_velocity_aggregate not in ("avg", "last"):
+            raise ValueError(f"segnn_velocity_aggregate must be 'avg' or 'last', got {self.segnn_velocity_aggregate!r}")
         if self.feature_periodicity not in FEATURE_PERIODICITY:
             raise ValueError(f"feature_periodicity must be one of {', '.join(FEATURE_PERIODICITY)}, got {self.feature_periodicity!r}")
         for name, lowest in _MINIMUM.items():
@@ -381,8 +390,11 @@ class Trainer:
         walled = tuple(self.fcfg.non_periodic_axes)
         return segnn_for(
             dim, has_bound=bool(walled), has_force=self.fcfg.force_fn is not None,
-            homogeneous_particles=len(types) == 1, scalar_units=config.latent_size,
+            homogeneous_particles=len(types) == 1, has_magnitudes=config.magnitude_features,
+            n_vels=config.input_seq_length - 1, scalar_units=config.latent_size,
             num_mp_steps=config.num_mp_steps, blocks_per_step=config.blocks_per_step,
+            lmax_attributes=config.segnn_lmax_attributes, lmax_hidden=config.segnn_lmax_hidden,
+            velocity_aggregate=config.segnn_velocity_aggregate, decoder_blocks=config.segnn_decoder_blocks,
             bound_axes=walled or None,
         )  # fmt: skip
 
