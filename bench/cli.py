@@ -328,7 +328,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     try:
         results = run_all(args.preset, args.runs_dir, args.data_dir, args.reports, executor,
                           scenes=args.scenes.split(",") if args.scenes else None,
-                          echo=lambda m: print(m, flush=True), spec_path=args.spec)  # fmt: skip
+                          echo=lambda m: print(m, flush=True), spec_path=args.spec, pretrained=args.pretrained)  # fmt: skip
     except StageFailed as e:
         raise CommandError(str(e)) from None
     finally:
@@ -360,7 +360,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
     from bench.harness.pipeline import plan
     from bench.harness.spec import load_spec
 
-    spec = load_spec(args.preset, args.spec, scenes=args.scenes.split(",") if args.scenes else None)
+    spec = load_spec(args.preset, args.spec, scenes=args.scenes.split(",") if args.scenes else None, pretrained=args.pretrained)
     entries = plan(spec, args.runs_dir, args.data_dir)
     print(f"plan for preset {spec.preset}: scenes {', '.join(spec.scenes)}; models {', '.join(spec.models)} "
           f"(tuned on {', '.join(spec.tune_models)}); alpha grid {list(spec.alpha_grid)}, loops grid "
@@ -600,6 +600,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("target", choices=["all"], help="what to run (all)")
     harness_options(p, executor=True)
     p.add_argument("--spec", help=SPEC_HELP)
+    p.add_argument("--pretrained", help="a folder of LagrangeBench checkpoints: used instead of the matching baseline "
+                   "trainings (LagrangeBench publishes no _g models; those are trained)")
     p.set_defaults(func=cmd_run)
 
     p = sub.add_parser("stability", help="stability report: relaxation alpha limits, long horizons, stiff SPH, extreme inputs, float32 vs float64")
@@ -610,6 +612,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("plan", help="list every run of `bench run all`, its status and an estimated cost")
     harness_options(p)
     p.add_argument("--spec", help=SPEC_HELP)
+    p.add_argument("--pretrained", help="a folder of LagrangeBench checkpoints: used instead of the matching baseline "
+                   "trainings (LagrangeBench publishes no _g models; those are trained)")
     p.set_defaults(func=cmd_plan)
 
     p = sub.add_parser("runs", help="list the run store (or `bench runs show KEY`)")

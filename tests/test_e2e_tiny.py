@@ -326,3 +326,26 @@ def test_the_browser_check_sees_a_missing_image(tiny, tmp_path):
         assert any("load failed" in e for e in b.errors())
         broken = b.evaluate("Array.from(document.images).filter(i => !i.complete || i.naturalWidth === 0).map(i => i.getAttribute('src'))")
         assert broken == ["figures/learning_curves.png"]
+
+
+def test_pretrained_lagrangebench_models_replace_their_trainings(tiny, tmp_path):
+    """`--pretrained DIR`: the LagrangeBench GNS of tgv2d among the fixtures is imported instead
+    of trained, and the chain tunes, evaluates and tabulates it; the other fixtures (a SEGNN, an
+    ldc2d GNS) belong to pairs this run does not have and are left alone."""
+    root, _ = tiny
+    pre = Path(__file__).parent / "data" / "lagrangebench"
+    where = ["--preset", "tiny", "--scenes", "tgv2d", "--data-dir", str(root / "datasets"), "--runs-dir", str(tmp_path / "runs")]
+    planned = run_bench(["plan", *where, "--pretrained", str(pre)])
+    assert planned.returncode == 0, planned.stderr[-2000:]
+    assert "import tgv2d GNS baseline from" in planned.stdout and "train tgv2d" not in planned.stdout
+    out = run_bench(["run", "all", *where, "--reports", str(tmp_path / "reports"), "--pretrained", str(pre)])
+    assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-3000:]
+    kinds = [r.kind for r in RunStore(tmp_path / "runs").records()]
+    assert kinds.count("import") == 1 and "train" not in kinds
+    res = json.loads((tmp_path / "reports" / "tiny" / "results.json").read_text())
+    (t,) = res["trainings"]
+    assert t["architecture"] == "GNS-2-16 (LagrangeBench)" and t["imported_from"].endswith("best")
+    assert t["steps"] == 20  # the step LagrangeBench saved
+    rows = {r["label"]: r for r in res["rows"]}
+    assert {"GNS", "GNS_p"} <= set(rows) and all(r["status"] == "done" for r in rows.values())
+    assert not res["failures"]

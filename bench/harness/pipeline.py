@@ -17,6 +17,7 @@ from typing import Any, Callable
 from bench.data.assemble import dataset_path
 from bench.harness import cost, tuning
 from bench.harness.executors import InProcessExecutor
+from bench.harness.pretrained import checkpoint_fingerprint, find_lagrangebench_checkpoints
 from bench.harness.spec import Row, Spec, TIMING_ALPHA, load_spec
 from bench.harness.store import RunStore, dataset_fingerprint
 from bench.harness.tasks import make_task
@@ -26,6 +27,7 @@ from bench.results import write_results
 from bench.scenes import SCENES
 
 Print = Callable[[str], None]
+IMPORT_COST_S = 10.0  # a LagrangeBench checkpoint imported instead of trained (plan estimate)
 
 
 class StageFailed(RuntimeError):
@@ -53,6 +55,7 @@ class Pipeline:
         self.data_dir = Path(data_dir)
         self.reports_dir = Path(reports_dir) / spec.preset
         self.store = RunStore(self.runs_dir)
+        self.pretrained = find_lagrangebench_checkpoints(spec.pretrained) if spec.pretrained else {}
         self.executor = executor or InProcessExecutor()
         self.echo = echo
         self.stage_times: dict[str, float] = {}
@@ -67,10 +70,18 @@ class Pipeline:
         return make_task("generate", {"scene": scene, "preset": self.spec.preset}, data_dir=self.data_dir)
 
     def train_task(self, scene: str, model: str, variant: str) -> dict[str, Any]:
+        """The training of (scene, model, variant), or its import where --pretrained has it."""
         from bench.train.configs import train_config
 
-        config = train_config(self.spec.preset, model, scene, variant=variant).to_dict()
         ds = self.dataset(scene)
+        source = self.pretrained.get((scene, model)) if variant == "baseline" else None
+        if source is not None:
+            task = make_task("import", {"scene": scene, "model": model, "variant": variant, "preset": self.spec.preset,
+                                        "source": str(Path(source).resolve()), "source_fingerprint": checkpoint_fingerprint(source),
+                                        "dataset": dataset_fingerprint(ds)}, dataset=ds, source=source)  # fmt: skip
+            task["checkpoints"] = str(self.runs_dir / "imported" / self.spec.preset / f"{scene}_{model}-{task['key'][:8]}")
+            return task
+        config = train_config(self.spec.preset, model, scene, variant=variant).to_dict()
         task = make_task("train", {"scene": scene, "model": model, "variant": variant, "preset": self.spec.preset,
                                    "train_config": config, "dataset": dataset_fingerprint(ds)}, dataset=ds)  # fmt: skip
         task["checkpoints"] = str(self.runs_dir / "train" / self.spec.preset / f"{scene}_{model}_{variant}-{task['key'][:8]}")
@@ -78,6 +89,9 @@ class Pipeline:
 
     def train_cost_s(self, scene: str, model: str, variant: str) -> float:
         from bench.train.configs import train_config
+
+        if variant == "baseline" and (scene, model) in self.pretrained:
+            return IMPORT_COST_S
 
         return cost.train_s(scene, self.spec.preset, model, train_config(self.spec.preset, model, scene, variant=variant).to_dict())
 
@@ -166,11 +180,13 @@ class Pipeline:
         for t in self.spec.trainings():
             rec = self.store.get(self.train_task(*t)["key"])
             r = rec.result if rec is not None and rec.status == "done" else {}
-            config = train_config_dict(self.spec.preset, *t)
+            config = r.get("train_config") or train_config_dict(self.spec.preset, *t)
             valid = (self.baseline_valid or {}).get(t) or {}
             div = valid.get("diverged") or {}
+            imported = " (LagrangeBench)" if r.get("imported_from") else ""
             out.append({"scene": t[0], "model": t[1], "variant": t[2], "status": rec.status if rec else "missing",
-                        "architecture": f"{t[1].upper()}-{config['num_mp_steps']}-{config['latent_size']}",
+                        "architecture": f"{t[1].upper()}-{config['num_mp_steps']}-{config['latent_size']}{imported}",
+                        "imported_from": r.get("imported_from"),
                         "steps": r.get("steps"), "train_wall_s": r.get("train_wall_s"),
                         "best_val_loss": r.get("best_val_loss"), "best_step": r.get("best_step"),
                         "eval_rollout_steps": config["eval_rollout_steps"], "eval_history": r.get("eval_history") or [],
@@ -340,8 +356,8 @@ def _describe(task: dict[str, Any]) -> str:
 
 
 def run_all(preset: str, runs_dir="runs", data_dir="datasets", reports_dir="reports", executor=None,
-            scenes: list[str] | None = None, spec_path=None, echo: Print = print) -> dict[str, Any]:  # fmt: skip
-    spec = load_spec(preset, scenes=scenes) if spec_path is None else load_spec(preset, spec_path, scenes)
+            scenes: list[str] | None = None, spec_path=None, echo: Print = print, pretrained=None) -> dict[str, Any]:  # fmt: skip
+    spec = load_spec(preset, spec_path, scenes, pretrained=pretrained)
     return Pipeline(spec, runs_dir, data_dir, reports_dir, executor, echo).run()
 
 
@@ -369,9 +385,15 @@ def plan(spec: Spec, runs_dir="runs", data_dir="datasets") -> list[dict[str, Any
                         "est_s": cost.generate_s(s, spec.preset)})  # fmt: skip
     for s, m, v in spec.trainings():
         t = pipe.train_task(s, m, v)
+        if t["kind"] == "import":
+            entries.append({"stage": "train", "run": f"import {s} {m.upper()} {v} from {t['source']} (LagrangeBench)",
+                            "key": t["key"], "status": status(t["key"]), "est_s": IMPORT_COST_S})  # fmt: skip
+            continue
         c = train_config(spec.preset, m, s, variant=v).to_dict()
+        if spec.pretrained and v == "g":
+            c = {**c, "note": "LagrangeBench publishes no _g models: trained"}
         entries.append({"stage": "train", "run": f"train {s} {m.upper()}-{c['num_mp_steps']}-{c['latent_size']} {v} "
-                        f"({c['step_max']} steps)", "key": t["key"], "status": status(t["key"]),
+                        f"({c['step_max']} steps)" + (f"; {c['note']}" if c.get("note") else ""), "key": t["key"], "status": status(t["key"]),
                         "est_s": cost.train_s(s, spec.preset, m, c)})  # fmt: skip
     def eval_cost(s: str, m: str, v: str, loops: int, n_trajs: int) -> float:
         c = train_config(spec.preset, m, s, variant=v).to_dict()

@@ -18,7 +18,7 @@ from bench.scenes import PRESETS, SCENES, Scene
 
 DEFAULT_SPEC = Path(__file__).resolve().parents[2] / "experiments" / "benchmark.yaml"
 KEYS = {"models", "tune_models", "alpha_grid", "loops_grid", "beta_grid", "viscous_min_gain", "alpha_margin", "valid_trajs",
-        "test_trajs", "metric_stride", "timing_loops", "scenes", "workers"}  # fmt: skip
+        "test_trajs", "metric_stride", "timing_loops", "scenes", "workers", "pretrained"}  # fmt: skip
 MODELS = ("gns", "segnn")
 MODEL_LABEL = {"gns": "GNS", "segnn": "SEGNN"}
 TIMING_SCENES = ("rpf2d", "rpf3d")  # the paper's Table 4
@@ -57,6 +57,9 @@ class Spec:
     metric_stride: int
     timing_loops: tuple[int, ...]
     workers: int = 1  # local process-pool size of `bench run all` when --workers is not given
+    # a folder of LagrangeBench checkpoints used instead of the matching baseline trainings
+    # (bench.harness.pretrained); None: every model is trained
+    pretrained: str | None = None
 
     def scene(self, name: str) -> Scene:
         return SCENES[name]
@@ -96,7 +99,8 @@ class Spec:
         return tuple(s for s in TIMING_SCENES if s in self.scenes)
 
 
-def load_spec(preset: str, path: str | Path | None = None, scenes: list[str] | None = None) -> Spec:
+def load_spec(preset: str, path: str | Path | None = None, scenes: list[str] | None = None,
+              pretrained: str | Path | None = None) -> Spec:  # fmt: skip
     """The spec of one preset from `path` (default experiments/benchmark.yaml); a bad file, key or
     value raises ValueError naming the file, the key and what is allowed."""
     if preset not in PRESETS:
@@ -137,7 +141,15 @@ def load_spec(preset: str, path: str | Path | None = None, scenes: list[str] | N
         metric_stride=_number(block, "metric_stride", int, where, 10, minimum=1),
         timing_loops=_seq(block, "timing_loops", int, where, (0, 1, 3, 5), minimum=0),
         workers=_number(block, "workers", int, where, 1, minimum=1),
+        pretrained=str(pretrained) if pretrained is not None else _pretrained(block, where),
     )  # fmt: skip
+
+
+def _pretrained(block: dict, where: str) -> str | None:
+    v = block.get("pretrained")
+    if v is not None and not isinstance(v, str):
+        raise ValueError(f"{where}: pretrained must be a folder path (or null), got {v!r}")
+    return v
 
 
 def _one_line(e: Exception) -> str:

@@ -1,7 +1,7 @@
 """Every stage is a task of the same kind: a plain dict (picklable for a process pool or Dask),
 executed by `execute_task`, which writes one record into the run store and returns its summary.
 
-    {"kind": "generate" | "train" | "evaluate", "key": ..., "config": {...hashed...}, ...paths}
+    {"kind": "generate" | "train" | "import" | "evaluate", "key": ..., "config": {...hashed...}, ...paths}
 
 A task whose record is already `done` is skipped (nothing recomputed); a failure is recorded
 with its error (status "failed") and does not stop the other tasks.
@@ -102,6 +102,19 @@ def _train(task: dict[str, Any]) -> dict[str, Any]:
             "final_train_loss": result.train_losses[-1] if result.train_losses else None}  # fmt: skip
 
 
+def _import(task: dict[str, Any]) -> dict[str, Any]:
+    """A LagrangeBench checkpoint as the training of its (scene, model): bench.train.import_lagrangebench."""
+    from bench.train.checkpoint import load_checkpoint
+    from bench.train.import_lagrangebench import import_checkpoint
+
+    c = task["config"]
+    best = import_checkpoint(task["source"], task["dataset"], task["checkpoints"], c["variant"])
+    raw = load_checkpoint(best)
+    return {"checkpoint": str(best), "steps": raw.step, "best_step": raw.step,
+            "best_val_loss": raw.extra.get("lagrangebench_val_loss"), "eval_history": [], "train_wall_s": None,
+            "imported_from": task["source"], "train_config": raw.config}  # fmt: skip
+
+
 def _evaluate(task: dict[str, Any], tmp_folder_holder: dict) -> dict[str, Any]:
     from bench.evaluate import evaluate
     from bench.metrics.evaluate import MetricConfig
@@ -150,6 +163,8 @@ def execute_task(task: dict[str, Any], runs_dir: str) -> dict[str, Any]:
             result = _generate(task)
         elif kind == "train":
             result = _train(task)
+        elif kind == "import":
+            result = _import(task)
         elif kind == "evaluate":
             result = _evaluate(task, holder)
         else:
