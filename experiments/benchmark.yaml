@@ -15,6 +15,9 @@
 # also keep every validation rollout alive (the probes run beside each step; bench/harness/tuning.py).
 # The paper's recipe has none (paper: 1); on the few validation rollouts of a short training a
 # choice at the edge of the stable range falls over on the test split (cpu, tiny: 2).
+# pretrained: a folder of LagrangeBench 0.2.0 checkpoints (e.g. its published GNS-10-128 and
+# SEGNN-10-64 with the paper datasets, downloaded outside bench), imported instead of trained for
+# the (scene, model) pairs found there (`--pretrained DIR` on the command line does the same).
 presets:
   paper:
     models: [gns, segnn]
@@ -28,6 +31,7 @@ presets:
     test_trajs: -1
     metric_stride: 10
     timing_loops: [0, 1, 3, 5]
+    pretrained: null  # the paper's protocol without training: a folder of LagrangeBench checkpoints
   cpu:
     models: [gns, segnn]
     tune_models: [gns]
