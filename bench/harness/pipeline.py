@@ -92,7 +92,6 @@ class Pipeline:
 
         if variant == "baseline" and (scene, model) in self.pretrained:
             return IMPORT_COST_S
-
         return cost.train_s(scene, self.spec.preset, model, train_config(self.spec.preset, model, scene, variant=variant).to_dict())
 
     def eval_task(self, scene: str, model: str, variant: str, split: str, relax: RelaxParams, purpose: str,
@@ -390,10 +389,9 @@ def plan(spec: Spec, runs_dir="runs", data_dir="datasets") -> list[dict[str, Any
                             "key": t["key"], "status": status(t["key"]), "est_s": IMPORT_COST_S})  # fmt: skip
             continue
         c = train_config(spec.preset, m, s, variant=v).to_dict()
-        if spec.pretrained and v == "g":
-            c = {**c, "note": "LagrangeBench publishes no _g models: trained"}
+        note = "; LagrangeBench publishes no _g models: trained" if spec.pretrained and v == "g" else ""
         entries.append({"stage": "train", "run": f"train {s} {m.upper()}-{c['num_mp_steps']}-{c['latent_size']} {v} "
-                        f"({c['step_max']} steps)" + (f"; {c['note']}" if c.get("note") else ""), "key": t["key"], "status": status(t["key"]),
+                        f"({c['step_max']} steps){note}", "key": t["key"], "status": status(t["key"]),
                         "est_s": cost.train_s(s, spec.preset, m, c)})  # fmt: skip
     def eval_cost(s: str, m: str, v: str, loops: int, n_trajs: int) -> float:
         c = train_config(spec.preset, m, s, variant=v).to_dict()

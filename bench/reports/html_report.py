@@ -39,8 +39,8 @@ figure { margin: 1rem 0; } figure img, figure video { max-width: 100%; border: 1
 figcaption { font-size: 0.85rem; color: #444; max-width: 95ch; }
 """
 
-# Click a column head to sort by it (again: the other way). A cell's data-sort (its number) wins
-# over its text; a column whose cells all read as numbers sorts numerically.
+# Click a column head to sort by it (again: the other way). A column whose cells all start with a
+# number ("1.4e-02 diverged@33 (2/2)" reads as 0.014) sorts numerically, any other as text.
 SORT_SCRIPT = """
 document.querySelectorAll("table.sortable").forEach(function (table) {
   table.querySelectorAll("thead th").forEach(function (th, col) {
@@ -53,7 +53,6 @@ document.querySelectorAll("table.sortable").forEach(function (table) {
       function key(row) {
         var td = row.cells[col];
         if (!td) return "";
-        if (td.hasAttribute("data-sort")) return parseFloat(td.getAttribute("data-sort"));
         var x = parseFloat(td.textContent);
         return isNaN(x) ? td.textContent.trim().toLowerCase() : x;
       }

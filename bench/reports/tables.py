@@ -63,28 +63,17 @@ class Table:
         return text
 
     def html(self, table_id: str | None = None) -> str:
-        """A sortable <table>: every cell carries its number (data-sort) where the data frame has
-        one; cells of diverged or failed runs are marked (class "diverged" / "failed")."""
-        numeric = {c: self.data[c] for c in self.data.columns if c in self.display.columns}
-        head = "".join(f'<th scope="col">{html.escape(h)}</th>' for h in self.header)
-        body = []
-        for i in range(len(self.display)):
-            cells = []
-            for c in self.display.columns:
-                text = str(self.display.iloc[i][c])
-                attrs = ""
-                v = numeric[c].iloc[i] if c in numeric else None
-                if isinstance(v, (int, float)) and not isinstance(v, bool) and not pd.isna(v):
-                    attrs += f' data-sort="{float(v):.17g}"'
-                if "diverged" in text:
-                    attrs += ' class="diverged"'
-                elif text in ("failed", "missing"):
-                    attrs += ' class="failed"'
-                cells.append(f"<td{attrs}>{html.escape(text)}</td>")
-            body.append("<tr>" + "".join(cells) + "</tr>")
-        tid = f' id="{html.escape(table_id)}"' if table_id else ""
-        return (f'<table class="sortable"{tid}><caption>{html.escape(self.title)}</caption>'
-                f"<thead><tr>{head}</tr></thead><tbody>{''.join(body)}</tbody></table>")  # fmt: skip
+        """A sortable <table> (pandas' Styler; the report's script sorts a column by the numbers
+        its cells start with); cells of diverged or failed runs carry the class "diverged" / "failed"."""
+        text = self.display.astype(str)
+        classes = pd.DataFrame("", index=text.index, columns=text.columns)
+        classes = classes.mask(text.apply(lambda c: c.str.contains("diverged", regex=False)), "diverged")
+        classes = classes.mask(text.isin(["failed", "missing"]), "failed")
+        uid = table_id or self.name
+        styler = (text.style.hide(axis="index").format(escape="html").set_td_classes(classes)
+                  .set_table_attributes('class="sortable"').set_caption(html.escape(self.title)))  # fmt: skip
+        # Styler names the table T_<uuid>; the report links and scripts address it by its name
+        return styler.to_html(table_uuid=uid).replace(f'<table id="T_{uid}"', f'<table id="{html.escape(uid)}"', 1)
 
     def write(self, folder: Path) -> list[Path]:
         folder.mkdir(parents=True, exist_ok=True)
