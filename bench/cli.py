@@ -328,7 +328,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     try:
         results = run_all(args.preset, args.runs_dir, args.data_dir, args.reports, executor,
                           scenes=args.scenes.split(",") if args.scenes else None,
-                          echo=lambda m: print(m, flush=True), spec_path=args.spec, pretrained=args.pretrained)  # fmt: skip
+                          echo=lambda m: print(m, flush=True), spec_path=args.spec, pretrained=args.pretrained,
+                          animations=not args.no_animations)  # fmt: skip
     except StageFailed as e:
         raise CommandError(str(e)) from None
     finally:
@@ -600,6 +601,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("target", choices=["all"], help="what to run (all)")
     harness_options(p, executor=True)
     p.add_argument("--spec", help=SPEC_HELP)
+    p.add_argument("--no-animations", action="store_true", help="the report's run pages without rollout animations")
     p.add_argument("--pretrained", help="a folder of LagrangeBench checkpoints: used instead of the matching baseline "
                    "trainings (LagrangeBench publishes no _g models; those are trained)")
     p.set_defaults(func=cmd_run)

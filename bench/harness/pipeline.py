@@ -56,6 +56,7 @@ class Pipeline:
         self.reports_dir = Path(reports_dir) / spec.preset
         self.store = RunStore(self.runs_dir)
         self.pretrained = find_lagrangebench_checkpoints(spec.pretrained) if spec.pretrained else {}
+        self.animations = True  # the report's rollout animations (`bench run all --no-animations`: off)
         self.executor = executor or InProcessExecutor()
         self.echo = echo
         self.stage_times: dict[str, float] = {}
@@ -164,7 +165,8 @@ class Pipeline:
         written += write_all_plots(results, self.store, self.reports_dir)
         from bench.reports.html_report import write_report
 
-        written += write_report(results, self.store, self.reports_dir, progress=lambda m: self.echo(f"[report] {m}"))
+        written += write_report(results, self.store, self.reports_dir, progress=lambda m: self.echo(f"[report] {m}"),
+                                animations=self.animations)  # fmt: skip
         self.stage_times["report"] = time.perf_counter() - t0
         results["stage_s"] = dict(self.stage_times)
         results["total_s"] = time.perf_counter() - t_start
@@ -355,9 +357,12 @@ def _describe(task: dict[str, Any]) -> str:
 
 
 def run_all(preset: str, runs_dir="runs", data_dir="datasets", reports_dir="reports", executor=None,
-            scenes: list[str] | None = None, spec_path=None, echo: Print = print, pretrained=None) -> dict[str, Any]:  # fmt: skip
+            scenes: list[str] | None = None, spec_path=None, echo: Print = print, pretrained=None,
+            animations: bool = True) -> dict[str, Any]:  # fmt: skip
     spec = load_spec(preset, spec_path, scenes, pretrained=pretrained)
-    return Pipeline(spec, runs_dir, data_dir, reports_dir, executor, echo).run()
+    pipe = Pipeline(spec, runs_dir, data_dir, reports_dir, executor, echo)
+    pipe.animations = animations
+    return pipe.run()
 
 
 # ---- bench plan ------------------------------------------------------------------------------------
