@@ -365,3 +365,18 @@ def test_timing_runs_alone_in_the_main_process_whatever_the_executor(tmp_path, m
     assert len(timing_tasks) == len(spec.timing_scenes()) * len(spec.models) * len(spec.timing_loops)
     assert all(t["purpose"].startswith("timing") for t in timing_tasks)
     assert not any(t["purpose"].startswith("timing") for t in stages["evaluate"][1])
+
+
+def test_html_marks_diverged_values_not_notes_that_mention_divergence():
+    import pandas as pd
+
+    from bench.reports.tables import Table
+
+    shown = pd.DataFrame({"MSE_n": ["3.2e-03 diverged@14 (2/2)", "1.0e-03"], "verdict": ["diverged: not compared", "reproduced"],
+                          "largest surviving α": ["0.06 (none tried diverged)", "failed"]}, dtype=object)  # fmt: skip
+    html = Table("t", "T", pd.DataFrame({"MSE_n": [3.2e-3, 1e-3]}), shown).html("t")
+    cells = [c.split(">", 1) for c in html.split("<td")[1:]]
+    classes = {text.split("</td>")[0].strip(): attrs for attrs, text in cells}
+    assert "diverged" in classes["3.2e-03 diverged@14 (2/2)"] and "diverged" in classes["diverged: not compared"]
+    assert "diverged" not in classes["0.06 (none tried diverged)"] and "diverged" not in classes["1.0e-03"]
+    assert "failed" in classes["failed"]

@@ -67,7 +67,9 @@ class Table:
         its cells start with); cells of diverged or failed runs carry the class "diverged" / "failed"."""
         text = self.display.astype(str)
         classes = pd.DataFrame("", index=text.index, columns=text.columns)
-        classes = classes.mask(text.apply(lambda c: c.str.contains("diverged", regex=False)), "diverged")
+        # a value of a run with diverged trajectories ("3.2e-03 diverged@14 (2/2)", "diverged: not
+        # compared"), not a note that mentions the word ("0.06 (none tried diverged)")
+        classes = classes.mask(text.apply(lambda c: c.str.contains(r"diverged@|^diverged", regex=True)), "diverged")
         classes = classes.mask(text.isin(["failed", "missing"]), "failed")
         uid = table_id or self.name
         styler = (text.style.hide(axis="index").format(escape="html").set_td_classes(classes)
