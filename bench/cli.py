@@ -480,6 +480,14 @@ def _add_dataset_location(p: argparse.ArgumentParser) -> None:
     p.add_argument("--path", help="a dataset folder instead of DATA_DIR/PRESET/NAME, e.g. a real LagrangeBench one")
 
 
+def _add_frame_options(p: argparse.ArgumentParser, every_help: str, out_help: str) -> None:
+    """--trajectory / --every / --out / --no-progress of the commands that go through a rollout's frames."""
+    p.add_argument("--trajectory", type=int, default=0, help="which trajectory (default 0)")
+    p.add_argument("--every", type=int, default=1, help=f"{every_help} (default 1)")
+    p.add_argument("--out", help=out_help)
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="bench",
@@ -553,12 +561,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("animate", help="MP4 of the ground truth beside stored rollouts (density or speed colouring)")
     p.add_argument("rollouts", nargs="+", metavar="ROLLOUT", help="folder(s) written by `bench rollout` or `bench run all`, "
                    "of one dataset, split and number of steps (e.g. the unrelaxed and the relaxed rollout of a model)")
-    p.add_argument("--trajectory", type=int, default=0, help="which trajectory (default 0)")
     p.add_argument("--color", choices=["density", "speed"], default="density", help="rho/rho_ref (default) or |v|")
     p.add_argument("--fps", type=float, default=20.0, help="frames per second (default 20)")
-    p.add_argument("--every", type=int, default=1, help="one frame every N rollout steps (default 1)")
-    p.add_argument("--out", help="an .mp4 (or .gif) path (default FIRST_ROLLOUT/animation_trajK.mp4)")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    _add_frame_options(p, "one frame every N rollout steps", "an .mp4 (or .gif) path (default FIRST_ROLLOUT/animation_trajK.mp4)")
     p.set_defaults(func=cmd_animate)
 
     p = sub.add_parser("export", help="export a trajectory for other tools (vtk: ParaView time series)")
@@ -566,11 +571,8 @@ def build_parser() -> argparse.ArgumentParser:
     esub.required = True
     q = esub.add_parser("vtk", help="one .vtu file per frame and a .pvd time series (velocity, density, particle_type)")
     q.add_argument("input", metavar="ROLLOUT_OR_DATASET", help="a rollout folder (model and truth series) or a dataset folder")
-    q.add_argument("--trajectory", type=int, default=0, help="which trajectory (default 0)")
     q.add_argument("--split", choices=["train", "valid", "test"], help="a dataset folder's split (default test)")
-    q.add_argument("--every", type=int, default=1, help="one file every N frames (default 1)")
-    q.add_argument("--out", help="output folder (default ROLLOUT/vtk_trajK/ or DATASET/vtk_SPLIT_trajK/)")
-    q.add_argument("--no-progress", action="store_true", help="no progress bar")
+    _add_frame_options(q, "one file every N frames", "output folder (default ROLLOUT/vtk_trajK/ or DATASET/vtk_SPLIT_trajK/)")
     q.set_defaults(func=cmd_export_vtk)
 
     p = sub.add_parser("models", help="bring trained models from elsewhere into bench")

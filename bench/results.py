@@ -12,7 +12,6 @@ run store that produced the results (recorded in results.json; `runs_dir` overri
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 from typing import Any
 
@@ -68,14 +67,11 @@ def write_results(results: dict[str, Any], path: str | Path) -> Path:
     NaN and inf are written as null, so the file stays strict JSON."""
     from bench.evaluate import finite_or_none
 
+    from bench.atomic import atomic_file
+
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
+    with atomic_file(path) as tmp:
         tmp.write_text(json.dumps(finite_or_none(results), indent=2, default=str, allow_nan=False) + "\n")
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
     return path
 
 

@@ -95,3 +95,24 @@ def tree(folder) -> set[str]:
     from pathlib import Path
 
     return {str(p.relative_to(folder)) for p in Path(folder).rglob("*")}
+
+
+@pytest.fixture
+def interrupt_after(monkeypatch):
+    """interrupt_after(module, name, n): module.name raises KeyboardInterrupt from its (n+1)-th
+    call on (a Ctrl-C partway through a long command); returns the list of calls made."""
+
+    def patch(module, name: str, n: int) -> list:
+        calls = []
+        real = getattr(module, name)
+
+        def interrupting(*args, **kwargs):
+            calls.append(1)
+            if len(calls) > n:
+                raise KeyboardInterrupt
+            return real(*args, **kwargs)
+
+        monkeypatch.setattr(module, name, interrupting)
+        return calls
+
+    return patch

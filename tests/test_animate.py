@@ -109,18 +109,9 @@ def test_bad_output_or_options_are_one_line_and_leave_nothing(make_rollout, caps
     assert tree(tmp_path) == before
 
 
-def test_an_interrupted_animation_leaves_nothing(make_rollout, capsys, monkeypatch, tmp_path):
+def test_an_interrupted_animation_leaves_nothing(make_rollout, capsys, interrupt_after, tmp_path):
     ro, _ = make_rollout("ldc2d", n_steps=8)
-    calls = []
-    real = bench.animate.particle_density
-
-    def interrupt_later(frame, metadata):
-        calls.append(1)
-        if len(calls) > 6:  # a few frames into the video
-            raise KeyboardInterrupt
-        return real(frame, metadata)
-
-    monkeypatch.setattr(bench.animate, "particle_density", interrupt_later)
+    calls = interrupt_after(bench.animate, "particle_density", 6)  # a few frames in
     before = tree(tmp_path)
     assert main(["animate", str(ro), "--out", str(tmp_path / "new" / "a.mp4"), "--no-progress"]) == 130
     assert len(calls) > 6

@@ -146,18 +146,9 @@ def test_an_earlier_export_is_replaced(make_rollout, capsys):
     ]  # fmt: skip
 
 
-def test_an_interrupted_export_leaves_nothing(make_rollout, capsys, monkeypatch, tmp_path):
+def test_an_interrupted_export_leaves_nothing(make_rollout, capsys, interrupt_after, tmp_path):
     ro, _ = make_rollout("ldc2d", n_steps=8)
-    calls = []
-    real = bench.export_vtk.particle_density
-
-    def interrupt_later(frame, metadata):
-        calls.append(1)
-        if len(calls) > 5:
-            raise KeyboardInterrupt
-        return real(frame, metadata)
-
-    monkeypatch.setattr(bench.export_vtk, "particle_density", interrupt_later)
+    calls = interrupt_after(bench.export_vtk, "particle_density", 5)  # a few frames in
     before = tree(tmp_path)
     assert main(["export", "vtk", str(ro), "--out", str(tmp_path / "new" / "vtk"), "--no-progress"]) == 130
     assert len(calls) > 5

@@ -12,10 +12,10 @@ from __future__ import annotations
 
 import datetime
 import html
-import os
 from pathlib import Path
 from typing import Any, Callable
 
+from bench.atomic import atomic_file
 from bench.harness.spec import MODEL_LABEL
 from bench.harness.store import RunStore
 from bench.reports.tables import SCENE_LABEL, Table, all_tables
@@ -217,12 +217,8 @@ def write_index(results: dict[str, Any], folder: str | Path, run_pages: dict[str
 
 
 def _write_text(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
+    with atomic_file(path) as tmp:
         tmp.write_text(text)
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
 
 
 def run_label(r: dict[str, Any]) -> str:

@@ -39,32 +39,22 @@ def run_curves(r: dict[str, Any], store: RunStore, out: Path) -> Path | None:
     return _save(fig, out)
 
 
-def _truth(summary: dict[str, Any], dataset: str, n_steps: int) -> np.ndarray:
-    from bench.evaluate import split_chunks
-
-    isl = int(summary.get("input_seq_length", 6))
-    (traj, _), *_ = split_chunks(dataset, summary.get("split", "test"), isl, n_steps, 1)
-    return np.swapaxes(traj[:, isl : isl + n_steps], 0, 1)  # (n_steps, N, dim)
-
-
 def run_density(r: dict[str, Any], store: RunStore, out: Path) -> Path | None:
-    from bench.data.metadata import load_metadata
     from bench.render import render_density
+    from bench.rollout_folder import RolloutFolder, RolloutFolderError
 
-    f = store.folder(r["key"]) / "rollout.npz"
-    dataset = r.get("dataset")
-    if not f.is_file() or not dataset:
+    try:
+        folder = RolloutFolder.open(store.folder(r["key"]))
+        pred, truth = folder.trajectory(0), folder.truth(0)
+    except RolloutFolderError:  # no positions kept, or a folder of an older bench without its truth's address
         return None
-    pred = np.load(f)["positions"][0]
-    n = len(pred)
-    truth = _truth(r["summary"], dataset, n)
-    last = n - 1
-    finite = [k for k in range(n) if np.isfinite(pred[k]).all()]
+    last = len(pred) - 1
+    finite = [k for k in range(len(pred)) if np.isfinite(pred[k]).all()]
     last_ok = finite[-1] if finite else 0
     steps = sorted({0, last_ok // 2, last_ok})
     frames = [truth[last]] + [pred[k] for k in steps]
     titles = [f"ground truth, step {last + 1}"] + [f"{r['label']}, step {k + 1}" for k in steps]
-    return render_density(frames, titles, load_metadata(dataset), out,
+    return render_density(frames, titles, folder.metadata, out,
                           suptitle=f"{SCENE_LABEL[r['scene']]} {r['label']}, test trajectory 0")  # fmt: skip
 
 
