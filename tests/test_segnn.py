@@ -263,20 +263,21 @@ def test_2d_embedding_gives_zero_z():
 )
 def test_fused_tensor_products_equal_the_e3nn_path(dim, kw, homogeneous):
     """The lmax-1 fast path uses the same parameters and computes the same function as e3nn's
-    tensor_product + Linear, in float64 to round-off (gradients too)."""
+    tensor_product + Linear, in float64 to round-off (gradients too), with the first message
+    product projected at the nodes (the default) and with the edge concatenation built first."""
     with jax.enable_x64(True):
         feats, ptype = make_inputs(jax.random.PRNGKey(dim), dim, **kw)
         feats = jax.tree.map(lambda a: a.astype(jnp.float64) if a.dtype == jnp.float32 else a, feats)
         fused = tiny_model(dim, feats, homogeneous, param_dtype=jnp.float64)
+        assert fused.node_level_messages
         plain = fused.clone(fused_tensor_products=False)
         params = plain.init(jax.random.PRNGKey(1), feats, ptype)
-        assert jax.tree.structure(fused.init(jax.random.PRNGKey(1), feats, ptype)) == jax.tree.structure(params)
         out_plain = plain.apply(params, feats, ptype)["acc"]
-        out_fused = fused.apply(params, feats, ptype)["acc"]
         assert float(jnp.abs(out_plain).max()) > 1e-3
-        np.testing.assert_allclose(out_fused, out_plain, rtol=1e-10, atol=1e-12)
         loss = lambda m: lambda p: jnp.sum(jnp.sin(m.apply(p, feats, ptype)["acc"]))  # noqa: E731
         g_plain = jax.grad(loss(plain))(params)
-        g_fused = jax.grad(loss(fused))(params)
-        for a, b in zip(jax.tree.leaves(g_fused), jax.tree.leaves(g_plain)):
-            np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-11)
+        for model in (fused, fused.clone(node_level_messages=False)):
+            assert jax.tree.structure(model.init(jax.random.PRNGKey(1), feats, ptype)) == jax.tree.structure(params)
+            np.testing.assert_allclose(model.apply(params, feats, ptype)["acc"], out_plain, rtol=1e-10, atol=1e-12)
+            for a, b in zip(jax.tree.leaves(jax.grad(loss(model))(params)), jax.tree.leaves(g_plain)):
+                np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-11)

@@ -42,6 +42,7 @@ are exactly 358,944 / 182,784, i.e. the older decoder with ``decoder_blocks=1``.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 from math import prod
 from typing import Dict, Optional, Sequence, Tuple, Union
@@ -140,11 +141,16 @@ class O3TensorProduct(nn.Module):
     fused: bool = True  # lmax-1 fast path (same parameters, same function); False: the e3nn path
 
     @nn.compact
-    def __call__(self, x: IrrepsArray, y: IrrepsArray) -> IrrepsArray:
+    def __call__(self, x: Union[IrrepsArray, "EdgeConcat"], y: IrrepsArray) -> IrrepsArray:
         out = Irreps(self.output_irreps)
+        concat = x if isinstance(x, EdgeConcat) else None
+        if concat is not None:
+            # the product's irreps (hence the parameters) from a one-row stand-in of the concatenation
+            x = IrrepsArray(concat.irreps, jnp.zeros((1, concat.irreps.dim), y.dtype))
+            y_irreps_only = IrrepsArray(y.irreps, jnp.zeros((1, y.irreps.dim), y.dtype))
         # e3nn.haiku.Linear(simplify_irreps_internally=True): regrouped input, simplified output
         # restricted to the input's irreps.
-        tp = e3nn.tensor_product(x, y, filter_ir_out=[ir for _, ir in out])
+        tp = e3nn.tensor_product(x, y if concat is None else y_irreps_only, filter_ir_out=[ir for _, ir in out])
         tp = tp.remove_zero_chunks().regroup()
         irreps_out = out.simplify().filter(keep=tp.irreps)
         lin = e3nn.FunctionalLinear(
@@ -164,7 +170,12 @@ class O3TensorProduct(nn.Module):
             ws.append(w.astype(tp.dtype))
 
         if self.fused and _fusable(x.irreps, y.irreps, lin):
+            if concat is not None:
+                return _fused_edge_concat_tp_linear(concat, y, lin, ws)
             return _fused_scalar_vector_tp_linear(x, y, lin, ws)
+        if concat is not None:
+            x = concat.materialize()
+            tp = e3nn.tensor_product(x, y, filter_ir_out=[ir for _, ir in out]).remove_zero_chunks().regroup()
         f = lambda v: lin(ws, v)  # noqa: E731
         for _ in range(tp.ndim - 1):
             f = e3nn.utils.vmap(f)
@@ -206,15 +217,9 @@ def _fused_scalar_vector_tp_linear(x: IrrepsArray, y: IrrepsArray, lin, ws) -> I
     xv = xr.filter(keep="1o").array.reshape(lead + (b, 3))
     y0 = y.array[..., :1]
     y1 = y.array[..., 1:4]
-    out_s, out_v, bias = None, None, None
-    for ins, w in zip(lin.instructions, ws):
-        ir_out = lin.irreps_out[ins.i_out].ir
-        if ins.i_in == -1:
-            bias = ins.path_weight * w
-            continue
-        w = ins.path_weight * w
-        if w.shape[0] != a + b:
-            raise AssertionError(f"fused tensor product: weight rows {w.shape[0]} != a + b = {a + b}")
+    out_s, out_v = None, None
+    bias, paths = _weighted_paths(lin, ws, a + b)
+    for ir_out, w in paths:
         if ir_out == _SCALAR:  # rows [x_s y0 (a), x_v . y1 (b)]
             term = 0.0
             if a:
@@ -229,15 +234,119 @@ def _fused_scalar_vector_tp_linear(x: IrrepsArray, y: IrrepsArray, lin, ws) -> I
             if b:
                 term = term + jnp.einsum("...uc,uw->...wc", xv, w[a:]) * y0[..., None]
             out_v = term
+    return _assemble_outputs(lin, out_s, out_v, bias, lead, xs.dtype)
+
+
+def _weighted_paths(lin, ws, n_rows: int):
+    """(bias or None, [(output irrep, path-weighted W)]) of a Linear's instructions; W has one row
+    per input channel (n_rows)."""
+    bias, paths = None, []
+    for ins, w in zip(lin.instructions, ws):
+        if ins.i_in == -1:
+            bias = ins.path_weight * w
+            continue
+        w = ins.path_weight * w
+        if w.shape[0] != n_rows:
+            raise AssertionError(f"fused tensor product: weight rows {w.shape[0]} != a + b = {n_rows}")
+        paths.append((lin.irreps_out[ins.i_out].ir, w))
+    return bias, paths
+
+
+def _assemble_outputs(lin, out_s, out_v, bias, lead: tuple, dtype) -> IrrepsArray:
+    """The Linear's output irreps array from its scalar and vector parts (zeros where a part has no
+    path), the bias on the scalars."""
     chunks = []
     for mul, ir in lin.irreps_out:
         if ir == _SCALAR:
-            s = jnp.zeros(lead + (mul,), xs.dtype) if out_s is None else out_s
+            s = jnp.zeros(lead + (mul,), dtype) if out_s is None else out_s
             chunks.append(s + bias if bias is not None else s)
         else:
-            v = jnp.zeros(lead + (mul, 3), xs.dtype) if out_v is None else out_v
+            v = jnp.zeros(lead + (mul, 3), dtype) if out_v is None else out_v
             chunks.append(v.reshape(lead + (mul * 3,)))
     return IrrepsArray(lin.irreps_out, jnp.concatenate(chunks, axis=-1))
+
+
+@dataclasses.dataclass(frozen=True)
+class EdgeConcat:
+    """The per-edge concatenation ``[h[senders], h[receivers], edge]`` (of irreps arrays), not built.
+
+    Why: a message's first tensor product is linear in this concatenation, so its Linear can act
+    on the node features before they are gathered: N x width x width work instead of E x width x
+    width (E ~ 10-20 N), the same function and the same parameters (see
+    ``_fused_edge_concat_tp_linear``). Where the fast path does not apply, ``materialize()``
+    builds the concatenation."""
+
+    sender: IrrepsArray  # (N, ...) node features taken at the senders
+    receiver: IrrepsArray  # (N, ...) node features taken at the receivers
+    edge: IrrepsArray  # (E, ...)
+    senders: jax.Array
+    receivers: jax.Array
+
+    @property
+    def irreps(self) -> Irreps:
+        return self.sender.irreps + self.receiver.irreps + self.edge.irreps
+
+    def parts(self):
+        """(features, gather index or None) in concatenation order."""
+        return ((self.sender, self.senders), (self.receiver, self.receivers), (self.edge, None))
+
+    def materialize(self) -> IrrepsArray:
+        return e3nn.concatenate([_take(self.sender, self.senders), _take(self.receiver, self.receivers), self.edge], axis=-1)
+
+
+def _fused_edge_concat_tp_linear(x: EdgeConcat, y: IrrepsArray, lin, ws) -> IrrepsArray:
+    """``_fused_scalar_vector_tp_linear`` on an ``EdgeConcat``, each part projected where it lives.
+
+    Every output is a sum over the concatenated parts of (that part's rows of W) applied to the
+    part, multiplied by y0 or dotted/multiplied with y1 on the edge; the row blocks of W follow
+    the regrouped concatenation (a stable sort by irrep: the parts' scalars in part order, then
+    their vectors), so each part's own regrouped scalars and vectors meet their rows."""
+    parts = []  # (xs (M, a_p), xv (M, b_p, 3), gather index or None)
+    for feats, idx in x.parts():
+        xr = feats.regroup()
+        lead = xr.shape[:-1]
+        b_p = sum(mul for mul, ir in xr.irreps if ir == _VECTOR)
+        parts.append((xr.filter(keep="0e").array, xr.filter(keep="1o").array.reshape(lead + (b_p, 3)), idx))
+    a = sum(p[0].shape[-1] for p in parts)
+    b = sum(p[1].shape[-2] for p in parts)
+    y0 = y.array[..., :1]
+    y1 = y.array[..., 1:4]
+    dtype = y.dtype
+
+    def gathered(values, idx):
+        return values if idx is None else jnp.take(values, idx, axis=0, mode="clip")
+
+    def projected(w):
+        """(sum over parts of x_s W_s, sum over parts of x_v W_v) per edge, W's rows split by part."""
+        s_sum, v_sum, row_s, row_v = 0.0, 0.0, 0, a
+        for xs, xv, idx in parts:
+            if xs.shape[-1]:
+                s_sum = s_sum + gathered(xs @ w[row_s : row_s + xs.shape[-1]], idx)
+            if xv.shape[-2]:
+                v_sum = v_sum + gathered(jnp.einsum("...uc,uw->...wc", xv, w[row_v : row_v + xv.shape[-2]]), idx)
+            row_s, row_v = row_s + xs.shape[-1], row_v + xv.shape[-2]
+        return s_sum, v_sum
+
+    out_s, out_v = None, None
+    n_edges = y.shape[0]
+    bias, paths = _weighted_paths(lin, ws, a + b)
+    for ir_out, w in paths:
+        s_part, v_part = projected(w)  # (E, w_out), (E, w_out, 3)
+        if ir_out == _SCALAR:  # s_out = y0 (x_s W_ss) + ((x_v W_vs) . y1) / sqrt 3
+            term = 0.0
+            if a:
+                term = y0 * s_part
+            if b:
+                term = term + jnp.einsum("...wc,...c->...w", v_part, y1) * (1.0 / jnp.sqrt(3.0)).astype(dtype)
+            out_s = term
+        else:  # v_out = y1 (x_s W_sv) + y0 (x_v W_vv)
+            term = 0.0
+            if a:
+                term = s_part[..., :, None] * y1[..., None, :]
+            if b:
+                term = term + v_part * y0[..., None]
+            out_v = term
+    return _assemble_outputs(lin, out_s, out_v, bias, (n_edges,), dtype)
 
 
 @functools.lru_cache(maxsize=None)
@@ -288,12 +397,15 @@ class SEGNNLayer(nn.Module):
     blocks: int = 2
     param_dtype: jnp.dtype = jnp.float32
     fused: bool = True
+    node_level_messages: bool = True  # the first message product projects node features before the gather
 
     @nn.compact
     def __call__(self, h, node_attr, edge_attr, edge_extra, senders, receivers, edge_mask):
         n_nodes = h.shape[0]
         # message: m_ij = phi_m([h_j (sender), h_i (receiver), rel_disp, rel_dist]; a_ij)
-        msg = e3nn.concatenate([_take(h, senders), _take(h, receivers), edge_extra], axis=-1)
+        msg = EdgeConcat(h, h, edge_extra, senders, receivers)
+        if not self.node_level_messages:
+            msg = msg.materialize()
         pd, fu = self.param_dtype, self.fused
         for i in range(self.blocks):
             msg = O3TensorProductGate(self.hidden_irreps, param_dtype=pd, fused=fu, name=f"message_{i}")(msg, edge_attr)
@@ -335,6 +447,7 @@ class SEGNN(nn.Module, kw_only=True):
     num_particle_types: int = NUM_PARTICLE_TYPES
     param_dtype: jnp.dtype = jnp.float32
     fused_tensor_products: bool = True  # lmax-1 fast path; False: e3nn's tensor_product + Linear
+    node_level_messages: bool = True  # same function and parameters; False gathers first (for tests, benchmarks)
 
     def attribute_irreps(self) -> Irreps:
         return Irreps.spherical_harmonics(self.lmax_attributes)
@@ -425,7 +538,8 @@ class SEGNN(nn.Module, kw_only=True):
         pd, fu = self.param_dtype, self.fused_tensor_products
         h = O3TensorProduct(hidden, param_dtype=pd, fused=fu, name="embedding")(nodes, node_attr)
         for i in range(self.num_mp_steps):
-            h = SEGNNLayer(hidden, self.blocks_per_step, param_dtype=pd, fused=fu, name=f"layer_{i}")(
+            h = SEGNNLayer(hidden, self.blocks_per_step, param_dtype=pd, fused=fu,
+                           node_level_messages=self.node_level_messages, name=f"layer_{i}")(
                 h, node_attr, edge_attr, edge_extra, senders, receivers_seg, edge_mask
             )
         n_dec = self.blocks_per_step if self.decoder_blocks is None else self.decoder_blocks
