@@ -38,7 +38,7 @@ from bench.atomic import atomic_file
 from bench.frame_kinematics import frame_velocities
 from bench.render import BAND, particle_density
 from bench.rollout_folder import RolloutFolder, RolloutFolderError
-from bench.scenes import FLUID
+from bench.particle_types import FLUID
 
 COLORS = ("density", "speed")
 DENSITY_RANGE = (0.94, 1.06)  # as bench/render.py

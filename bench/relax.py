@@ -31,7 +31,6 @@ than half the skin (benchmarks/relax_timing.py measures the trade-off).
 
 from __future__ import annotations
 
-import functools
 import math
 import numbers
 from dataclasses import dataclass
@@ -40,11 +39,10 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jax_md import partition
 
-from bench.data.metadata import box_size, periodic_axes
-from bench.scenes import FLUID
-from bench.sph.cell_list import CellListFns
+from bench.case.dx_lists import DEFAULT_SKIN, neighbor_fns
+from bench.case.geometry import DxGeometry
+from bench.particle_types import FLUID
 from bench.sph.density import summation_density
 from bench.sph.eos import LinearEoS
 from bench.sph.forces import pair_coefficient, pressure_viscous_acceleration
@@ -55,8 +53,6 @@ from bench.sph.walls import wall_state
 
 P_REF = 100.0  # c0 = 10 u_ref with u_ref = 1 dx/frame, p_ref = c0^2 (the reference's constants)
 RHO_THRESHOLD = 0.98
-CUTOFF = 3.0  # in dx
-DEFAULT_SKIN = 0.5  # in dx
 
 
 class RelaxationConfigError(ValueError):
@@ -104,61 +100,7 @@ class RelaxParams:
         return s + (f"_b{self.beta:g}" if self.beta else "")
 
 
-@dataclass(frozen=True)
-class RelaxGeometry:
-    """The dataset's box in units of dx, resolved once from metadata."""
-
-    dim: int
-    dx: float
-    lower: tuple[float, ...]  # physical lower bounds
-    box: tuple[float, ...]  # box lengths / dx
-    periodic: tuple[bool, ...]
-    frame_time: float  # dt * write_every (physical time per frame)
-
-    @classmethod
-    def from_metadata(cls, metadata: dict[str, Any]) -> "RelaxGeometry":
-        dim = int(metadata["dim"])
-        dx = float(metadata["dx"])
-        bounds = np.asarray(metadata["bounds"], dtype=float)[:dim]
-        return cls(
-            dim=dim,
-            dx=dx,
-            lower=tuple(float(v) for v in bounds[:, 0]),
-            box=tuple(float(v) / dx for v in box_size(metadata)[:dim]),
-            periodic=tuple(bool(p) for p in periodic_axes(metadata)[:dim]),
-            frame_time=float(metadata["dt"]) * float(metadata["write_every"]),
-        )
-
-    def to_dx(self, r: jax.Array) -> jax.Array:
-        return (r - jnp.asarray(self.lower, r.dtype)) / self.dx
-
-    def from_dx(self, r_hat: jax.Array) -> jax.Array:
-        return r_hat * self.dx + jnp.asarray(self.lower, r_hat.dtype)
-
-
-@functools.lru_cache(maxsize=64)
-def neighbor_fns(geometry: RelaxGeometry, skin: float = DEFAULT_SKIN, capacity_multiplier: float = 1.25):
-    """The 3 dx list: jax-md's cell list where the box is fully periodic with >= 3 cells per axis,
-    else bench/sph/cell_list.py (which also handles particles that left a walled box: they are
-    clipped into the border cells, not wrapped, so no pair is lost). One object per geometry:
-    the list's functions are static data of jitted code, so rollouts share compilations."""
-    displacement, _ = box_space(geometry.box, geometry.periodic)
-    few_cells = any(b / (CUTOFF + skin) < 3 for b in geometry.box)
-    if all(geometry.periodic) and not few_cells:
-        return partition.neighbor_list(
-            displacement, jnp.asarray(geometry.box), CUTOFF, dr_threshold=skin,
-            capacity_multiplier=capacity_multiplier, mask_self=False, format=partition.Sparse,
-        )  # fmt: skip
-    return CellListFns(displacement, geometry.box, geometry.periodic, CUTOFF, skin, capacity_multiplier)
-
-
-@functools.lru_cache(maxsize=64)
-def cell_list_fns(geometry: RelaxGeometry, skin: float = 0.0, capacity_multiplier: float = 1.25) -> CellListFns:
-    """The 3 dx list from bench's cell list for any box: its allocation is compiled whole, where
-    jax-md's runs dozens of eager operations, so it suits lists allocated once per frame or
-    trajectory (metrics, renders)."""
-    displacement, _ = box_space(geometry.box, geometry.periodic)
-    return CellListFns(displacement, geometry.box, geometry.periodic, CUTOFF, skin, capacity_multiplier)
+RelaxGeometry = DxGeometry  # the relaxation works in units of dx (bench.case.geometry)
 
 
 class Relaxation:

@@ -15,7 +15,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from bench.metrics.density import density_and_gradient
-from bench.relax import RelaxGeometry, cell_list_fns
+from bench.case.dx_lists import cell_list_fns
+from bench.case.geometry import DxGeometry
 from bench.sph.space import box_space
 
 BAND = (0.98, 1.02)
@@ -23,7 +24,7 @@ _density_jit = jax.jit(density_and_gradient, static_argnums=2)  # one compilatio
 
 
 def particle_density(frame: np.ndarray, metadata: dict[str, Any]) -> np.ndarray:
-    geometry = RelaxGeometry.from_metadata(metadata)
+    geometry = DxGeometry.from_metadata(metadata)
     disp, _ = box_space(geometry.box, geometry.periodic)
     r_hat = geometry.to_dx(jnp.asarray(frame, jnp.float64 if frame.dtype == np.float64 else jnp.float32))
     nbrs = cell_list_fns(geometry).allocate(r_hat)

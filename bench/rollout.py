@@ -29,11 +29,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from bench.data.metadata import periodic_axes
+from bench.case.geometry import Geometry
+from bench.case.learned_case import LearnedCase
+from bench.case.step import StepStatic, model_step
 from bench.metrics.divergence import outside_walls
 from bench.relax import RelaxGeometry, Relaxation, RelaxParams, relaxation_for
 from bench.train import neighbors as nb
-from bench.train.features import build_features, integrate, kinematic_mask
+from bench.train.features import kinematic_mask
 
 log = logging.getLogger(__name__)
 
@@ -56,29 +58,9 @@ class RolloutResult:
         return self.model_s + self.relax_s
 
 
-@dataclass(frozen=True)
-class _StepStatic:
-    model: Any
-    fcfg: Any
-    graph: Any
-    force: Any
-    isl: int
-
-
 @functools.lru_cache(maxsize=16)
-def _model_step(st: _StepStatic) -> Callable:
-    disp, shift = st.graph.space()
-
-    @jax.jit
-    def step(params, stats, nbrs, window, ptype):
-        nbrs = nbrs.update(window[:, st.isl - 1])
-        senders, receivers = nb.edges(nbrs)
-        feats = build_features(window, ptype, senders, receivers, stats, st.fcfg)
-        acc = st.model.apply(params, feats, ptype)["acc"]
-        nxt = integrate(acc, window, stats, disp, shift, external_acc=st.force.add_to_prediction(window[:, -1]))
-        return nxt, nbrs
-
-    return step
+def _model_step(st: StepStatic) -> Callable:
+    return jax.jit(functools.partial(model_step, st))
 
 
 _RELAXATIONS: collections.OrderedDict = collections.OrderedDict()
@@ -124,13 +106,17 @@ class Simulator:
         self.model, self.params, self.stats = model, params, stats
         self.fcfg, self.graph, self.force = fcfg, graph, force
         self.metadata, self.scene, self.isl = metadata, scene, isl
-        self._step = _model_step(_StepStatic(model, fcfg, graph, force, isl))
+        self.geometry = Geometry.from_metadata(metadata)
+        self._step = _model_step(StepStatic(model, fcfg, graph, force, isl))
         self.metric_computers: dict = {}  # bench.evaluate keeps its MetricComputers here (compiled once)
 
     @classmethod
+    def from_case(cls, case: LearnedCase, params) -> "Simulator":
+        return cls(case.model, params, case.stats, case.fcfg, case.graph, case.force, case.metadata, case.scene, case.isl)
+
+    @classmethod
     def from_trainer(cls, trainer, params) -> "Simulator":
-        return cls(trainer.model, params, trainer.stats, trainer.fcfg, trainer.graph, trainer.force,
-                   trainer.metadata, trainer.scene, trainer.config.input_seq_length)  # fmt: skip
+        return cls.from_case(trainer.case, params)
 
     def relaxation(self, ptype: np.ndarray, viscous: bool) -> tuple[Relaxation, Callable]:
         return compiled_relaxation(self.metadata, self.scene, ptype, viscous)
@@ -168,7 +154,7 @@ class Simulator:
         alpha, beta, loops = jnp.asarray(relax.alpha, dtype), jnp.asarray(relax.beta, dtype), jnp.int32(relax.loops)
         lower, upper = np.asarray(self.fcfg.bounds_lo), np.asarray(self.fcfg.bounds_hi)
         # the scene's walls, whatever the model wraps (an imported LagrangeBench model wraps every axis)
-        periodic, dx = np.asarray(periodic_axes(self.metadata)), float(self.metadata["dx"])
+        periodic, dx = np.asarray(self.geometry.periodic), self.geometry.dx
         fluid = ~kin[:, 0]
         out = np.full((n_steps, n, dim), np.nan, dtype=np.asarray(traj_j[:1, :1]).dtype)
         model_s = np.zeros(n_steps)
@@ -266,15 +252,19 @@ def oracle_params_for_step(sim: Simulator, traj: np.ndarray) -> Callable[[int], 
     return params_for_step
 
 
-def load_simulator(checkpoint: str | Path, dataset_dir: str | Path | None = None) -> tuple[Simulator, Any]:
+def load_simulator(checkpoint: str | Path, dataset_dir: str | Path | None = None) -> tuple[Simulator, LearnedCase]:
     """A Simulator from a training checkpoint folder (`.../best` or `.../latest`) and a dataset
-    (default: the one it was trained on). Returns (simulator, trainer).
+    (default: the one it was trained on). Returns (simulator, the resolved case: config,
+    dataset_dir, metadata, scene, statistics, features, graph, model). Reads the metadata, the
+    training split's particle tags and one window of the validation split; no Trainer is built
+    and no training data loaded.
 
     A checkpoint of another scene or dimension than the dataset is refused with the reason."""
+    from bench.data.h5format import first_frames
     from bench.data.metadata import load_metadata
     from bench.scenes import scene_from_metadata
     from bench.train.checkpoint import load_checkpoint
-    from bench.train.trainer import Trainer, TrainConfig
+    from bench.train.trainer import TrainConfig
 
     checkpoint = Path(checkpoint)
     if not (checkpoint / "checkpoint.msgpack").is_file():
@@ -296,13 +286,14 @@ def load_simulator(checkpoint: str | Path, dataset_dir: str | Path | None = None
     if want_scene is not None and scene is not None and scene.name != want_scene:
         raise ValueError(f"checkpoint {checkpoint} was trained on {want_scene}; dataset {dataset_dir} is {scene.name}: "
                          f"evaluate it on a {want_scene} dataset")  # fmt: skip
-    trainer = Trainer(config, dataset_dir)
-    params_shape, opt_state_shape = trainer.parameter_shapes()
+    case = LearnedCase.resolve(config, dataset_dir)
+    sample = first_frames(dataset_dir, "valid", case.isl)
+    window = np.swapaxes(sample.position, 0, 1)
     try:
-        ckpt = load_checkpoint(checkpoint, params_shape, opt_state_shape)
+        params = load_checkpoint(checkpoint, case.parameter_shapes(window, np.asarray(sample.particle_type, np.int32))).params
     except (ValueError, KeyError, TypeError) as e:
         raise ValueError(
             f"checkpoint {checkpoint} does not fit dataset {dataset_dir} ({config.model}, "
             f"{meta['case']} {meta['dim']}D): {e}; use the dataset it was trained on"
         ) from e
-    return Simulator.from_trainer(trainer, ckpt.params), trainer
+    return Simulator.from_case(case, params), case

@@ -17,14 +17,11 @@ from typing import Callable
 
 import numpy as np
 
+from bench.particle_types import FLUID, KINEMATIC_TYPES, MOVING_WALL, PAD, RIGID_BODY, SOLID_WALL  # noqa: F401 (re-exported)
 from bench.sph.timestep import TimeStepLimits, time_step_limits
 
 PRESETS = ("tiny", "cpu", "paper")
 DEFAULT_PRESET = "cpu"
-
-# LagrangeBench NodeType (utils.py): the tags stored in `particle_type`.
-PAD, FLUID, SOLID_WALL, MOVING_WALL, RIGID_BODY = -1, 0, 1, 2, 3
-KINEMATIC_TYPES = (PAD, SOLID_WALL, MOVING_WALL)
 
 VERTICAL_AXIS = 1  # y: gravity, the lid and the RPF force switch act along or across it
 N_WALL_LAYERS = 3  # 3 dx >= the quintic kernel's support 3h, so wall-adjacent fluid has full support

@@ -141,3 +141,37 @@ def iter_split(folder: str | Path, split: str) -> Iterator[Trajectory]:
 
 def read_split(folder: str | Path, split: str) -> list[Trajectory]:
     return list(iter_split(folder, split))
+
+
+def first_frames(folder: str | Path, split: str, n_frames: int) -> Trajectory:
+    """The first n_frames frames of a split's first trajectory (read alone, not the whole split),
+    checked as `read_trajectory` checks a whole one."""
+    with open_split(folder, split) as f:
+        keys = trajectory_keys(f)
+        if not keys:
+            raise DatasetError(f.filename, "holds no trajectory", REGENERATE)
+        group = f.get(keys[0])
+        if not isinstance(group, h5py.Group) or not all(isinstance(group.get(k), h5py.Dataset) for k in ("position", "particle_type")):
+            raise DatasetError(f"{f.filename}[{keys[0]}]", "is not a trajectory group with position and particle_type",
+                               REGENERATE)  # fmt: skip
+        position = np.asarray(group["position"][:n_frames])
+        particle_type = np.asarray(group["particle_type"][()])
+    if position.ndim != 3 or particle_type.shape != (position.shape[1],) or len(position) < n_frames:
+        raise DatasetError(f"{folder}/{split}.h5[{keys[0]}]", f"position {position.shape} / particle_type "
+                           f"{particle_type.shape}: need (>= {n_frames}, N, dim) and (N,)", REGENERATE)  # fmt: skip
+    if not np.isfinite(position[:, particle_type != -1]).all():
+        raise DatasetError(f"{folder}/{split}.h5[{keys[0]}]", "position has NaN/inf values", REGENERATE)
+    return Trajectory(position=position, particle_type=particle_type)
+
+
+def split_particle_types(folder: str | Path, split: str) -> list[np.ndarray]:
+    """The particle_type array of every trajectory of a split, without reading any position."""
+    with open_split(folder, split) as f:
+        out = []
+        for key in trajectory_keys(f):
+            group = f.get(key)
+            if not isinstance(group, h5py.Group) or not isinstance(group.get("particle_type"), h5py.Dataset):
+                raise DatasetError(f"{f.filename}[{key}]", "has no 'particle_type' dataset",
+                                   "every trajectory group needs position and particle_type")  # fmt: skip
+            out.append(np.asarray(group["particle_type"][()]))
+        return out

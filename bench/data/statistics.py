@@ -14,7 +14,7 @@ from typing import Iterable
 import numpy as np
 
 from bench.data.space import periodic_displacement
-from bench.scenes import FLUID
+from bench.particle_types import FLUID
 
 STD_FLOOR = 1e-7
 

@@ -18,7 +18,6 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from bench.data.metadata import box_size, periodic_axes
 from bench.metrics.chamfer import chamfer_distance
 from bench.metrics.density import density_and_gradient, density_mae, dirichlet_energy
 from bench.metrics.divergence import first_diverged_step
@@ -26,9 +25,10 @@ from bench.metrics.kinetic_energy import kinetic_energy_sq_error
 from bench.metrics.position import position_mse
 from bench.metrics.sinkhorn import THRESHOLD as SINKHORN_THRESHOLD
 from bench.metrics.sinkhorn import sinkhorn_divergence_info
-from bench.relax import DEFAULT_SKIN as DENSITY_SKIN
-from bench.relax import RelaxGeometry, cell_list_fns
-from bench.scenes import FLUID
+from bench.case.dx_lists import DEFAULT_SKIN as DENSITY_SKIN
+from bench.case.dx_lists import cell_list_fns
+from bench.case.geometry import Geometry
+from bench.particle_types import FLUID
 from bench.sph.space import box_space
 
 _log = logging.getLogger(__name__)
@@ -81,16 +81,13 @@ class MetricComputer:
 
     def __init__(self, metadata: dict[str, Any], config: MetricConfig = MetricConfig()):
         self.config = config
-        dim = int(metadata["dim"])
-        self.dim = dim
-        self.dx = float(metadata["dx"])
-        self.frame_time = float(metadata["dt"]) * float(metadata["write_every"])
-        bounds = np.asarray(metadata["bounds"], dtype=float)[:dim]
-        self.lower, self.upper = bounds[:, 0], bounds[:, 1]
-        self.box = np.asarray(box_size(metadata)[:dim], dtype=float)
-        self.periodic = np.asarray(periodic_axes(metadata)[:dim], dtype=bool)
+        g = Geometry.from_metadata(metadata)
+        self.dim, self.dx, self.frame_time = g.dim, g.dx, g.frame_time
+        self.lower, self.upper = np.asarray(g.lower), np.asarray(g.upper)
+        self.box = np.asarray(g.box, dtype=float)
+        self.periodic = np.asarray(g.periodic, dtype=bool)
         self.displacement, _ = box_space(tuple(self.box), tuple(self.periodic))
-        self.geometry = RelaxGeometry.from_metadata(metadata)
+        self.geometry = g.in_dx()
         self._density_nbrs_fn = cell_list_fns(self.geometry, DENSITY_SKIN)
         self._disp_hat, _ = box_space(self.geometry.box, self.geometry.periodic)
 

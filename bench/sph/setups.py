@@ -17,7 +17,8 @@ import math
 import jax.numpy as jnp
 import numpy as np
 
-from bench.scenes import FLUID, MOVING_WALL, Scene
+from bench.particle_types import FLUID, MOVING_WALL
+from bench.scenes import Scene
 from bench.sph.solver import SPHConfig, SPHSolver
 from bench.sph.timestep import check_time_step, time_step_limits
 

@@ -20,7 +20,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax_md import partition
 
-from bench.scenes import FLUID
+from bench.particle_types import FLUID
 from bench.sph.cell_list import CellListFns
 from bench.sph.density import continuity_density_rate, summation_density
 from bench.sph.eos import LinearEoS

@@ -17,7 +17,7 @@ import numpy as np
 
 from bench.metrics.evaluate import MetricComputer, MetricConfig
 from bench.relax import Relaxation, RelaxGeometry
-from bench.scenes import FLUID, SOLID_WALL
+from bench.particle_types import FLUID, SOLID_WALL
 
 SIDE = 16
 ALPHA = 0.03  # the largest alpha of the cpu tuning grid

@@ -24,7 +24,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from bench.data.metadata import box_size, periodic_axes
-from bench.scenes import KINEMATIC_TYPES
+from bench.particle_types import KINEMATIC_TYPES
 from bench.sph.space import box_space
 
 DEFAULT_INPUT_SEQ_LENGTH = 6

@@ -39,26 +39,16 @@ import optax
 from tqdm.auto import tqdm
 
 from bench.atomic import first_missing, remove_empty_parents
+from bench.case import step as case_step
+from bench.case.learned_case import LearnedCase
+from bench.case.step import StepStatic
 from bench.data.h5format import read_split
-from bench.data.metadata import FEATURE_PERIODICITY, load_metadata, model_periodicity
+from bench.data.metadata import FEATURE_PERIODICITY
 from bench.data.windows import eval_chunks, train_windows
-from bench.models.gns import GNS
-from bench.models.segnn import segnn_for
-from bench.scenes import scene_from_metadata
 from bench.train import neighbors as nb
 from bench.train.checkpoint import CHECKPOINT_FILE, load_checkpoint, save_checkpoint
-from bench.train.external_force import ForceTreatment, resolve_force_treatment
-from bench.train.features import (
-    FeatureConfig,
-    NormalizationStats,
-    build_features,
-    feature_config,
-    integrate,
-    kinematic_mask,
-    normalization_stats,
-    random_walk_noise,
-    target_acceleration,
-)
+from bench.train.external_force import ForceTreatment
+from bench.train.features import FeatureConfig, kinematic_mask, random_walk_noise, target_acceleration
 from bench.train.pushforward import DEFAULT_PROBS, DEFAULT_STEPS, DEFAULT_UNROLLS, PushforwardSampler, validate_pushforward
 
 logger = logging.getLogger(__name__)
@@ -246,10 +236,10 @@ def _compiled(st: _Static):
     disp, shift = st.graph.space()
     optimizer = make_optimizer(st.optimizer_key)
 
+    step_static = StepStatic(model, fcfg, st.graph, st.force, isl)
+
     def graph_features(window, ptype, nbrs, stats):
-        nbrs = nbrs.update(window[:, isl - 1])
-        senders, receivers = nb.edges(nbrs)
-        return build_features(window, ptype, senders, receivers, stats, fcfg), nbrs
+        return case_step.graph_features(step_static, window, ptype, nbrs, stats)
 
     def prepare(params, stats, nbrs, pos, ptype, key, unroll):
         """One sample (N, W, dim) -> (features after the pushforward, target, overflow)."""
@@ -262,9 +252,7 @@ def _compiled(st: _Static):
 
         def body(_, carry):
             window, feats, nbrs_s = carry
-            acc = model.apply(params, feats, ptype)["acc"]
-            nxt = integrate(acc, window, stats, disp, shift, external_acc=st.force.add_to_prediction(window[:, -1]))
-            window = jnp.concatenate([window[:, 1:], nxt[:, None]], axis=1)
+            window = case_step.shift_window(window, case_step.predict_next(step_static, params, stats, feats, window, ptype))
             feats, nbrs_s = graph_features(window, ptype, nbrs_s, stats)
             return window, feats, nbrs_s
 
@@ -307,11 +295,9 @@ def _compiled(st: _Static):
 
         def step(carry, gt):
             window, nbrs_s = carry
-            feats, nbrs_s = graph_features(window, ptype, nbrs_s, stats)
-            acc = model.apply(params, feats, ptype)["acc"]
-            nxt = integrate(acc, window, stats, disp, shift, external_acc=st.force.add_to_prediction(window[:, -1]))
+            nxt, nbrs_s = case_step.model_step(step_static, params, stats, nbrs_s, window, ptype)
             nxt = jnp.where(kin, gt, nxt)
-            window = jnp.concatenate([window[:, 1:], nxt[:, None]], axis=1)
+            window = case_step.shift_window(window, nxt)
             return (window, nbrs_s), jnp.mean(disp(nxt, gt) ** 2)
 
         (_, nbrs_s), mse = jax.lax.scan(step, (traj[:, :isl], nbrs), truth)
@@ -351,20 +337,11 @@ class Trainer:
     def __init__(self, config: TrainConfig, dataset_dir: str | Path):
         self.config = config
         self.dataset_dir = Path(dataset_dir)
-        self.metadata = load_metadata(dataset_dir)
-        self.scene = scene = scene_from_metadata(self.metadata)
-        isl = config.input_seq_length
-        self.force = resolve_force_treatment(scene, self.metadata, config.variant, noise_std=config.noise_std)
-        periodic = model_periodicity(self.metadata, config.feature_periodicity)
-        self.fcfg = feature_config(
-            self.metadata, scene, config.magnitude_features, force_fn=self.force.input_feature_fn, input_seq_length=isl,
-            periodic=periodic,
-        )
-        # SEGNN uses isotropic statistics (one mean/std for all axes), as LagrangeBench
-        self.stats: NormalizationStats = normalization_stats(self.metadata, config.noise_std, isotropic=config.model == "segnn")
-        self.graph = nb.graph_spec(self.metadata, config.capacity_multiplier, periodic=periodic)
         self.train_trajs = read_split(self.dataset_dir, "train")
-        self.model = self._build_model(config)
+        self.case = case = LearnedCase.resolve(config, self.dataset_dir, [t.particle_type for t in self.train_trajs])
+        self.metadata, self.scene, self.force = case.metadata, case.scene, case.force
+        self.fcfg, self.stats, self.graph, self.model = case.fcfg, case.stats, case.graph, case.model
+        isl = config.input_seq_length
         static = _Static(self.model, self.fcfg, self.graph, float(config.noise_std), isl, optimizer_settings(config), self.force)
         self.fns = _compiled(static)
         self.optimizer = self.fns["optimizer"]
@@ -379,24 +356,6 @@ class Trainer:
         self._eval_nbrs = None
         self._horizon_chunks = self._horizon_metrics = None
         self.n_reallocations = 0
-
-    def _build_model(self, config: TrainConfig):
-        dim = self.metadata["dim"]
-        if config.model == "gns":
-            # the training graph's receivers are ascending (bench/sph/cell_list.py)
-            return GNS(particle_dimension=dim, latent_size=config.latent_size, blocks_per_step=config.blocks_per_step,
-                       num_mp_steps=config.num_mp_steps, receivers_sorted=True)  # fmt: skip
-        types = np.unique(np.concatenate([np.unique(t.particle_type) for t in self.train_trajs]))
-        walled = tuple(self.fcfg.non_periodic_axes)
-        return segnn_for(
-            dim, has_bound=bool(walled), has_force=self.fcfg.force_fn is not None,
-            homogeneous_particles=len(types) == 1, has_magnitudes=config.magnitude_features,
-            n_vels=config.input_seq_length - 1, scalar_units=config.latent_size,
-            num_mp_steps=config.num_mp_steps, blocks_per_step=config.blocks_per_step,
-            lmax_attributes=config.segnn_lmax_attributes, lmax_hidden=config.segnn_lmax_hidden,
-            velocity_aggregate=config.segnn_velocity_aggregate, decoder_blocks=config.segnn_decoder_blocks,
-            bound_axes=walled or None,
-        )  # fmt: skip
 
     # -- data
     def batch_indices(self, step: int) -> np.ndarray:

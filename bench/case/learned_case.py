@@ -1,0 +1,95 @@
+"""A learned simulator resolved for one dataset: force treatment, features, normalisation
+statistics, graph and model, from a training config and the dataset's metadata.
+
+What `Trainer` trains and what `bench.rollout.Simulator` rolls out; building one reads the
+metadata and the training split's particle tags (SEGNN needs to know whether the particles are
+all of one kind), never a trajectory's positions."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import jax
+import numpy as np
+
+from bench.case.step import StepStatic
+from bench.data.h5format import split_particle_types
+from bench.data.metadata import load_metadata, model_periodicity
+from bench.models.gns import GNS
+from bench.models.segnn import segnn_for
+from bench.scenes import scene_from_metadata
+from bench.train import neighbors as nb
+from bench.train.external_force import ForceTreatment, resolve_force_treatment
+from bench.train.features import FeatureConfig, NormalizationStats, feature_config, normalization_stats
+
+
+@dataclass(frozen=True)
+class LearnedCase:
+    config: Any  # bench.train.trainer.TrainConfig
+    dataset_dir: Path
+    metadata: dict
+    scene: Any  # bench.scenes.Scene, or None for a foreign dataset
+    force: ForceTreatment
+    fcfg: FeatureConfig
+    stats: NormalizationStats
+    graph: nb.GraphSpec
+    model: Any  # GNS or SEGNN
+
+    @classmethod
+    def resolve(cls, config, dataset_dir: str | Path, particle_types: list[np.ndarray] | None = None) -> "LearnedCase":
+        """`particle_types`: the training split's tags, if the caller has read them already."""
+        dataset_dir = Path(dataset_dir)
+        metadata = load_metadata(dataset_dir)
+        scene = scene_from_metadata(metadata)
+        isl = config.input_seq_length
+        force = resolve_force_treatment(scene, metadata, config.variant, noise_std=config.noise_std)
+        periodic = model_periodicity(metadata, config.feature_periodicity)
+        fcfg = feature_config(metadata, scene, config.magnitude_features, force_fn=force.input_feature_fn,
+                              input_seq_length=isl, periodic=periodic)  # fmt: skip
+        # SEGNN uses isotropic statistics (one mean/std for all axes), as LagrangeBench
+        stats = normalization_stats(metadata, config.noise_std, isotropic=config.model == "segnn")
+        graph = nb.graph_spec(metadata, config.capacity_multiplier, periodic=periodic)
+        if config.model == "segnn" and particle_types is None:
+            particle_types = split_particle_types(dataset_dir, "train")
+        model = build_model(config, int(metadata["dim"]), fcfg, particle_types)
+        return cls(config, dataset_dir, metadata, scene, force, fcfg, stats, graph, model)
+
+    @property
+    def isl(self) -> int:
+        return self.config.input_seq_length
+
+    @property
+    def step_static(self) -> StepStatic:
+        return StepStatic(self.model, self.fcfg, self.graph, self.force, self.isl)
+
+    def parameter_shapes(self, window: np.ndarray, particle_type: np.ndarray) -> Any:
+        """The model's parameters as a shape/dtype pytree (traced, never run), from one input
+        window (N, isl, dim): a checkpoint's target structure."""
+        from bench.case.step import graph_features
+
+        nbrs = nb.allocate(self.graph, window[:, self.isl - 1])
+        feats, _ = jax.jit(lambda w, p, n, s: graph_features(self.step_static, w, p, n, s))(
+            window, particle_type, nbrs, self.stats
+        )
+        return jax.eval_shape(self.model.init, jax.random.PRNGKey(self.config.seed), feats, particle_type)
+
+
+def build_model(config, dim: int, fcfg: FeatureConfig, particle_types: list[np.ndarray] | None):
+    """GNS or SEGNN as `config` says, its inputs as `fcfg` builds them."""
+    if config.model == "gns":
+        # the training graph's receivers are ascending (bench/sph/cell_list.py)
+        return GNS(particle_dimension=dim, latent_size=config.latent_size, blocks_per_step=config.blocks_per_step,
+                   num_mp_steps=config.num_mp_steps, receivers_sorted=True)  # fmt: skip
+    types = np.unique(np.concatenate([np.unique(t) for t in particle_types]))
+    walled = tuple(fcfg.non_periodic_axes)
+    return segnn_for(
+        dim, has_bound=bool(walled), has_force=fcfg.force_fn is not None,
+        homogeneous_particles=len(types) == 1, has_magnitudes=config.magnitude_features,
+        n_vels=config.input_seq_length - 1, scalar_units=config.latent_size,
+        num_mp_steps=config.num_mp_steps, blocks_per_step=config.blocks_per_step,
+        lmax_attributes=config.segnn_lmax_attributes, lmax_hidden=config.segnn_lmax_hidden,
+        velocity_aggregate=config.segnn_velocity_aggregate, decoder_blocks=config.segnn_decoder_blocks,
+        bound_axes=walled or None,
+    )  # fmt: skip
