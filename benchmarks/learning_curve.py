@@ -4,16 +4,20 @@ the preset's test horizon, against training steps and wall time.
 At every validation of the training (its eval_every), the model is also rolled out without
 relaxation on the first --n-trajs validation chunks over the scene's rollout horizon, and the
 first diverged step of each (bench.metrics.divergence: non-finite, fluid beyond the walls,
-kinetic energy 100x the truth's) is recorded. Where the trainer does this itself to select its
-checkpoint (select_rollout_steps), its rollouts are used and counted in wall_s; otherwise this
-probe's time is not counted.
+kinetic energy 100x the truth's), its position MSE over the steps it held and the MSE of
+standing still (every particle left at its last input position) are recorded; with
+--test-probe every test chunk too, to read how well survival on validation predicts the test's
+(nothing selects on it). This probe's time is not counted in wall_s; the trainer's own selection
+rollouts (select_rollout_steps) are, so pass `--set select_rollout_steps=0` to avoid rolling the
+validation chunks out twice when only the curve is wanted.
 Recipes are compared by passing TrainConfig fields with --set (the rest is the preset's config
 for the scene, scaled to --steps as `bench train --steps` scales it).
 
     python benchmarks/learning_curve.py --scene ldc2d --model gns --steps 4000 \\
         [--set lr_start=1e-3 --set lr_warmup_steps=100] [--data-dir datasets] [--out curve.json]
 
-Output: one JSON object (config, entries [{step, val_loss, wall_s, eval_s, diverged_at: [...]}],
+Output: one JSON object (config, entries [{step, val_loss, wall_s, eval_s, diverged_at, horizon_mse,
+still_mse: [...], and test_* alike}],
 wall_s), also printed as a table; wall_s - eval_s is the training time without validation, the
 clock of benchmarks/peer_lagrangebench_curve.py.
 """
@@ -53,25 +57,45 @@ def parse_value(text: str):
     return {"true": True, "false": False}.get(text.lower(), text)
 
 
-def survival_probe(dataset: Path, n_steps: int, n_trajs: int):
-    """on_eval for `train`: the first diverged step (None = survived) of each validation chunk."""
-    chunks, mc = None, None
+def survival_probe(dataset: Path, n_steps: int, n_trajs: int, splits: tuple[str, ...] = ("valid",)):
+    """on_eval for `train`: per split, the first diverged step (None = survived) of each chunk rolled
+    out over n_steps, its position MSE over the steps it held, and the MSE of standing still (every
+    particle kept at its last input position) over the same steps; the validation split's first
+    n_trajs chunks, every chunk of the other splits. Test-split entries are for reading how well
+    validation survival predicts the test's; nothing selects on them."""
+    state = {}
+
+    def chunks_of(trainer, split):
+        if split not in state:
+            k = n_trajs if split == "valid" else -1
+            chunks = split_chunks(dataset, split, trainer.config.input_seq_length, n_steps, k)
+            mc = MetricComputer(trainer.metadata, MetricConfig(stride=1, metrics=("mse",)))
+            isl = trainer.config.input_seq_length
+            still = []
+            for traj, ptype in chunks:
+                truth = np.transpose(np.asarray(traj)[:, isl : isl + n_steps], (1, 0, 2))
+                frozen = np.broadcast_to(np.asarray(traj)[:, isl - 1][None], truth.shape)
+                still.append(float(np.mean(mc.trajectory(frozen, truth, ptype).series["mse"][1])))
+            state[split] = (chunks, mc, still)
+        return state[split]
 
     def on_eval(trainer, step, params):
-        nonlocal chunks, mc
-        if trainer.selection_horizon() == n_steps:
-            return {}  # the trainer rolled these out already to select its checkpoint
-        if chunks is None:
-            chunks = split_chunks(dataset, "valid", trainer.config.input_seq_length, n_steps, n_trajs)
-            mc = MetricComputer(trainer.metadata, MetricConfig(stride=1, metrics=("mse",)))
         sim = Simulator.from_trainer(trainer, params)
-        diverged = []
-        for traj, ptype in chunks:
-            res = sim.rollout(traj, ptype, n_steps, RelaxParams())
-            truth = np.transpose(np.asarray(traj)[:, sim.isl : sim.isl + n_steps], (1, 0, 2))
-            tm = mc.trajectory(res.positions, truth, ptype, res.diverged_at)
-            diverged.append(tm.diverged_at)
-        return {"diverged_at": diverged}
+        entry = {}
+        for split in splits:
+            chunks, mc, still = chunks_of(trainer, split)
+            diverged, mse = [], []
+            for traj, ptype in chunks:
+                res = sim.rollout(traj, ptype, n_steps, RelaxParams())
+                truth = np.transpose(np.asarray(traj)[:, sim.isl : sim.isl + n_steps], (1, 0, 2))
+                tm = mc.trajectory(res.positions, truth, ptype, res.diverged_at)
+                diverged.append(tm.diverged_at)
+                mse.append(tm.time_mean("mse"))
+            prefix = "" if split == "valid" else f"{split}_"
+            entry.update({f"{prefix}diverged_at": diverged, f"{prefix}horizon_mse": mse, f"{prefix}still_mse": still})
+            print(f"  step {step} {split}: alive {sum(d is None for d in diverged)}/{len(diverged)} {diverged}, "
+                  f"horizon MSE / still {[round(m / s, 3) for m, s in zip(mse, still)]}", flush=True)
+        return entry
 
     return on_eval
 
@@ -88,6 +112,8 @@ def main(argv=None) -> dict:
     p.add_argument("--n-trajs", type=int, default=2, help="validation chunks rolled out over the horizon")
     p.add_argument("--horizon", type=int, help="rollout steps (default: the scene's test horizon)")
     p.add_argument("--data-dir", default="datasets")
+    p.add_argument("--test-probe", action="store_true",
+                   help="also roll every test chunk out at each validation (read-only: survival on test vs validation)")
     p.add_argument("--out", help="JSON output path")
     args = p.parse_args(argv)
     scene = SCENES[args.scene]
@@ -100,17 +126,20 @@ def main(argv=None) -> dict:
     horizon = args.horizon or scene.preset(args.preset).n_rollout_steps
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory() as out:
-        result = train(config, dataset, out, progress=False, on_eval=survival_probe(dataset, horizon, args.n_trajs))
+        result = train(config, dataset, out, progress=False, on_eval=survival_probe(dataset, horizon, args.n_trajs, ("valid", "test") if args.test_probe else ("valid",)))
     report = {"scene": args.scene, "model": args.model, "variant": args.variant, "set": overrides,
               "config": config.to_dict(), "horizon": horizon, "train_wall_s": result.wall_s,
               "total_wall_s": time.perf_counter() - t0, "entries": result.eval_history}  # fmt: skip
     print(f"{args.scene} {args.model} {args.variant} {overrides or 'preset recipe'}: {config.step_max} steps, "
           f"train {result.wall_s:.0f} s, horizon {horizon}")
-    print("step  wall_s  train_s  val_MSE20  survived  diverged_at")
+    print("step  wall_s  train_s  val_MSE20  survived  diverged_at  horizon MSE / still" + ("  | test" if args.test_probe else ""))
     for e in result.eval_history:
-        alive = sum(d is None for d in e["diverged_at"])
-        print(f"{e['step']:>5} {e['wall_s']:7.0f} {e['wall_s'] - e['eval_s']:8.0f}  {e['val_loss']:.3e}  "
-              f"{alive}/{len(e['diverged_at'])}  {e['diverged_at']}")
+        line = f"{e['step']:>5} {e['wall_s']:7.0f} {e['wall_s'] - e['eval_s']:8.0f}  {e['val_loss']:.3e}  "
+        for prefix in ("", "test_") if args.test_probe else ("",):
+            d = e[f"{prefix}diverged_at"]
+            ratio = [f"{m / s:.2f}" for m, s in zip(e[f"{prefix}horizon_mse"], e[f"{prefix}still_mse"])]
+            line += f"{'| ' if prefix else ''}{sum(x is None for x in d)}/{len(d)} {d} {ratio}  "
+        print(line)
     if args.out:
         Path(args.out).write_text(json.dumps(report, indent=1, default=float) + "\n")
     return report
