@@ -34,12 +34,9 @@ import jax
 
 jax.config.update("jax_enable_x64", True)  # as every bench task runs
 
-import numpy as np  # noqa: E402
-
+from bench.case.horizon import HorizonProbe  # noqa: E402
 from bench.data.assemble import dataset_path  # noqa: E402
 from bench.evaluate import split_chunks  # noqa: E402
-from bench.metrics.evaluate import MetricComputer, MetricConfig  # noqa: E402
-from bench.relax import RelaxParams  # noqa: E402
 from bench.rollout import Simulator  # noqa: E402
 from bench.scenes import SCENES  # noqa: E402
 from bench.train.configs import train_config  # noqa: E402
@@ -58,43 +55,29 @@ def parse_value(text: str):
 
 
 def survival_probe(dataset: Path, n_steps: int, n_trajs: int, splits: tuple[str, ...] = ("valid",)):
-    """on_eval for `train`: per split, the first diverged step (None = survived) of each chunk rolled
-    out over n_steps, its position MSE over the steps it held, and the MSE of standing still (every
-    particle kept at its last input position) over the same steps; the validation split's first
-    n_trajs chunks, every chunk of the other splits. Test-split entries are for reading how well
-    validation survival predicts the test's; nothing selects on them."""
-    state = {}
-
-    def chunks_of(trainer, split):
-        if split not in state:
-            k = n_trajs if split == "valid" else -1
-            chunks = split_chunks(dataset, split, trainer.config.input_seq_length, n_steps, k)
-            mc = MetricComputer(trainer.metadata, MetricConfig(stride=1, metrics=("mse",)))
-            isl = trainer.config.input_seq_length
-            still = []
-            for traj, ptype in chunks:
-                truth = np.transpose(np.asarray(traj)[:, isl : isl + n_steps], (1, 0, 2))
-                frozen = np.broadcast_to(np.asarray(traj)[:, isl - 1][None], truth.shape)
-                still.append(float(np.mean(mc.trajectory(frozen, truth, ptype).series["mse"][1])))
-            state[split] = (chunks, mc, still)
-        return state[split]
+    """on_eval for `train`: per split, each chunk rolled out over n_steps (bench.case.horizon):
+    first diverged step (None = survived), position MSE over the steps it held, and the MSE of
+    standing still; the validation split's first n_trajs chunks, every chunk of the other splits.
+    Test-split entries are for reading how well validation survival predicts the test's; nothing
+    selects on them."""
+    probes = {}
 
     def on_eval(trainer, step, params):
         sim = Simulator.from_trainer(trainer, params)
         entry = {}
         for split in splits:
-            chunks, mc, still = chunks_of(trainer, split)
-            diverged, mse = [], []
-            for traj, ptype in chunks:
-                res = sim.rollout(traj, ptype, n_steps, RelaxParams())
-                truth = np.transpose(np.asarray(traj)[:, sim.isl : sim.isl + n_steps], (1, 0, 2))
-                tm = mc.trajectory(res.positions, truth, ptype, res.diverged_at)
-                diverged.append(tm.diverged_at)
-                mse.append(tm.time_mean("mse"))
+            if split not in probes:
+                isl = trainer.config.input_seq_length
+                chunks = split_chunks(dataset, split, isl, n_steps, n_trajs if split == "valid" else -1)
+                probes[split] = HorizonProbe(trainer.metadata, chunks, isl, n_steps)
+            outcomes = probes[split].outcomes(sim)
             prefix = "" if split == "valid" else f"{split}_"
-            entry.update({f"{prefix}diverged_at": diverged, f"{prefix}horizon_mse": mse, f"{prefix}still_mse": still})
-            print(f"  step {step} {split}: alive {sum(d is None for d in diverged)}/{len(diverged)} {diverged}, "
-                  f"horizon MSE / still {[round(m / s, 3) for m, s in zip(mse, still)]}", flush=True)
+            entry.update({f"{prefix}diverged_at": [o.diverged_at for o in outcomes],
+                          f"{prefix}horizon_mse": [o.mse for o in outcomes],
+                          f"{prefix}still_mse": [o.still_mse for o in outcomes]})  # fmt: skip
+            print(f"  step {step} {split}: held {sum(o.held for o in outcomes)}/{len(outcomes)}, diverged at "
+                  f"{[o.diverged_at for o in outcomes]}, MSE / still {[round(o.mse / o.still_mse, 3) for o in outcomes]}",
+                  flush=True)  # fmt: skip
         return entry
 
     return on_eval
@@ -112,6 +95,7 @@ def main(argv=None) -> dict:
     p.add_argument("--n-trajs", type=int, default=2, help="validation chunks rolled out over the horizon")
     p.add_argument("--horizon", type=int, help="rollout steps (default: the scene's test horizon)")
     p.add_argument("--data-dir", default="datasets")
+    p.add_argument("--dataset", help="a dataset folder instead of DATA_DIR/PRESET/NAME (e.g. one made with other settings)")
     p.add_argument("--test-probe", action="store_true",
                    help="also roll every test chunk out at each validation (read-only: survival on test vs validation)")
     p.add_argument("--out", help="JSON output path")
@@ -122,11 +106,12 @@ def main(argv=None) -> dict:
     config = train_config(args.preset, args.model, args.scene, steps=args.steps, variant=args.variant, **overrides)
     if args.eval_every:
         config = type(config)(**{**config.to_dict(), "eval_every": args.eval_every})
-    dataset = dataset_path(args.data_dir, scene, args.preset)
+    dataset = Path(args.dataset) if args.dataset else dataset_path(args.data_dir, scene, args.preset)
     horizon = args.horizon or scene.preset(args.preset).n_rollout_steps
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory() as out:
-        result = train(config, dataset, out, progress=False, on_eval=survival_probe(dataset, horizon, args.n_trajs, ("valid", "test") if args.test_probe else ("valid",)))
+        splits = ("valid", "test") if args.test_probe else ("valid",)
+        result = train(config, dataset, out, progress=False, on_eval=survival_probe(dataset, horizon, args.n_trajs, splits))
     report = {"scene": args.scene, "model": args.model, "variant": args.variant, "set": overrides,
               "config": config.to_dict(), "horizon": horizon, "train_wall_s": result.wall_s,
               "total_wall_s": time.perf_counter() - t0, "entries": result.eval_history}  # fmt: skip

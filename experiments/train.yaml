@@ -35,8 +35,9 @@ presets:
     #   500k steps) left a short training at 0.4x the start rate, still noisy at its end;
     # - pushforward unrolls 1/2/3 admitted from 10/30/50% of the steps (LagrangeBench: 4/60/80%),
     #   so the model trains on its own rollouts for half of a short budget;
-    # - the kept checkpoint is the one whose validation rollouts hold the test horizon
-    #   (select_rollout_steps -1), the validation MSE deciding between equals;
+    # - the kept checkpoint is the one with the most validation rollouts that hold the test
+    #   horizon (select_rollout_steps -1: never diverged, and closer to the truth than standing
+    #   still), the validation MSE deciding between equals;
     # - batch size 1 and LagrangeBench's noise (3e-4; 1e-3 for LDC/DAM 2D): kept.
     # The schedule below is for step_max; a scene's own step_max (and `bench train --steps`)
     # scales it: warm-up, decay, pushforward switches, validations, checkpoints.

@@ -95,36 +95,48 @@ def test_resume_is_bit_identical(dataset, tmp_path):
 
 
 def test_the_kept_checkpoint_prefers_rollouts_that_hold_the_horizon(dataset, tmp_path, monkeypatch):
-    # scripted survival: the first validation's rollout holds the horizon, the later ones leave the
+    # scripted outcomes: the first validation's rollout holds the horizon, the later ones leave the
     # domain; whatever their MSE, best/ is the step whose rollout held
-    scripted = iter([[None], [2], [1]])
-    monkeypatch.setattr(Trainer, "horizon_survival", lambda self, params: next(scripted))
+    from bench.case.horizon import HorizonOutcome
+
+    scripted = iter([[HorizonOutcome(None, 0.1, 1.0)], [HorizonOutcome(2, 0.1, 1.0)], [HorizonOutcome(1, 0.1, 1.0)]])
+    monkeypatch.setattr(Trainer, "horizon_outcomes", lambda self, params: next(scripted))
     cfg = TrainConfig(**TINY, lr_start=3e-3, noise_std=0.0, eval_every=2, step_max=6, checkpoint_every=0,
                       select_rollout_steps=4, pushforward_steps=(-1,), pushforward_unrolls=(0,), pushforward_probs=(1,))  # fmt: skip
     res = train(cfg, dataset, tmp_path / "run", progress=False)
     assert [e["diverged_at"] for e in res.eval_history] == [[None], [2], [1]]
-    assert all(e["horizon"] == 4 for e in res.eval_history)
+    assert all(e["horizon"] == 4 and e["still_mse"] == [1.0] for e in res.eval_history)
     assert res.eval_history[-1]["val_loss"] < res.eval_history[0]["val_loss"]  # the later ones fit better...
     assert res.best_step == 2 and load_checkpoint(tmp_path / "run" / "best").step == 2  # ...but do not hold
-    # the real survival rollout on this dataset: one entry per validation chunk, None or a step < 4
+    # the real rollouts on this dataset: one outcome per validation chunk, None or a step < 4
     trainer = Trainer(cfg, dataset)
     monkeypatch.undo()
-    out = trainer.horizon_survival(trainer.init_state().params)
-    assert len(out) == 1 and (out[0] is None or 0 <= out[0] < 4)
+    (out,) = trainer.horizon_outcomes(trainer.init_state().params)
+    assert out.diverged_at is None or 0 <= out.diverged_at < 4
+    # standing still, computed by hand from the validation chunk: mean over steps and (N, dim)
+    from bench.evaluate import split_chunks
+
+    (traj, _), *_ = split_chunks(dataset, "valid", cfg.input_seq_length, 4, 1)
+    frames = np.swapaxes(np.asarray(traj, np.float64), 0, 1)  # (T, N, dim), a periodic box: no wrap within 4 steps
+    isl = cfg.input_seq_length
+    np.testing.assert_allclose(out.still_mse, np.mean((frames[isl : isl + 4] - frames[isl - 1]) ** 2), rtol=1e-6)
     with pytest.raises(ValueError, match="select_rollout_steps"):
         Trainer(TrainConfig(**{**TINY, "select_rollout_steps": -2}), dataset)
 
 
-def test_survival_counts_only_near_the_best_validation_mse():
+def test_a_chunk_holds_only_alive_and_closer_than_standing_still():
+    from bench.case.horizon import HorizonOutcome
     from bench.train.trainer import better_checkpoint
 
+    assert HorizonOutcome(None, 0.5, 1.0).held
+    assert not HorizonOutcome(None, 1.0, 1.0).held  # a model that does no better than not moving
+    assert not HorizonOutcome(None, float("nan"), 1.0).held
+    assert not HorizonOutcome(40, 0.1, 1.0).held  # closer, but it left the domain at step 40
     inf = float("inf")
-    assert better_checkpoint(0, 1e-3, 0, inf, 1e-3)  # anything finite beats nothing kept
-    assert not better_checkpoint(2, float("nan"), 0, inf, 1e-3)
-    assert better_checkpoint(2, 1.5e-4, 0, 1e-4, 1e-4)  # alive, within 2x of the lowest: wins over a lower MSE
-    assert not better_checkpoint(2, 3e-4, 0, 1e-4, 1e-4)  # alive but 3x the lowest MSE: survival does not count
-    assert better_checkpoint(0, 1e-4, 2, 7e-4, 1e-4)  # the kept one's survival no longer counts (7x the lowest)
-    assert better_checkpoint(2, 1e-4, 2, 1.2e-4, 1e-4) and not better_checkpoint(1, 1e-4, 2, 1.2e-4, 1e-4)
+    assert better_checkpoint(0, 1e-3, 0, inf)  # anything finite beats nothing kept
+    assert not better_checkpoint(2, float("nan"), 0, inf)
+    assert better_checkpoint(2, 5e-4, 1, 1e-4)  # more chunks held beats a lower MSE, however much lower
+    assert better_checkpoint(2, 1e-4, 2, 1.2e-4) and not better_checkpoint(1, 1e-4, 2, 1.2e-4)
 
 
 # ---- (c) pushforward sampler -----------------------------------------------------------------

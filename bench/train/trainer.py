@@ -40,6 +40,7 @@ from tqdm.auto import tqdm
 
 from bench.atomic import first_missing, remove_empty_parents
 from bench.case import step as case_step
+from bench.case.horizon import HorizonOutcome, HorizonProbe
 from bench.case.learned_case import LearnedCase
 from bench.case.step import StepStatic
 from bench.data.h5format import read_split
@@ -53,7 +54,6 @@ from bench.train.pushforward import DEFAULT_PROBS, DEFAULT_STEPS, DEFAULT_UNROLL
 
 logger = logging.getLogger(__name__)
 MAX_REALLOCATIONS = 20  # per step / rollout, before giving up
-SELECT_MSE_FACTOR = 2.0  # see TrainConfig.select_rollout_steps
 
 
 # ---- configuration -----------------------------------------------------------------------------
@@ -140,11 +140,10 @@ class TrainConfig:
     eval_rollout_steps: int = 20
     # which checkpoint is kept as best/: 0 the lowest validation MSE (LagrangeBench); N > 0 the
     # validation chunks are also rolled out over N steps at each validation, and a checkpoint with
-    # more of them alive (bench.metrics.divergence) beats one with fewer, the MSE deciding between
+    # more of them holding the horizon (bench.case.horizon: never diverged, and closer to the
+    # truth than standing still) beats one with fewer, the validation MSE deciding between
     # equals; -1 N = the scene's test horizon at the dataset's preset. A short training's
     # rollouts flicker between holding and leaving the domain from one validation to the next.
-    # Survival counts only for a validation MSE within SELECT_MSE_FACTOR of the lowest seen: an
-    # early model that barely moves its particles holds any horizon.
     select_rollout_steps: int = 0
     log_every: int = 1000
     checkpoint_every: int = 10_000
@@ -318,7 +317,7 @@ class TrainState:
     nbrs: Any = None  # training neighbour list (capacity carried across steps and checkpoints)
     best_val_loss: float = math.inf
     best_step: int = -1
-    best_alive: int = 0  # validation chunks alive over the selection horizon at best_step
+    best_held: int = 0  # validation chunks holding the selection horizon at best_step
     # the validations and the training time of the calls before this one (a resumed training
     # keeps its learning curve and its wall time whole)
     eval_history: list[dict[str, Any]] = field(default_factory=list)
@@ -354,7 +353,7 @@ class Trainer:
         self.steps_per_epoch = len(self.windows) // config.batch_size  # drop_last
         self._valid = None
         self._eval_nbrs = None
-        self._horizon_chunks = self._horizon_metrics = None
+        self._horizon_probe = None
         self.n_reallocations = 0
 
     # -- data
@@ -497,30 +496,23 @@ class Trainer:
                              "metadata names no bench scene/preset; set select_rollout_steps to a step count")  # fmt: skip
         return self.scene.preset(preset).n_rollout_steps
 
-    def horizon_survival(self, params) -> list[int | None]:
-        """First diverged step (None: alive) of each of the first eval_n_trajs validation chunks
-        rolled out without relaxation over `selection_horizon()` steps."""
+    def horizon_outcomes(self, params) -> list[HorizonOutcome]:
+        """Each of the first eval_n_trajs validation chunks rolled out without relaxation over
+        `selection_horizon()` steps: diverged step, MSE, and the MSE of standing still."""
         from bench.evaluate import split_chunks
-        from bench.metrics.evaluate import MetricComputer, MetricConfig
         from bench.rollout import Simulator
 
-        n = self.selection_horizon()
-        if self._horizon_chunks is None:
-            self._horizon_chunks = split_chunks(self.dataset_dir, "valid", self.config.input_seq_length, n, self.config.eval_n_trajs)
-            self._horizon_metrics = MetricComputer(self.metadata, MetricConfig(stride=1, metrics=("mse",)))
-        sim = Simulator.from_trainer(self, params)
-        out = []
-        for traj, ptype in self._horizon_chunks:
-            res = sim.rollout(traj, ptype, n)
-            truth = np.transpose(np.asarray(traj)[:, sim.isl : sim.isl + n], (1, 0, 2))
-            out.append(self._horizon_metrics.trajectory(res.positions, truth, ptype, res.diverged_at).diverged_at)
-        return out
+        if self._horizon_probe is None:
+            n = self.selection_horizon()
+            chunks = split_chunks(self.dataset_dir, "valid", self.config.input_seq_length, n, self.config.eval_n_trajs)
+            self._horizon_probe = HorizonProbe(self.metadata, chunks, self.config.input_seq_length, n)
+        return self._horizon_probe.outcomes(Simulator.from_trainer(self, params))
 
     # -- checkpoints
     def save(self, state: TrainState, folder: str | Path, extra: dict | None = None) -> Path:
         info = {"neighbor_capacity": nb.capacity(state.nbrs) if state.nbrs is not None else None,
                 "best_val_loss": state.best_val_loss if math.isfinite(state.best_val_loss) else None,
-                "best_step": state.best_step, "best_alive": state.best_alive, "dataset_dir": str(self.dataset_dir.resolve()),
+                "best_step": state.best_step, "best_held": state.best_held, "dataset_dir": str(self.dataset_dir.resolve()),
                 "scene": self.scene.name, "dim": int(self.metadata["dim"]), "eval_history": state.eval_history,
                 "wall_s": state.wall_s, **(extra or {})}  # fmt: skip
         return save_checkpoint(folder, params=state.params, opt_state=state.opt_state, step=state.step,
@@ -551,7 +543,7 @@ class Trainer:
         state = TrainState(ckpt.params, ckpt.opt_state, ckpt.step, jnp.asarray(ckpt.jax_key), template.sampler)
         state.best_val_loss = ckpt.extra.get("best_val_loss") or math.inf
         state.best_step = ckpt.extra.get("best_step", -1)
-        state.best_alive = ckpt.extra.get("best_alive", 0)
+        state.best_held = ckpt.extra.get("best_held", 0)
         # validations up to the checkpoint's step (a "best" checkpoint is older than the last ones)
         state.eval_history = [e for e in ckpt.extra.get("eval_history", []) if e["step"] <= ckpt.step]
         state.wall_s = float(ckpt.extra.get("wall_s", 0.0))
@@ -567,19 +559,12 @@ def _run_label(model, variant, scene, dim) -> str:
 
 
 # ---- the loop ----------------------------------------------------------------------------------
-def better_checkpoint(alive: int, val: float, best_alive: int, best_val: float, lowest_val: float) -> bool:
-    """Does a validation (alive rollouts over the selection horizon, validation MSE) beat the kept
-    checkpoint's? More alive first, then the lower MSE; survival counts only within
-    SELECT_MSE_FACTOR of the lowest validation MSE seen (an early, nearly static model holds any
-    horizon). A non-finite MSE never wins."""
+def better_checkpoint(held: int, val: float, best_held: int, best_val: float) -> bool:
+    """Does a validation (chunks holding the selection horizon, validation MSE) beat the kept
+    checkpoint's? More chunks held first, then the lower MSE. A non-finite MSE never wins."""
     if not math.isfinite(val):
         return False
-
-    def counted(n: int, v: float) -> int:
-        return n if v <= SELECT_MSE_FACTOR * lowest_val else 0
-
-    return (-counted(alive, val), val) < (-counted(best_alive, best_val), best_val)
-
+    return (-held, val) < (-best_held, best_val)
 
 
 @dataclass
@@ -662,12 +647,13 @@ def _train_loop(trainer: Trainer, state: TrainState, config: TrainConfig, out_di
             if config.eval_every and state.step % config.eval_every == 0:
                 t_eval = time.perf_counter()
                 val = trainer.evaluate(state.params)
-                alive = 0
+                held = 0
                 entry = {"step": state.step, "val_loss": val}
                 if trainer.selection_horizon():
-                    diverged = trainer.horizon_survival(state.params)
-                    alive = sum(d is None for d in diverged)
-                    entry.update(horizon=trainer.selection_horizon(), diverged_at=diverged)
+                    outcomes = trainer.horizon_outcomes(state.params)
+                    held = sum(o.held for o in outcomes)
+                    entry.update(horizon=trainer.selection_horizon(), diverged_at=[o.diverged_at for o in outcomes],
+                                 horizon_mse=[o.mse for o in outcomes], still_mse=[o.still_mse for o in outcomes])  # fmt: skip
                 eval_s += time.perf_counter() - t_eval
                 entry["wall_s"] = elapsed()
                 entry["eval_s"] = eval_s
@@ -678,9 +664,8 @@ def _train_loop(trainer: Trainer, state: TrainState, config: TrainConfig, out_di
                 result.eval_history.append(entry)
                 state.wall_s = elapsed()
                 logger.info("step %d val/loss %.6g", state.step, val)
-                lowest = min([state.best_val_loss] + [e["val_loss"] for e in result.eval_history if math.isfinite(e["val_loss"])])
-                if better_checkpoint(alive, val, state.best_alive, state.best_val_loss, lowest):
-                    state.best_val_loss, state.best_step, state.best_alive = val, state.step, alive
+                if better_checkpoint(held, val, state.best_held, state.best_val_loss):
+                    state.best_val_loss, state.best_step, state.best_held = val, state.step, held
                     trainer.save(state, out_dir / "best", {"val_loss": val})
             if config.checkpoint_every and state.step % config.checkpoint_every == 0:
                 state.wall_s = elapsed()

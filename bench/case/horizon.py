@@ -1,0 +1,55 @@
+"""Rollouts over a horizon, scored for checkpoint selection: did each chunk hold, and did it do
+better than standing still?
+
+A chunk *holds* the horizon when its rollout (no relaxation) never diverged
+(bench.metrics.divergence: non-finite, fluid beyond the walls, 100x the true kinetic energy) and
+its position MSE over the horizon is below that of standing still, every particle left at its
+last input position. The second condition keeps an early, nearly static model from counting: it
+never leaves the domain, and it never beats doing nothing either."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from bench.metrics.evaluate import MetricComputer, MetricConfig
+from bench.relax import RelaxParams
+
+
+@dataclass(frozen=True)
+class HorizonOutcome:
+    diverged_at: int | None  # first diverged step, None if the rollout stayed sane
+    mse: float  # position MSE over the steps it held
+    still_mse: float  # position MSE of standing still over the whole horizon
+
+    @property
+    def held(self) -> bool:
+        return self.diverged_at is None and bool(self.mse < self.still_mse)
+
+
+class HorizonProbe:
+    """The chunks of one split rolled out over `n_steps`; the standing-still MSE of each is
+    computed once."""
+
+    def __init__(self, metadata: dict, chunks: list, isl: int, n_steps: int):
+        self.chunks, self.isl, self.n_steps = chunks, isl, n_steps
+        self.metrics = MetricComputer(metadata, MetricConfig(stride=1, metrics=("mse",)))
+        self.still = [self._still_mse(traj, ptype) for traj, ptype in chunks]
+
+    def _truth(self, traj: np.ndarray) -> np.ndarray:
+        return np.transpose(np.asarray(traj)[:, self.isl : self.isl + self.n_steps], (1, 0, 2))
+
+    def _still_mse(self, traj: np.ndarray, ptype: np.ndarray) -> float:
+        truth = self._truth(traj)
+        frozen = np.broadcast_to(np.asarray(traj)[:, self.isl - 1][None], truth.shape)
+        return float(np.mean(self.metrics.trajectory(frozen, truth, ptype).series["mse"][1]))
+
+    def outcomes(self, sim) -> list[HorizonOutcome]:
+        """`sim` (bench.rollout.Simulator) rolled out on every chunk."""
+        out = []
+        for (traj, ptype), still in zip(self.chunks, self.still):
+            res = sim.rollout(traj, ptype, self.n_steps, RelaxParams())
+            tm = self.metrics.trajectory(res.positions, self._truth(traj), ptype, res.diverged_at)
+            out.append(HorizonOutcome(tm.diverged_at, tm.time_mean("mse"), still))
+        return out
