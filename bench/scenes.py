@@ -353,8 +353,10 @@ def _dam2d() -> Scene:
         presets={
             # paper: 100 kept seeds (of 115; 15 blew up in LagrangeBench's generation)
             "paper": Preset(50, 100, 100, 401, 0, 5000, 395),
-            # 6 time units: collapse, impact on the far wall (t ~ 2.5), run-up and the plunging wave
-            "cpu": Preset(25, 50, 4, 201, 0, 1000, 195),
+            # 6 time units: collapse, impact on the far wall (t ~ 2.5), run-up and the plunging wave;
+            # 8 seeds = 4 train, 2 valid, 2 test: with one validation run the checkpoint selection's
+            # survival said little about the test's (benchmarks/learning_curve.py --test-probe)
+            "cpu": Preset(25, 50, 8, 201, 0, 1000, 195),
             "tiny": Preset(10, 20, 4, 61, 0, 200, 20),
         },
     )  # fmt: skip

@@ -9,7 +9,7 @@ Each policy runs twice: the first pays the compilations of its buffer sizes, the
 the steady cost.
 
     python benchmarks/rollout_grow_policy.py --checkpoint runs/train/cpu/dam2d_gns_g-<key>/best \
-        --dataset datasets/cpu/2D_DAM_1622_0.4kevery50 [--split valid] [--steps 195]
+        --dataset datasets/cpu/2D_DAM_1622_0.8kevery50 [--split valid] [--steps 195]
 """
 
 from __future__ import annotations
