@@ -76,7 +76,7 @@ def survival_probe(dataset: Path, n_steps: int, n_trajs: int, splits: tuple[str,
                           f"{prefix}horizon_mse": [o.mse for o in outcomes],
                           f"{prefix}still_mse": [o.still_mse for o in outcomes]})  # fmt: skip
             print(f"  step {step} {split}: held {sum(o.held for o in outcomes)}/{len(outcomes)}, diverged at "
-                  f"{[o.diverged_at for o in outcomes]}, MSE / still {[round(o.mse / o.still_mse, 3) for o in outcomes]}",
+                  f"{[o.diverged_at for o in outcomes]}, MSE / still {[None if o.mse is None else round(o.mse / o.still_mse, 3) for o in outcomes]}",
                   flush=True)  # fmt: skip
         return entry
 
@@ -122,7 +122,7 @@ def main(argv=None) -> dict:
         line = f"{e['step']:>5} {e['wall_s']:7.0f} {e['wall_s'] - e['eval_s']:8.0f}  {e['val_loss']:.3e}  "
         for prefix in ("", "test_") if args.test_probe else ("",):
             d = e[f"{prefix}diverged_at"]
-            ratio = [f"{m / s:.2f}" for m, s in zip(e[f"{prefix}horizon_mse"], e[f"{prefix}still_mse"])]
+            ratio = ["-" if m is None else f"{m / s:.2f}" for m, s in zip(e[f"{prefix}horizon_mse"], e[f"{prefix}still_mse"])]
             line += f"{'| ' if prefix else ''}{sum(x is None for x in d)}/{len(d)} {d} {ratio}  "
         print(line)
     if args.out:

@@ -130,7 +130,7 @@ def test_a_chunk_holds_only_alive_and_closer_than_standing_still():
 
     assert HorizonOutcome(None, 0.5, 1.0).held
     assert not HorizonOutcome(None, 1.0, 1.0).held  # a model that does no better than not moving
-    assert not HorizonOutcome(None, float("nan"), 1.0).held
+    assert not HorizonOutcome(None, float("nan"), 1.0).held and not HorizonOutcome(None, None, 1.0).held
     assert not HorizonOutcome(40, 0.1, 1.0).held  # closer, but it left the domain at step 40
     inf = float("inf")
     assert better_checkpoint(0, 1e-3, 0, inf)  # anything finite beats nothing kept

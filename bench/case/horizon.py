@@ -20,12 +20,12 @@ from bench.relax import RelaxParams
 @dataclass(frozen=True)
 class HorizonOutcome:
     diverged_at: int | None  # first diverged step, None if the rollout stayed sane
-    mse: float  # position MSE over the steps it held
+    mse: float | None  # position MSE over the steps it held (None: no finite step, or none held)
     still_mse: float  # position MSE of standing still over the whole horizon
 
     @property
     def held(self) -> bool:
-        return self.diverged_at is None and bool(self.mse < self.still_mse)
+        return self.diverged_at is None and self.mse is not None and bool(self.mse < self.still_mse)
 
 
 class HorizonProbe:
@@ -51,5 +51,7 @@ class HorizonProbe:
         for (traj, ptype), still in zip(self.chunks, self.still):
             res = sim.rollout(traj, ptype, self.n_steps, RelaxParams())
             tm = self.metrics.trajectory(res.positions, self._truth(traj), ptype, res.diverged_at)
-            out.append(HorizonOutcome(tm.diverged_at, tm.time_mean("mse"), still))
+            mse = tm.time_mean("mse")
+            # None, not NaN: the outcomes go into JSON (checkpoints, eval histories)
+            out.append(HorizonOutcome(tm.diverged_at, mse if np.isfinite(mse) else None, still))
         return out
