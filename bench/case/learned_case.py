@@ -14,7 +14,7 @@ from typing import Any
 import jax
 import numpy as np
 
-from bench.case.step import StepStatic
+from bench.case.step import StepStatic, graph_features
 from bench.data.h5format import split_particle_types
 from bench.data.metadata import load_metadata, model_periodicity
 from bench.models.gns import GNS
@@ -67,13 +67,14 @@ class LearnedCase:
     def parameter_shapes(self, window: np.ndarray, particle_type: np.ndarray) -> Any:
         """The model's parameters as a shape/dtype pytree (traced, never run), from one input
         window (N, isl, dim): a checkpoint's target structure."""
-        from bench.case.step import graph_features
-
         nbrs = nb.allocate(self.graph, window[:, self.isl - 1])
-        feats, _ = jax.jit(lambda w, p, n, s: graph_features(self.step_static, w, p, n, s))(
-            window, particle_type, nbrs, self.stats
-        )
-        return jax.eval_shape(self.model.init, jax.random.PRNGKey(self.config.seed), feats, particle_type)
+
+        def init(window, particle_type, nbrs, stats):
+            feats, _ = graph_features(self.step_static, window, particle_type, nbrs, stats)
+            return self.model.init(jax.random.PRNGKey(self.config.seed), feats, particle_type)
+
+        # the features are traced with the model, not computed: nothing here is compiled
+        return jax.eval_shape(init, window, particle_type, nbrs, self.stats)
 
 
 def build_model(config, dim: int, fcfg: FeatureConfig, particle_types: list[np.ndarray] | None):
