@@ -29,19 +29,27 @@ def reference_pairs(r, box, periodic, cutoff):
      ((1.0, 0.6), (True, True)),  # 2 cells along y
      ((3.0, 2.0), (False, True))],
 )  # fmt: skip
-def test_same_pairs_as_kdtree(box, periodic):
+@pytest.mark.parametrize("half", [False, True])
+def test_same_pairs_as_kdtree(box, periodic, half):
     rng = np.random.default_rng(0)
     box = np.asarray(box)
     n = 600
     r = rng.uniform(0, 1, (n, len(box))) * box
     cutoff, skin = 0.25, 0.04
     disp, _ = box_space(box, periodic)
-    fns = CellListFns(disp, box, periodic, cutoff, skin)
+    fns = CellListFns(disp, box, periodic, cutoff, skin, half=half)
+
+    def reference(r):
+        full = reference_pairs(r, box, np.asarray(periodic), cutoff + skin)
+        return {(a, b) for a, b in full if b < a} if half else full  # a half list: j < i only
+
     nbrs = fns.allocate(r)
     assert not bool(nbrs.did_buffer_overflow)
     got = pair_set(nbrs.idx, n)
     # the list holds every pair within cutoff + skin, and nothing beyond it
-    assert got == reference_pairs(r, box, np.asarray(periodic), cutoff + skin)
+    assert got == reference(r)
+    if half:
+        assert 2 * len(got) + n == len(reference_pairs(r, box, np.asarray(periodic), cutoff + skin))
     i = np.asarray(nbrs.idx[1])
     assert np.all(np.diff(i) >= 0), "i must be sorted for sorted segment sums"
     # after a small move the list is kept; after a large one it is rebuilt and still exact
@@ -50,7 +58,7 @@ def test_same_pairs_as_kdtree(box, periodic):
     moved = np.where(periodic, np.mod(r + rng.normal(0, 0.05, r.shape), box), np.clip(r + rng.normal(0, 0.05, r.shape), 0, box - 1e-9))
     rebuilt = nbrs.update(moved)
     if not bool(rebuilt.did_buffer_overflow):
-        assert pair_set(rebuilt.idx, n) == reference_pairs(moved, box, np.asarray(periodic), cutoff + skin)
+        assert pair_set(rebuilt.idx, n) == reference(moved)
 
 
 def test_overflow_is_flagged():

@@ -171,3 +171,37 @@ def test_very_low_viscosity_stays_finite_and_bounded():
     assert np.isfinite(np.asarray(state.u)).all()
     e1 = float(jnp.sum(state.u**2))
     assert 0.3 * e0 < e1 <= 1.01 * e0
+
+
+@pytest.mark.parametrize(
+    "name,stage,backend",
+    [("dam2d", "production", "auto"),  # walls, gravity in the wall pressure, artificial viscosity
+     ("ldc2d", "production", "cells"),  # a moving lid
+     ("rpf2d", "production", "jaxmd"),  # an external force, background pressure
+     ("tgv2d", "relaxation", "auto")],  # the transport-velocity terms
+)  # fmt: skip
+def test_half_pair_list_gives_the_full_lists_physics(name, stage, backend):
+    from bench.sph.setups import prescribed_wall_velocity, relaxation_config
+
+    scene = get_scene(name)
+    r, tags = scene.initial_lattice("tiny")
+    fluid = tags == FLUID
+    dx = scene.dx("tiny")
+    rng = np.random.default_rng(5)
+    r = r + np.where(fluid[:, None], rng.uniform(-0.2, 0.2, r.shape) * dx, 0.0)
+    box = np.asarray(scene.box("tiny"))
+    r = np.where(np.asarray(scene.periodic), np.mod(r, box), r)
+    u = np.where(fluid[:, None], rng.normal(0.0, 0.3, r.shape), 0.0)
+    make_config = production_config if stage == "production" else relaxation_config
+    states, capacity = {}, {}
+    for half in (False, True):
+        solver = SPHSolver(make_config(scene, "tiny", neighbor_backend=backend, half_pairs=half), tags, prescribed_wall_velocity(scene, tags))
+        state, nbrs = solver.initial_state(r, u)
+        later, nbrs = solver.advance(state, nbrs, 20)
+        states[half], capacity[half] = (state, later), nbrs.idx.shape[1]
+    assert capacity[True] < 0.55 * capacity[False]  # each pair once
+    for full, half in zip(states[False], states[True]):
+        for field, a, b in zip(full._fields, full, half):
+            scale = max(float(jnp.max(jnp.abs(a))), 1.0)
+            assert float(jnp.max(jnp.abs(a - b))) < 1e-12 * scale, field
+    assert float(jnp.max(jnp.abs(states[False][1].u - u))) > 1e-3  # the 20 steps did move the fluid

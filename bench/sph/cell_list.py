@@ -6,7 +6,8 @@ preset) have one or two. Here the neighbouring cells along each axis are dedupli
 (one cell: itself; two cells: both), so any box works with the same O(N) search.
 
 The list has jax-md's sparse layout and interface: `idx` is (2, capacity) holding (j, i) with
-i ascending and padding index N; `update(r)` rebuilds only when a particle moved more than half
+i ascending and padding index N (with `half`, only the pairs with j < i, as jax-md's
+OrderedSparse); `update(r)` rebuilds only when a particle moved more than half
 the skin since the last build; `did_buffer_overflow` is set when a cell or the pair buffer was
 too small, and the caller must re-allocate. `overflow` says which (CELL_SHORT | PAIR_SHORT), so
 the caller grows only that buffer: padded pairs cost as much as real ones, and particles piling
@@ -38,6 +39,7 @@ class CellGrid:
     skin: float
     cell_capacity: int
     pair_capacity: int
+    half: bool = False  # each unordered pair once (j < i), no self pairs: jax-md's OrderedSparse
 
 
 @jax.tree_util.register_dataclass
@@ -92,13 +94,13 @@ def bucket_cell_slots(n: int) -> int:
     return 4 * -(-n // 4) if n < 32 else bucket(n)
 
 
-def make_grid(box, periodic, cutoff: float, skin: float, cell_capacity: int, pair_capacity: int) -> CellGrid:
+def make_grid(box, periodic, cutoff: float, skin: float, cell_capacity: int, pair_capacity: int, half: bool = False) -> CellGrid:
     box = np.asarray(box, dtype=float)
     reach = cutoff + skin
     n = tuple(max(1, int(np.floor(b / reach))) for b in box)
     size = tuple(float(b / k) for b, k in zip(box, n))
     offsets = tuple(itertools.product(*(_axis_offsets(k, p) for k, p in zip(n, periodic))))
-    return CellGrid(n, size, offsets, tuple(bool(p) for p in periodic), reach, skin, cell_capacity, pair_capacity)
+    return CellGrid(n, size, offsets, tuple(bool(p) for p in periodic), reach, skin, cell_capacity, pair_capacity, half)
 
 
 def _cells(r, grid: CellGrid):
@@ -144,6 +146,8 @@ def _candidates(r, grid: CellGrid, displacement):
     rj = r[jnp.minimum(j, n_particles - 1)]
     d = displacement(r[:, None, :], rj)
     close = (jnp.sum(d * d, axis=-1) < grid.cutoff**2) & (j < n_particles)
+    if grid.half:
+        close = close & (j < jnp.arange(n_particles)[:, None])
     return j, close, cell_overflow
 
 
@@ -193,8 +197,10 @@ class CellListFns:
     not on what ran before it in the process.
     """
 
-    def __init__(self, displacement, box, periodic, cutoff: float, skin: float, capacity_multiplier: float = 1.25):
+    def __init__(self, displacement, box, periodic, cutoff: float, skin: float, capacity_multiplier: float = 1.25,
+                 half: bool = False):  # fmt: skip
         self.displacement = displacement
+        self.half = half
         self.box = np.asarray(box, dtype=float)
         self.periodic = tuple(periodic)
         self.cutoff = cutoff
@@ -210,13 +216,13 @@ class CellListFns:
     def allocate(self, r, extra_capacity: int = 0) -> CellNeighborList:
         r_np = np.asarray(r)
         n = len(r_np)
-        probe = make_grid(self.box, self.periodic, self.cutoff, self.skin, 1, 1)
+        probe = make_grid(self.box, self.periodic, self.cutoff, self.skin, 1, 1, self.half)
         cells = np.clip(np.floor(r_np / np.asarray(probe.cell_size)).astype(int), 0, np.asarray(probe.n_cells) - 1)
         _, occupancy = np.unique(cells, axis=0, return_counts=True)
         cell_need = int(np.ceil(occupancy.max() * self.capacity_multiplier)) + 1
         last = self._last_grid.get(n)
         reuse_cells = last is not None and cell_need <= last.cell_capacity < 2 * cell_need
-        grid = last if reuse_cells else make_grid(self.box, self.periodic, self.cutoff, self.skin, bucket_cell_slots(cell_need), 1)
+        grid = last if reuse_cells else make_grid(self.box, self.periodic, self.cutoff, self.skin, bucket_cell_slots(cell_need), 1, self.half)
         n_pairs = int(_count_pairs(jnp.asarray(r), dataclasses.replace(grid, pair_capacity=1), self.displacement))
         pair_need = int(n_pairs * self.capacity_multiplier) + n * extra_capacity
         if not (reuse_cells and pair_need <= last.pair_capacity < 2 * pair_need):

@@ -9,7 +9,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from bench.sph.pairs import Pairs, sum_over_i
+from bench.sph.pairs import Pairs, sum_antisymmetric
 
 ARTIFICIAL_SOUND_SPEED = 10.0  # jax-sph hard-codes c_ab = 10 * u_ref with u_ref = 1, also for DAM (c0 = 14.1)
 
@@ -32,7 +32,7 @@ def pressure_viscous_acceleration(
         a = a + eta * (u[i] - u[j])
     if stress is not None:
         a = a + 0.5 * jnp.einsum("pab,pb->pa", stress[i] + stress[j], pairs.r_ij)
-    return sum_over_i(c_ij[:, None] * a, pairs, n)
+    return sum_antisymmetric(c_ij[:, None] * a, pairs, n)  # c_ij symmetric, every term of a antisymmetric
 
 
 def transport_stress(rho: jax.Array, u: jax.Array, v: jax.Array) -> jax.Array:
@@ -42,7 +42,7 @@ def transport_stress(rho: jax.Array, u: jax.Array, v: jax.Array) -> jax.Array:
 
 def background_pressure_acceleration(c_ij: jax.Array, pairs: Pairs, p_b: float, n: int) -> jax.Array:
     """Σ_j c_ij p_b r_ij: the background-pressure push that homogenises particles (p_b < 0 repels)."""
-    return sum_over_i((c_ij * p_b)[:, None] * pairs.r_ij, pairs, n)
+    return sum_antisymmetric((c_ij * p_b)[:, None] * pairs.r_ij, pairs, n)
 
 
 def artificial_viscosity_acceleration(
@@ -56,4 +56,4 @@ def artificial_viscosity_acceleration(
     rho_bar = 0.5 * (rho[i] + rho[j])
     scale = mass * alpha * h * ARTIFICIAL_SOUND_SPEED * u_dot_r * dw_ij * pairs.inv_d
     scale = jnp.where(both_fluid, scale / (rho_bar * (pairs.d**2 + 0.01 * h * h)), 0.0)
-    return sum_over_i(scale[:, None] * pairs.r_ij, pairs, n)
+    return sum_antisymmetric(scale[:, None] * pairs.r_ij, pairs, n)  # scale is symmetric

@@ -63,6 +63,7 @@ class SPHConfig:
     neighbor_skin: float = 0.0  # Verlet skin in units of dx; 0 rebuilds every step as jax-sph
     capacity_multiplier: float = 1.25
     neighbor_backend: str = "auto"  # jax-md where it has a cell list (>= 3 cells per axis), else bench/sph/cell_list.py; "jaxmd" | "cells" force one
+    half_pairs: bool = True  # each pair once, its terms scattered to both particles (bench/sph/pairs.py); False: every directed pair
 
     @property
     def mass(self) -> float:
@@ -101,7 +102,7 @@ class SPHSolver:
             few_cells = any(b / (self.kernel.cutoff + skin) < 3 for b in c.box)
             backend = "cells" if few_cells else "jaxmd"
         if backend == "cells":
-            self.neighbor_fn = CellListFns(self.displacement, c.box, c.periodic, self.kernel.cutoff, skin, c.capacity_multiplier)
+            self.neighbor_fn = CellListFns(self.displacement, c.box, c.periodic, self.kernel.cutoff, skin, c.capacity_multiplier, half=c.half_pairs)
         elif backend == "jaxmd":
             self.neighbor_fn = partition.neighbor_list(
                 self.displacement,
@@ -110,11 +111,12 @@ class SPHSolver:
                 dr_threshold=skin,
                 capacity_multiplier=c.capacity_multiplier,
                 mask_self=False,
-                format=partition.Sparse,
+                format=partition.OrderedSparse if c.half_pairs else partition.Sparse,
             )
         else:
             raise ValueError(f"neighbor_backend must be 'jaxmd', 'cells' or 'auto', got {backend!r}")
         self.neighbor_backend = backend
+        self.w_self = float(self.kernel.w(0.0))  # the self term of the summation density on a half list
         self._advance = jax.jit(self._advance_impl, static_argnums=2)
         self._forward_jit = jax.jit(self.forward)
         self._update = jax.jit(lambda nbrs, r: nbrs.update(r))
@@ -125,13 +127,13 @@ class SPHSolver:
     def forward(self, r, u, v, rho_prev, idx, dt):
         """Accelerations and thermodynamic state at positions r: (dudt, dvdt, rho, p)."""
         c, n, kernel = self.config, self.n, self.kernel
-        pairs = pair_geometry(r, idx, self.displacement, coincide=1e-9 * c.dx)
+        pairs = pair_geometry(r, idx, self.displacement, coincide=1e-9 * c.dx, half=c.half_pairs)
         w = jnp.where(pairs.valid, kernel.w(pairs.d), 0.0)
         dw = jnp.where(pairs.valid, kernel.grad_w(pairs.d), 0.0)
         if c.density_evolution:
             rho = rho_prev + dt * continuity_density_rate(rho_prev, u, dw, pairs, c.mass, n)
         else:
-            rho = summation_density(w, pairs, c.mass, n)
+            rho = summation_density(w, pairs, c.mass, n, self.w_self)
         p = self.eos.pressure(rho)
         g = c.force(r) if c.force is not None else None
         u_ghost = u

@@ -12,7 +12,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from bench.sph.pairs import Pairs, sum_over_i
+from bench.sph.pairs import Pairs, sum_directed
 
 
 def wall_state(
@@ -27,15 +27,24 @@ def wall_state(
     n: int,
 ) -> tuple[jax.Array, jax.Array]:
     """(ghost velocity, pressure) for all particles; fluid entries are returned unchanged."""
-    j = pairs.j
-    w_f = w_ij * fluid[j]
-    shepard = sum_over_i(w_f, pairs, n)
+    i, j = jnp.minimum(pairs.i, n - 1), jnp.minimum(pairs.j, n - 1)
+    w_f_ij, w_f_ji = w_ij * fluid[j], w_ij * fluid[i]  # W_ij seen from i counts only a fluid j
+
+    def shepard_sum(x: jax.Array) -> jax.Array:
+        """Σ_f x_f W_if at every particle i."""
+        to_i = (w_f_ij * x[j].T).T
+        to_j = (w_f_ji * x[i].T).T
+        return sum_directed(to_i, to_j, pairs, n)
+
+    shepard = sum_directed(w_f_ij, w_f_ji, pairs, n)
     safe = jnp.where(shepard > 0, shepard, 1.0)
-    u_tilde = sum_over_i(w_f[:, None] * u[j], pairs, n) / safe[:, None]
-    p_num = sum_over_i(w_f * p[j], pairs, n)
+    u_tilde = shepard_sum(u) / safe[:, None]
+    p_num = shepard_sum(p)
     if g_at_r is not None:
-        i = jnp.minimum(pairs.i, n - 1)
-        p_num = p_num + sum_over_i(w_f * rho[j] * jnp.sum(g_at_r[i] * pairs.r_ij, axis=-1), pairs, n)
+        # g(r_w) · r_wf: r_ij from i, r_ji = -r_ij from j
+        g_dot_i = jnp.sum(g_at_r[i] * pairs.r_ij, axis=-1)
+        g_dot_j = -jnp.sum(g_at_r[j] * pairs.r_ij, axis=-1)
+        p_num = p_num + sum_directed(w_f_ij * rho[j] * g_dot_i, w_f_ji * rho[i] * g_dot_j, pairs, n)
     p_wall = jnp.where(shepard > 0, p_num / safe, 0.0)
     u_wall = 2.0 * u_prescribed - jnp.where(shepard[:, None] > 0, u_tilde, 0.0)
     return jnp.where(fluid[:, None], u, u_wall), jnp.where(fluid, p, p_wall)
