@@ -25,6 +25,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from bench.sph.space import minimum_image
+
 CELL_SHORT = 1  # bits of CellNeighborList.overflow: a cell held more particles than its slots
 PAIR_SHORT = 2  # more pairs within the cutoff than the pair buffer holds
 
@@ -40,6 +42,7 @@ class CellGrid:
     cell_capacity: int
     pair_capacity: int
     half: bool = False  # each unordered pair once (j < i), no self pairs: jax-md's OrderedSparse
+    box: tuple[float, ...] = ()
 
 
 @jax.tree_util.register_dataclass
@@ -100,7 +103,8 @@ def make_grid(box, periodic, cutoff: float, skin: float, cell_capacity: int, pai
     n = tuple(max(1, int(np.floor(b / reach))) for b in box)
     size = tuple(float(b / k) for b, k in zip(box, n))
     offsets = tuple(itertools.product(*(_axis_offsets(k, p) for k, p in zip(n, periodic))))
-    return CellGrid(n, size, offsets, tuple(bool(p) for p in periodic), reach, skin, cell_capacity, pair_capacity, half)
+    return CellGrid(n, size, offsets, tuple(bool(p) for p in periodic), reach, skin, cell_capacity, pair_capacity, half,
+                    tuple(float(b) for b in box))  # fmt: skip
 
 
 def _cells(r, grid: CellGrid):
@@ -143,9 +147,18 @@ def _candidates(r, grid: CellGrid, displacement):
     valid = inside[..., None] & (slot < count[nid][..., None])
     j = order[jnp.clip(k, 0, n_particles - 1)]
     j = jnp.where(valid, j, n_particles).reshape(n_particles, -1)
-    rj = r[jnp.minimum(j, n_particles - 1)]
-    d = displacement(r[:, None, :], rj)
-    close = (jnp.sum(d * d, axis=-1) < grid.cutoff**2) & (j < n_particles)
+    # the distance axis by axis: gathers and arithmetic on (N, K*C) planes vectorise, where
+    # (N, K*C, dim) rows of 2 or 3 do not (~20x slower on a CPU); the minimum image is
+    # box_space's, along the periodic axes
+    j_safe = jnp.minimum(j, n_particles - 1)
+    d2 = jnp.zeros(j.shape, r.dtype)
+    for axis, (length, wrapped) in enumerate(zip(grid.box, grid.periodic)):
+        x = r[:, axis]
+        d = x[:, None] - x[j_safe]
+        if wrapped:
+            d = minimum_image(d, length)
+        d2 = d2 + d * d
+    close = (d2 < grid.cutoff**2) & (j < n_particles)
     if grid.half:
         close = close & (j < jnp.arange(n_particles)[:, None])
     return j, close, cell_overflow
@@ -155,13 +168,15 @@ def _build(r, grid: CellGrid, displacement):
     n_particles = r.shape[0]
     j, close, cell_overflow = _candidates(r, grid, displacement)
     flat_close = close.reshape(-1)
-    position = jnp.cumsum(flat_close) - 1
-    n_pairs = position[-1] + 1
-    target = jnp.where(flat_close, position, grid.pair_capacity)  # out of range: dropped
-    i_all = jnp.broadcast_to(jnp.arange(n_particles, dtype=jnp.int32)[:, None], close.shape).reshape(-1)
-    j_all = j.reshape(-1).astype(jnp.int32)
-    idx_i = jnp.full(grid.pair_capacity, n_particles, jnp.int32).at[target].set(i_all, mode="drop")
-    idx_j = jnp.full(grid.pair_capacity, n_particles, jnp.int32).at[target].set(j_all, mode="drop")
+    count = jnp.cumsum(flat_close.astype(jnp.int32))  # close candidates up to and including each
+    n_pairs = count[-1]
+    # pair p is the (p+1)-th close candidate: a search, then gathers. Scattering every candidate
+    # to its slot instead costs ~2.5x the whole build on a CPU (the scatter input is 15x the list)
+    source = jnp.searchsorted(count, jnp.arange(1, grid.pair_capacity + 1, dtype=jnp.int32), side="left")
+    filled = source < flat_close.shape[0]
+    source = jnp.minimum(source, flat_close.shape[0] - 1)
+    idx_i = jnp.where(filled, source // close.shape[1], n_particles).astype(jnp.int32)
+    idx_j = jnp.where(filled, j.reshape(-1)[source], n_particles).astype(jnp.int32)
     overflow = jnp.where(cell_overflow, CELL_SHORT, 0) | jnp.where(n_pairs > grid.pair_capacity, PAIR_SHORT, 0)
     return jnp.stack([idx_j, idx_i]), overflow.astype(jnp.int32)
 

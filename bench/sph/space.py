@@ -32,10 +32,24 @@ def _cached_box_space(box: tuple[float, ...], periodic: tuple[bool, ...]) -> tup
     return _box_space(np.asarray(box, dtype=float), np.asarray(periodic, dtype=bool))
 
 
+def minimum_image(d, length, inv_length=None):
+    """d - L round(d / L): the image of d in [-L/2, L/2].
+
+    Rather than jax-md's mod(d + L/2, L) - L/2: the same image, exact where no wrap is needed,
+    and a multiply-add instead of a float modulo, which costs several times the rest of a pair's
+    geometry on a CPU. The constants take d's dtype, so float32 positions stay float32 under
+    jax_enable_x64.
+    """
+    inv_length = 1.0 / length if inv_length is None else inv_length
+    return d - jnp.asarray(length, d.dtype) * jnp.round(d * jnp.asarray(inv_length, d.dtype))
+
+
 def _box_space(box, periodic) -> tuple[Callable, Callable]:
+    inv_box = 1.0 / box
+
     def displacement(ra, rb, **unused_kwargs):  # jax-md passes t=, box= keywords
         d = ra - rb
-        return jnp.where(periodic, jnp.mod(d + box / 2, box) - box / 2, d)
+        return jnp.where(periodic, minimum_image(d, box, inv_box), d)
 
     def shift(r, dr):
         r = r + dr
