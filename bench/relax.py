@@ -134,6 +134,8 @@ class Relaxation:
         self.wall_velocity = jnp.asarray(u * g.frame_time / g.dx)
         self.skin = float(skin)
         self.neighbor_fn = neighbor_fns(g, skin, capacity_multiplier)
+        self.half = self.neighbor_fn.half  # the pair sums follow the list (bench/sph/pairs.py)
+        self.w_self = float(self.kernel.w(0.0))
         self._first_list = None  # the last list `first_list` allocated (its buffer sizes are reused)
 
     # ---- neighbours (not jittable: allocation) ------------------------------------------------
@@ -166,9 +168,9 @@ class Relaxation:
     # ---- physics (pure, jittable) -------------------------------------------------------------
     def density(self, r_hat: jax.Array, idx: jax.Array) -> jax.Array:
         """Thresholded summation density (the relaxation's rho, before the wall condition)."""
-        pairs = pair_geometry(r_hat, idx, self.displacement, coincide=1e-12)
+        pairs = pair_geometry(r_hat, idx, self.displacement, coincide=1e-12, half=self.half)
         w = jnp.where(pairs.valid, self.kernel.w(pairs.d), 0.0)
-        return self._threshold(summation_density(w, pairs, 1.0, self.n))
+        return self._threshold(summation_density(w, pairs, 1.0, self.n, self.w_self))
 
     def _threshold(self, rho: jax.Array) -> jax.Array:
         if not self.rho_threshold:
@@ -179,10 +181,10 @@ class Relaxation:
     def acceleration(self, r_hat, r_prev_hat, idx, beta, viscous: bool) -> jax.Array:
         """a_i = -grad(p)/rho (+ beta nu-term), zero for non-fluid particles (dx units)."""
         n = self.n
-        pairs = pair_geometry(r_hat, idx, self.displacement, coincide=1e-12)
+        pairs = pair_geometry(r_hat, idx, self.displacement, coincide=1e-12, half=self.half)
         w = jnp.where(pairs.valid, self.kernel.w(pairs.d), 0.0)
         dw = jnp.where(pairs.valid, self.kernel.grad_w(pairs.d), 0.0)
-        rho = self._threshold(summation_density(w, pairs, 1.0, n))
+        rho = self._threshold(summation_density(w, pairs, 1.0, n, self.w_self))
         p = self.eos.pressure(rho)
         u = self.displacement(r_hat, r_prev_hat)
         if self.has_walls:

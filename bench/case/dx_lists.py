@@ -6,9 +6,6 @@ from __future__ import annotations
 
 import functools
 
-import jax.numpy as jnp
-from jax_md import partition
-
 from bench.case.geometry import DxGeometry
 from bench.sph.cell_list import CellListFns
 from bench.sph.space import box_space
@@ -18,19 +15,13 @@ DEFAULT_SKIN = 0.5  # in dx
 
 
 @functools.lru_cache(maxsize=64)
-def neighbor_fns(geometry: DxGeometry, skin: float = DEFAULT_SKIN, capacity_multiplier: float = 1.25):
-    """The 3 dx list: jax-md's cell list where the box is fully periodic with >= 3 cells per axis,
-    else bench/sph/cell_list.py (which also handles particles that left a walled box: they are
-    clipped into the border cells, not wrapped, so no pair is lost). One object per geometry:
-    the list's functions are static data of jitted code, so rollouts share compilations."""
+def neighbor_fns(geometry: DxGeometry, skin: float = DEFAULT_SKIN, capacity_multiplier: float = 1.25) -> CellListFns:
+    """The relaxation's 3 dx list: a half list (each pair once, bench/sph/pairs.py) from
+    bench/sph/cell_list.py, which also handles particles that left a walled box (they are clipped
+    into the border cells, not wrapped, so no pair is lost). One object per geometry: the list's
+    functions are static data of jitted code, so rollouts share compilations."""
     displacement, _ = box_space(geometry.box, geometry.periodic)
-    few_cells = any(b / (CUTOFF + skin) < 3 for b in geometry.box)
-    if all(geometry.periodic) and not few_cells:
-        return partition.neighbor_list(
-            displacement, jnp.asarray(geometry.box), CUTOFF, dr_threshold=skin,
-            capacity_multiplier=capacity_multiplier, mask_self=False, format=partition.Sparse,
-        )  # fmt: skip
-    return CellListFns(displacement, geometry.box, geometry.periodic, CUTOFF, skin, capacity_multiplier)
+    return CellListFns(displacement, geometry.box, geometry.periodic, CUTOFF, skin, capacity_multiplier, half=True)
 
 
 @functools.lru_cache(maxsize=64)

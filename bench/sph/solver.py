@@ -62,7 +62,7 @@ class SPHConfig:
     force: Callable | None = None  # f(r) for positions (N, dim), jax.numpy
     neighbor_skin: float = 0.0  # Verlet skin in units of dx; 0 rebuilds every step as jax-sph
     capacity_multiplier: float = 1.25
-    neighbor_backend: str = "auto"  # jax-md where it has a cell list (>= 3 cells per axis), else bench/sph/cell_list.py; "jaxmd" | "cells" force one
+    neighbor_backend: str = "auto"  # bench/sph/cell_list.py ("cells"); "jaxmd": jax-md's neighbour list, the same pairs
     half_pairs: bool = True  # each pair once, its terms scattered to both particles (bench/sph/pairs.py); False: every directed pair
 
     @property
@@ -99,8 +99,7 @@ class SPHSolver:
         skin = c.neighbor_skin * c.dx
         backend = c.neighbor_backend
         if backend == "auto":
-            few_cells = any(b / (self.kernel.cutoff + skin) < 3 for b in c.box)
-            backend = "cells" if few_cells else "jaxmd"
+            backend = "cells"  # faster than jax-md's at every size measured (benchmarks/sph_throughput.py --backends)
         if backend == "cells":
             self.neighbor_fn = CellListFns(self.displacement, c.box, c.periodic, self.kernel.cutoff, skin, c.capacity_multiplier, half=c.half_pairs)
         elif backend == "jaxmd":
