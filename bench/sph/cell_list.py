@@ -1,9 +1,11 @@
-"""A cell-list neighbour list for boxes with few cells along an axis.
+"""The cell-list neighbour list of the solver, the relaxation, the model graphs and the metrics.
 
 jax-md's cell list needs at least three cells of size (cutoff + skin) along every axis and
 otherwise falls back to all N² pairs. The 3D channel and cavity (z = 0.5 = 6 dx at the cpu
 preset) have one or two. Here the neighbouring cells along each axis are deduplicated instead
-(one cell: itself; two cells: both), so any box works with the same O(N) search.
+(one cell: itself; two cells: both), so any box works with the same O(N) search. Its build is
+also cheaper than jax-md's on a CPU (the candidates' distances axis by axis, the pairs gathered
+by a search rather than scattered).
 
 The list has jax-md's sparse layout and interface: `idx` is (2, capacity) holding (j, i) with
 i ascending and padding index N (with `half`, only the pairs with j < i, as jax-md's
