@@ -66,7 +66,7 @@ class CellNeighborList:
         moved = jnp.max(jnp.sum(d * d, axis=-1)) > (0.5 * self.grid.skin) ** 2
 
         def rebuild(_):
-            idx, overflow = _build(r, self.grid, self.displacement)
+            idx, overflow = _build(r, self.grid)
             return idx, r, overflow | self.overflow
 
         def keep(_):
@@ -122,7 +122,7 @@ def _flat(c, n_cells):
     return flat
 
 
-def _candidates(r, grid: CellGrid, displacement):
+def _candidates(r, grid: CellGrid):
     """Candidate partners j (N, K*C) from the neighbouring cells, padded with N, and which are
     within the cutoff; plus whether a cell held more particles than its capacity."""
     r = jnp.asarray(r)
@@ -166,9 +166,9 @@ def _candidates(r, grid: CellGrid, displacement):
     return j, close, cell_overflow
 
 
-def _build(r, grid: CellGrid, displacement):
+def _build(r, grid: CellGrid):
     n_particles = r.shape[0]
-    j, close, cell_overflow = _candidates(r, grid, displacement)
+    j, close, cell_overflow = _candidates(r, grid)
     flat_close = close.reshape(-1)
     count = jnp.cumsum(flat_close.astype(jnp.int32))  # close candidates up to and including each
     n_pairs = count[-1]
@@ -183,15 +183,15 @@ def _build(r, grid: CellGrid, displacement):
     return jnp.stack([idx_j, idx_i]), overflow.astype(jnp.int32)
 
 
-def _count_pairs(r, grid: CellGrid, displacement) -> jax.Array:
+def _count_pairs(r, grid: CellGrid) -> jax.Array:
     """The number of pairs within the cutoff, without a pair buffer (sizes `allocate`'s)."""
-    return jnp.sum(_candidates(r, grid, displacement)[1])
+    return jnp.sum(_candidates(r, grid)[1])
 
 
 # Allocation runs outside any jit; compiled whole, each new shape costs one compilation instead of
 # one per jnp operation (the tiny chain compiled ~50 small executables per allocation).
-_build_jit = jax.jit(_build, static_argnums=(1, 2))
-_count_pairs = jax.jit(_count_pairs, static_argnums=(1, 2))
+_build_jit = jax.jit(_build, static_argnums=1)
+_count_pairs = jax.jit(_count_pairs, static_argnums=1)
 
 
 _INSTANCES: "weakref.WeakSet[CellListFns]" = weakref.WeakSet()
@@ -240,10 +240,10 @@ class CellListFns:
         last = self._last_grid.get(n)
         reuse_cells = last is not None and cell_need <= last.cell_capacity < 2 * cell_need
         grid = last if reuse_cells else make_grid(self.box, self.periodic, self.cutoff, self.skin, bucket_cell_slots(cell_need), 1, self.half)
-        n_pairs = int(_count_pairs(jnp.asarray(r), dataclasses.replace(grid, pair_capacity=1), self.displacement))
+        n_pairs = int(_count_pairs(jnp.asarray(r), dataclasses.replace(grid, pair_capacity=1)))
         pair_need = int(n_pairs * self.capacity_multiplier) + n * extra_capacity
         if not (reuse_cells and pair_need <= last.pair_capacity < 2 * pair_need):
             grid = dataclasses.replace(grid, pair_capacity=bucket(pair_need))
         self._last_grid[n] = grid
-        idx, overflow = _build_jit(jnp.asarray(r), grid, self.displacement)
+        idx, overflow = _build_jit(jnp.asarray(r), grid)
         return CellNeighborList(idx, jnp.asarray(r), overflow, grid, self.displacement)
