@@ -1,0 +1,63 @@
+"""bench.host_allocator: what `import bench` sets up, and that freed XLA buffers are reused."""
+
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="glibc malloc settings are Linux-only")
+
+PROBE = r"""
+import json, os, resource
+import bench
+from bench.host_allocator import configure_host_allocator
+import jax, jax.numpy as jnp
+x = jnp.ones((16 << 20,), jnp.float32)  # 64 MB
+# a scalar out of 64 MB temporaries: XLA allocates them at each call and frees them at its end
+reduce = jax.jit(lambda x: jnp.cumsum(jnp.sin(x) * 2.0)[::-1].sum())
+per_call = []
+for _ in range(12):
+    r0 = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+    reduce(x).block_until_ready()
+    per_call.append(resource.getrusage(resource.RUSAGE_SELF).ru_minflt - r0)
+# the median call: the heap grows to its peak over the first calls (XLA frees a call's buffers
+# while the next one allocates), then a call is served from it
+faults = sorted(per_call)[len(per_call) // 2]
+import subprocess, sys
+child = subprocess.run([sys.executable, "-c", "import bench; from bench.host_allocator import configure_host_allocator as c; print(c())"],
+                       capture_output=True, text=True, check=True).stdout.strip()
+print(json.dumps({"setting": configure_host_allocator(), "faults_per_call": faults,
+                  "tunables": os.environ.get("GLIBC_TUNABLES", ""), "child": child}))
+"""
+
+
+def probe(**env) -> dict:
+    base = {k: v for k, v in os.environ.items() if k not in ("BENCH_HOST_ALLOCATOR", "GLIBC_TUNABLES")}
+    out = subprocess.run([sys.executable, "-c", PROBE], env={**base, **env}, capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr[-2000:]
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def test_freed_buffers_are_reused_and_children_start_on_huge_pages():
+    default, system = probe(), probe(BENCH_HOST_ALLOCATOR="system")
+    assert default["setting"] == "reuse" and default["child"] == "huge pages"
+    assert "glibc.malloc.hugetlb=1" in default["tunables"]
+    assert system["setting"] == "system" and system["child"] == "system" and system["tunables"] == ""
+    # glibc's defaults map the temporaries afresh on every call (a 64 MB buffer is 16384 pages of
+    # 4 KB); reused heap memory faults nothing
+    assert system["faults_per_call"] > 16000, system
+    assert default["faults_per_call"] < 500, default
+
+
+def test_existing_tunables_are_kept():
+    out = probe(GLIBC_TUNABLES="glibc.malloc.tcache_count=7")
+    assert out["tunables"] == "glibc.malloc.tcache_count=7:glibc.malloc.hugetlb=1"
+
+
+def test_an_unknown_setting_names_the_variable_and_the_choices():
+    out = subprocess.run([sys.executable, "-c", "import bench"], env={**os.environ, "BENCH_HOST_ALLOCATOR": "fast"},
+                         capture_output=True, text=True)  # fmt: skip
+    assert out.returncode != 0
+    assert "BENCH_HOST_ALLOCATOR='fast'" in out.stderr and "'system'" in out.stderr
