@@ -21,6 +21,7 @@ Neither changes a result, only where memory comes from. The mallopt settings mus
 XLA's threads first allocate, hence on import. `BENCH_HOST_ALLOCATOR=system` leaves glibc's
 defaults everywhere; on another C library (macOS, musl) nothing is changed.
 """
+
 from __future__ import annotations
 
 import ctypes
@@ -46,21 +47,21 @@ def configure_host_allocator() -> str:
     global _applied
     if _applied is not None:
         return _applied
-    _applied = "system"
     choice = os.environ.get(ENV, "reuse").strip().lower()
+    if choice not in ("reuse", "system"):
+        raise ValueError(f"{ENV}={choice!r}: use 'reuse' (the default) or 'system' (glibc's own settings)")
+    _applied = "system"
     if choice == "system" or not sys.platform.startswith("linux"):
         return _applied
-    if choice != "reuse":
-        raise ValueError(f"{ENV}={choice!r}: use 'reuse' (the default) or 'system' (glibc's own settings)")
     if STARTED_WITH_HUGE_PAGES:
         _applied = "huge pages"
         return _applied
-    tunables = os.environ.get("GLIBC_TUNABLES", "")
-    os.environ["GLIBC_TUNABLES"] = f"{tunables}:{TUNABLE}=1" if tunables else f"{TUNABLE}=1"
     try:
         mallopt = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6").mallopt
-    except (OSError, AttributeError):
+    except (OSError, AttributeError):  # not glibc (musl has no mallopt)
         return _applied
+    tunables = os.environ.get("GLIBC_TUNABLES", "")
+    os.environ["GLIBC_TUNABLES"] = f"{tunables}:{TUNABLE}=1" if tunables else f"{TUNABLE}=1"
     mallopt.argtypes, mallopt.restype = (ctypes.c_int, ctypes.c_int), ctypes.c_int
     # mallopt returns 1 on success; a C library that refuses one setting keeps its defaults for it
     if all(mallopt(param, value) == 1 for param, value in SETTINGS):
