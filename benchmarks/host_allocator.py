@@ -20,6 +20,8 @@ import statistics
 import subprocess
 import sys
 
+from bench.host_allocator import ENV, TUNABLE
+
 CHILD = r"""
 import json, resource, sys, time
 import bench  # applies (or, with BENCH_HOST_ALLOCATOR=system, does not apply) the settings
@@ -45,12 +47,12 @@ print(json.dumps({"applied": configure_host_allocator(), "s_per_step": dt / step
 """
 
 
-SETTINGS = {"system": ("system", ""), "reuse": ("reuse", ""), "huge pages": ("reuse", "glibc.malloc.hugetlb=1")}
+SETTINGS = {"system": ("system", ""), "reuse": ("reuse", ""), "huge pages": ("reuse", f"{TUNABLE}=1")}
 
 
 def measure(setting: str, args) -> dict:
     choice, tunables = SETTINGS[setting]
-    env = {**os.environ, "BENCH_HOST_ALLOCATOR": choice, "GLIBC_TUNABLES": tunables}
+    env = {**os.environ, ENV: choice, "GLIBC_TUNABLES": tunables}
     out = subprocess.run([sys.executable, "-c", CHILD, args.path, args.scene, args.model, str(args.steps)],
                          env=env, capture_output=True, text=True, check=True)  # fmt: skip
     return json.loads(out.stdout.strip().splitlines()[-1])

@@ -10,7 +10,7 @@ import pytest
 pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="glibc malloc settings are Linux-only")
 
 PROBE = r"""
-import json, os, resource
+import json, os, resource, subprocess, sys
 import bench
 from bench.host_allocator import configure_host_allocator
 import jax, jax.numpy as jnp
@@ -26,7 +26,6 @@ for _ in range(20):
 # first calls (XLA may free a call's buffers while the next one allocates) and then serves a call
 # without faulting, while under glibc's defaults every call maps its temporaries afresh
 faults = min(per_call[10:])
-import subprocess, sys
 child = subprocess.run([sys.executable, "-c", "import bench; from bench.host_allocator import configure_host_allocator as c; print(c())"],
                        capture_output=True, text=True, check=True).stdout.strip()
 print(json.dumps({"setting": configure_host_allocator(), "faults_per_call": faults,
@@ -52,8 +51,11 @@ def test_freed_buffers_are_reused_and_children_start_on_huge_pages():
 
 
 def test_existing_tunables_are_kept():
-    out = probe(GLIBC_TUNABLES="glibc.malloc.tcache_count=7")
-    assert out["tunables"] == "glibc.malloc.tcache_count=7:glibc.malloc.hugetlb=1"
+    env = {**os.environ, "GLIBC_TUNABLES": "glibc.malloc.tcache_count=7"}
+    env.pop("BENCH_HOST_ALLOCATOR", None)
+    out = subprocess.run([sys.executable, "-c", "import os, bench; print(os.environ['GLIBC_TUNABLES'])"], env=env,
+                         capture_output=True, text=True, check=True)  # fmt: skip
+    assert out.stdout.strip() == "glibc.malloc.tcache_count=7:glibc.malloc.hugetlb=1"
 
 
 def test_an_unknown_setting_names_the_variable_and_the_choices():
