@@ -1,17 +1,24 @@
 """Training and inference step speed: our trainer against LagrangeBench 0.2.0, same data, same run.
 
 GNS-10-128 and SEGNN-10-64, float32, batch 1, noise 3e-4, no pushforward unroll (the work of the
-first 20k LagrangeBench steps), on one LagrangeBench-format dataset (default: the paper-size
-tgv2d sample that benchmarks/peer_lagrangebench_train.py documents).
+first 20k LagrangeBench steps), on one LagrangeBench-format dataset (default: the paper-resolution
+tgv2d sample that --make-dataset writes).
 
-    python benchmarks/train_throughput.py --dataset /tmp/lbtrain/2D_TGV_2500_0.06kevery100 [--steps 20]
+    python benchmarks/train_throughput.py --make-dataset /tmp/lbtrain      # once: writes the dataset below
+    python benchmarks/train_throughput.py --dataset /tmp/lbtrain/paper/2D_TGV_2500_0.06kevery100 [--steps 20]
     # the peer side runs in /work/.venv-lb (see benchmarks/peer_lagrangebench_train.py)
+
+--make-dataset writes tgv2d at the paper's resolution (2500 particles, dx 0.02, a frame every 100
+solver steps) with 4 trajectories of 31 frames instead of the paper's 200 of 126: the step speed
+depends on the particle and edge counts, not on how many trajectories there are.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
+import os
 import subprocess
 import sys
 import time
@@ -22,6 +29,17 @@ import numpy as np
 
 PEER = Path(__file__).with_name("peer_lagrangebench_train.py")
 PAPER = {"gns": dict(latent_size=128, num_mp_steps=10), "segnn": dict(latent_size=64, num_mp_steps=10)}
+
+
+def make_dataset(root: str) -> Path:
+    """tgv2d at paper resolution, 4 trajectories of 31 frames (2/1/1 split), float64 SPH."""
+    from bench.generate import GenerateOptions, generate_scene
+    from bench.scenes import get_scene
+
+    scene = get_scene("tgv2d")
+    small = dataclasses.replace(scene.preset("paper"), n_trajectories=4, n_frames=31)
+    scene = dataclasses.replace(scene, presets={**scene.presets, "paper": small})
+    return generate_scene(scene, GenerateOptions(preset="paper", out=Path(root)))
 
 
 def ours(dataset: str, model: str, steps: int, infer_steps: int) -> dict:
@@ -60,11 +78,28 @@ def ours(dataset: str, model: str, steps: int, infer_steps: int) -> dict:
             "infer_ms_per_step": infer_ms}  # fmt: skip
 
 
-def peer(dataset: str, model: str, steps: int, infer_steps: int, python: str) -> dict | None:
+def peer_env(allocator: str) -> dict[str, str]:
+    """The peer's environment: glibc's own malloc settings ("system", what a LagrangeBench user
+    runs) or with the huge-page tunable that `import bench` gives our child processes
+    ("huge-pages"); never whatever this process happens to hold."""
+    from bench.host_allocator import TUNABLE
+
+    env = dict(os.environ)
+    kept = [t for t in env.get("GLIBC_TUNABLES", "").split(":") if t and not t.startswith(TUNABLE)]
+    if allocator == "huge-pages":
+        kept.append(f"{TUNABLE}=1")
+    if kept:
+        env["GLIBC_TUNABLES"] = ":".join(kept)
+    else:
+        env.pop("GLIBC_TUNABLES", None)
+    return env
+
+
+def peer(dataset: str, model: str, steps: int, infer_steps: int, python: str, allocator: str) -> dict | None:
     if not Path(python).exists():
         return None
     cmd = [python, str(PEER), "--dataset", dataset, "--model", model, "--steps", str(steps), "--infer-steps", str(infer_steps)]
-    out = subprocess.run(cmd, capture_output=True, text=True)
+    out = subprocess.run(cmd, capture_output=True, text=True, env=peer_env(allocator))
     if out.returncode != 0:
         print(f"peer {model} failed: {out.stderr[-800:]}", file=sys.stderr)
         return None
@@ -73,19 +108,30 @@ def peer(dataset: str, model: str, steps: int, infer_steps: int, python: str) ->
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--dataset", default="/tmp/lbtrain/2D_TGV_2500_0.06kevery100")
+    ap.add_argument("--dataset", default="/tmp/lbtrain/paper/2D_TGV_2500_0.06kevery100")
+    ap.add_argument("--make-dataset", metavar="ROOT", help="write the benchmark's dataset under ROOT/paper/ and exit")
     ap.add_argument("--models", default="gns,segnn")
     ap.add_argument("--steps", type=int, default=20)
     ap.add_argument("--infer-steps", type=int, default=20)
     ap.add_argument("--peer-python", default="/work/.venv-lb/bin/python")
+    ap.add_argument("--peer-allocator", choices=("system", "huge-pages"), default="system",
+                    help="glibc settings of the LagrangeBench process (ours: bench.host_allocator, in-process reuse)")
     args = ap.parse_args()
+    if args.make_dataset:
+        print(make_dataset(args.make_dataset))
+        return
+    if not Path(args.dataset).is_dir():
+        sys.exit(f"{args.dataset}: no such dataset; write it with --make-dataset ROOT (then --dataset ROOT/paper/...)")
     rows = []
     for model in args.models.split(","):
-        p = peer(args.dataset, model, args.steps, args.infer_steps, args.peer_python)
+        p = peer(args.dataset, model, args.steps, args.infer_steps, args.peer_python, args.peer_allocator)
         o = ours(args.dataset, model, args.steps, args.infer_steps)
         print(json.dumps({"ours": o, "lagrangebench": p}), flush=True)
         rows.append((model, o, p))
-    print("\nmodel  particles  edges/p  ours train/s  LB train/s  ratio  ours infer ms  LB infer ms  ratio  ours compile s  LB compile s")
+    from bench.host_allocator import configure_host_allocator
+
+    print(f"\nallocator: ours {configure_host_allocator()} (in-process), LagrangeBench {args.peer_allocator}")
+    print("model  particles  edges/p  ours train/s  LB train/s  ratio  ours infer ms  LB infer ms  ratio  ours compile s  LB compile s")
     for model, o, p in rows:
         lt = p["train_steps_per_s"] if p else float("nan")
         li = p["infer_ms_per_step"] if p else float("nan")
