@@ -380,3 +380,22 @@ def test_html_marks_diverged_values_not_notes_that_mention_divergence():
     assert "diverged" in classes["3.2e-03 diverged@14 (2/2)"] and "diverged" in classes["diverged: not compared"]
     assert "diverged" not in classes["0.06 (none tried diverged)"] and "diverged" not in classes["1.0e-03"]
     assert "failed" in classes["failed"]
+
+
+def test_training_estimate_counts_the_selection_rollouts_over_the_test_horizon():
+    """`bench plan`'s training estimate includes the checkpoint selection's rollouts: with
+    select_rollout_steps -1 (the scene's test horizon, dam2d cpu: 195 steps) it is the estimate
+    for select_rollout_steps 195, and above the one without selection rollouts by more than the
+    20-step validation rollouts alone cost."""
+    from bench.harness import cost
+    from bench.train.configs import train_config
+
+    config = train_config("cpu", "gns", "dam2d").to_dict()
+    assert config["select_rollout_steps"] == -1
+    with_horizon = cost.train_s("dam2d", "cpu", "gns", config)
+    explicit = cost.train_s("dam2d", "cpu", "gns", {**config, "select_rollout_steps": 195})
+    without = cost.train_s("dam2d", "cpu", "gns", {**config, "select_rollout_steps": 0})
+    no_validation = cost.train_s("dam2d", "cpu", "gns", {**config, "eval_every": 0})
+    assert with_horizon == pytest.approx(explicit)
+    # the horizon is ~10x the 20-step validation rollouts: its share is ~10x theirs
+    assert with_horizon - without > 5 * (without - no_validation) > 0

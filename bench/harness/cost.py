@@ -8,8 +8,13 @@ from __future__ import annotations
 from bench.scenes import SCENES
 
 SPH_PARTICLE_STEPS_PER_S = {2: 3e5, 3: 1e5}  # float64 ground truth
-# seconds per training step per (particle x layer), at the reference width (GNS 128, SEGNN 64)
-TRAIN_S_PER_PARTICLE_LAYER = {"gns": (7e-5, 128), "segnn": (8.2e-5, 64)}
+# seconds per training step per (particle x layer), at the reference width (GNS 128, SEGNN 64):
+# train_throughput.py's GNS-10-128 and SEGNN-10-64 at 2500 particles. Other widths scale with the
+# square root of the width ratio, not its square: at the cpu preset's widths the gathers and
+# segment sums (linear in the width) and the per-step overheads outweigh the matrix products
+# (checked against the cpu chain's 2D training walls, in its 2-worker pool)
+TRAIN_S_PER_PARTICLE_LAYER = {"gns": (3.1e-5, 128), "segnn": (7.8e-5, 64)}
+WIDTH_EXPONENT = 0.5
 DIM_FACTOR = {2: 1.0, 3: 2.5}  # ~2-3x the edges per particle in 3D
 RELAX_S_PER_PARTICLE_LOOP = {2: 2e-6, 3: 8e-6}
 METRIC_S_PER_PARTICLE_FRAME = 2e-5
@@ -29,14 +34,21 @@ def generate_s(scene: str, preset: str) -> float:
 
 def train_step_s(scene: str, preset: str, model: str, latent: int, layers: int) -> float:
     c, ref = TRAIN_S_PER_PARTICLE_LAYER[model]
-    return c * n_particles(scene, preset) * layers * (latent / ref) ** 2 * DIM_FACTOR[SCENES[scene].dim]
+    return c * n_particles(scene, preset) * layers * (latent / ref) ** WIDTH_EXPONENT * DIM_FACTOR[SCENES[scene].dim]
 
 
 def train_s(scene: str, preset: str, model: str, config: dict) -> float:
+    """Training steps plus every validation: the rollouts of eval_rollout_steps and, where the
+    checkpoint selection asks for them (select_rollout_steps), the rollouts over the selection
+    horizon on the same chunks, each step at about a third of a training step."""
     t = train_step_s(scene, preset, model, config["latent_size"], config["num_mp_steps"])
     evals = config["step_max"] // max(config["eval_every"], 1) if config["eval_every"] else 0
     n_eval = max(config["eval_n_trajs"], 1)
-    return config["step_max"] * t + evals * n_eval * config["eval_rollout_steps"] * t / 3 + 20.0
+    horizon = config.get("select_rollout_steps", 0)
+    if horizon < 0:
+        horizon = SCENES[scene].preset(preset).n_rollout_steps
+    rollout_steps = evals * n_eval * (config["eval_rollout_steps"] + horizon)
+    return config["step_max"] * t + rollout_steps * t / 3 + 20.0
 
 
 def evaluate_s(scene: str, preset: str, model: str, config: dict, loops: int, n_trajs: int, n_steps: int, stride: int) -> float:
