@@ -78,13 +78,14 @@ presets:
       log_every: 75
     # steps per scene: the 2D scenes first (their rollouts must hold 100-195 steps), dam2d at about
     # half the step rate of the other 2D scenes, the 3D ones as the remaining budget allows (a 3D
-    # step costs 3-6x a 2D one: rpf3d GNS 400 steps took 455 s beside another training)
+    # step costs 3-6x a 2D one). ldc3d GNS: at 200 steps no validation held the 50-step horizon
+    # (the kept one diverged at step 31); at 600 the validations from step 375 on held it
     scenes:
       ldc2d: {gns: {step_max: 4000}, segnn: {step_max: 2000}}
       dam2d: {gns: {step_max: 2500}, segnn: {step_max: 1000}}
       tgv3d: {gns: {step_max: 300}, segnn: {step_max: 150}}
       rpf3d: {gns: {step_max: 400}, segnn: {step_max: 100}}
-      ldc3d: {gns: {step_max: 200}, segnn: {step_max: 100}}
+      ldc3d: {gns: {step_max: 600}, segnn: {step_max: 100}}
   tiny:
     gns:
       latent_size: 16
