@@ -15,7 +15,7 @@ SPH_PARTICLE_STEPS_PER_S = {2: 3e5, 3: 1e5}  # float64 ground truth
 # (checked against the cpu chain's 2D training walls, in its 2-worker pool)
 TRAIN_S_PER_PARTICLE_LAYER = {"gns": (3.1e-5, 128), "segnn": (7.8e-5, 64)}
 WIDTH_EXPONENT = 0.5
-DIM_FACTOR = {2: 1.0, 3: 2.5}  # ~2-3x the edges per particle in 3D
+DIM_FACTOR = {2: 1.0, 3: 1.7}  # per particle-layer, a 3D step over a 2D one (the cpu chain's 3D training walls)
 RELAX_S_PER_PARTICLE_LOOP = {2: 2e-6, 3: 8e-6}
 METRIC_S_PER_PARTICLE_FRAME = 2e-5
 
