@@ -41,6 +41,12 @@ STARTED_WITH_HUGE_PAGES = TUNABLE in os.environ.get("GLIBC_TUNABLES", "")
 _applied: str | None = None
 
 
+def tunables_with_huge_pages(tunables: str, huge_pages: bool = True) -> str:
+    """A GLIBC_TUNABLES value: the other tunables of `tunables` kept, the huge-page one set or removed."""
+    kept = [t for t in tunables.split(":") if t and not t.startswith(TUNABLE)]
+    return ":".join(kept + ([f"{TUNABLE}=1"] if huge_pages else []))
+
+
 def configure_host_allocator() -> str:
     """Configure this process and its future children once; returns what this process runs on:
     "huge pages" (started with the tunable), "reuse" (the mallopt settings), or "system"."""
@@ -60,8 +66,7 @@ def configure_host_allocator() -> str:
         mallopt = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6").mallopt
     except (OSError, AttributeError):  # not glibc (musl has no mallopt)
         return _applied
-    tunables = os.environ.get("GLIBC_TUNABLES", "")
-    os.environ["GLIBC_TUNABLES"] = f"{tunables}:{TUNABLE}=1" if tunables else f"{TUNABLE}=1"
+    os.environ["GLIBC_TUNABLES"] = tunables_with_huge_pages(os.environ.get("GLIBC_TUNABLES", ""))
     mallopt.argtypes, mallopt.restype = (ctypes.c_int, ctypes.c_int), ctypes.c_int
     # mallopt returns 1 on success; a C library that refuses one setting keeps its defaults for it
     if all(mallopt(param, value) == 1 for param, value in SETTINGS):

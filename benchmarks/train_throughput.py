@@ -82,17 +82,11 @@ def peer_env(allocator: str) -> dict[str, str]:
     """The peer's environment: glibc's own malloc settings ("system", what a LagrangeBench user
     runs) or with the huge-page tunable that `import bench` gives our child processes
     ("huge-pages"); never whatever this process happens to hold."""
-    from bench.host_allocator import TUNABLE
+    from bench.host_allocator import tunables_with_huge_pages
 
     env = dict(os.environ)
-    kept = [t for t in env.get("GLIBC_TUNABLES", "").split(":") if t and not t.startswith(TUNABLE)]
-    if allocator == "huge-pages":
-        kept.append(f"{TUNABLE}=1")
-    if kept:
-        env["GLIBC_TUNABLES"] = ":".join(kept)
-    else:
-        env.pop("GLIBC_TUNABLES", None)
-    return env
+    tunables = tunables_with_huge_pages(env.pop("GLIBC_TUNABLES", ""), allocator == "huge-pages")
+    return {**env, "GLIBC_TUNABLES": tunables} if tunables else env
 
 
 def peer(dataset: str, model: str, steps: int, infer_steps: int, python: str, allocator: str) -> dict | None:
