@@ -1,6 +1,6 @@
 """How far `bench plan`'s cost estimates are from the measured walls of a finished `bench run all`.
 
-    python benchmarks/plan_accuracy.py --preset cpu --runs-dir runs --data-dir datasets
+    python benchmarks/plan_accuracy.py --preset cpu --runs-dir runs --data-dir datasets [--scenes tgv3d,rpf3d]
 
 Per stage: the plan's estimated total, the measured total (finished - started of every done record
 in the store, the same records the plan lists) and their ratio; per training, both figures. The
@@ -32,13 +32,14 @@ def main() -> None:
     ap.add_argument("--preset", default="cpu")
     ap.add_argument("--runs-dir", default="runs")
     ap.add_argument("--data-dir", default="datasets")
+    ap.add_argument("--scenes", help="comma-separated scenes, as the run's `bench run all --scenes` (default: the spec's)")
     args = ap.parse_args()
-    spec = load_spec(args.preset)
+    spec = load_spec(args.preset, scenes=args.scenes.split(",") if args.scenes else None)
     entries = plan(spec, args.runs_dir, args.data_dir)
     store = RunStore(args.runs_dir)
     measured: dict[str, float] = defaultdict(float)
     for r in store.records():
-        if r.status == "done" and r.wall_s is not None:
+        if r.status == "done" and r.wall_s is not None and r.config.get("scene") in spec.scenes:
             measured[stage_of(r)] += r.wall_s
     estimated: dict[str, float] = defaultdict(float)
     for e in entries:

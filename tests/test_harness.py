@@ -399,3 +399,25 @@ def test_training_estimate_counts_the_selection_rollouts_over_the_test_horizon()
     assert with_horizon == pytest.approx(explicit)
     # the horizon is ~10x the 20-step validation rollouts: its share is ~10x theirs
     assert with_horizon - without > 5 * (without - no_validation) > 0
+
+
+@pytest.mark.parametrize("scene_name", ["tgv2d", "ldc2d"])  # several runs split by count; one long run cut in time
+def test_evaluation_estimate_counts_the_chunks_the_split_holds(make_dataset, scene_name):
+    """`bench plan` costs a `-1` (every chunk) evaluation by the chunks the preset's split holds:
+    the count from the preset alone equals the chunks `bench.evaluate.split_chunks` reads from a
+    dataset with the preset's runs and frames, and the estimate scales with it."""
+    from bench.evaluate import split_chunks
+    from bench.harness import cost
+    from bench.scenes import get_scene
+    from bench.train.configs import train_config
+
+    p = get_scene(scene_name).preset("tiny")
+    folder, _, _ = make_dataset(scene_name, n_runs=p.n_trajectories, n_frames=p.n_frames)
+    config = train_config("tiny", "gns", scene_name).to_dict()
+    for split in ("valid", "test"):
+        for n_steps in (p.n_rollout_steps, 4):
+            held = len(split_chunks(folder, split, 6, n_steps))
+            assert cost.eval_chunk_count(scene_name, "tiny", split, n_steps) == held
+            every = cost.evaluate_s(scene_name, "tiny", "gns", config, 0, -1, n_steps, 1, split)
+            one = cost.evaluate_s(scene_name, "tiny", "gns", config, 0, 1, n_steps, 1, split)
+            assert every - 5.0 == pytest.approx(held * (one - 5.0))

@@ -5,6 +5,8 @@ guides for planning, not promises; the measured times of finished runs are in th
 
 from __future__ import annotations
 
+from bench.data.splits import frame_ranges, run_ranges
+from bench.data.windows import eval_chunks
 from bench.scenes import SCENES
 
 SPH_PARTICLE_STEPS_PER_S = {2: 3e5, 3: 1e5}  # float64 ground truth
@@ -51,9 +53,28 @@ def train_s(scene: str, preset: str, model: str, config: dict) -> float:
     return config["step_max"] * t + rollout_steps * t / 3 + 20.0
 
 
-def evaluate_s(scene: str, preset: str, model: str, config: dict, loops: int, n_trajs: int, n_steps: int, stride: int) -> float:
+def eval_chunk_count(scene: str, preset: str, split: str, n_steps: int, input_seq_length: int = 6) -> int:
+    """How many evaluation chunks of input_seq_length + n_steps frames the split holds at this
+    preset (bench.data.windows.eval_chunks on the frame counts the generator writes)."""
+    p = SCENES[scene].preset(preset)
+    if p.n_trajectories == 1:  # one long run cut chronologically (RPF, LDC)
+        a, b = frame_ranges(p.n_frames)[split]
+        lengths = [b - a]
+    else:
+        a, b = run_ranges(p.n_trajectories)[split]
+        lengths = [p.n_frames] * (b - a)
+    try:
+        return len(eval_chunks(lengths, input_seq_length, n_steps))
+    except ValueError:  # too short for the horizon: the evaluation itself says so
+        return 1
+
+
+def evaluate_s(scene: str, preset: str, model: str, config: dict, loops: int, n_trajs: int, n_steps: int, stride: int,
+               split: str = "test") -> float:
+    """One evaluation: n_trajs chunks of the split (-1: every chunk it holds), n_steps each."""
     n = n_particles(scene, preset)
     t_model = train_step_s(scene, preset, model, config["latent_size"], config["num_mp_steps"]) / 3
     t_relax = loops * RELAX_S_PER_PARTICLE_LOOP[SCENES[scene].dim] * n
-    trajs = n_trajs if n_trajs >= 0 else 10
+    held = eval_chunk_count(scene, preset, split, n_steps)
+    trajs = held if n_trajs < 0 else min(n_trajs, held)
     return trajs * (n_steps * (t_model + t_relax) + n_steps / stride * n * METRIC_S_PER_PARTICLE_FRAME * 10) + 5.0

@@ -398,9 +398,9 @@ def plan(spec: Spec, runs_dir="runs", data_dir="datasets") -> list[dict[str, Any
         entries.append({"stage": "train", "run": f"train {s} {m.upper()}-{c['num_mp_steps']}-{c['latent_size']} {v} "
                         f"({c['step_max']} steps){note}", "key": t["key"], "status": status(t["key"]),
                         "est_s": cost.train_s(s, spec.preset, m, c)})  # fmt: skip
-    def eval_cost(s: str, m: str, v: str, loops: int, n_trajs: int) -> float:
+    def eval_cost(s: str, m: str, v: str, loops: int, n_trajs: int, split: str = "valid") -> float:
         c = train_config(spec.preset, m, s, variant=v).to_dict()
-        return cost.evaluate_s(s, spec.preset, m, c, loops, n_trajs, spec.n_steps(s), spec.metric_stride)
+        return cost.evaluate_s(s, spec.preset, m, c, loops, n_trajs, spec.n_steps(s), spec.metric_stride, split)
 
     # the recipe replayed on the store: a step's runs are listed once the step before it is done
     stopped_at: list[str] = []
@@ -443,7 +443,7 @@ def plan(spec: Spec, runs_dir="runs", data_dir="datasets") -> list[dict[str, Any
                 key = pipe.eval_task(s, m, row.variant, "test", relax, "", keep_positions=True)["key"] if relax is not None else None
                 entries.append({"stage": "evaluate", "run": f"test {s} {row.label}" + (f" {relax.label()}" if relax is not None and row.relax != "none" else ""),
                                 "key": key, "status": status(key) if key else "after tuning",
-                                "est_s": eval_cost(s, m, row.variant, relax.loops if relax is not None else 3, spec.test_trajs)})  # fmt: skip
+                                "est_s": eval_cost(s, m, row.variant, relax.loops if relax is not None else 3, spec.test_trajs, "test")})  # fmt: skip
     for s in spec.timing_scenes():
         for m in spec.models:
             c = train_config(spec.preset, m, s).to_dict()
