@@ -183,7 +183,7 @@ def _header(results: dict[str, Any]) -> str:
             + ", ".join(SCENE_LABEL[s] for s in results["scenes"]) + "; models "
             + ", ".join(MODEL_LABEL[m] for m in results["models"])
             + (f"; time per stage: {html.escape(stage_text)}" if stage_text else "")
-            + (f"; total {total / 60:.1f} min" if total else "")
+            + (f"; total {total / 60:.1f} min up to this report" if total else "")
             + (f"; <strong>{len(failures)} failed runs</strong> (see <code>bench runs --status failed</code>)" if failures else "")
             + "</p>")  # fmt: skip
 

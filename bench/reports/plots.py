@@ -57,6 +57,12 @@ def _plt():
     return plt
 
 
+def _legend(ax, **kwargs) -> None:
+    """A legend only where something labelled was drawn (matplotlib warns on an empty one)."""
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(**kwargs)
+
+
 def _done_rows_by_scene_model(results: dict[str, Any]) -> dict[tuple[str, str], list[dict[str, Any]]]:
     by: dict[tuple[str, str], list[dict[str, Any]]] = {}
     for r in results["rows"]:
@@ -81,7 +87,7 @@ def curves(results: dict[str, Any], store: RunStore, folder: Path) -> list[Path]
                 ax.set_yscale("log")
                 ax.set_title(title, fontsize=9)
                 ax.set_xlabel("rollout step")
-        axes[0].legend(fontsize=7)
+        _legend(axes[0], fontsize=7)
         fig.suptitle(f"{SCENE_LABEL[scene]} {model.upper()} (test; mean and 0.25-0.75 quantiles)", fontsize=10)
         out.append(_save(fig, folder / f"curves_{scene}_{model}.png"))
     return out
@@ -109,7 +115,7 @@ def tuning_traces(results: dict[str, Any], folder: Path) -> list[Path]:
             x += len(es)
         ax.set_ylabel("log10 geo-mean(MSE, Sinkhorn, E_kin)")
         ax.set_xticks([])
-        ax.legend(fontsize=7)
+        _legend(ax, fontsize=7)
         ax.set_title(f"tuning {SCENE_LABEL[t['scene']]} {t['model'].upper()} {t['variant']} (labels loops/α/β)", fontsize=9)
         out.append(_save(fig, folder / f"tuning_{t['scene']}_{t['model']}_{t['variant']}.png"))
     return out
@@ -130,10 +136,13 @@ def error_vs_time(results: dict[str, Any], folder: Path) -> list[Path]:
             sc = ax.scatter(xs, ys, s=14, label=f"{t['model'].upper()} {t['variant']}")
             front = sorted((pts[i] for i in pareto_front(pts)))
             ax.plot(*zip(*front), "-", color=sc.get_facecolor()[0], lw=1)
+        if not ax.get_legend_handles_labels()[0]:  # no timed, scored tuning point for this scene
+            plt.close(fig)
+            continue
         ax.set_xlabel("ms per rollout step")
         ax.set_ylabel("geo-mean(MSE, Sinkhorn, E_kin)")
         ax.set_yscale("log")
-        ax.legend(fontsize=7)
+        _legend(ax, fontsize=7)
         ax.set_title(f"{SCENE_LABEL[scene]}: error against run time (validation)", fontsize=9)
         out.append(_save(fig, folder / f"error_vs_time_{scene}.png"))
     return out
@@ -175,7 +184,7 @@ def velocity_and_density(results: dict[str, Any], store: RunStore, folder: Path)
             titles.append(r["label"])
         ax.set_xlabel("|u| at the last step")
         ax.set_ylabel("particles")
-        ax.legend(fontsize=7)
+        _legend(ax, fontsize=7)
         ax.set_title(f"{SCENE_LABEL[scene]} {model.upper()}: velocity magnitudes, step {n_steps}", fontsize=9)
         out.append(_save(fig, folder / f"velocity_{scene}_{model}.png"))
         out.append(render_density(frames, titles, meta, folder / f"density_{scene}_{model}.png",
@@ -206,7 +215,7 @@ def learning_curves(results: dict[str, Any], folder: Path) -> list[Path]:
         ax.set_yscale("log")
         ax.set_xlabel("training wall time [s]", fontsize=8)
         ax.set_title(SCENE_LABEL[scene], fontsize=9)
-        ax.legend(fontsize=6)
+        _legend(ax, fontsize=6)
     for ax in list(axes.flat)[len(scenes):]:
         ax.axis("off")
     k = trainings[0].get("eval_rollout_steps", 20)
