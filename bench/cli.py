@@ -376,10 +376,13 @@ def cmd_plan(args: argparse.Namespace) -> int:
     for e in entries:
         counts[e["stage"]] = counts.get(e["stage"], 0) + 1
     print(f"{len(entries)} entries ({', '.join(f'{k}: {v}' for k, v in counts.items())}); estimated "
-          f"{_duration(total)} in all, {_duration(todo)} still to run (rough, from this machine's throughputs)")  # fmt: skip
+          f"{_duration(total)} in all, {_duration(todo)} still to run (rough, from throughputs measured on a 2-core CPU)")  # fmt: skip
     if spec.workers > 1:
-        print(f"(the sum over runs one after another; preset {spec.preset} runs {spec.workers} workers, which on this "
-              f"2-core machine gave 1.2-1.5x the throughput of one)")  # fmt: skip
+        # cost.py's constants are fitted to run walls inside the pool, so the pool's stages end after about
+        # the sum over their runs divided by the workers
+        print(f"(each estimate is a run's wall inside the pool of {spec.workers} workers that preset {spec.preset} "
+              f"runs: the chain takes about the sum / {spec.workers}, {_duration(todo / spec.workers)} still to run, "
+              "plus the report)")  # fmt: skip
     return 0
 
 
