@@ -22,6 +22,7 @@ from scipy.spatial import cKDTree
 from bench.data.h5format import SPLITS, read_split
 from bench.data.metadata import box_size, load_metadata
 from bench.data.space import periodic_displacement
+from bench.metrics.divergence import LAYER_ALLOWANCE_DX, outside_walls
 from bench.scenes import FLUID, N_WALL_LAYERS, Scene, scene_from_metadata
 
 # Ghia, Ghia & Shin (1982), Re = 100, u on the vertical centreline (validation.md)
@@ -115,6 +116,14 @@ def _common_checks(data: _Data, result: ValidationResult) -> None:
     inside = all(((r >= -1e-6) & (r <= data.box + 1e-6)).all() for r in data.runs)
     result.checks["mass"] = (len(n_fluid) == 1, f"{n_fluid.pop()} fluid particles of mass rho0 dx^dim in every frame (no particle created or lost)")
     result.checks["finite, inside the domain"] = (finite and inside, "all positions finite and inside the bounds" if finite and inside else "NaN or particles outside")
+    bounds = np.asarray(data.metadata["bounds"], dtype=np.float64)[: data.scene.dim]
+    fluid = data.tags == FLUID
+    escaped = sum(int(outside_walls(r, bounds[:, 0], bounds[:, 1], data.periodic, data.dx, fluid).sum()) for r in data.runs)
+    result.checks["fluid inside the rollouts' wall test"] = (
+        escaped == 0,
+        f"no fluid more than {LAYER_ALLOWANCE_DX:g} dx beyond the stored wall layer, the line past which a rollout counts as diverged"
+        if escaped == 0 else f"{escaped} frames put fluid beyond it: a model trained on this truth would be called diverged for following it",
+    )  # fmt: skip
     dev = _bulk_density_deviation(data)
     result.numbers["bulk density max |rho/rho0 - 1|"] = dev["max"]
     result.numbers["bulk density p99 |rho/rho0 - 1|"] = dev["p99"]

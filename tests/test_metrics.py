@@ -199,26 +199,37 @@ def test_trajectory_metrics_are_zero_for_the_truth_and_flag_divergence():
 
 
 def test_fluid_beyond_the_walls_is_diverged_a_wall_particle_or_a_periodic_axis_is_not():
-    # a walled 1 x 1 box (bounds enclose the wall layers); dam2d GNS_g put fluid 1.7 box lengths
-    # out, well inside the former half-a-box-length allowance for a tank of length 5.6
-    mc = MetricComputer(metadata(periodic=False), MetricConfig(stride=2))
-    x = lattice()
+    # a walled box of 26 dx whose bounds enclose 3 wall layers: the stored layer lies 2.5 dx inside
+    # them, the fluid lattice 1 dx inside that. dam2d GNS_g put fluid 1.7 box lengths out, well
+    # inside the former half-a-box-length allowance for a tank of length 5.6; the 0.9.0 chain's
+    # ldc3d GNS put fluid 4.8 dx past the stored layer, inside the former allowance of 2 dx beyond
+    # the bounds
+    mc = MetricComputer(metadata(periodic=False, n=26), MetricConfig(stride=2))
+    upper = 26 * DX
+    layer = upper - 2.5 * DX
+    x = lattice() + 3 * DX
     truth = np.stack([x] * 6)
     ptype = np.zeros(len(x), int)
     ptype[:20] = 1  # a row of wall particles
+    assert mc.trajectory(truth, truth, ptype).diverged_at is None
     left = truth.copy()
-    left[2:, 30, 0] = 1.0 + 3 * DX  # a fluid particle 3 dx past the outer face, from frame 2 on
+    left[2:, 30, 0] = upper + 3 * DX  # a fluid particle 3 dx past the outer face, from frame 2 on
     assert mc.trajectory(left, truth, ptype).diverged_at == 2
+    through = truth.copy()
+    # 2.2 dx past the stored layer, still inside the bounds (from frame 2: the energy, sampled on
+    # the frame pairs (0, 1), (2, 3), ..., sees no jump)
+    through[2:, 30, 0] = layer + 2.2 * DX
+    assert mc.trajectory(through, truth, ptype).diverged_at == 2
     grazing = truth.copy()
-    grazing[2:, 30, 0] = 1.0 + 1 * DX  # 1 dx past: within the allowance
+    grazing[2:, 30, 0] = layer + 1.5 * DX  # 1.5 dx past the layer: within the allowance
     assert mc.trajectory(grazing, truth, ptype).diverged_at is None
     wall_out = truth.copy()
     wall_out[2:, 5, 1] = -3 * DX  # a wall particle is not fluid leaving the tank
     assert mc.trajectory(wall_out, truth, ptype).diverged_at is None
-    periodic = MetricComputer(metadata(periodic=True), MetricConfig(stride=2))
+    periodic = MetricComputer(metadata(periodic=True, n=26), MetricConfig(stride=2))
     assert periodic.trajectory(left, truth, ptype).diverged_at is None
-    assert first_diverged_step(left, [0, 0], [1, 1], [True, False], DX) is None  # out along a periodic axis only
-    assert first_diverged_step(left, [0, 0], [1, 1], [False, True], DX) == 2
+    assert first_diverged_step(left, [0, 0], [upper, upper], [True, False], DX) is None  # out along a periodic axis only
+    assert first_diverged_step(left, [0, 0], [upper, upper], [False, True], DX) == 2
 
 
 def test_aggregation_time_mean_then_quantiles_and_divergence_count():

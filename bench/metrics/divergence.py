@@ -1,11 +1,13 @@
 """When a rollout has diverged: the first step with a non-finite position, a fluid particle that
 has left a walled domain, or a kinetic energy 100x above the ground truth's.
 
-Leaving the domain: on a walled axis the dataset's bounds enclose the wall layers (bench and
-LagrangeBench datasets alike), so a fluid particle beyond a bound has passed through the wall
-particles and out of the tank; OUTSIDE_MARGIN_DX dx past the outer face allows for a particle
-that only grazes it. The true flow never gets there (the SPH walls hold it), so a model that puts
-fluid there is no longer simulating the scene, whatever its MSE says.
+Leaving the domain: on a walled axis the dataset's bounds enclose the solver's N_WALL_LAYERS wall
+layers, and the dataset stores only the innermost one, (N_WALL_LAYERS - 0.5) dx inside the bound
+(bench and LagrangeBench datasets alike). A fluid particle more than LAYER_ALLOWANCE_DX dx beyond
+that stored layer has passed through the wall and is where the solver had its outer wall layers:
+out of the tank. The true flow stays on the fluid side of the stored layer (`bench datasets
+validate` checks it with this same test), so a model that puts fluid there is no longer simulating
+the scene, whatever its MSE says.
 
 The energy test compares with the running maximum of the true energy (up to that step), not its
 current value: in a decaying flow (TGV loses 99% of its energy over a cpu rollout) a model that
@@ -20,14 +22,21 @@ from __future__ import annotations
 
 import numpy as np
 
+from bench.scenes import N_WALL_LAYERS
+
 ENERGY_FACTOR = 100.0
-OUTSIDE_MARGIN_DX = 2.0  # in dx beyond the outer face of the wall layers (the dataset's bounds)
+LAYER_ALLOWANCE_DX = 2.0  # in dx beyond the stored (innermost) wall layer
+# the line of the wall test, in dx beyond the bounds: the stored layer lies N_WALL_LAYERS - 0.5 dx inside
+# them, so this is 0.5 dx inside the bound (-0.5), where the solver's outermost wall layer was
+OUTSIDE_MARGIN_DX = LAYER_ALLOWANCE_DX - (N_WALL_LAYERS - 0.5)
 
 
 def outside_walls(frames: np.ndarray, lower, upper, periodic, dx: float, fluid: np.ndarray | None = None) -> np.ndarray:
-    """Per frame of frames (..., N, dim): does a (fluid) particle lie more than OUTSIDE_MARGIN_DX dx
-    beyond the bounds on a walled axis? Periodic axes never count; NaN positions count as inside
-    (the non-finite test catches them). `fluid` (N,) bool restricts the test to those particles."""
+    """Per frame of frames (..., N, dim): does a (fluid) particle lie more than LAYER_ALLOWANCE_DX dx
+    beyond the stored wall layer on a walled axis, i.e. beyond the bounds `lower`, `upper` (the
+    dataset's, enclosing N_WALL_LAYERS layers) by more than OUTSIDE_MARGIN_DX dx? Periodic axes never
+    count; NaN positions count as inside (the non-finite test catches them). `fluid` (N,) bool
+    restricts the test to those particles."""
     frames = np.asarray(frames)
     walled = ~np.asarray(periodic, bool)
     if not walled.any():
