@@ -5,6 +5,7 @@ guides for planning, not promises; the measured times of finished runs are in th
 
 from __future__ import annotations
 
+from bench.data.assemble import is_long_run
 from bench.data.splits import frame_ranges, run_ranges
 from bench.data.windows import eval_chunks
 from bench.scenes import SCENES
@@ -57,7 +58,7 @@ def eval_chunk_count(scene: str, preset: str, split: str, n_steps: int, input_se
     """How many evaluation chunks of input_seq_length + n_steps frames the split holds at this
     preset (bench.data.windows.eval_chunks on the frame counts the generator writes)."""
     p = SCENES[scene].preset(preset)
-    if p.n_trajectories == 1:  # one long run cut chronologically (RPF, LDC)
+    if is_long_run(SCENES[scene], preset):  # one run cut chronologically (RPF, LDC)
         a, b = frame_ranges(p.n_frames)[split]
         lengths = [b - a]
     else:
