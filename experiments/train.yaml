@@ -78,14 +78,15 @@ presets:
       log_every: 75
     # steps per scene: the 2D scenes first (their rollouts must hold 100-195 steps), dam2d at about
     # half the step rate of the other 2D scenes, the 3D ones as the remaining budget allows (a 3D
-    # step costs 3-6x a 2D one). ldc3d GNS: at 200 steps no validation held the 50-step horizon
-    # (the kept one diverged at step 31); at 600 the validations from step 375 on held it
+    # step costs 3-6x a 2D one). ldc3d GNS (benchmarks/learning_curve.py --test-probe, 1500
+    # steps): the validation and test rollouts left the cavity at steps 8-44 at the validations
+    # of steps 188-564 and 940, and held the 50-step horizon at 752, 1128 and 1316, both alike
     scenes:
       ldc2d: {gns: {step_max: 4000}, segnn: {step_max: 2000}}
       dam2d: {gns: {step_max: 2500}, segnn: {step_max: 1000}}
       tgv3d: {gns: {step_max: 300}, segnn: {step_max: 150}}
       rpf3d: {gns: {step_max: 400}, segnn: {step_max: 100}}
-      ldc3d: {gns: {step_max: 600}, segnn: {step_max: 100}}
+      ldc3d: {gns: {step_max: 1500}, segnn: {step_max: 100}}
   tiny:
     gns:
       latent_size: 16
