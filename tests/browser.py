@@ -6,7 +6,9 @@ from __future__ import annotations
 
 import base64
 import json
+import os
 import shutil
+import signal
 import subprocess
 import tempfile
 import time
@@ -30,12 +32,15 @@ class Browser:
         import websocket  # websocket-client, a test dependency
 
         self.timeout = timeout
-        self.profile = tempfile.TemporaryDirectory()
+        # Chromium's helper processes (renderer, crashpad) may still write into the profile after
+        # the browser itself has gone: the whole process group is stopped, and a file appearing
+        # during the profile's removal does not fail the test that used the browser
+        self.profile = tempfile.TemporaryDirectory(ignore_cleanup_errors=True)
         self.proc = subprocess.Popen(
             [executable, "--headless=new", "--no-sandbox", "--disable-gpu", "--no-first-run", "--disable-extensions",
              "--remote-debugging-port=0", f"--user-data-dir={self.profile.name}", f"--window-size={width},{height}",
              "--allow-file-access-from-files", "about:blank"],
-            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # fmt: skip
+            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)  # fmt: skip
         port_file = Path(self.profile.name) / "DevToolsActivePort"
         t0 = time.time()
         while not (port_file.is_file() and len(port_file.read_text().split()) >= 2):
@@ -117,12 +122,19 @@ class Browser:
             if getattr(self, "ws", None) is not None:
                 self.ws.close()
         finally:
-            self.proc.terminate()
+            self._signal_group(signal.SIGTERM)
             try:
                 self.proc.wait(timeout=10)
             except subprocess.TimeoutExpired:
-                self.proc.kill()
+                self._signal_group(signal.SIGKILL)
+                self.proc.wait(timeout=10)
             self.profile.cleanup()
+
+    def _signal_group(self, sig: int) -> None:
+        try:
+            os.killpg(self.proc.pid, sig)
+        except ProcessLookupError:
+            pass  # every process of the group has exited
 
     def __enter__(self) -> "Browser":
         return self
