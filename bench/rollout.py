@@ -9,8 +9,8 @@ Walls are set before relaxing (the relaxation pushes fluid against the true wall
 The model step and the relaxation are jitted separately and timed separately (per step, after
 `block_until_ready`). Either neighbour list overflowing re-allocates it and redoes the step. A
 rollout that produces a non-finite position, fluid beyond the walls (bench.metrics.divergence), or a
-relaxation that collapses particles into clusters (COLLAPSE_FACTOR) stops there and is marked
-diverged at that step (the remaining frames are NaN; metrics stop at that step).
+model or relaxation that collapses particles into clusters (either neighbour list outgrowing
+COLLAPSE_FACTOR times its first frame's) stops there and is marked diverged at that step (the remaining frames are NaN; metrics stop at that step).
 Trajectories run one after another: on CPU a vmapped model is slower than a loop (benchmarks/
 train_throughput.py measured batched gathers/scatters at 0.4-0.8x), so there is nothing to gain.
 """
@@ -40,9 +40,9 @@ from bench.train.features import kinematic_mask
 log = logging.getLogger(__name__)
 
 MAX_REALLOCATIONS = 20
-# a relaxation whose 3 dx neighbour buffer must grow beyond this factor has clustered particles
-# far outside the weakly compressible band: the rollout is marked diverged at that step
-COLLAPSE_FACTOR = 8
+# a graph or relaxation list that must grow beyond this factor of its first frame's has clustered
+# particles far outside the weakly compressible band: the rollout is marked diverged at that step
+COLLAPSE_FACTOR = nb.COLLAPSE_FACTOR
 
 
 @dataclass
@@ -146,6 +146,7 @@ class Simulator:
         traj_j = jnp.asarray(traj, dtype)
         window = traj_j[:, :isl]
         nbrs = nb.allocate(self.graph, np.asarray(window[:, isl - 1]))
+        graph0 = nb.capacity(nbrs)
         rlx = rlx_fn = rlx_nbrs = None
         if relax.enabled:
             rlx, rlx_fn = self.relaxation(ptype, relax.viscous)
@@ -171,8 +172,15 @@ class Simulator:
                     break
                 nbrs = nb.grow(self.graph, nbrs, np.asarray(window[:, isl - 1]), growth=1.5, short=int(new_nbrs.overflow))
                 reallocs += 1
+                if nb.outgrows(nbrs, graph0, COLLAPSE_FACTOR):
+                    break
             else:
                 raise RuntimeError(f"graph neighbour list still overflows after {MAX_REALLOCATIONS} re-allocations")
+            if nb.outgrows(nbrs, graph0, COLLAPSE_FACTOR):
+                diverged = t  # the model clustered the last frame's particles
+                log.warning("rollout diverged at step %d: the model clustered particles (graph neighbour list "
+                            "> %dx its first frame's)", t, COLLAPSE_FACTOR)  # fmt: skip
+                break
             nbrs = new_nbrs
             model_s[t] = time.perf_counter() - t0
             if walls_first or rlx is None:

@@ -29,6 +29,15 @@ def simulator(folder, variant="baseline", oracle=False):
     return sim, trainer
 
 
+def oracle_case(folder):
+    """(simulator with the oracle model, test trajectory, its positions (N, T, dim) in float64,
+    rollout steps it holds, the oracle's params_for_step)."""
+    sim, _ = simulator(folder, oracle=True)
+    traj = read_split(folder, "test")[0]
+    pos = np.swapaxes(traj.position, 0, 1).astype(np.float64)
+    return sim, traj, pos, pos.shape[1] - sim.isl, oracle_params_for_step(sim, pos)
+
+
 @pytest.mark.parametrize("scene,variant", [("tgv2d", "baseline"), ("ldc2d", "baseline"), ("rpf2d", "g"), ("dam2d", "g")])
 def test_oracle_rollout_reproduces_the_stored_trajectory(make_dataset, scene, variant):
     folder, _, _ = make_dataset(scene, n_runs=3, n_frames=30)
@@ -65,11 +74,7 @@ def test_relaxed_rollout_keeps_walls_on_the_truth_and_times_the_relaxation(make_
 
 def test_a_too_large_alpha_is_flagged_diverged_not_nan(make_dataset):
     folder, _, _ = make_dataset("tgv2d", n_runs=3, n_frames=40)
-    sim, _ = simulator(folder, oracle=True)
-    traj = read_split(folder, "test")[0]
-    pos = np.swapaxes(traj.position, 0, 1).astype(np.float64)
-    n_steps = pos.shape[1] - sim.isl
-    oracle = oracle_params_for_step(sim, pos)
+    sim, traj, pos, n_steps, oracle = oracle_case(folder)
     res = sim.rollout(pos, traj.particle_type, n_steps, RelaxParams(loops=5, alpha=50.0), params_for_step=oracle)
     mc = MetricComputer(sim.metadata, MetricConfig(stride=1))
     truth = np.swapaxes(pos[:, sim.isl :], 0, 1)
@@ -86,11 +91,7 @@ def test_fluid_pushed_through_a_wall_stops_the_rollout_there(make_dataset):
     # the oracle, except that at step 3 one fluid particle is kicked 3 dx past the right bound (the
     # outer face of the wall layers): far less than the half box length the old test allowed
     folder, _, _ = make_dataset("ldc2d", n_runs=3, n_frames=30)
-    sim, _ = simulator(folder, oracle=True)
-    traj = read_split(folder, "test")[0]
-    pos = np.swapaxes(traj.position, 0, 1).astype(np.float64)
-    n_steps = pos.shape[1] - sim.isl
-    oracle = oracle_params_for_step(sim, pos)
+    sim, traj, pos, n_steps, oracle = oracle_case(folder)
     fluid = np.flatnonzero(traj.particle_type == FLUID)
     j = fluid[np.argmax(pos[fluid, sim.isl + 3, 0])]
     upper, dx = sim.fcfg.bounds_hi[0], float(sim.metadata["dx"])
@@ -104,3 +105,27 @@ def test_fluid_pushed_through_a_wall_stops_the_rollout_there(make_dataset):
     assert res.diverged_at == 3
     assert np.isfinite(res.positions[:3]).all() and np.isnan(res.positions[3:]).all()
     assert upper + 2 * dx < upper + 0.5 * (upper - sim.fcfg.bounds_lo[0])  # the old test would not have seen it
+
+
+def test_a_model_that_clusters_the_fluid_stops_the_rollout_there(make_dataset):
+    # the oracle, except that step 3 squeezes every particle 10x toward the box centre (100x the
+    # density): the next step's graph would need ~100x the pairs; the rollout is diverged at step 4
+    # instead of growing the list toward N^2 (each size recompiling the model step)
+    from bench.train import neighbors as nb
+
+    folder, _, _ = make_dataset("tgv2d", n_runs=3, n_frames=30)
+    sim, traj, pos, n_steps, oracle = oracle_case(folder)
+    truth3 = pos[:, sim.isl + 3]
+    centre = 0.5 * (np.asarray(sim.fcfg.bounds_lo) + np.asarray(sim.fcfg.bounds_hi))
+    squeezed = centre + 0.1 * (truth3 - centre)
+    squeeze = jnp.asarray((squeezed - truth3) / np.asarray(sim.stats.acc_std))
+
+    def clustering(t):
+        acc = oracle(t)
+        return acc + squeeze if t == 3 else acc
+
+    res = sim.rollout(pos, traj.particle_type, n_steps, params_for_step=clustering)
+    assert res.diverged_at == 4
+    np.testing.assert_allclose(res.positions[3], squeezed, rtol=0, atol=1e-9)  # the step did cluster them
+    assert np.isfinite(res.positions[:4]).all() and np.isnan(res.positions[4:]).all()
+    assert 0 < res.reallocations <= int(np.ceil(np.log(nb.COLLAPSE_FACTOR) / np.log(1.5))) + 1

@@ -124,6 +124,38 @@ def test_the_kept_checkpoint_prefers_rollouts_that_hold_the_horizon(dataset, tmp
         Trainer(TrainConfig(**{**TINY, "select_rollout_steps": -2}), dataset)
 
 
+def test_a_validation_rollout_that_clusters_scores_diverged_not_grown_toward_n_squared(dataset, caplog):
+    # a stand-in for the jitted rollout of a model whose validation rollout needs `demand` times the
+    # pairs of its first frame (particles piling up): the list grows 2x per overflow until it holds
+    from bench.sph.cell_list import PAIR_SHORT
+    from bench.train import neighbors as nb
+
+    trainer = Trainer(TrainConfig(**TINY), dataset)
+    params = trainer.init_state().params
+    (traj, _), = trainer.valid_samples()
+    first = nb.capacity(nb.allocate(trainer.graph, traj[:, trainer.config.input_seq_length - 1]))
+    calls = []
+
+    def rollout_needing(demand):
+        def rollout(params, stats, nbrs, traj, ptype):
+            calls.append(nb.capacity(nbrs)["pair"])
+            short = nb.capacity(nbrs)["pair"] < demand * first["pair"]
+            return jnp.full((3,), 0.5), jnp.int32(PAIR_SHORT if short else 0)
+        return rollout
+
+    trainer.fns["rollout"] = rollout_needing(3)  # a model that packs 3x: grown, and scored
+    assert trainer.evaluate(params) == 0.5
+    grown = nb.capacity(trainer._eval_nbrs)["pair"]
+    assert 3 * first["pair"] <= grown <= nb.COLLAPSE_FACTOR * first["pair"]
+    calls.clear()
+    trainer.fns["rollout"] = rollout_needing(1000)  # clustering: diverged once past the factor
+    with caplog.at_level("WARNING"):
+        assert trainer.evaluate(params) == np.inf
+    assert "clustered its particles" in caplog.text
+    assert max(calls) <= nb.COLLAPSE_FACTOR * first["pair"]  # never rolled out on a larger list
+    assert nb.capacity(trainer._eval_nbrs)["pair"] == grown  # nor keeps one for later validations
+
+
 def test_a_chunk_holds_only_alive_and_closer_than_standing_still():
     from bench.case.horizon import HorizonOutcome
     from bench.train.trainer import better_checkpoint

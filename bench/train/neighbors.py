@@ -6,7 +6,9 @@ Edges: senders = idx[0] (the neighbour j), receivers = idx[1] (the centre i, asc
 entries hold index N. The list is symmetric, so the edge set is the same either way round.
 
 `allocate` is not jittable; `CellNeighborList.update` is, with the capacity fixed. On overflow the
-caller grows the list with `grow` and redoes the step. A capacity can be restored exactly
+caller grows the list with `grow` and redoes the step. A rollout whose list must grow past
+COLLAPSE_FACTOR times what its first frame needs (`outgrows`) has clustered its particles: it is
+diverged, not grown further (each size recompiles the rollout, and the sizes head for N^2 pairs). A capacity can be restored exactly
 (`allocate(..., capacity=...)`), so a resumed run has the same array shapes as the run it continues.
 """
 
@@ -28,6 +30,9 @@ from bench.sph.space import box_space
 DEFAULT_MULTIPLIER = 1.25
 WALLED_MULTIPLIER = 2.0
 GROWTH = 1.25  # minimum growth of the pair buffer on an overflow
+# a rollout's list grown past this factor of its first frame's (pairs, or particles in one cell)
+# holds particles clustered far outside the weakly compressible band (density within ~1 %)
+COLLAPSE_FACTOR = 8
 
 
 @dataclass(frozen=True)
@@ -66,6 +71,13 @@ def neighbor_fns(spec: GraphSpec) -> CellListFns:
 
 def capacity(nbrs: CellNeighborList) -> dict[str, int]:
     return {"cell": int(nbrs.grid.cell_capacity), "pair": int(nbrs.grid.pair_capacity)}
+
+
+def outgrows(nbrs: CellNeighborList, first: dict[str, int], factor: float = COLLAPSE_FACTOR) -> bool:
+    """Does `nbrs` hold more than `factor` times the buffers `first` (the capacity of a list
+    allocated on the rollout's first frame), in pairs or in slots per cell?"""
+    now = capacity(nbrs)
+    return now["pair"] > factor * first["pair"] or now["cell"] > factor * first["cell"]
 
 
 def allocate(spec: GraphSpec, r, capacity: dict[str, int] | None = None) -> CellNeighborList:

@@ -466,23 +466,33 @@ class Trainer:
         return self._valid
 
     def evaluate(self, params) -> float:
-        """Mean over the validation chunks of the mean position MSE over the rollout steps."""
+        """Mean over the validation chunks of the mean position MSE over the rollout steps; inf
+        when a rollout clusters its particles (its neighbour list outgrows nb.COLLAPSE_FACTOR times
+        its first frame's), which then scores as diverged instead of growing the list toward N^2."""
         isl = self.config.input_seq_length
         losses = []
-        for traj, ptype in self.valid_samples():
+        for i, (traj, ptype) in enumerate(self.valid_samples()):
+            first = nb.allocate(self.graph, traj[:, isl - 1])
             if self._eval_nbrs is None or self._eval_nbrs.reference_position.shape[0] != traj.shape[0]:
-                self._eval_nbrs = nb.allocate(self.graph, traj[:, isl - 1])
+                self._eval_nbrs = first
+            nbrs = self._eval_nbrs
             for _ in range(MAX_REALLOCATIONS):
-                mse, overflow = self.fns["rollout"](params, self.stats, self._eval_nbrs, traj, ptype)
+                mse, overflow = self.fns["rollout"](params, self.stats, nbrs, traj, ptype)
                 if not bool(overflow):
+                    self._eval_nbrs = nbrs  # later validations start from the size that held
+                    losses.append(float(jnp.mean(mse)))
                     break
                 self.n_reallocations += 1
                 # a clustering model overflows again soon: grow 2x (each new capacity recompiles the rollout)
-                self._eval_nbrs = nb.grow(self.graph, self._eval_nbrs, traj[:, isl - 1], growth=2.0, short=int(overflow))
+                nbrs = nb.grow(self.graph, nbrs, traj[:, isl - 1], growth=2.0, short=int(overflow))
+                if nb.outgrows(nbrs, nb.capacity(first)):
+                    logger.warning("validation rollout %d clustered its particles (neighbour list > %gx its first "
+                                   "frame's): scored as diverged", i, nb.COLLAPSE_FACTOR)  # fmt: skip
+                    losses.append(math.inf)
+                    break
                 logger.warning("neighbour list overflow in evaluation: re-allocated, redoing the rollout")
             else:
                 raise RuntimeError(f"neighbour list still overflows after {MAX_REALLOCATIONS} re-allocations")
-            losses.append(float(jnp.mean(mse)))
         return float(np.mean(losses))
 
     def selection_horizon(self) -> int:
