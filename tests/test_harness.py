@@ -7,7 +7,7 @@ import math
 import pytest
 
 from bench.harness import tuning
-from bench.harness.pipeline import plan
+from bench.harness.pipeline import plan, stage_eta_s
 from bench.harness.spec import load_spec
 from bench.harness.store import RunStore, run_key
 from bench.relax import RelaxParams
@@ -421,3 +421,14 @@ def test_evaluation_estimate_counts_the_chunks_the_split_holds(make_dataset, sce
             every = cost.evaluate_s(scene_name, "tiny", "gns", config, 0, -1, n_steps, 1, split)
             one = cost.evaluate_s(scene_name, "tiny", "gns", config, 0, 1, n_steps, 1, split)
             assert every - 5.0 == pytest.approx(held * (one - 5.0))
+
+
+def test_the_stage_eta_weights_the_runs_left_by_their_estimates():
+    # longest first: a 600 s estimate finished in 900 s (1.5x), two 100 s runs are left on 2 workers
+    est = {"long": 600.0, "a": 100.0, "b": 100.0}
+    assert stage_eta_s(900.0, ["long"], {"a", "b"}, 2, est) == pytest.approx(1.5 * 200 / 2)
+    # without estimates (or with one missing) each run left counts as the mean finished one
+    assert stage_eta_s(900.0, ["long"], {"a", "b"}, 2) == pytest.approx(900.0)
+    assert stage_eta_s(900.0, ["long"], {"a", "c"}, 2, est) == pytest.approx(900.0)
+    assert stage_eta_s(0.0, [], {"a"}, 2, est) == 0.0
+    assert stage_eta_s(900.0, ["long", "a", "b"], set(), 2, est) == 0.0

@@ -30,6 +30,20 @@ Print = Callable[[str], None]
 IMPORT_COST_S = 10.0  # a LagrangeBench checkpoint imported instead of trained (plan estimate)
 
 
+
+def stage_eta_s(spent_s: float, finished: list[str], left: set[str] | list[str], parallelism: int,
+                est_s: dict[str, float] | None = None) -> float:  # fmt: skip
+    """Seconds left in a stage: the runs `left`, at the pace of the `finished` ones (their measured
+    `spent_s` in all), shared by `parallelism` workers. With estimates for every run, the runs left
+    are weighted by their estimates, scaled by measured / estimated of the finished runs; without,
+    each counts as the mean finished run."""
+    if not finished:
+        return 0.0
+    if est_s and all(k in est_s for k in [*finished, *left]) and sum(est_s[k] for k in finished) > 0:
+        return spent_s / sum(est_s[k] for k in finished) * sum(est_s[k] for k in left) / parallelism
+    return spent_s / len(finished) * len(left) / parallelism
+
+
 class StageFailed(RuntimeError):
     pass
 
@@ -111,8 +125,12 @@ class Pipeline:
         return task
 
     # ---- running a stage -------------------------------------------------------------------------
-    def run_stage(self, name: str, tasks: list[dict[str, Any]], executor=None) -> dict[str, dict[str, Any]]:
-        """Run the tasks (on `executor`, default the pipeline's); {key: outcome}."""
+    def run_stage(self, name: str, tasks: list[dict[str, Any]], executor=None,
+                  est_s: dict[str, float] | None = None) -> dict[str, dict[str, Any]]:  # fmt: skip
+        """Run the tasks (on `executor`, default the pipeline's); {key: outcome}. With `est_s`
+        ({key: estimated seconds}), the ETA scales the estimates of the runs left by how the
+        finished runs compared with theirs (a stage runs longest first, so a mean over the first
+        runs overshoots)."""
         executor = executor or self.executor
         t0 = time.perf_counter()
         n = len(tasks)
@@ -122,16 +140,17 @@ class Pipeline:
                for t in tasks if t not in todo}  # fmt: skip
         self.echo(f"[{name}] {n} runs, {done_before} already done, {len(todo)} to run ({executor.name})")
         by_key = {t["key"]: t for t in todo}
-        spent, finished = 0.0, 0
+        spent, finished, left = 0.0, [], set(by_key)
         for outcome in executor.run(todo, str(self.runs_dir)):
             out[outcome["key"]] = outcome
-            finished += 1
+            finished.append(outcome["key"])
+            left.discard(outcome["key"])
             spent += outcome.get("wall_s") or 0.0
-            eta = spent / finished * (len(todo) - finished) / executor.parallelism
+            eta = stage_eta_s(spent, finished, left, executor.parallelism, est_s)
             t = by_key.get(outcome["key"], {})
             what = _describe(t)
             status = outcome["status"] + (f" ({outcome['error'].splitlines()[0]})" if outcome.get("error") else "")
-            self.echo(f"[{name}] run {done_before + finished}/{n} {what}: {status}, {outcome.get('wall_s') or 0:.0f} s"
+            self.echo(f"[{name}] run {done_before + len(finished)}/{n} {what}: {status}, {outcome.get('wall_s') or 0:.0f} s"
                       f"; ETA {eta / 60:.1f} min")  # fmt: skip
             if outcome["status"] != "done":
                 self.failures.append({"stage": name, "run": what, "key": outcome["key"], "error": outcome.get("error")})
@@ -144,11 +163,13 @@ class Pipeline:
         t_start = time.perf_counter()
         # longest first: a pool of workers then ends a stage together, not waiting on a late long task
         scenes = sorted(spec.scenes, key=lambda s: -cost.generate_s(s, spec.preset))
-        gen = self.run_stage("datasets", [self.generate_task(s) for s in scenes])
+        gen_tasks = [self.generate_task(s) for s in scenes]
+        gen = self.run_stage("datasets", gen_tasks, est_s={t["key"]: cost.generate_s(s, spec.preset) for s, t in zip(scenes, gen_tasks)})
         if any(o["status"] != "done" for o in gen.values()):
             raise StageFailed("dataset generation failed; see `bench runs --status failed`")
         trainings = sorted(spec.trainings(), key=lambda t: -self.train_cost_s(*t))
-        self.run_stage("train", [self.train_task(*t) for t in trainings])
+        train_tasks = [self.train_task(*t) for t in trainings]
+        self.run_stage("train", train_tasks, est_s={task["key"]: self.train_cost_s(*t) for t, task in zip(trainings, train_tasks)})
         choices = self.tune()
         results = self.evaluate(choices)
         results["trainings"] = self.training_summaries()
