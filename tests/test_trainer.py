@@ -212,6 +212,30 @@ def test_loss_ignores_kinematic_particles():
     assert float(masked_mse(pred.at[0].add(1.0), target, ptype)) != float(loss)
 
 
+
+def test_the_wall_loss_weight_counts_fluid_that_sees_a_wall_more():
+    from bench.train import neighbors as nb
+    from bench.train.trainer import near_wall_weight
+
+    rng = np.random.default_rng(1)
+    # a row of particles 1 apart, cutoff 1.5: the fluid next to the wall (index 1) sees it, the rest not
+    ptype = jnp.asarray([SOLID_WALL, FLUID, FLUID, FLUID, FLUID])
+    r = np.stack([np.arange(5) + 0.5, np.full(5, 2.0)], axis=-1)
+    spec = nb.GraphSpec(box=(8.0, 4.0), periodic=(False, False), cutoff=1.5, capacity_multiplier=1.25)
+    w = near_wall_weight(nb.allocate(spec, r), ptype, 10.0)
+    np.testing.assert_array_equal(np.asarray(w), [1.0, 10.0, 1.0, 1.0, 1.0])
+    target = jnp.asarray(rng.normal(size=(5, 2)), jnp.float32)
+    pred = jnp.asarray(rng.normal(size=(5, 2)), jnp.float32)
+    err = np.sum((np.asarray(pred) - np.asarray(target)) ** 2, axis=-1)
+    expected = (10 * err[1] + err[2:].sum()) / 13
+    np.testing.assert_allclose(float(masked_mse(pred, target, ptype, w)), expected, rtol=1e-6)
+    # weight 1 everywhere is the plain mean; a NaN wall prediction stays out of it
+    ones = jnp.ones(5)
+    np.testing.assert_allclose(float(masked_mse(pred, target, ptype, ones)), float(masked_mse(pred, target, ptype)), rtol=1e-6)
+    nan_wall = pred.at[0].set(jnp.nan)
+    assert np.isfinite(float(masked_mse(nan_wall, target, ptype, w)))
+
+
 # ---- (e) gradients are averaged over the batch ---------------------------------------------------
 def test_gradient_is_averaged_over_batch(dataset):
     cfg = TrainConfig(**TINY, noise_std=3e-4, pushforward_steps=(-1,), pushforward_unrolls=(0,), pushforward_probs=(1,))

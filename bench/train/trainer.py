@@ -59,7 +59,7 @@ MAX_REALLOCATIONS = 20  # per step / rollout, before giving up
 # ---- configuration -----------------------------------------------------------------------------
 # the lowest value of the numeric TrainConfig fields that have one (0 disables the *_every ones)
 _MINIMUM = {"latent_size": 1, "num_mp_steps": 1, "blocks_per_step": 1, "lr_start": 0, "lr_decay_steps": 1, "lr_warmup_steps": 0,
-            "lr_decay_rate": 0, "lr_end": 0, "weight_decay": 0, "noise_std": 0, "batch_size": 1, "step_max": 0,
+            "lr_decay_rate": 0, "lr_end": 0, "weight_decay": 0, "noise_std": 0, "wall_loss_weight": 1, "batch_size": 1, "step_max": 0,
             "input_seq_length": 2, "capacity_multiplier": 1, "eval_every": 0, "eval_n_trajs": -1,
             "eval_rollout_steps": 1, "select_rollout_steps": -1, "log_every": 0, "checkpoint_every": 0}  # fmt: skip
 
@@ -118,6 +118,10 @@ class TrainConfig:
     weight_decay: float = 1e-8
     # data
     noise_std: float = 3e-4
+    # the one-step loss of a fluid particle with a wall particle among its graph neighbours counts
+    # this many times (1: LagrangeBench's plain mean); a short training then sees the walls'
+    # restoring response, which a rollout needs, in more than the few near-wall samples it has
+    wall_loss_weight: float = 1.0
     batch_size: int = 1
     step_max: int = 500_000
     input_seq_length: int = 6
@@ -209,12 +213,26 @@ def make_optimizer(settings: tuple) -> optax.GradientTransformation:
 
 
 # ---- loss --------------------------------------------------------------------------------------
-def masked_mse(pred: jax.Array, target: jax.Array, particle_type: jax.Array) -> jax.Array:
+def masked_mse(pred: jax.Array, target: jax.Array, particle_type: jax.Array, weight: jax.Array | None = None) -> jax.Array:
     """LagrangeBench `_mse` for one sample: Σ_dim (pred - target)², zero on kinematic particles
-    (types -1, 1, 2), summed and divided by the number of non-kinematic particles."""
+    (types -1, 1, 2), summed and divided by the number of non-kinematic particles. With `weight`
+    (N,), the weighted mean over the non-kinematic particles."""
     moving = ~kinematic_mask(particle_type)
     err = jnp.where(moving, jnp.sum((pred - target) ** 2, axis=-1), 0.0)
-    return jnp.sum(err) / jnp.maximum(jnp.sum(moving), 1)
+    if weight is None:
+        return jnp.sum(err) / jnp.maximum(jnp.sum(moving), 1)
+    w = jnp.where(moving, weight, 0.0)
+    return jnp.sum(w * err) / jnp.maximum(jnp.sum(w), 1e-12)
+
+
+def near_wall_weight(nbrs, particle_type: jax.Array, factor: float) -> jax.Array:
+    """(N,) `factor` for a fluid (non-kinematic) particle with a kinematic (wall or lid) particle
+    among its graph neighbours, else 1."""
+    senders, receivers = nb.edges(nbrs)
+    n = particle_type.shape[0]
+    kin = jnp.concatenate([kinematic_mask(particle_type), jnp.zeros((1,), bool)])  # padding index n
+    sees_wall = jnp.zeros((n + 1,), bool).at[receivers].max(kin[senders])[:n]
+    return jnp.where(sees_wall & ~kin[:n], factor, 1.0)
 
 
 # ---- jitted pieces (cached across Trainer instances with the same static setup) ----------------
@@ -224,6 +242,7 @@ class _Static:
     fcfg: FeatureConfig
     graph: nb.GraphSpec
     noise_std: float
+    wall_loss_weight: float
     isl: int
     optimizer_key: tuple  # optimizer_settings(config)
     force: ForceTreatment
@@ -241,9 +260,10 @@ def _compiled(st: _Static):
         return case_step.graph_features(step_static, window, ptype, nbrs, stats)
 
     def prepare(params, stats, nbrs, pos, ptype, key, unroll):
-        """One sample (N, W, dim) -> (features after the pushforward, target, overflow)."""
+        """One sample (N, W, dim) -> (features after the pushforward, target, loss weight, overflow)."""
         noisy = random_walk_noise(key, pos, ptype, st.noise_std, isl, shift_fn=shift)
         feats, nbrs_s = graph_features(noisy, ptype, nbrs, stats)
+        weight = near_wall_weight(nbrs_s, ptype, st.wall_loss_weight)
         target = target_acceleration(noisy, stats, disp, isl, unroll)
         # _g: the force at the target's middle frame, the most recent (noisy) input after the unroll
         r_t = jax.lax.dynamic_index_in_dim(noisy, isl - 1 + unroll, axis=1, keepdims=False)
@@ -257,22 +277,24 @@ def _compiled(st: _Static):
 
         # starts from the clean window (LagrangeBench), first features noisy
         _, feats, nbrs_s = jax.lax.fori_loop(0, unroll, body, (pos[:, :isl], feats, nbrs_s))
-        return jax.lax.stop_gradient(feats), target, nbrs_s.overflow  # which buffer ran short (bits)
+        return jax.lax.stop_gradient(feats), target, weight, nbrs_s.overflow  # which buffer ran short (bits)
 
-    def batch_loss(params, feats, targets, ptypes):
+    def batch_loss(params, feats, targets, weights, ptypes):
         # lax.map, not vmap: a vmapped model batches its gathers and segment sums, which XLA on
         # CPU runs several times slower (measured: 0.66 s of a 1.85 s GNS-10-128 step at batch 1)
         pred = jax.lax.map(lambda fp: model.apply(params, fp[0], fp[1])["acc"], (feats, ptypes))
         # LagrangeBench sums the per-sample gradients over the batch; we AVERAGE them on purpose
         # (the mean loss), so the step size does not depend on batch_size.
-        return jnp.mean(jax.vmap(masked_mse)(pred, targets, ptypes))
+        if st.wall_loss_weight == 1.0:
+            return jnp.mean(jax.vmap(masked_mse)(pred, targets, ptypes))
+        return jnp.mean(jax.vmap(masked_mse)(pred, targets, ptypes, weights))
 
     @jax.jit
     def loss_and_grad(params, stats, nbrs, pos, ptypes, keys, unroll):
-        feats, targets, overflow = jax.lax.map(
+        feats, targets, weights, overflow = jax.lax.map(
             lambda args: prepare(params, stats, nbrs, *args, unroll), (pos, ptypes, keys)
         )
-        loss, grads = jax.value_and_grad(batch_loss)(params, feats, targets, ptypes)
+        loss, grads = jax.value_and_grad(batch_loss)(params, feats, targets, weights, ptypes)
         return loss, grads, jnp.bitwise_or.reduce(overflow)
 
     @jax.jit
@@ -341,7 +363,8 @@ class Trainer:
         self.metadata, self.scene, self.force = case.metadata, case.scene, case.force
         self.fcfg, self.stats, self.graph, self.model = case.fcfg, case.stats, case.graph, case.model
         isl = config.input_seq_length
-        static = _Static(self.model, self.fcfg, self.graph, float(config.noise_std), isl, optimizer_settings(config), self.force)
+        static = _Static(self.model, self.fcfg, self.graph, float(config.noise_std), float(config.wall_loss_weight), isl,
+                         optimizer_settings(config), self.force)  # fmt: skip
         self.fns = _compiled(static)
         self.optimizer = self.fns["optimizer"]
 
