@@ -317,6 +317,25 @@ def test_cached_simulators_are_dropped_when_memory_mappings_crowd(monkeypatch):
     assert tasks.release_compiled_if_crowded() and not tasks._SIMULATORS
 
 
+
+def test_a_training_task_checks_memory_mappings_before_and_at_each_validation(make_dataset, tmp_path, monkeypatch):
+    # a pool worker trains one model after another; the check runs before the training and at
+    # each of its validations (here 2), not only before evaluations
+    from bench.harness import tasks
+    from bench.train.trainer import TrainConfig
+
+    folder, _, _ = make_dataset("tgv2d", n_runs=4, n_frames=20)
+    cfg = TrainConfig(latent_size=8, num_mp_steps=1, noise_std=0.0, step_max=4, eval_every=2, eval_n_trajs=1,
+                      eval_rollout_steps=2, checkpoint_every=0, log_every=0, pushforward_steps=(-1,),
+                      pushforward_unrolls=(0,), pushforward_probs=(1,))  # fmt: skip
+    task = tasks.make_task("train", {"train_config": cfg.to_dict()}, dataset=folder, checkpoints=tmp_path / "ckpt")
+    checks = []
+    monkeypatch.setattr(tasks, "release_compiled_if_crowded", lambda: checks.append(True) or False)
+    out = tasks._train(task)
+    assert out["steps"] == 4 and [e["step"] for e in out["eval_history"]] == [2, 4]
+    assert len(checks) == 3
+
+
 CACHE_PROBE = """
 import sys, jax, jax.numpy as jnp
 from bench.compile_cache import enable_compilation_cache

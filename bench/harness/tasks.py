@@ -27,9 +27,10 @@ MAX_CACHED_SIMULATORS = 24
 
 
 # Every compiled XLA executable holds memory mappings; a long in-process run (tuning waves of many
-# scenes, each overflow recompiling a rollout) reached vm.max_map_count (65530), after which LLVM
-# failed with "Cannot allocate memory" and the process segfaulted. Past this share of the limit the
-# cached simulators and jax's compilation caches are dropped (recompiling is cheaper than a crash).
+# scenes, each overflow recompiling a rollout; a worker's tenth training in a row) reached
+# vm.max_map_count (65530), after which LLVM failed with "Cannot allocate memory" and the process
+# segfaulted. Past this share of the limit the cached simulators and jax's compilation caches are
+# dropped (recompiling is cheaper than a crash), before every task and at every validation.
 MAP_PRESSURE_LIMIT = 0.5
 
 
@@ -80,6 +81,7 @@ def _generate(task: dict[str, Any]) -> dict[str, Any]:
     from bench.generate import GenerateOptions, generate_scene
     from bench.scenes import get_scene
 
+    release_compiled_if_crowded()
     c = task["config"]
     folder = generate_scene(get_scene(c["scene"]), GenerateOptions(preset=c["preset"], out=Path(task["data_dir"]), progress=False))
     return {"dataset": str(folder), "fingerprint": dataset_fingerprint(folder)}
@@ -93,7 +95,15 @@ def _train(task: dict[str, Any]) -> dict[str, Any]:
     out = Path(task["checkpoints"])
     latest = out / "latest"
     resume = latest if (latest / "checkpoint.msgpack").is_file() else None
-    result = train(config, task["dataset"], out, resume_from=resume, progress=False)
+    # a pool worker runs one training after another, each compiling its own steps and rollouts
+    # (a validation rollout whose list grows, once per capacity), none of which a later task reuses
+    release_compiled_if_crowded()
+
+    def relieve_mappings(trainer, step, params) -> dict[str, Any]:
+        release_compiled_if_crowded()
+        return {}
+
+    result = train(config, task["dataset"], out, resume_from=resume, progress=False, on_eval=relieve_mappings)
     best = out / "best"
     checkpoint = best if (best / "checkpoint.msgpack").is_file() else latest
     return {"checkpoint": str(checkpoint), "steps": result.step, "best_step": result.best_step,
