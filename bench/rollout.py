@@ -10,7 +10,8 @@ The model step and the relaxation are jitted separately and timed separately (pe
 `block_until_ready`). Either neighbour list overflowing re-allocates it and redoes the step. A
 rollout that produces a non-finite position, fluid beyond the walls (bench.metrics.divergence), or a
 model or relaxation that collapses particles into clusters (either neighbour list outgrowing
-COLLAPSE_FACTOR times its first frame's) stops there and is marked diverged at that step (the remaining frames are NaN; metrics stop at that step).
+COLLAPSE_FACTOR times its first frame's) stops there and is marked diverged at that step (the
+remaining frames are NaN; metrics stop at that step).
 Trajectories run one after another: on CPU a vmapped model is slower than a loop (benchmarks/
 train_throughput.py measured batched gathers/scatters at 0.4-0.8x), so there is nothing to gain.
 """

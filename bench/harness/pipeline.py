@@ -30,7 +30,6 @@ Print = Callable[[str], None]
 IMPORT_COST_S = 10.0  # a LagrangeBench checkpoint imported instead of trained (plan estimate)
 
 
-
 def stage_eta_s(spent_s: float, finished: list[str], left: set[str] | list[str], parallelism: int,
                 est_s: dict[str, float] | None = None) -> float:  # fmt: skip
     """Seconds left in a stage: the runs `left`, at the pace of the `finished` ones (their measured

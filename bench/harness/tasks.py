@@ -27,7 +27,7 @@ MAX_CACHED_SIMULATORS = 24
 
 
 # Every compiled XLA executable holds memory mappings; a long in-process run (tuning waves of many
-# scenes, each overflow recompiling a rollout; a worker's tenth training in a row) reached
+# scenes, each overflow recompiling a rollout; one pool worker's many trainings in a row) reached
 # vm.max_map_count (65530), after which LLVM failed with "Cannot allocate memory" and the process
 # segfaulted. Past this share of the limit the cached simulators and jax's compilation caches are
 # dropped (recompiling is cheaper than a crash), before every task and at every validation.

@@ -8,8 +8,9 @@ entries hold index N. The list is symmetric, so the edge set is the same either 
 `allocate` is not jittable; `CellNeighborList.update` is, with the capacity fixed. On overflow the
 caller grows the list with `grow` and redoes the step. A rollout whose list must grow past
 COLLAPSE_FACTOR times what its first frame needs (`outgrows`) has clustered its particles: it is
-diverged, not grown further (each size recompiles the rollout, and the sizes head for N^2 pairs). A capacity can be restored exactly
-(`allocate(..., capacity=...)`), so a resumed run has the same array shapes as the run it continues.
+diverged, not grown further (each size recompiles the rollout, and the sizes head for N^2 pairs).
+A capacity can be restored exactly (`allocate(..., capacity=...)`), so a resumed run has the same
+array shapes as the run it continues.
 """
 
 from __future__ import annotations
