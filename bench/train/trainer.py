@@ -376,6 +376,7 @@ class Trainer:
         self.steps_per_epoch = len(self.windows) // config.batch_size  # drop_last
         self._valid = None
         self._eval_nbrs = None
+        self._eval_first: dict[int, dict[str, int]] = {}  # validation chunk -> first frame's list capacity
         self._horizon_probe = None
         self.n_reallocations = 0
 
@@ -495,9 +496,10 @@ class Trainer:
         isl = self.config.input_seq_length
         losses = []
         for i, (traj, ptype) in enumerate(self.valid_samples()):
-            first = nb.allocate(self.graph, traj[:, isl - 1])
+            if i not in self._eval_first:  # the size each chunk's first frame needs, once per training
+                self._eval_first[i] = nb.capacity(nb.allocate(self.graph, traj[:, isl - 1]))
             if self._eval_nbrs is None or self._eval_nbrs.reference_position.shape[0] != traj.shape[0]:
-                self._eval_nbrs = first
+                self._eval_nbrs = nb.allocate(self.graph, traj[:, isl - 1])
             nbrs = self._eval_nbrs
             for _ in range(MAX_REALLOCATIONS):
                 mse, overflow = self.fns["rollout"](params, self.stats, nbrs, traj, ptype)
@@ -508,7 +510,7 @@ class Trainer:
                 self.n_reallocations += 1
                 # a clustering model overflows again soon: grow 2x (each new capacity recompiles the rollout)
                 nbrs = nb.grow(self.graph, nbrs, traj[:, isl - 1], growth=2.0, short=int(overflow))
-                if nb.outgrows(nbrs, nb.capacity(first)):
+                if nb.outgrows(nbrs, self._eval_first[i]):
                     logger.warning("validation rollout %d clustered its particles (neighbour list > %gx its first "
                                    "frame's): scored as diverged", i, nb.COLLAPSE_FACTOR)  # fmt: skip
                     losses.append(math.inf)
