@@ -4,7 +4,8 @@
 positions); `write_evaluation` stores it in a folder, atomically (a temporary sibling folder,
 then a rename), so a killed run leaves no half-written result:
 
-    summary.json     config, per-metric mean/std/q25/q75 over trajectories, divergence, timings
+    summary.json     config, per-metric mean/std/q25/q75 over trajectories, divergence, timings,
+                     still_mse (the position MSE of leaving every particle at its last input position)
     metrics.csv      trajectory, metric, step, value (long format; per-step curves come from here)
     timings.csv      trajectory, step, model_s, relax_s
     rollout.npz      predicted positions, (n_traj, n_steps, N, dim) float32 (optional)
@@ -22,6 +23,7 @@ from typing import Any, Callable
 import numpy as np
 
 from bench.atomic import atomic_folder
+from bench.case.horizon import standing_still_mse
 from bench.data.h5format import read_split
 from bench.data.windows import eval_chunks
 from bench.metrics.aggregate import summarize
@@ -103,6 +105,13 @@ def evaluate(
     # what a reader of the folder needs to find the truth of trajectory k again: split_chunks(
     # dataset, split, input_seq_length, n_steps, n_trajs)[k]
     ev.info.update({"dataset": str(Path(dataset_dir).resolve()), "input_seq_length": sim.isl, "n_trajs": n_trajs})
+    still_config = MetricConfig(stride=1, metrics=("mse",))
+    if still_config not in cache:
+        cache[still_config] = MetricComputer(sim.metadata, still_config)
+    still = [standing_still_mse(cache[still_config], traj, ptype, sim.isl, n_steps) for traj, ptype in chunks]
+    # the score of leaving every particle where it is, on these chunks: an MSE_n near it says the model
+    # has not learnt the flow, whatever its ratios to other variants say
+    ev.info["still_mse"] = float(np.mean(still)) if still else None
     for k, (traj, ptype) in enumerate(chunks):
         res = sim.rollout(traj, ptype, n_steps, relax, walls_first=walls_first)
         truth = np.swapaxes(traj[:, sim.isl : sim.isl + n_steps], 0, 1)

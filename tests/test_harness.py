@@ -236,6 +236,25 @@ def test_finding_verdicts_weigh_direction_and_size(paper, ours, diverged, verdic
     assert finding_verdict(paper, ours, diverged).startswith(verdict)
 
 
+def test_tables_read_each_mse_against_standing_still():
+    res = json.loads(json.dumps(_results()))
+    res["rows"][0]["summary"]["still_mse"] = 4e-3  # baseline: MSE_n 1e-3, a quarter of doing nothing
+    tables = {t.name: t for t in all_tables(res)}
+    t1 = tables["table1"]
+    assert t1.header[-1] == "MSE_n / still"
+    assert [r[-1] for r in t1.rows] == ["0.25", "—"]  # the relaxed row's summary has no reference: '—', not nan
+    assert t1.data["MSE_n / still"].iloc[0] == pytest.approx(0.25)
+    ratio = tables["paper_vs_ours"]
+    assert ratio.header[6] == "baseline MSE_n / still"
+    assert {r[6] for r in ratio.rows} == {"0.25"}  # every GNS_p / GNS comparison is read against GNS's reference
+    res["rows"][0]["summary"]["still_mse"] = 1.1e-3
+    assert {r[6] for r in {t.name: t for t in all_tables(res)}["paper_vs_ours"].rows} == {"0.91"}
+    # a diverged baseline's MSE_n covers fewer steps than the reference: no ratio
+    res["rows"][0]["summary"]["metrics"]["diverged"] = {"count": 1, "first_step": 7, "n_trajectories": 4}
+    tables = {t.name: t for t in all_tables(res)}
+    assert tables["table1"].rows[0][-1] == "—" and {r[6] for r in tables["paper_vs_ours"].rows} == {"—"}
+
+
 def test_ratio_table_does_not_compare_a_diverged_baseline():
     res = _results()
     res["rows"][0]["summary"] = json.loads(json.dumps(res["rows"][0]["summary"]))

@@ -129,3 +129,23 @@ def test_a_model_that_clusters_the_fluid_stops_the_rollout_there(make_dataset):
     np.testing.assert_allclose(res.positions[3], squeezed, rtol=0, atol=1e-9)  # the step did cluster them
     assert np.isfinite(res.positions[:4]).all() and np.isnan(res.positions[4:]).all()
     assert 0 < res.reallocations <= int(np.ceil(np.log(nb.COLLAPSE_FACTOR) / np.log(1.5))) + 1
+
+
+def test_an_evaluation_reports_the_mse_of_standing_still_on_its_chunks(make_dataset):
+    # the reference every MSE_n is read against: every particle left at its last input position,
+    # computed here by hand from the stored chunks (LDC: no periodic axis, so no minimum image)
+    from bench.evaluate import evaluate, split_chunks
+
+    folder, _, _ = make_dataset("ldc2d", n_runs=3, n_frames=20)
+    sim, _ = simulator(folder)
+    n_steps = 8
+    ev = evaluate(sim, folder, "test", n_steps=n_steps, metric_config=MetricConfig(stride=4, metrics=("mse",)))
+    by_hand = []
+    for traj, _ in split_chunks(folder, "test", sim.isl, n_steps):
+        truth, last = traj[:, sim.isl : sim.isl + n_steps], traj[:, sim.isl - 1 : sim.isl]
+        by_hand.append(np.mean((truth - last) ** 2))
+    assert len(by_hand) >= 1 and np.mean(by_hand) > 0
+    summary = ev.summary()
+    np.testing.assert_allclose(summary["still_mse"], np.mean(by_hand), rtol=1e-6)
+    # a real model's own MSE is a different number (the reference is not the model's score)
+    assert summary["metrics"]["mse"]["mean"] != pytest.approx(summary["still_mse"], rel=1e-3)

@@ -17,6 +17,18 @@ from bench.metrics.evaluate import MetricComputer, MetricConfig
 from bench.relax import RelaxParams
 
 
+def standing_still_mse(metrics: MetricComputer, traj: np.ndarray, ptype: np.ndarray, isl: int, n_steps: int) -> float:
+    """Position MSE over `n_steps` of a "rollout" that leaves every particle at its last input
+    position, on the chunk traj (N, >= isl + n_steps, dim): the score of doing nothing, which a
+    model's MSE_n has to beat to say anything. `metrics` is a MetricComputer whose metrics include
+    "mse" (stride 1), so this MSE is the one the model is scored with (minimum image on periodic
+    axes, every particle)."""
+    traj = np.asarray(traj)
+    truth = np.transpose(traj[:, isl : isl + n_steps], (1, 0, 2))
+    frozen = np.broadcast_to(traj[:, isl - 1][None], truth.shape)
+    return float(np.mean(metrics.trajectory(frozen, truth, ptype).series["mse"][1]))
+
+
 @dataclass(frozen=True)
 class HorizonOutcome:
     diverged_at: int | None  # first diverged step, None if the rollout stayed sane
@@ -41,9 +53,7 @@ class HorizonProbe:
         return np.transpose(np.asarray(traj)[:, self.isl : self.isl + self.n_steps], (1, 0, 2))
 
     def _still_mse(self, traj: np.ndarray, ptype: np.ndarray) -> float:
-        truth = self._truth(traj)
-        frozen = np.broadcast_to(np.asarray(traj)[:, self.isl - 1][None], truth.shape)
-        return float(np.mean(self.metrics.trajectory(frozen, truth, ptype).series["mse"][1]))
+        return standing_still_mse(self.metrics, traj, ptype, self.isl, self.n_steps)
 
     def outcomes(self, sim) -> list[HorizonOutcome]:
         """`sim` (bench.rollout.Simulator) rolled out on every chunk."""

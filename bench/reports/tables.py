@@ -130,6 +130,7 @@ def model_table(results: dict[str, Any], model: str, metrics=TABLE_METRICS, name
     the CSV adds status, diverged trajectories (of how many) and the first diverged step."""
     cells = summary(results)
     cells = cells[cells["model"] == model]
+    rows = {(r["scene"], r["label"]): r for r in _rows_of(results, model)}
     records = []
     for (scene, label), g in cells.groupby(["scene", "label"], sort=False):
         by_metric = {m: g[g["metric"] == m].iloc[0] for m in g["metric"]}
@@ -142,18 +143,38 @@ def model_table(results: dict[str, Any], model: str, metrics=TABLE_METRICS, name
             c = by_metric.get(m)
             data[head] = c["mean"] if c is not None and done else float("nan")
             shown[head] = first["status"] if not done else fmt(data[head]) + _flag(first)
+        # a diverged run's MSE_n covers fewer steps than the reference: no ratio
+        skill = None if _flag(first) else mse_over_still(rows.get((scene, label)))
+        data[STILL_HEAD] = skill if skill is not None and done else float("nan")
+        shown[STILL_HEAD] = f"{skill:.2f}" if skill is not None and done else "—"
         data.update({"status": first["status"], "diverged": _int_or_none(first["n_diverged"]),
                      "trajectories": _int_or_none(first["n_trajectories"]),
                      "first diverged step": _int_or_none(first["first_diverged"])})  # fmt: skip
         records.append((data, shown))
-    heads = ["Scene", "Model", "n", *[h for _, h in metrics]]
+    heads = ["Scene", "Model", "n", *[h for _, h in metrics], STILL_HEAD]
     data, display = frames(records, [*heads, "status", "diverged", "trajectories", "first diverged step"], heads)
     n = {"gns": 1, "segnn": 2}[model]
     return Table(name or f"table{n}", title or f"Table {n}: {MODEL_LABEL[model]} at preset `{results['preset']}`",
                  data, display,
                  "Means over the test trajectories of the time means over the n rollout steps of the preset "
                  "(MSE_n; the paper's MSE_400 at paper scale); MSE over all particles and dimensions, E_kin "
-                 "without the 1/2 (as the paper).")  # fmt: skip
+                 "without the 1/2 (as the paper). " + STILL_NOTE)  # fmt: skip
+
+
+STILL_HEAD = "MSE_n / still"
+STILL_NOTE = ("MSE_n / still: the MSE_n over that of leaving every particle at its last input position on the "
+              "same test chunks (not in the paper): near 1, the model has not learnt the flow and its ratios to "
+              "other variants say little; '—' where a trajectory diverged (its MSE_n covers fewer steps), the run did "
+              "not finish, or the run store predates the reference.")
+
+
+def mse_over_still(row: dict[str, Any] | None) -> float | None:
+    """A result row's MSE_n over the standing-still MSE of its test chunks (None if either is missing)."""
+    s = (row or {}).get("summary") or {}
+    mse, still = (s.get("metrics") or {}).get("mse", {}).get("mean"), s.get("still_mse")
+    if mse is None or not still or not math.isfinite(mse) or not math.isfinite(still):
+        return None
+    return mse / still
 
 
 def _steps(results: dict[str, Any], scene: str) -> int | None:
@@ -266,6 +287,9 @@ def table4(results: dict[str, Any]) -> Table:
                  "in brackets the factor over l=0 and the relaxation's share.")  # fmt: skip
 
 
+BASE_STILL_HEAD = "baseline MSE_n / still"
+
+
 def ratio_table(results: dict[str, Any]) -> Table:
     """variant / baseline per metric, the paper's next to ours, and whether the direction agrees."""
     records, counts = [], {}
@@ -292,22 +316,27 @@ def ratio_table(results: dict[str, Any]) -> Table:
                 verdict = finding_verdict(p_ratio, o_ratio, bool(flag)) if o_ratio is not None else ("not run" if ov is None else "n/a")
                 category = "paper: no change" if verdict.startswith("paper: no change") else verdict.split(":")[0].split(" (")[0]
                 counts[category] = counts.get(category, 0) + 1
+                skill = None if base_flag else mse_over_still(ob)
                 data = {"Scene": SCENE_LABEL[scene], "Ratio": f"{label} / {base_label}", "Metric": head, "paper": p_ratio,
                         "ours": o_ratio, "verdict": category, "variant diverged": bool(variant_flag),
-                        "baseline diverged": bool(base_flag)}  # fmt: skip
+                        "baseline diverged": bool(base_flag),
+                        BASE_STILL_HEAD: skill if skill is not None else float("nan")}  # fmt: skip
                 shown = {"Scene": SCENE_LABEL[scene], "Ratio": f"{label} / {base_label}", "Metric": head,
                          "paper": f"{p_ratio:.2f}", "ours": f"{o_ratio:.2f}" if o_ratio is not None else "n/a",
-                         "verdict": verdict + flag}  # fmt: skip
+                         "verdict": verdict + flag, BASE_STILL_HEAD: f"{skill:.2f}" if skill is not None else "—"}  # fmt: skip
                 records.append((data, shown))
-    data, display = frames(records, ["Scene", "Ratio", "Metric", "paper", "ours", "verdict", "variant diverged", "baseline diverged"],
-                           ["Scene", "Ratio", "Metric", "paper", "ours", "verdict"])  # fmt: skip
+    data, display = frames(records, ["Scene", "Ratio", "Metric", "paper", "ours", "verdict", BASE_STILL_HEAD,
+                                     "variant diverged", "baseline diverged"],
+                           ["Scene", "Ratio", "Metric", "paper", "ours", "verdict", BASE_STILL_HEAD])  # fmt: skip
     return Table("paper_vs_ours", "The paper's findings at this scale: ratio variant / baseline per metric",
                  data, display,
                  "Below 1: the variant improves on the baseline. A change of less than 10% counts as no change. "
                  "'reproduced': the paper's direction with at least half its size in log scale; 'weaker': the "
                  "paper's direction, less than half its size; 'NOT reproduced': no change or the other way; "
                  "'diverged': a rollout of the variant or the baseline diverged, so the means cover different "
-                 "steps and are not compared. Counts: "
+                 "steps and are not compared. baseline MSE_n / still: the baseline's MSE_n over that of "
+                 "leaving every particle at its last input position; near 1, the baseline has not learnt the "
+                 "flow, and no ratio to it can test the paper. Counts: "
                  + (", ".join(f"{k} {v}" for k, v in sorted(counts.items())) or "none") + ".")  # fmt: skip
 
 
