@@ -165,6 +165,40 @@ def test_bound_only_for_non_periodic_axes(case, dim, columns):
     assert f["bound"][3, 3] == -1.0
 
 
+def test_wall_distance_from_the_stored_layer_sees_the_wall_before_fluid_crosses_it(make_dataset):
+    # a cpu-scale walled dataset: the bounds lie 2.5 dx beyond the one stored wall layer, more than
+    # one radius (1.45 dx), so LagrangeBench's bound feature reads 1 for every fluid particle inside;
+    # measured from the stored layer it says how far the wall is, up to wall_distance_reach radii
+    from bench.data.h5format import read_split
+    from bench.data.metadata import load_metadata
+
+    folder, _, _ = make_dataset("dam2d", n_runs=3, n_frames=8)
+    meta = load_metadata(folder)
+    traj = read_split(folder, "train")[0]
+    fluid = traj.particle_type == FLUID
+    pos = jnp.asarray(traj.position[:ISL].swapaxes(0, 1))
+    ptype = jnp.asarray(traj.particle_type)
+    idx = jnp.arange(len(fluid))
+    stats = normalization_stats(meta)
+    plain = build_features(pos, ptype, idx, idx, stats, feature_config(meta, None))["bound"]
+    assert np.all(np.asarray(plain)[fluid] == 1.0)
+    layered = build_features(pos, ptype, idx, idx, stats,
+                             feature_config(meta, None, wall_distance="wall_layer", wall_distance_reach=4.0))["bound"]  # fmt: skip
+    layered = np.asarray(layered)
+    dx, r = float(meta["dx"]), float(meta["default_connectivity_radius"])
+    lo, hi = np.asarray(meta["bounds"])[:, 0] + 2.5 * dx, np.asarray(meta["bounds"])[:, 1] - 2.5 * dx
+    last = traj.position[ISL - 1]
+    expected = np.clip(np.concatenate([last - lo, hi - last], axis=1) / r, -1.0, 4.0)
+    np.testing.assert_allclose(layered, expected, atol=1e-5)
+    # the stored wall layer itself is at distance 0 on its axis, the fluid next to it about 1 dx away
+    wall_rows = np.asarray(traj.position[ISL - 1])[~fluid]
+    assert np.min(np.abs(wall_rows - lo[None]).min(axis=1)) < 1e-5
+    near = layered[fluid].min(axis=1)
+    assert near.min() == pytest.approx(dx / r, abs=0.15) and np.mean(near < 4.0) > 0.3
+    with pytest.raises(ValueError, match="wall_distance"):
+        feature_config(meta, None, wall_distance="walls")
+
+
 def test_force_feature_from_scene():
     meta = _metadata(case="RPF", dim=2, bounds=[[0.0, 1.0], [0.0, 2.0]])
     cfg = feature_config(meta, get_scene("rpf2d"))

@@ -47,7 +47,8 @@ class LearnedCase:
         force = resolve_force_treatment(scene, metadata, config.variant, noise_std=config.noise_std)
         periodic = model_periodicity(metadata, config.feature_periodicity)
         fcfg = feature_config(metadata, scene, config.magnitude_features, force_fn=force.input_feature_fn,
-                              input_seq_length=isl, periodic=periodic)  # fmt: skip
+                              input_seq_length=isl, periodic=periodic, wall_distance=config.wall_distance,
+                              wall_distance_reach=config.wall_distance_reach)  # fmt: skip
         # SEGNN uses isotropic statistics (one mean/std for all axes), as LagrangeBench
         stats = normalization_stats(metadata, config.noise_std, isotropic=config.model == "segnn")
         graph = nb.graph_spec(metadata, config.capacity_multiplier, periodic=periodic)

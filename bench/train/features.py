@@ -25,9 +25,11 @@ import numpy as np
 
 from bench.data.metadata import box_size, periodic_axes
 from bench.particle_types import KINEMATIC_TYPES
+from bench.scenes import N_WALL_LAYERS
 from bench.sph.space import box_space
 
 DEFAULT_INPUT_SEQ_LENGTH = 6
+WALL_DISTANCES = ("bounds", "wall_layer")
 
 
 # ---- normalisation -------------------------------------------------------------------------------
@@ -70,6 +72,10 @@ class FeatureConfig:
     bounds_hi: tuple[float, ...]
     connectivity_radius: float
     magnitude_features: bool = False
+    # the `bound` feature: distance to (bounds_lo + bound_inset, bounds_hi - bound_inset) over the
+    # connectivity radius, clipped to [-1, bound_reach]; (0, 1) is LagrangeBench's
+    bound_inset: float = 0.0
+    bound_reach: float = 1.0
     force_fn: Callable | None = None  # f(r) for one position (dim,) -> (dim,); vmapped over particles
     input_seq_length: int = DEFAULT_INPUT_SEQ_LENGTH
 
@@ -94,9 +100,18 @@ def feature_config(
     *,
     input_seq_length: int = DEFAULT_INPUT_SEQ_LENGTH,
     periodic: tuple[bool, ...] | None = None,
+    wall_distance: str = "bounds",
+    wall_distance_reach: float = 1.0,
 ) -> FeatureConfig:
     """Resolve a FeatureConfig from metadata (periodicity via `periodic_axes`, so walled scenes are
     not wrapped, unless `periodic` says otherwise: bench.data.metadata.model_periodicity).
+
+    `wall_distance` says where the `bound` feature measures from: "bounds", the dataset's bounds,
+    clipped at one connectivity radius (LagrangeBench); "wall_layer", the stored wall layer,
+    (N_WALL_LAYERS - 0.5) dx inside the bounds, clipped at `wall_distance_reach` radii. The bounds
+    enclose the solver's three wall layers, 2.5 dx beyond the one stored layer, farther than a
+    radius (1.45 dx in every walled scene), so under "bounds" every fluid particle inside the walls
+    reads 1 on every axis: the feature tells a model nothing until fluid has passed through the wall.
 
     The force feature uses `force_fn` when given, else the scene's force (`scene.force_fn(jnp)`) when a
     scene with an external force is passed; with neither there is no force feature.
@@ -105,6 +120,15 @@ def feature_config(
     bounds = np.asarray(metadata["bounds"], dtype=np.float64)[:dim]
     if force_fn is None and scene is not None and scene.has_external_force:
         force_fn = scene.force_fn(xp=jnp)
+    if wall_distance not in WALL_DISTANCES:
+        raise ValueError(f"wall_distance must be one of {', '.join(WALL_DISTANCES)}, got {wall_distance!r}")
+    if not wall_distance_reach >= 1.0:
+        raise ValueError(f"wall_distance_reach must be >= 1 connectivity radius, got {wall_distance_reach!r}")
+    inset, reach = 0.0, 1.0
+    if wall_distance == "wall_layer":
+        if "dx" not in metadata:
+            raise ValueError("wall_distance 'wall_layer' needs the dataset's particle spacing: metadata has no 'dx'")
+        inset, reach = (N_WALL_LAYERS - 0.5) * float(metadata["dx"]), float(wall_distance_reach)
     return FeatureConfig(
         box=tuple(float(b) for b in box_size(metadata)[:dim]),
         periodic=tuple(bool(p) for p in (periodic if periodic is not None else periodic_axes(metadata))[:dim]),
@@ -114,6 +138,8 @@ def feature_config(
         magnitude_features=bool(magnitude_features),
         force_fn=force_fn,
         input_seq_length=int(input_seq_length),
+        bound_inset=inset,
+        bound_reach=reach,
     )
 
 
@@ -199,11 +225,11 @@ def build_features(
     # periodic axis the layout [x-lo (all axes), hi-x (all axes)] is LagrangeBench's.
     axes = list(config.non_periodic_axes)
     if axes:
-        lo = jnp.asarray(config.bounds_lo)[jnp.asarray(axes)]
-        hi = jnp.asarray(config.bounds_hi)[jnp.asarray(axes)]
+        lo = jnp.asarray(config.bounds_lo)[jnp.asarray(axes)] + config.bound_inset
+        hi = jnp.asarray(config.bounds_hi)[jnp.asarray(axes)] - config.bound_inset
         xa = last[:, axes]
         bound = jnp.concatenate([xa - lo, hi - xa], axis=1) / r
-        features["bound"] = jnp.clip(bound, -1.0, 1.0).astype(dtype)
+        features["bound"] = jnp.clip(bound, -1.0, config.bound_reach).astype(dtype)
 
     if config.force_fn is not None:
         features["force"] = jax.vmap(config.force_fn)(last).astype(dtype)

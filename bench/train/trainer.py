@@ -49,7 +49,7 @@ from bench.data.windows import eval_chunks, train_windows
 from bench.train import neighbors as nb
 from bench.train.checkpoint import CHECKPOINT_FILE, load_checkpoint, save_checkpoint
 from bench.train.external_force import ForceTreatment
-from bench.train.features import FeatureConfig, kinematic_mask, random_walk_noise, target_acceleration
+from bench.train.features import WALL_DISTANCES, FeatureConfig, kinematic_mask, random_walk_noise, target_acceleration
 from bench.train.pushforward import DEFAULT_PROBS, DEFAULT_STEPS, DEFAULT_UNROLLS, PushforwardSampler, validate_pushforward
 
 logger = logging.getLogger(__name__)
@@ -59,7 +59,7 @@ MAX_REALLOCATIONS = 20  # per step / rollout, before giving up
 # ---- configuration -----------------------------------------------------------------------------
 # the lowest value of the numeric TrainConfig fields that have one (0 disables the *_every ones)
 _MINIMUM = {"latent_size": 1, "num_mp_steps": 1, "blocks_per_step": 1, "lr_start": 0, "lr_decay_steps": 1, "lr_warmup_steps": 0,
-            "lr_decay_rate": 0, "lr_end": 0, "weight_decay": 0, "noise_std": 0, "wall_loss_weight": 1, "batch_size": 1, "step_max": 0,
+            "lr_decay_rate": 0, "lr_end": 0, "weight_decay": 0, "noise_std": 0, "wall_loss_weight": 1, "wall_distance_reach": 1, "batch_size": 1, "step_max": 0,
             "input_seq_length": 2, "capacity_multiplier": 1, "eval_every": 0, "eval_n_trajs": -1,
             "eval_rollout_steps": 1, "select_rollout_steps": -1, "log_every": 0, "checkpoint_every": 0}  # fmt: skip
 
@@ -133,6 +133,13 @@ class TrainConfig:
     # by LagrangeBench, whose walled datasets say periodic everywhere. The relaxation, the metrics
     # and the divergence test always keep the scene's walls.
     feature_periodicity: str = "scene"
+    # where the `bound` feature (distance to the walls, per walled axis, over the connectivity
+    # radius) measures from: "bounds", the dataset's bounds, clipped at 1 (LagrangeBench; the bounds
+    # lie 2.5 dx beyond the stored wall layer, so every fluid particle inside reads 1), or
+    # "wall_layer", the stored wall layer, clipped at wall_distance_reach radii
+    # (bench.train.features.feature_config)
+    wall_distance: str = "bounds"
+    wall_distance_reach: float = 1.0
     # pushforward
     pushforward_steps: tuple[int, ...] = DEFAULT_STEPS
     pushforward_unrolls: tuple[int, ...] = DEFAULT_UNROLLS
@@ -164,6 +171,8 @@ class TrainConfig:
             raise ValueError(f"variant must be 'baseline' or 'g', got {self.variant!r}")
         if self.segnn_velocity_aggregate not in ("avg", "last"):
             raise ValueError(f"segnn_velocity_aggregate must be 'avg' or 'last', got {self.segnn_velocity_aggregate!r}")
+        if self.wall_distance not in WALL_DISTANCES:
+            raise ValueError(f"wall_distance must be one of {', '.join(WALL_DISTANCES)}, got {self.wall_distance!r}")
         if self.feature_periodicity not in FEATURE_PERIODICITY:
             raise ValueError(f"feature_periodicity must be one of {', '.join(FEATURE_PERIODICITY)}, got {self.feature_periodicity!r}")
         for name, lowest in _MINIMUM.items():
