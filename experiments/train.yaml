@@ -83,7 +83,12 @@ presets:
     # of steps 188-564 and 940, and held the 50-step horizon at 752, 1128 and 1316, both alike
     scenes:
       ldc2d: {gns: {step_max: 4000}, segnn: {step_max: 2000}}
-      dam2d: {gns: {step_max: 2500}, segnn: {step_max: 1000}}
+      # dam2d: the bound feature from the stored wall layer, seen 4 radii ahead (README, the cpu
+      # preset's known gaps): with LagrangeBench's (constant 1 inside the tank at this scale) the GNS
+      # checkpoints that held the horizon were those whose front never reached the right wall
+      dam2d:
+        gns: {step_max: 2500, wall_distance: wall_layer, wall_distance_reach: 4.0}
+        segnn: {step_max: 1000, wall_distance: wall_layer, wall_distance_reach: 4.0}
       tgv3d: {gns: {step_max: 300}, segnn: {step_max: 150}}
       rpf3d: {gns: {step_max: 400}, segnn: {step_max: 100}}
       ldc3d: {gns: {step_max: 1500}, segnn: {step_max: 100}}
