@@ -60,15 +60,18 @@ def test_tiny_chain_writes_every_table_with_the_right_rows(tiny):
         for ext in ("md", "csv", "tex"):
             assert (reports / f"{name}.{ext}").is_file(), f"{name}.{ext}"
     rows = read_csv(reports / "table1.csv")
-    assert rows[0] == ["Scene", "Model", "n", "MSE_n", "Sinkhorn", "MSE_Ekin", "status", "diverged", "trajectories",
-                       "first diverged step"]  # fmt: skip
+    assert rows[0] == ["Scene", "Model", "n", "MSE_n", "Sinkhorn", "MSE_Ekin", "MSE_n / still", "status", "diverged",
+                       "trajectories", "first diverged step"]  # fmt: skip
     by_scene = {}
-    for scene_label, label, n, *values, status, diverged, n_trajs, first in rows[1:]:
+    for scene_label, label, n, *values, still, status, diverged, n_trajs, first in rows[1:]:
         by_scene.setdefault(scene_label, set()).add(label)
         assert status == "done" and int(n) > 0 and 0 <= int(diverged) <= int(n_trajs)
         assert (first == "") == (int(diverged) == 0)  # the flag in its own column, a step where one diverged
         for v in values:  # numbers in the CSV: never NaN, never a flag or "failed" inside a cell
             assert "nan" not in v.lower() and math.isfinite(float(v))
+        # against standing still: a positive number where no trajectory diverged, empty where one did
+        assert (still == "") == (int(diverged) > 0)
+        assert still == "" or float(still) > 0
     md = (reports / "table1.md").read_text()
     assert "| Scene" in md and "nan" not in md.lower()
     from bench.reports.tables import SCENE_LABEL
