@@ -53,6 +53,8 @@ def _box_space(box, periodic) -> tuple[Callable, Callable]:
 
     def shift(r, dr):
         r = r + dr
-        return jnp.where(periodic, jnp.mod(r, box), r)
+        # the box in r's dtype, as in `minimum_image`: float32 positions stay float32 under
+        # jax_enable_x64, and the modulo's operands never mix a float32 and a float64
+        return jnp.where(periodic, jnp.mod(r, jnp.asarray(box, r.dtype)), r)
 
     return displacement, shift
