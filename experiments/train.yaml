@@ -88,7 +88,9 @@ presets:
       # checkpoints that held the horizon were those whose front never reached the right wall
       dam2d:
         gns: {step_max: 2500, wall_distance: wall_layer, wall_distance_reach: 4.0}
-        segnn: {step_max: 1000, wall_distance: wall_layer, wall_distance_reach: 4.0}
+        # SEGNN_g: twice the baseline's steps; over 1000 its validation rollouts' first wall
+        # crossing moved from step 22 to 164 of the 195-step horizon, and none held
+        segnn: {step_max: 1000, wall_distance: wall_layer, wall_distance_reach: 4.0, g: {step_max: 2000}}
       tgv3d: {gns: {step_max: 300}, segnn: {step_max: 150}}
       rpf3d: {gns: {step_max: 400}, segnn: {step_max: 100}}
       ldc3d: {gns: {step_max: 1500}, segnn: {step_max: 100}}

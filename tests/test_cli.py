@@ -101,3 +101,20 @@ def test_steps_scales_the_schedule_as_a_scene_step_count_does():
     assert longer.eval_every == 3 * own.eval_every and longer.checkpoint_every == 3 * own.checkpoint_every
     # asking for the scene's own count changes nothing
     assert train_config("cpu", "gns", "ldc2d", steps=own.step_max) == own
+
+
+def test_a_variant_block_overrides_that_variant_only():
+    from bench.train.configs import ConfigError, train_config
+
+    spec = {"presets": {"tiny": {"scale_schedule_with_steps": True,
+                                 "segnn": {"latent_size": 8, "step_max": 100, "eval_every": 10},
+                                 "scenes": {"dam2d": {"segnn": {"step_max": 200, "g": {"step_max": 400}}}}}}}
+    base = train_config("tiny", "segnn", "dam2d", spec=spec)
+    g = train_config("tiny", "segnn", "dam2d", spec=spec, variant="g")
+    assert (base.step_max, base.eval_every, base.variant) == (200, 20, "baseline")
+    # the variant's own step count rescales the schedule as a scene's does
+    assert (g.step_max, g.eval_every, g.variant) == (400, 40, "g")
+    assert train_config("tiny", "segnn", "rpf2d", spec=spec, variant="g").step_max == 100
+    bad = {"presets": {"tiny": {"segnn": {"latent_size": 8}, "scenes": {"dam2d": {"segnn": {"g": 400}}}}}}
+    with pytest.raises(ConfigError, match="'g' must be a mapping"):
+        train_config("tiny", "segnn", "dam2d", spec=bad, variant="g")

@@ -12,6 +12,7 @@ from bench.train.trainer import TrainConfig
 
 DEFAULT_SPEC = Path(__file__).resolve().parents[2] / "experiments" / "train.yaml"
 MODELS = ("gns", "segnn")
+VARIANTS = ("baseline", "g")
 
 
 class ConfigError(ValueError):
@@ -63,14 +64,24 @@ def train_config(preset: str, model: str, scene: str, spec: dict[str, Any] | Non
     except KeyError:
         raise ConfigError(f"experiments/train.yaml has no block presets.{preset}.{model}") from None
     base_steps = values.get("step_max")
-    # scene overrides: global (every preset), then the preset's own `scenes` block
+    variant = overrides.get("variant", values.get("variant", "baseline"))
+    # scene overrides: global (every preset), then the preset's own `scenes` block; inside a scene's
+    # model block, a block named after a variant (`g: {...}`) applies to that variant only
     for block in (spec.get("scenes", {}), preset_block.get("scenes", {})):
         scene_block = dict((block or {}).get(scene, {}) or {})
-        scene_model = scene_block.pop(model, {}) if isinstance(scene_block.get(model), dict) else {}
+        scene_model = dict(scene_block.pop(model, {})) if isinstance(scene_block.get(model), dict) else {}
         for other in MODELS:
             scene_block.pop(other, None)
+        scene_variant = scene_model.pop(variant, {}) if isinstance(scene_model.get(variant), dict) else {}
+        for other in VARIANTS:
+            if other in scene_model:
+                if not isinstance(scene_model[other], dict):
+                    raise ConfigError(f"experiments/train.yaml ({preset}/{scene}/{model}): '{other}' must be a "
+                                      f"mapping of the {other} variant's own keys, got {scene_model[other]!r}")
+                scene_model.pop(other)
         values.update(scene_block)
         values.update(scene_model)
+        values.update(scene_variant)
     if preset_block.get("scale_schedule_with_steps") and base_steps and values.get("step_max") != base_steps:
         values = _rescale_schedule(values, values["step_max"] / base_steps)
     if steps is not None:
