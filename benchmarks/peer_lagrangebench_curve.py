@@ -43,6 +43,10 @@ Two numbers per evaluation, from the same rollout:
   mean over steps, then over trajectories).  Same normalisation, so the two
   agree to float32 rounding.
 
+A validation that has not finished after ``--eval-timeout-s`` is recorded as NaN with
+``eval_unfinished`` (LagrangeBench's rollout re-allocates an overflowing neighbour list at the
+same size without end), and training goes on.
+
 ``wall_s`` is training time only (the first step's compile included, as
 ``compile_s`` also says); validation time is excluded and reported apart.
 An evaluation is also made at step 0 and at the end of the budget.
@@ -60,6 +64,7 @@ Run::
 import argparse
 import json
 import math
+import signal
 import sys
 import time
 from functools import partial
@@ -88,6 +93,14 @@ from lagrangebench.utils import broadcast_from_batch, broadcast_to_batch  # noqa
 GNS_5_64 = {"name": "gns", "num_mp_steps": 5, "latent_dim": 64, "num_mlp_layers": 2}
 
 
+class EvalTimeout(Exception):
+    pass
+
+
+def _eval_timed_out(signum, frame):
+    raise EvalTimeout()
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--dataset", required=True, help="dataset folder in LagrangeBench format")
@@ -101,6 +114,10 @@ def main():
     ap.add_argument("--nl-multiplier", type=float, default=1.25, help="LB default 1.25; LB's LDC/DAM 2D configs: 2.0")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--max-steps", type=int, default=None, help="optional cap on training steps")
+    ap.add_argument("--eval-timeout-s", type=float, default=300.0,
+                    help="give up a validation after this long and record it as unfinished: LagrangeBench 0.2.0's "
+                         "rollout re-allocates its neighbour list at the same size forever once a rollout's "
+                         "neighbour buffer overflows for good (seen on rpf2d GNS-5-64 after ~250 steps)")
     ap.add_argument("--out", required=True, help="JSON output file")
     args = ap.parse_args()
 
@@ -216,11 +233,22 @@ def main():
         t0 = time.perf_counter()
         if step > 0:  # as Trainer.train: start from the training neighbour list
             eval_nbrs = broadcast_from_batch(nbrs_batch, 0)
-        ours, lb, eval_nbrs = evaluate(params, state, eval_nbrs)
+        unfinished = False
+        signal.signal(signal.SIGALRM, _eval_timed_out)
+        signal.setitimer(signal.ITIMER_REAL, args.eval_timeout_s)
+        try:
+            ours, lb, eval_nbrs = evaluate(params, state, eval_nbrs)
+        except EvalTimeout:
+            ours, lb, unfinished = float("nan"), float("nan"), True
+            print(f"validation at step {step} did not finish in {args.eval_timeout_s:g} s: recorded as NaN",
+                  file=sys.stderr, flush=True)
+        finally:
+            signal.setitimer(signal.ITIMER_REAL, 0)
         dt = time.perf_counter() - t0
         eval_wall += dt
         row = {"step": step, "wall_s": round(train_wall, 3), "val_mse20": ours, "lb_val_loss": lb,
-               "train_loss": None if loss is None else float(loss), "eval_s": round(dt, 3)}
+               "train_loss": None if loss is None else float(loss), "eval_s": round(dt, 3),
+               "eval_unfinished": unfinished}
         history.append(row)
         print(json.dumps(row), file=sys.stderr, flush=True)
 
