@@ -72,16 +72,14 @@ def train_config(preset: str, model: str, scene: str, spec: dict[str, Any] | Non
         scene_model = dict(scene_block.pop(model, {})) if isinstance(scene_block.get(model), dict) else {}
         for other in MODELS:
             scene_block.pop(other, None)
-        scene_variant = scene_model.pop(variant, {}) if isinstance(scene_model.get(variant), dict) else {}
-        for other in VARIANTS:
-            if other in scene_model:
-                if not isinstance(scene_model[other], dict):
-                    raise ConfigError(f"experiments/train.yaml ({preset}/{scene}/{model}): '{other}' must be a "
-                                      f"mapping of the {other} variant's own keys, got {scene_model[other]!r}")
-                scene_model.pop(other)
+        variant_blocks = {v: scene_model.pop(v) for v in VARIANTS if v in scene_model}
+        for v, b in variant_blocks.items():
+            if not isinstance(b, dict):
+                raise ConfigError(f"experiments/train.yaml ({preset}/{scene}/{model}): '{v}' must be a "
+                                  f"mapping of the {v} variant's own keys, got {b!r}")
         values.update(scene_block)
         values.update(scene_model)
-        values.update(scene_variant)
+        values.update(variant_blocks.get(variant, {}))
     if preset_block.get("scale_schedule_with_steps") and base_steps and values.get("step_max") != base_steps:
         values = _rescale_schedule(values, values["step_max"] / base_steps)
     if steps is not None:
