@@ -1,7 +1,8 @@
-"""Peer benchmark: LagrangeBench 0.2.0 GNS-5-64 learning curve (validation MSE vs training wall time).
+"""Peer benchmark: LagrangeBench 0.2.0 learning curve (validation MSE vs training wall time).
 
 Trains LagrangeBench's GNS with 5 message-passing steps and latent size 64
-("GNS-5-64" of the LagrangeBench paper; 2 MLP layers per block) with the
+("GNS-5-64" of the LagrangeBench paper; 2 MLP layers per block), or with
+``--model SEGNN-3-32`` its SEGNN at the cpu preset's size, with the
 installed ``lagrangebench`` package only (nothing copied), on one dataset
 folder in LagrangeBench format, and records the validation error at regular
 intervals of training wall time (or of steps).
@@ -90,7 +91,12 @@ from lagrangebench.train.strats import push_forward_build, push_forward_sample_s
 from lagrangebench.train.trainer import Trainer, _mse, _update  # noqa: E402
 from lagrangebench.utils import broadcast_from_batch, broadcast_to_batch  # noqa: E402
 
-GNS_5_64 = {"name": "gns", "num_mp_steps": 5, "latent_dim": 64, "num_mlp_layers": 2}
+MODELS = {
+    "GNS-5-64": {"name": "gns", "num_mp_steps": 5, "latent_dim": 64, "num_mlp_layers": 2},
+    # the cpu preset's SEGNN-3-32 (32 scalar units: hidden 16x0e+16x1o), with LagrangeBench's SEGNN
+    # config keys (configs/*/segnn.yaml: isotropic normalisation)
+    "SEGNN-3-32": {"name": "segnn", "num_mp_steps": 3, "latent_dim": 32, "num_mlp_layers": 2, "isotropic_norm": True},
+}
 
 
 class EvalTimeout(Exception):
@@ -118,11 +124,18 @@ def main():
                     help="give up a validation after this long and record it as unfinished: LagrangeBench 0.2.0's "
                          "rollout re-allocates its neighbour list at the same size forever once a rollout's "
                          "neighbour buffer overflows for good (seen on rpf2d GNS-5-64 after ~250 steps)")
+    ap.add_argument("--model", choices=sorted(MODELS), default="GNS-5-64")
+    ap.add_argument("--final-rollout-steps", type=int, default=0,
+                    help="after training, roll the best (lowest val_mse20) and the last parameters out over this "
+                         "many steps on the --n-trajs validation chunks and write their positions to --rollout-out")
+    ap.add_argument("--rollout-out", help="npz of the final rollouts (with --final-rollout-steps)")
     ap.add_argument("--out", required=True, help="JSON output file")
     args = ap.parse_args()
+    if args.final_rollout_steps and not args.rollout_out:
+        ap.error("--final-rollout-steps needs --rollout-out FILE.npz")
 
     cfg = OmegaConf.merge(defaults, {
-        "dtype": "float32", "seed": args.seed, "model": GNS_5_64,
+        "dtype": "float32", "seed": args.seed, "model": MODELS[args.model],
         "neighbors": {"backend": "jaxmd_vmap", "multiplier": args.nl_multiplier},
         "train": {"noise_std": args.noise_std, "optimizer": {"lr_start": 5e-4}, "num_workers": 0},
         "eval": {"n_rollout_steps": args.n_rollout_steps, "train": {"n_trajs": args.n_trajs}},
@@ -226,6 +239,7 @@ def main():
         return loss
 
     history, train_wall, eval_wall, compile_s, loss = [], 0.0, 0.0, None, None
+    best = {"val_mse20": math.inf, "step": None, "params": None, "state": None}
     eval_nbrs = broadcast_from_batch(nbrs_batch, 0)
 
     def record():
@@ -250,6 +264,8 @@ def main():
                "train_loss": None if loss is None else float(loss), "eval_s": round(dt, 3),
                "eval_unfinished": unfinished}
         history.append(row)
+        if math.isfinite(ours) and ours < best["val_mse20"]:
+            best.update(val_mse20=ours, step=step, params=params, state=state)
         print(json.dumps(row), file=sys.stderr, flush=True)
 
     record()  # untrained model
@@ -273,9 +289,37 @@ def main():
     if history[-1]["step"] != step:
         record()
 
+    rollouts = {}
+    if args.final_rollout_steps:
+        # the best and the last parameters over the horizon, on the same validation chunks; positions
+        # only: the wall test is bench's (benchmarks/peer_rollout_divergence.py reads the file)
+        long_valid = H5Dataset("valid", args.dataset, input_seq_length=isl,
+                               extra_seq_length=args.final_rollout_steps, nl_backend=cfg.neighbors.backend)
+        truth = np.stack([np.asarray(long_valid[i][0]) for i in range(n_trajs)])  # (B, N, T, d)
+        ptype = np.asarray(long_valid[0][1])
+        for tag, (p, st) in {"best": (best["params"], best["state"]), "last": (params, state)}.items():
+            signal.signal(signal.SIGALRM, _eval_timed_out)
+            signal.setitimer(signal.ITIMER_REAL, args.eval_timeout_s)
+            try:
+                preds, _, _ = _eval_batched_rollout(
+                    forward_eval_vmap=forward_eval_vmap, preprocess_eval_vmap=preprocess_eval_vmap, case=case,
+                    params=p, state=st, traj_batch_i=(jnp.asarray(truth), jnp.asarray(np.stack([ptype] * n_trajs))),
+                    neighbors=broadcast_from_batch(nbrs_batch, 0), metrics_computer_vmap=metrics_vmap,
+                    n_rollout_steps=args.final_rollout_steps, t_window=isl)
+                rollouts[tag] = np.asarray(preds)[:, :args.final_rollout_steps]  # (B, T, N, d)
+            except EvalTimeout:
+                print(f"final rollout ({tag}) did not finish in {args.eval_timeout_s:g} s", file=sys.stderr, flush=True)
+            finally:
+                signal.setitimer(signal.ITIMER_REAL, 0)
+        np.savez_compressed(args.rollout_out, truth=np.swapaxes(truth[:, :, isl:isl + args.final_rollout_steps], 1, 2),
+                            last_input=truth[:, :, isl - 1], particle_type=ptype, bounds=bounds, dx=float(meta.get("dx", np.nan)),
+                            periodic=np.asarray(meta["periodic_boundary_conditions"]),
+                            best_step=-1 if best["step"] is None else best["step"], last_step=step,
+                            **{f"pred_{k}": v for k, v in rollouts.items()})  # fmt: skip
+
     out = {
         "peer": "lagrangebench", "lagrangebench": lagrangebench.__version__ if hasattr(lagrangebench, "__version__")
-        else "0.2.0", "jax": jax.__version__, "model": "GNS-5-64", "num_params": n_params,
+        else "0.2.0", "jax": jax.__version__, "model": args.model, "num_params": n_params,
         "dataset": args.dataset, "particles": int((raw[1][0] != -1).sum()),
         "config": {"lr_start": cfg.train.optimizer.lr_start, "lr_final": cfg.train.optimizer.lr_final,
                    "lr_decay_rate": cfg.train.optimizer.lr_decay_rate,
@@ -287,7 +331,8 @@ def main():
         "compile_s": None if compile_s is None else round(compile_s, 3), "steps": step,
         "steps_per_s": None if step < 2 or compile_s is None else round((step - 1) / (train_wall - compile_s), 3),
         "neighbour_reallocations": n_realloc,
-        "final_val_mse20": history[-1]["val_mse20"],
+        "final_val_mse20": history[-1]["val_mse20"], "best_step": best["step"],
+        "final_rollouts": {"steps": args.final_rollout_steps, "file": args.rollout_out, "done": sorted(rollouts)},
         "best_val_mse20": min((h["val_mse20"] for h in history if math.isfinite(h["val_mse20"])), default=None),
         "evals": history,
     }  # fmt: skip
