@@ -334,8 +334,9 @@ def cmd_run(args: argparse.Namespace) -> int:
         raise CommandError(str(e)) from None
     finally:
         executor.close()
-    stages = ", ".join(f"{k} {v / 60:.1f} min" for k, v in results["stage_s"].items())
-    print(f"done in {(time.time() - t0) / 60:.1f} min ({stages})")
+    from bench.reports.stage_times import stage_times_text
+
+    print(f"done in {(time.time() - t0) / 60:.1f} min ({stage_times_text(results)})")
     print(f"tables and figures: {Path(args.reports) / args.preset}/ (tables.md, table1..4, paper_vs_ours, figures/); "
           f"runs: {Path(args.runs_dir) / 'store'}/")  # fmt: skip
     if results["failures"]:

@@ -10,6 +10,7 @@ import csv
 import json
 import math
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -156,6 +157,14 @@ def test_kill_during_training_then_resume_recomputes_nothing_finished(tiny, tmp_
             continue
         json.loads((folder / "record.json").read_text())
     assert (tmp_path / "reports" / "tiny" / "table1.csv").is_file()
+    # the resumed chain's stage times say which runs it reused, and what they cost when computed
+    res = json.loads((tmp_path / "reports" / "tiny" / "results.json").read_text())
+    generated = [r for r in before.values() if r.kind == "generate" and r.status == "done"]
+    assert res["stage_runs"]["datasets"]["reused"] == res["stage_runs"]["datasets"]["runs"] == len(generated) == 1
+    assert res["stage_runs"]["datasets"]["reused_wall_s"] == pytest.approx(generated[0].wall_s)
+    assert res["stage_runs"]["train"]["reused"] < res["stage_runs"]["train"]["runs"]  # killed inside it
+    assert re.search(r"datasets \d+\.\d min \(1 of 1 runs reused", out.stdout), out.stdout[-2000:]
+    assert "(1 of 1 runs reused" in (tmp_path / "reports" / "tiny" / "index.html").read_text()
     # the in-process reference for the Dask test
     (tmp_path.parent / "inprocess_tables").mkdir(exist_ok=True)
     for name in ("table1.csv", "table3.csv"):

@@ -73,6 +73,9 @@ class Pipeline:
         self.executor = executor or InProcessExecutor()
         self.echo = echo
         self.stage_times: dict[str, float] = {}
+        # per stage: its runs, how many were reused from the store, and those runs' own walls
+        # (what a resumed chain's stage times leave out)
+        self.stage_runs: dict[str, dict[str, float]] = {}
         self.failures: list[dict[str, Any]] = []
         self.baseline_valid: dict[tuple[str, str, str], dict[str, Any]] | None = None  # set by tune()
 
@@ -137,6 +140,11 @@ class Pipeline:
         done_before = n - len(todo)
         out = {t["key"]: {"key": t["key"], "status": "done", "result": self.store.get(t["key"]).result, "cached": True}
                for t in tasks if t not in todo}  # fmt: skip
+        reused_wall_s = sum(self.store.get(t["key"]).wall_s or 0.0 for t in tasks if t not in todo)
+        runs = self.stage_runs.setdefault(name, {"runs": 0, "reused": 0, "reused_wall_s": 0.0})
+        runs["runs"] += n
+        runs["reused"] += done_before
+        runs["reused_wall_s"] += reused_wall_s
         self.echo(f"[{name}] {n} runs, {done_before} already done, {len(todo)} to run ({executor.name})")
         by_key = {t["key"]: t for t in todo}
         spent, finished, left = 0.0, [], set(by_key)
@@ -173,6 +181,7 @@ class Pipeline:
         results = self.evaluate(choices)
         results["trainings"] = self.training_summaries()
         results["stage_s"] = dict(self.stage_times)
+        results["stage_runs"] = {k: dict(v) for k, v in self.stage_runs.items()}
         results["total_s"] = time.perf_counter() - t_start
         results["failures"] = self.failures
         write_results(results, self.reports_dir / "results.json")

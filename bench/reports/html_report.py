@@ -18,6 +18,7 @@ from typing import Any, Callable
 from bench.atomic import atomic_file
 from bench.harness.spec import MODEL_LABEL
 from bench.harness.store import RunStore
+from bench.reports.stage_times import stage_times_text
 from bench.reports.tables import SCENE_LABEL, Table, all_tables
 
 STYLE = """
@@ -173,8 +174,7 @@ def _figures(folder: Path, results: dict[str, Any]) -> dict[str, list[str]]:
 def _header(results: dict[str, Any]) -> str:
     import bench
 
-    stages = results.get("stage_s") or {}
-    stage_text = ", ".join(f"{k} {v / 60:.1f} min" for k, v in stages.items())
+    stage_text = stage_times_text(results)
     total = results.get("total_s")
     failures = results.get("failures") or []
     when = datetime.datetime.now().strftime("%Y-%m-%d %H:%M")
