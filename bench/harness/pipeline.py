@@ -138,9 +138,9 @@ class Pipeline:
         n = len(tasks)
         todo = [t for t in tasks if not self.store.is_done(t["key"])]
         done_before = n - len(todo)
-        out = {t["key"]: {"key": t["key"], "status": "done", "result": self.store.get(t["key"]).result, "cached": True}
-               for t in tasks if t not in todo}  # fmt: skip
-        reused_wall_s = sum(self.store.get(t["key"]).wall_s or 0.0 for t in tasks if t not in todo)
+        reused = [self.store.get(t["key"]) for t in tasks if t not in todo]
+        out = {r.key: {"key": r.key, "status": "done", "result": r.result, "cached": True} for r in reused}
+        reused_wall_s = sum(r.wall_s or 0.0 for r in reused)
         runs = self.stage_runs.setdefault(name, {"runs": 0, "reused": 0, "reused_wall_s": 0.0})
         runs["runs"] += n
         runs["reused"] += done_before
