@@ -83,7 +83,13 @@ presets:
     # steps): the validation and test rollouts left the cavity at steps 8-44 at the validations
     # of steps 188-564 and 940, and held the 50-step horizon at 752, 1128 and 1316, both alike
     scenes:
-      ldc2d: {gns: {step_max: 4000}, segnn: {step_max: 2000}}
+      ldc2d:
+        gns: {step_max: 4000}
+        # SEGNN: the speeds |v| of the input velocities as scalar node features (LagrangeBench's
+        # `magnitude_features`, off in its configs) and the wall distance of dam2d's below. Without
+        # them no validation of 2000 steps held the 100-step horizon (fluid crossed the right wall
+        # at the lid's downstream corner by step 10); with them 2 of 7 did (README, known gaps)
+        segnn: {step_max: 2000, magnitude_features: true, wall_distance: wall_layer, wall_distance_reach: 4.0}
       # dam2d: the bound feature from the stored wall layer, seen 4 radii ahead (README, the cpu
       # preset's known gaps): with LagrangeBench's (constant 1 inside the tank at this scale) the GNS
       # checkpoints that held the horizon were those whose front never reached the right wall
