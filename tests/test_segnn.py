@@ -163,18 +163,22 @@ def _relative_error(model, feats, ptype, q, dim):
     return float(jnp.abs(out_rot - out @ q.T).max() / jnp.abs(out).max())
 
 
+# vel_mag: the speeds as scalar (0e) node features, as the cpu preset gives ldc2d's SEGNN; invariant
+# inputs, so `transform` leaves them as they are
+@pytest.mark.parametrize("vel_mag", [False, True])
 @pytest.mark.parametrize("det", [1, -1])
-def test_equivariance_3d_o3(det):
-    feats, ptype = make_inputs(jax.random.PRNGKey(3), dim=3, bound=True, force=True)
+def test_equivariance_3d_o3(det, vel_mag):
+    feats, ptype = make_inputs(jax.random.PRNGKey(3), dim=3, bound=True, force=True, vel_mag=vel_mag)
     model = tiny_model(3, feats, homogeneous=False)
     q = random_orthogonal(10 + det, 3, det)
     err = _relative_error(model, feats, ptype, q, 3)
     assert err < 1e-5, err
 
 
+@pytest.mark.parametrize("vel_mag", [False, True])
 @pytest.mark.parametrize("det", [1, -1])
-def test_equivariance_2d_plane(det):
-    feats, ptype = make_inputs(jax.random.PRNGKey(4), dim=2, bound=True, force=True)
+def test_equivariance_2d_plane(det, vel_mag):
+    feats, ptype = make_inputs(jax.random.PRNGKey(4), dim=2, bound=True, force=True, vel_mag=vel_mag)
     model = tiny_model(2, feats, homogeneous=False)
     theta = 0.7
     q = jnp.array([[np.cos(theta), -np.sin(theta)], [np.sin(theta), np.cos(theta)]], jnp.float32)
