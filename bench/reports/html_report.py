@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import datetime
 import html
+import re
+import shutil
 from pathlib import Path
 from typing import Any, Callable
 
@@ -277,4 +279,29 @@ def write_report(results: dict[str, Any], store: RunStore, folder: str | Path,
         written.append(write_run_page(r, results, store, folder, assets))
         pages[f"runs/{r['key']}.html"] = run_label(r)
     written.insert(0, write_index(results, folder, pages))
+    remove_stale_run_pages(folder / "runs", {r["key"] for r in done})
     return written
+
+
+_RUN_PAGE = re.compile(r"[0-9a-f]{16}(\.html)?")
+
+
+def remove_stale_run_pages(runs: Path, keep: set[str]) -> list[Path]:
+    """Delete the run pages (`<key>.html`) and figure folders (`<key>/`) under `runs` whose key is
+    not in `keep`: left by an earlier report of the same folder whose runs have since changed (a
+    config edited, a version bumped), they would be reachable by no link yet read as current.
+    Anything not named like a run key is left alone. Returns what was removed."""
+    removed = []
+    if not runs.is_dir():
+        return removed
+    for path in sorted(runs.iterdir()):
+        if not _RUN_PAGE.fullmatch(path.name) or path.name.removesuffix(".html") in keep:
+            continue
+        if path.is_dir() and not path.is_symlink():
+            shutil.rmtree(path)
+        elif path.is_file() or path.is_symlink():
+            path.unlink()
+        else:
+            continue
+        removed.append(path)
+    return removed
