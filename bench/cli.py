@@ -417,14 +417,14 @@ def cmd_runs(args: argparse.Namespace) -> int:
     if not rows:
         print(f"no runs{' with status ' + args.status if args.status else ''} in {store.store}")
         return 0
-    print(f"{'key':16s}  {'kind':8s}  {'status':7s}  {'wall':>8s}  what")
+    print(f"{'key':16s}  {'kind':13s}  {'status':7s}  {'wall':>8s}  what")
     for r in rows:
         c = r.config
         what = " ".join(str(c.get(k)) for k in ("scene", "model", "variant", "split") if c.get(k))
         if "relax" in c:
             what += f" loops={c['relax']['loops']} alpha={c['relax']['alpha']:g} beta={c['relax']['beta']:g}"
         err = f"  [{r.error.splitlines()[0]}]" if r.error else ""
-        print(f"{r.key:16s}  {r.kind:8s}  {r.status:7s}  {_duration(r.wall_s) if r.wall_s else '':>8s}  {what}{err}")
+        print(f"{r.key:16s}  {r.kind:13s}  {r.status:7s}  {_duration(r.wall_s) if r.wall_s else '':>8s}  {what}{err}")
     return 0
 
 

@@ -289,7 +289,9 @@ def test_plan_for_the_paper_preset_lists_the_full_grid(tmp_path):
     assert "test rpf2d GNS_g,p,ν" in rows and "test dam2d SEGNN_g,p" in rows
     assert all(e["est_s"] > 0 for e in entries) and all(e["status"] == "pending" or e["status"].startswith("after") for e in entries)
     # Table 4's runs are a stage of their own (run in-process, one at a time, whatever the executor)
-    assert len(stages["timing"]) == len(spec.timing_scenes()) * 2 * 4 and all(e["run"].startswith("timing") for e in stages["timing"])
+    # (2 models x 4 loop counts per scene, and the SPH solver's own time for the speed-up column)
+    assert len(stages["timing"]) == len(spec.timing_scenes()) * (2 * 4 + 1) and all(e["run"].startswith("timing") for e in stages["timing"])
+    assert sorted(e["run"] for e in stages["timing"] if "solver" in e["run"]) == [f"timing SPH solver {s}" for s in sorted(spec.timing_scenes())]
     gns_train = [e for e in stages["train"] if "GNS-10-128" in e["run"]]
     assert gns_train and all("500000 steps" in e["run"] for e in gns_train)
 
@@ -393,14 +395,16 @@ def test_timing_runs_alone_in_the_main_process_whatever_the_executor(tmp_path, m
     pipe = Pipeline(spec, tmp_path / "runs", tmp_path / "data", tmp_path / "reports", executor=Pool(), echo=lambda _: None)
     calls = []
     monkeypatch.setattr(pipe, "run_stage", lambda name, tasks, executor=None: calls.append((name, executor, tasks)) or {})
-    monkeypatch.setattr(pipe, "solver_timings", lambda: {})
     pipe.evaluate({})
     stages = {name: (executor, tasks) for name, executor, tasks in calls}
     assert set(stages) == {"evaluate", "timing"}
     assert stages["evaluate"][0] is None  # the pipeline's own executor
     timing_executor, timing_tasks = stages["timing"]
     assert isinstance(timing_executor, InProcessExecutor)
-    assert len(timing_tasks) == len(spec.timing_scenes()) * len(spec.models) * len(spec.timing_loops)
+    # the model's steps at each loop count, and the SPH solver's frame (Table 4's ground truth)
+    solver = [t for t in timing_tasks if t["kind"] == "solver_timing"]
+    assert sorted(t["config"]["scene"] for t in solver) == sorted(spec.timing_scenes())
+    assert len(timing_tasks) - len(solver) == len(spec.timing_scenes()) * len(spec.models) * len(spec.timing_loops)
     assert all(t["purpose"].startswith("timing") for t in timing_tasks)
     assert not any(t["purpose"].startswith("timing") for t in stages["evaluate"][1])
 
@@ -470,3 +474,29 @@ def test_the_stage_eta_weights_the_runs_left_by_their_estimates():
     assert stage_eta_s(900.0, ["long"], {"a", "c"}, 2, est) == pytest.approx(900.0)
     assert stage_eta_s(0.0, [], {"a"}, 2, est) == 0.0
     assert stage_eta_s(900.0, ["long", "a", "b"], set(), 2, est) == 0.0
+
+
+def test_solver_timing_is_a_stored_run_that_a_resumed_chain_reuses(tmp_path):
+    """Table 4's ground-truth time is measured once and stored: the second execution returns the
+    stored number instead of timing the solver again (one timing moved by 2x between runs of the
+    same code on a shared host, so re-measuring on resume changed the speed-up column alone)."""
+    from bench.harness.pipeline import Pipeline
+    from bench.harness.tasks import execute_task
+
+    spec = load_spec("tiny")
+    pipe = Pipeline(spec, tmp_path / "runs", tmp_path / "data", tmp_path / "reports", echo=lambda _: None)
+    task = pipe.solver_timing_task(spec.timing_scenes()[0])
+    first = execute_task(task, str(tmp_path / "runs"))
+    assert first["status"] == "done" and not first["cached"], first["error"]
+    r = first["result"]
+    assert len(r["repeats_ms"]) == r["repeats"] == 5 and all(t > 0 for t in r["repeats_ms"])
+    assert r["ms_per_frame"] == sorted(r["repeats_ms"])[2]  # the median of five
+    again = execute_task(task, str(tmp_path / "runs"))
+    assert again["cached"] and again["result"] == r
+
+
+def test_solver_timing_refuses_an_empty_measurement():
+    from bench.harness.solver_timing import solver_timing
+
+    with pytest.raises(ValueError, match="frames >= 1"):
+        solver_timing("tgv2d", "tiny", frames=0)

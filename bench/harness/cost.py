@@ -35,6 +35,12 @@ def generate_s(scene: str, preset: str) -> float:
     return steps * n / SPH_PARTICLE_STEPS_PER_S[s.dim]
 
 
+def solver_timing_s(scene: str, preset: str, frames: int) -> float:
+    """`frames` stored frames of the SPH solver (Table 4's ground-truth timing), compilation aside."""
+    s = SCENES[scene]
+    return frames * s.preset(preset).write_every * len(s.initial_lattice(preset)[0]) / SPH_PARTICLE_STEPS_PER_S[s.dim]
+
+
 def train_step_s(scene: str, preset: str, model: str, latent: int, layers: int) -> float:
     c, ref = TRAIN_S_PER_PARTICLE_LAYER[model]
     return c * n_particles(scene, preset) * layers * (latent / ref) ** WIDTH_EXPONENT * DIM_FACTOR[SCENES[scene].dim]

@@ -17,6 +17,7 @@ from typing import Any, Callable
 from bench.data.assemble import dataset_path
 from bench.harness import cost, tuning
 from bench.harness.executors import InProcessExecutor
+from bench.harness.solver_timing import FRAMES as SOLVER_TIMING_FRAMES, REPEATS as SOLVER_TIMING_REPEATS
 from bench.harness.pretrained import checkpoint_fingerprint, find_lagrangebench_checkpoints
 from bench.harness.spec import Row, Spec, TIMING_ALPHA, load_spec
 from bench.harness.store import RunStore, dataset_fingerprint
@@ -325,10 +326,13 @@ class Pipeline:
                     t = self.eval_task(scene, model, "baseline", "test", relax, f"timing:l{loops}", n_trajs=1)
                     timing_tasks.append(t)
                     timing.append((scene, model, loops, t["key"]))
+        solver_tasks = {s: self.solver_timing_task(s) for s in spec.timing_scenes()}
         outcomes = self.run_stage("evaluate", tasks)
-        # Table 4's times per step: one run at a time in this process, never beside another worker
-        outcomes.update(self.run_stage("timing", timing_tasks, InProcessExecutor()))
-        solver = self.solver_timings()
+        # Table 4's times per step and the solver's: one run at a time in this process, never
+        # beside another worker
+        outcomes.update(self.run_stage("timing", timing_tasks + list(solver_tasks.values()), InProcessExecutor()))
+        solver = {s: outcomes[t["key"]]["result"]["ms_per_frame"] for s, t in solver_tasks.items()
+                  if outcomes.get(t["key"], {}).get("status") == "done"}  # fmt: skip
         out_rows = []
         for row, relax, key in rows:
             o = outcomes.get(key, {})
@@ -351,11 +355,13 @@ class Pipeline:
                 "n_steps": {s: spec.n_steps(s) for s in spec.scenes}, "rows": out_rows, "tuning": tuned,
                 "timing": out_timing, "solver_ms_per_frame": solver}  # fmt: skip
 
-    def solver_timings(self) -> dict[str, float]:
-        """Ground-truth SPH time for one stored frame (write_every solver steps) of the timing scenes."""
-        from bench.harness.solver_timing import solver_ms_per_frame
-
-        return {s: solver_ms_per_frame(s, self.spec.preset) for s in self.spec.timing_scenes()}
+    def solver_timing_task(self, scene: str) -> dict[str, Any]:
+        """The ground-truth SPH time for one stored frame (write_every solver steps) of a timing
+        scene, as a run of its own (bench.harness.solver_timing)."""
+        task = make_task("solver_timing", {"scene": scene, "preset": self.spec.preset, "frames": SOLVER_TIMING_FRAMES,
+                                           "repeats": SOLVER_TIMING_REPEATS})  # fmt: skip
+        task["purpose"] = "timing:solver"
+        return task
 
 
 def train_config_dict(preset: str, scene: str, model: str, variant: str) -> dict[str, Any]:
@@ -379,6 +385,8 @@ def _describe(task: dict[str, Any]) -> str:
         return f"generate {c.get('scene')}"
     if kind == "train":
         return f"train {c.get('scene')} {c.get('model')} {c.get('variant')}"
+    if kind == "solver_timing":
+        return f"timing SPH solver {c.get('scene')}"
     if kind == "evaluate":
         r = RelaxParams(**c["relax"]) if "relax" in c else RelaxParams()
         return f"{task.get('purpose', 'evaluate')} {c.get('scene')} {c.get('model')} {c.get('variant')} {c.get('split')} {r.label()}"
@@ -481,4 +489,7 @@ def plan(spec: Spec, runs_dir="runs", data_dir="datasets") -> list[dict[str, Any
                 key = pipe.eval_task(s, m, "baseline", "test", relax, "timing", n_trajs=1)["key"]
                 entries.append({"stage": "timing", "run": f"timing {s} {m} loops={loops}", "key": key, "status": status(key),
                                 "est_s": cost.evaluate_s(s, spec.preset, m, c, loops, 1, spec.n_steps(s), spec.metric_stride)})  # fmt: skip
+        key = pipe.solver_timing_task(s)["key"]
+        entries.append({"stage": "timing", "run": f"timing SPH solver {s}", "key": key, "status": status(key),
+                        "est_s": cost.solver_timing_s(s, spec.preset, SOLVER_TIMING_FRAMES * (SOLVER_TIMING_REPEATS + 1))})  # fmt: skip
     return entries

@@ -1,7 +1,8 @@
 """Every stage is a task of the same kind: a plain dict (picklable for a process pool or Dask),
 executed by `execute_task`, which writes one record into the run store and returns its summary.
 
-    {"kind": "generate" | "train" | "import" | "evaluate", "key": ..., "config": {...hashed...}, ...paths}
+    {"kind": "generate" | "train" | "import" | "evaluate" | "solver_timing", "key": ...,
+     "config": {...hashed...}, ...paths}
 
 A task whose record is already `done` is skipped (nothing recomputed); a failure is recorded
 with its error (status "failed") and does not stop the other tasks.
@@ -76,7 +77,7 @@ def make_task(kind: str, config: dict[str, Any], **paths: Any) -> dict[str, Any]
     return {"kind": kind, "key": run_key(config), "config": config, **{k: str(v) for k, v in paths.items()}}
 
 
-# ---- the three kinds ---------------------------------------------------------------------------
+# ---- the kinds ---------------------------------------------------------------------------
 def _generate(task: dict[str, Any]) -> dict[str, Any]:
     from bench.generate import GenerateOptions, generate_scene
     from bench.scenes import get_scene
@@ -147,6 +148,13 @@ def _evaluate(task: dict[str, Any], tmp_folder_holder: dict) -> dict[str, Any]:
     return ev.summary()
 
 
+def _solver_timing(task: dict[str, Any]) -> dict[str, Any]:
+    from bench.harness.solver_timing import solver_timing
+
+    c = task["config"]
+    return solver_timing(c["scene"], c["preset"], int(c["frames"]), int(c["repeats"]))
+
+
 def execute_task(task: dict[str, Any], runs_dir: str) -> dict[str, Any]:
     """Run one task unless its record is done; write its record; return {key, kind, status, result, error}."""
     import jax
@@ -177,6 +185,8 @@ def execute_task(task: dict[str, Any], runs_dir: str) -> dict[str, Any]:
             result = _import(task)
         elif kind == "evaluate":
             result = _evaluate(task, holder)
+        elif kind == "solver_timing":
+            result = _solver_timing(task)
         else:
             raise ValueError(f"unknown task kind {kind!r}")
         status, error = "done", None

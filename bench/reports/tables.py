@@ -18,6 +18,7 @@ from typing import Any, Sequence
 
 import pandas as pd
 
+from bench.harness import solver_timing
 from bench.harness.spec import MODEL_LABEL
 from bench.reports.paper_numbers import TABLE3, TABLE4, paper_values
 from bench.results import summary
@@ -282,7 +283,8 @@ def table4(results: dict[str, Any]) -> Table:
     data, display = frames(records, display_columns=heads)
     return Table("table4", f"Table 4: time per rollout step on this machine (preset `{results['preset']}`)",
                  data, display,
-                 "t_gt: the ground-truth SPH solver for one stored frame (write_every steps, float64). t_l: median "
+                 "t_gt: the ground-truth SPH solver for one stored frame (write_every steps, float64; the median of "
+                 f"{solver_timing.REPEATS} timings of {solver_timing.FRAMES} frames). t_l: median "
                  "wall time of one learned step (model + integration + l relaxation loops, alpha=0.001) after compilation; "
                  "in brackets the factor over l=0 and the relaxation's share.")  # fmt: skip
 
