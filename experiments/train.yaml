@@ -86,9 +86,10 @@ presets:
       ldc2d:
         gns: {step_max: 4000}
         # SEGNN: the speeds |v| of the input velocities as scalar node features (LagrangeBench's
-        # `magnitude_features`, off in its configs) and the wall distance of dam2d's below. Without
-        # them no validation of 2000 steps held the 100-step horizon (fluid crossed the right wall
-        # at the lid's downstream corner by step 10); with them 2 of 7 did (README, known gaps)
+        # `magnitude_features`, off in its configs) and dam2d's wall distance (below). Without them
+        # no validation of 2000 steps held the 100-step horizon (fluid crossed the right wall at the
+        # lid's downstream corner by step 10); with them 2 of 7 did with seed 0, none of the first 6
+        # with seeds 1 and 2 (README, known gaps)
         segnn: {step_max: 2000, magnitude_features: true, wall_distance: wall_layer, wall_distance_reach: 4.0}
       # dam2d: the bound feature from the stored wall layer, seen 4 radii ahead (README, the cpu
       # preset's known gaps): with LagrangeBench's (constant 1 inside the tank at this scale) the GNS

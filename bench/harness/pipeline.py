@@ -17,8 +17,8 @@ from typing import Any, Callable
 from bench.data.assemble import dataset_path
 from bench.harness import cost, tuning
 from bench.harness.executors import InProcessExecutor
-from bench.harness.solver_timing import FRAMES as SOLVER_TIMING_FRAMES, REPEATS as SOLVER_TIMING_REPEATS
 from bench.harness.pretrained import checkpoint_fingerprint, find_lagrangebench_checkpoints
+from bench.harness.solver_timing import FRAMES as SOLVER_TIMING_FRAMES, REPEATS as SOLVER_TIMING_REPEATS
 from bench.harness.spec import Row, Spec, TIMING_ALPHA, load_spec
 from bench.harness.store import RunStore, dataset_fingerprint
 from bench.harness.tasks import make_task

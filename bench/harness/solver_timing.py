@@ -1,9 +1,9 @@
 """Ground-truth cost for Table 4: wall time of the SPH solver for one stored frame
 (write_every solver steps) of a scene at a preset, after compilation, float64 as the datasets.
 
-The median over `repeats` timings of `frames` frames each: one timing of two frames moved by 2x
-between runs of the same code on a shared host. `bench run all` stores the result as a run
-(kind "solver_timing"), so a resumed chain's Table 4 divides by the same number it did before."""
+The median over `repeats` timings of `frames` frames each, as one short timing on a shared host
+is noisy. `bench run all` stores the result as a run (kind "solver_timing"), so a resumed chain's
+Table 4 divides by the number it measured before rather than by a new one."""
 
 from __future__ import annotations
 
@@ -11,14 +11,14 @@ import statistics
 import time
 from typing import Any
 
-import jax
-
 FRAMES, REPEATS = 2, 5  # what `bench run all` times: the median of REPEATS timings of FRAMES frames
 
 
 def solver_timing(scene_name: str, preset: str, frames: int = FRAMES, repeats: int = REPEATS) -> dict[str, Any]:
     """{"ms_per_frame": median over the repeats, "repeats_ms": each repeat's ms per frame, "frames",
     "repeats"}; the first advance (compilation) is not timed."""
+    import jax
+
     from bench.scenes import get_scene
     from bench.sph.setups import initial_velocity, prescribed_wall_velocity, production_config
     from bench.sph.solver import SPHSolver
