@@ -36,9 +36,9 @@ import numpy as np
 
 from bench.atomic import atomic_file
 from bench.frame_kinematics import frame_velocities
+from bench.particle_types import FLUID
 from bench.render import BAND, particle_density
 from bench.rollout_folder import RolloutFolder, RolloutFolderError
-from bench.particle_types import FLUID
 
 COLORS = ("density", "speed")
 DENSITY_RANGE = (0.94, 1.06)  # as bench/render.py

@@ -151,8 +151,8 @@ def cmd_train(args: argparse.Namespace) -> int:
 
     from bench.data.assemble import dataset_path
     from bench.scenes import get_scene
-    from bench.train.configs import train_config
-    from bench.train.trainer import train
+    from bench.train.loop import train
+    from bench.train.recipes import train_config
 
     scene = get_scene(args.scene)
     if args.variant == "g" and not scene.has_external_force:
@@ -183,10 +183,10 @@ def cmd_train(args: argparse.Namespace) -> int:
 def cmd_rollout(args: argparse.Namespace) -> int:
     import logging
 
-    from bench.evaluate import evaluate, write_evaluation
-    from bench.metrics.evaluate import MetricConfig
+    from bench.case.simulator import load_simulator
+    from bench.evaluate import evaluate_split, write_evaluation
+    from bench.metrics.rollout_metrics import MetricConfig
     from bench.relax import RelaxParams
-    from bench.rollout import load_simulator
 
     logging.basicConfig(level=logging.WARNING)
     relax = RelaxParams(loops=args.loops, alpha=args.alpha, beta=args.beta)
@@ -200,7 +200,7 @@ def cmd_rollout(args: argparse.Namespace) -> int:
     run_name = checkpoint.parent.name
     out = Path(args.out) / f"{run_name}" / f"{args.split}_{relax.label()}_{n_steps}steps"
     show = (lambda msg: print(f"  {msg}", flush=True)) if not args.no_progress else None
-    ev = evaluate(sim, trainer.dataset_dir, args.split, relax, n_steps, args.n_trajs,
+    ev = evaluate_split(sim, trainer.dataset_dir, args.split, relax, n_steps, args.n_trajs,
                   MetricConfig(stride=args.stride), walls_first=not args.reference_order,
                   keep_positions=not args.no_positions, progress=show)  # fmt: skip
     ev.info.update({"checkpoint": str(checkpoint), "dataset": str(trainer.dataset_dir), "model": trainer.config.model,
@@ -303,12 +303,12 @@ def cmd_models_import(args: argparse.Namespace) -> int:
 # ---- bench run all / plan / runs / table / plot ------------------------------------------------
 def _executor(args: argparse.Namespace):
     from bench.harness.executors import make_executor
-    from bench.harness.spec import load_spec
+    from bench.harness.spec import load_benchmark_spec
 
     workers = args.workers
     if workers is None:
         try:
-            workers = load_spec(args.preset, args.spec).workers if args.executor == "local" else 1
+            workers = load_benchmark_spec(args.preset, args.spec).workers if args.executor == "local" else 1
         except ValueError as e:
             raise CommandError(str(e)) from None
     return make_executor(args.executor, workers, args.scheduler)
@@ -317,7 +317,8 @@ def _executor(args: argparse.Namespace):
 def cmd_run(args: argparse.Namespace) -> int:
     import logging
 
-    from bench.harness.pipeline import StageFailed, run_all
+    from bench.harness.pipeline import StageFailed
+    from bench.reports.chain import run_all
 
     if args.target != "all":
         raise CommandError(f"unknown run target {args.target!r}; the only target is `all`")
@@ -360,9 +361,9 @@ def cmd_stability(args: argparse.Namespace) -> int:
 
 def cmd_plan(args: argparse.Namespace) -> int:
     from bench.harness.pipeline import plan
-    from bench.harness.spec import load_spec
+    from bench.harness.spec import load_benchmark_spec
 
-    spec = load_spec(args.preset, args.spec, scenes=args.scenes.split(",") if args.scenes else None, pretrained=args.pretrained)
+    spec = load_benchmark_spec(args.preset, args.spec, scenes=args.scenes.split(",") if args.scenes else None, pretrained=args.pretrained)
     entries = plan(spec, args.runs_dir, args.data_dir)
     print(f"plan for preset {spec.preset}: scenes {', '.join(spec.scenes)}; models {', '.join(spec.models)} "
           f"(tuned on {', '.join(spec.tune_models)}); alpha grid {list(spec.alpha_grid)}, loops grid "
@@ -377,7 +378,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
     for e in entries:
         counts[e["stage"]] = counts.get(e["stage"], 0) + 1
     print(f"{len(entries)} entries ({', '.join(f'{k}: {v}' for k, v in counts.items())}); estimated "
-          f"{_duration(total)} in all, {_duration(todo)} still to run (rough, from throughputs measured on a 2-core CPU)")  # fmt: skip
+          f"{_duration(total)} in all, {_duration(todo)} still to run (rough, from the throughputs of a small CPU machine)")  # fmt: skip
     if spec.workers > 1:
         # cost.py's constants are fitted to run walls inside the pool, so the pool's stages end after about
         # the sum over their runs divided by the workers

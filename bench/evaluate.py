@@ -23,13 +23,13 @@ from typing import Any, Callable
 import numpy as np
 
 from bench.atomic import atomic_folder
-from bench.case.horizon import standing_still_mse
+from bench.case.simulator import Simulator
 from bench.data.h5format import read_split
 from bench.data.windows import eval_chunks
+from bench.horizon import standing_still_mse
 from bench.metrics.aggregate import summarize
-from bench.metrics.evaluate import MetricComputer, MetricConfig, TrajectoryMetrics
+from bench.metrics.rollout_metrics import MetricComputer, MetricConfig, TrajectoryMetrics
 from bench.relax import RelaxParams
-from bench.rollout import Simulator
 
 
 @dataclass
@@ -68,9 +68,9 @@ class Evaluation:
         }
 
 
-def split_chunks(dataset_dir: str | Path, split: str, isl: int, n_steps: int, n_trajs: int = -1):
-    """[(positions (N, isl + n_steps, dim), particle_type)] of the split's evaluation chunks."""
-    trajs = read_split(dataset_dir, split)
+def chunks_of(trajs: list, isl: int, n_steps: int, n_trajs: int = -1) -> list[tuple[np.ndarray, np.ndarray]]:
+    """[(positions (N, isl + n_steps, dim), particle_type)] of the evaluation chunks of trajectories
+    `trajs` (bench.data.h5format.read_split), the first `n_trajs` of them (-1: all)."""
     chunks = eval_chunks([t.position.shape[0] for t in trajs], isl, n_steps)
     if n_trajs >= 0:
         chunks = chunks[:n_trajs]
@@ -81,7 +81,12 @@ def split_chunks(dataset_dir: str | Path, split: str, isl: int, n_steps: int, n_
     ]  # fmt: skip
 
 
-def evaluate(
+def split_chunks(dataset_dir: str | Path, split: str, isl: int, n_steps: int, n_trajs: int = -1):
+    """[(positions (N, isl + n_steps, dim), particle_type)] of the split's evaluation chunks."""
+    return chunks_of(read_split(dataset_dir, split), isl, n_steps, n_trajs)
+
+
+def evaluate_split(
     sim: Simulator,
     dataset_dir: str | Path,
     split: str = "test",

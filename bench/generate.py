@@ -92,7 +92,7 @@ class _Solvers:
     """The relaxation and production solvers of a scene, built (and compiled) once for all its runs."""
 
     def __init__(self, scene: Scene, options: GenerateOptions):
-        from bench.sph.setups import prescribed_wall_velocity, production_config, relaxation_solver
+        from bench.scene_setup import prescribed_wall_velocity, production_config, relaxation_solver
         from bench.sph.solver import SPHSolver
 
         self._relax = None
@@ -113,7 +113,7 @@ class _Solvers:
 
 def _run(scene: Scene, options: GenerateOptions, solvers: _Solvers, seed: int, run_dir: Path, bar, label: str) -> np.ndarray:
     """One run's stored frames (n_frames, N_dataset, dim), resuming from its segments."""
-    from bench.sph.setups import initial_velocity, production_particles, relax_lattice
+    from bench.scene_setup import initial_velocity, production_particles, relax_lattice
     from bench.sph.solver import SPHState
 
     preset = scene.preset(options.preset)

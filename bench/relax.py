@@ -1,4 +1,4 @@
-"""The Neural SPH relaxation (paper Eq. 5-6; ../shared/reference/neuralsph.md §1-2).
+"""The Neural SPH relaxation (paper Eq. 5-6, as the authors' code does it).
 
 After the learned simulator predicts r~_{t+1}, `loops` iterations of
 
@@ -40,8 +40,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from bench.case.dx_lists import DEFAULT_SKIN, neighbor_fns
-from bench.case.geometry import DxGeometry
+from bench.geometry.box import DxGeometry
+from bench.geometry.dx_lists import DEFAULT_SKIN, relaxation_list_fns
 from bench.particle_types import FLUID
 from bench.sph.density import summation_density
 from bench.sph.eos import LinearEoS
@@ -100,7 +100,6 @@ class RelaxParams:
         return s + (f"_b{self.beta:g}" if self.beta else "")
 
 
-RelaxGeometry = DxGeometry  # the relaxation works in units of dx (bench.case.geometry)
 
 
 class Relaxation:
@@ -108,7 +107,7 @@ class Relaxation:
 
     def __init__(
         self,
-        geometry: RelaxGeometry,
+        geometry: DxGeometry,
         particle_type: np.ndarray,
         *,
         has_walls: bool,
@@ -133,7 +132,7 @@ class Relaxation:
         u = np.zeros((self.n, g.dim)) if wall_velocity is None else np.asarray(wall_velocity, dtype=float)
         self.wall_velocity = jnp.asarray(u * g.frame_time / g.dx)
         self.skin = float(skin)
-        self.neighbor_fn = neighbor_fns(g, skin, capacity_multiplier)
+        self.neighbor_fn = relaxation_list_fns(g, skin, capacity_multiplier)
         self.half = self.neighbor_fn.half  # the pair sums follow the list (bench/sph/pairs.py)
         self.w_self = float(self.kernel.w(0.0))
         self._first_list = None  # the last list `first_list` allocated (its buffer sizes are reused)
@@ -220,9 +219,9 @@ class Relaxation:
 
 def relaxation_for(metadata: dict[str, Any], scene, particle_type: np.ndarray, **kwargs) -> Relaxation:
     """The relaxation of a dataset: walls only where the scene has walls; the lid's velocity from the scene."""
-    from bench.sph.setups import prescribed_wall_velocity
+    from bench.scene_setup import prescribed_wall_velocity
 
-    geometry = RelaxGeometry.from_metadata(metadata)
+    geometry = DxGeometry.from_metadata(metadata)
     wall_u = prescribed_wall_velocity(scene, np.asarray(particle_type)) if scene.has_walls else None
     return Relaxation(geometry, particle_type, has_walls=scene.has_walls, wall_velocity=wall_u, **kwargs)
 

@@ -14,9 +14,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from bench.geometry.box import DxGeometry
+from bench.geometry.dx_lists import cell_list_fns
 from bench.metrics.density import density_and_gradient
-from bench.case.dx_lists import cell_list_fns
-from bench.case.geometry import DxGeometry
 from bench.sph.space import box_space
 
 BAND = (0.98, 1.02)

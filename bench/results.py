@@ -65,9 +65,8 @@ def load_results(source: str | Path = "cpu", reports_dir: str | Path = "reports"
 def write_results(results: dict[str, Any], path: str | Path) -> Path:
     """results.json, atomically (a temporary sibling, then a rename): a reader never sees half a file.
     NaN and inf are written as null, so the file stays strict JSON."""
-    from bench.evaluate import finite_or_none
-
     from bench.atomic import atomic_file
+    from bench.evaluate import finite_or_none
 
     path = Path(path)
     with atomic_file(path) as tmp:

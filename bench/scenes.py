@@ -6,7 +6,7 @@ Later stages ask a `Scene` what it needs (`periodic`, `has_walls`, `has_moving_l
 Presets keep the physics (Re, forcing, geometry) and the time between stored frames
 (`frame_dt = dt * write_every`) of the `paper` preset; only the resolution, the number of
 trajectories and their length shrink. The `paper` preset is exactly the LagrangeBench datasets
-(../shared/reference/lagrangebench.md §1.6, jaxsph.md §9).
+(their particle counts, boxes, dx and connectivity radii, as published).
 """
 
 from __future__ import annotations

@@ -16,10 +16,10 @@ import jax
 # as every bench task runs (bench/harness/tasks.py): the rates of `bench run all`, not of a float32 process
 jax.config.update("jax_enable_x64", True)
 
-from bench.data.assemble import dataset_path
-from bench.scenes import SCENES
-from bench.train.configs import train_config
-from bench.train.trainer import Trainer
+from bench.data.assemble import dataset_path  # noqa: E402
+from bench.scenes import SCENES  # noqa: E402
+from bench.train.recipes import train_config  # noqa: E402
+from bench.train.trainer import Trainer  # noqa: E402
 
 
 def measure(scene, model: str, steps: int, data_dir: str) -> dict:
@@ -36,10 +36,10 @@ def measure(scene, model: str, steps: int, data_dir: str) -> dict:
     jax.block_until_ready(state.params)
     rate = steps / (time.perf_counter() - t0)
     t0 = time.perf_counter()
-    trainer.evaluate(state.params)
+    trainer.validation_loss(state.params)
     eval_first_s = time.perf_counter() - t0  # compiles the validation rollout
     t0 = time.perf_counter()
-    trainer.evaluate(state.params)
+    trainer.validation_loss(state.params)
     eval_s = time.perf_counter() - t0
     return {"scene": scene.name, "model": model, "particles": int(trainer.batch(0).positions.shape[1]),
             "steps_per_s": rate, "compile_s": compile_s, "eval_first_s": eval_first_s, "eval_s": eval_s}  # fmt: skip

@@ -28,7 +28,7 @@ import bench  # applies (or, with BENCH_HOST_ALLOCATOR=system, does not apply) t
 import jax
 jax.config.update("jax_enable_x64", True)
 from bench.host_allocator import configure_host_allocator
-from bench.train.configs import train_config
+from bench.train.recipes import train_config
 from bench.train.trainer import Trainer
 path, scene, model, steps = sys.argv[1], sys.argv[2], sys.argv[3], int(sys.argv[4])
 trainer = Trainer(train_config("cpu", model, scene), path)

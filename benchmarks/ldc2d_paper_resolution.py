@@ -17,8 +17,8 @@ import numpy as np
 
 jax.config.update("jax_enable_x64", True)
 
+from bench.scene_setup import prescribed_wall_velocity, production_config, production_particles, relax_lattice  # noqa: E402
 from bench.scenes import FLUID, N_WALL_LAYERS, get_scene  # noqa: E402
-from bench.sph.setups import prescribed_wall_velocity, production_config, production_particles, relax_lattice  # noqa: E402
 from bench.sph.solver import SPHSolver  # noqa: E402
 from bench.validation import GHIA_U, GHIA_Y  # noqa: E402
 

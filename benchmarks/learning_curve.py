@@ -34,13 +34,13 @@ import jax
 
 jax.config.update("jax_enable_x64", True)  # as every bench task runs
 
-from bench.case.horizon import HorizonProbe  # noqa: E402
+from bench.case.simulator import Simulator  # noqa: E402
 from bench.data.assemble import dataset_path  # noqa: E402
 from bench.evaluate import split_chunks  # noqa: E402
-from bench.rollout import Simulator  # noqa: E402
+from bench.horizon import HorizonProbe  # noqa: E402
 from bench.scenes import SCENES  # noqa: E402
-from bench.train.configs import train_config  # noqa: E402
-from bench.train.trainer import train  # noqa: E402
+from bench.train.loop import train  # noqa: E402
+from bench.train.recipes import train_config  # noqa: E402
 
 
 def parse_value(text: str):
@@ -55,7 +55,7 @@ def parse_value(text: str):
 
 
 def survival_probe(dataset: Path, n_steps: int, n_trajs: int, splits: tuple[str, ...] = ("valid",)):
-    """on_eval for `train`: per split, each chunk rolled out over n_steps (bench.case.horizon):
+    """on_eval for `train`: per split, each chunk rolled out over n_steps (bench.horizon):
     first diverged step (None = survived), position MSE over the steps it held, and the MSE of
     standing still; the validation split's first n_trajs chunks, every chunk of the other splits.
     Test-split entries are for reading how well validation survival predicts the test's; nothing
@@ -63,7 +63,7 @@ def survival_probe(dataset: Path, n_steps: int, n_trajs: int, splits: tuple[str,
     probes = {}
 
     def on_eval(trainer, step, params):
-        sim = Simulator.from_trainer(trainer, params)
+        sim = Simulator.from_case(trainer.case, params)
         entry = {}
         for split in splits:
             if split not in probes:

@@ -110,9 +110,8 @@ def _dataset_copy(src_root: str, pattern: str, work: str, lagrangebench_pbc: boo
 
 
 def _config(name: str, spec: dict, dataset_rel: str):
-    from omegaconf import OmegaConf
-
     from lagrangebench.defaults import defaults
+    from omegaconf import OmegaConf
 
     return OmegaConf.merge(defaults, {
         "mode": "train",
@@ -128,7 +127,6 @@ def _config(name: str, spec: dict, dataset_rel: str):
 def _case_and_model(cfg):
     """case_builder + setup_model exactly as lagrangebench.runner.train_or_infer builds them."""
     import numpy as np
-
     from lagrangebench.case_setup import case_builder
     from lagrangebench.data import H5Dataset
 
@@ -149,7 +147,6 @@ def _model(cfg, meta, homogeneous_particles, has_external_force, normalization_s
     """runner.setup_model, transformed and under the runner's jmp policy (float32 model)."""
     import haiku as hk
     import jmp
-
     from lagrangebench.runner import setup_model
 
     model_fn, MODEL = setup_model(cfg, metadata=meta, homogeneous_particles=homogeneous_particles,
@@ -161,7 +158,6 @@ def _model(cfg, meta, homogeneous_particles, has_external_force, normalization_s
 
 def _apply(model, folder: str, features: dict, ptype):
     import numpy as np
-
     from lagrangebench.utils import load_haiku
 
     params, state, _, _ = load_haiku(folder)
@@ -173,7 +169,6 @@ def _apply(model, folder: str, features: dict, ptype):
 def make(name: str, spec: dict, datasets: str, work: str, out: str) -> None:
     import jax
     import numpy as np
-
     from lagrangebench.data import H5Dataset
     from lagrangebench.runner import train_or_infer
 
@@ -220,9 +215,8 @@ def check(checkpoint: str, window: str, acc_path: str) -> None:
     """LagrangeBench reads `checkpoint` (load_haiku; the model of its config.yaml) and runs it on the
     features of a fixture's window.npz, with the dataset metadata stored beside that window."""
     import numpy as np
-    from omegaconf import OmegaConf
-
     from lagrangebench.defaults import defaults
+    from omegaconf import OmegaConf
 
     cfg = OmegaConf.merge(defaults, OmegaConf.load(os.path.join(checkpoint, "config.yaml")))
     if cfg.dtype == "float64":

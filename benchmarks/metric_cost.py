@@ -46,7 +46,7 @@ def one(scene_name: str, metric: str) -> dict:
     import jax.numpy as jnp
 
     jax.config.update("jax_enable_x64", True)  # as every bench task
-    from bench.metrics.evaluate import MetricComputer
+    from bench.metrics.rollout_metrics import MetricComputer
     from bench.scenes import get_scene
 
     x, y, box, dx = clouds(scene_name)

@@ -77,10 +77,8 @@ jax.config.update("jax_enable_x64", False)
 import haiku as hk  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import jmp  # noqa: E402
-import numpy as np  # noqa: E402
-from omegaconf import OmegaConf  # noqa: E402
-
 import lagrangebench  # noqa: E402
+import numpy as np  # noqa: E402
 from lagrangebench.case_setup import case_builder  # noqa: E402
 from lagrangebench.data import H5Dataset  # noqa: E402
 from lagrangebench.defaults import defaults  # noqa: E402
@@ -90,6 +88,7 @@ from lagrangebench.runner import setup_model  # noqa: E402
 from lagrangebench.train.strats import push_forward_build, push_forward_sample_steps  # noqa: E402
 from lagrangebench.train.trainer import Trainer, _mse, _update  # noqa: E402
 from lagrangebench.utils import broadcast_from_batch, broadcast_to_batch  # noqa: E402
+from omegaconf import OmegaConf  # noqa: E402
 
 MODELS = {
     "GNS-5-64": {"name": "gns", "num_mp_steps": 5, "latent_dim": 64, "num_mlp_layers": 2},

@@ -51,8 +51,6 @@ import haiku as hk  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import jmp  # noqa: E402
 import numpy as np  # noqa: E402
-from omegaconf import OmegaConf  # noqa: E402
-
 from lagrangebench.case_setup import case_builder  # noqa: E402
 from lagrangebench.data import H5Dataset  # noqa: E402
 from lagrangebench.defaults import defaults  # noqa: E402
@@ -61,6 +59,7 @@ from lagrangebench.runner import setup_model  # noqa: E402
 from lagrangebench.train.strats import push_forward_sample_steps  # noqa: E402
 from lagrangebench.train.trainer import Trainer, _mse, _update  # noqa: E402
 from lagrangebench.utils import broadcast_from_batch, broadcast_to_batch  # noqa: E402
+from omegaconf import OmegaConf  # noqa: E402
 
 PAPER_MODELS = {  # configs/tgv_2d/{gns,segnn}.yaml on top of lagrangebench.defaults
     "gns": {"name": "gns", "num_mp_steps": 10, "latent_dim": 128},

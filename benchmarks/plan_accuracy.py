@@ -14,7 +14,7 @@ import json
 from collections import defaultdict
 
 from bench.harness.pipeline import plan
-from bench.harness.spec import load_spec
+from bench.harness.spec import load_benchmark_spec
 from bench.harness.store import RunStore
 
 
@@ -34,7 +34,7 @@ def main() -> None:
     ap.add_argument("--data-dir", default="datasets")
     ap.add_argument("--scenes", help="comma-separated scenes, as the run's `bench run all --scenes` (default: the spec's)")
     args = ap.parse_args()
-    spec = load_spec(args.preset, scenes=args.scenes.split(",") if args.scenes else None)
+    spec = load_benchmark_spec(args.preset, scenes=args.scenes.split(",") if args.scenes else None)
     entries = plan(spec, args.runs_dir, args.data_dir)
     store = RunStore(args.runs_dir)
     measured: dict[str, float] = defaultdict(float)

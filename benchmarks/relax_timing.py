@@ -52,13 +52,14 @@ def synthetic_dataset(scene_name: str, folder: Path, n_frames: int) -> Path:
 
 
 def rollout_times(folder: Path, model_kw: dict, loops_list, steps: int) -> dict:
+    from bench.case.simulator import Simulator
     from bench.data.h5format import read_split
     from bench.relax import RelaxParams
-    from bench.rollout import Simulator
-    from bench.train.trainer import Trainer, TrainConfig
+    from bench.train.config import TrainConfig
+    from bench.train.trainer import Trainer
 
     trainer = Trainer(TrainConfig(**model_kw, noise_std=0.0, step_max=0), folder)
-    sim = Simulator.from_trainer(trainer, trainer.init_state().params)
+    sim = Simulator.from_case(trainer.case, trainer.init_state().params)
     t = read_split(folder, "test")[0]
     pos = np.swapaxes(t.position, 0, 1).astype(np.float32)
     out = {}
@@ -75,12 +76,13 @@ def relaxation_vs_reference(folder: Path, skins, reps: int = 5) -> dict:
     """Per-loop time, ours (each skin) and the reference's, on one sample frame; max |difference|."""
     from bench.data.h5format import read_split
     from bench.data.metadata import load_metadata
-    from bench.relax import RelaxGeometry, Relaxation
+    from bench.geometry.box import DxGeometry
+    from bench.relax import Relaxation
 
     meta = load_metadata(folder)
     t = read_split(folder, "test")[0]
     r_prev, r = (jnp.asarray(t.position[k], jnp.float64) for k in (4, 5))
-    g = RelaxGeometry.from_metadata(meta)
+    g = DxGeometry.from_metadata(meta)
     n = r.shape[0]
     loops, alpha = 5, 0.001
     ref, ref_capacity = reference_relaxation(g.box, g.dim, n, False, loops, alpha)

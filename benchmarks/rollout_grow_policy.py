@@ -1,6 +1,6 @@
 """Rollout time with the two graph-list growth policies, same run, same checkpoint and trajectory.
 
-`bench.train.neighbors.grow` enlarges only the buffer that ran short (0.5.1). Before, every
+`bench.case.graph.grow` enlarges only the buffer that ran short (0.5.1). Before, every
 overflow grew the cell slots and the pair buffer together, so a model that pushes fluid through
 a wall (the particles pile into the clipped edge cells) inflated the pair buffer with padding that
 every later step computes. This runs one rollout with each policy (the old one by calling `grow`
@@ -20,9 +20,9 @@ import time
 import jax
 import numpy as np
 
+from bench.case import graph as nb
+from bench.case.simulator import load_simulator
 from bench.evaluate import split_chunks
-from bench.rollout import load_simulator
-from bench.train import neighbors as nb
 
 
 def run(sim, traj, ptype, steps: int, policy: str) -> dict:

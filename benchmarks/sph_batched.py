@@ -14,14 +14,17 @@ import time
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
 jax.config.update("jax_enable_x64", True)
 
-from bench.scenes import FLUID, get_scene  # noqa: E402
-from bench.sph.setups import (  # noqa: E402
-    initial_velocity, noisy_lattice, prescribed_wall_velocity, production_config, production_particles,
+from bench.scene_setup import (  # noqa: E402
+    initial_velocity,
+    noisy_lattice,
+    prescribed_wall_velocity,
+    production_config,
+    production_particles,
 )  # fmt: skip
+from bench.scenes import FLUID, get_scene  # noqa: E402
 from bench.sph.solver import SPHSolver  # noqa: E402
 
 

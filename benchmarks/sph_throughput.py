@@ -27,8 +27,8 @@ PEER = Path(__file__).with_name("peer_jaxsph.py")
 
 def build(case: str, preset: str, skin: float, block: int, backend: str = "auto", half: bool = True):
     """A solver on the scene's initial lattice, compiled; returns (advance_block, info)."""
+    from bench.scene_setup import initial_velocity, prescribed_wall_velocity, production_config
     from bench.scenes import get_scene
-    from bench.sph.setups import initial_velocity, prescribed_wall_velocity, production_config
     from bench.sph.solver import SPHSolver
 
     scene = get_scene(case)

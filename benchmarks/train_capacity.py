@@ -20,7 +20,7 @@ import numpy as np
 
 from bench.data.assemble import dataset_path
 from bench.scenes import SCENES
-from bench.train.configs import train_config
+from bench.train.recipes import train_config
 from bench.train.trainer import Trainer
 
 

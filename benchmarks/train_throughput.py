@@ -43,7 +43,8 @@ def make_dataset(root: str) -> Path:
 
 
 def ours(dataset: str, model: str, steps: int, infer_steps: int) -> dict:
-    from bench.train.trainer import Trainer, TrainConfig
+    from bench.train.config import TrainConfig
+    from bench.train.trainer import Trainer
 
     config = TrainConfig(model=model, **PAPER[model], noise_std=3e-4, step_max=0, pushforward_steps=(-1,),
                          pushforward_unrolls=(0,), pushforward_probs=(1,))  # fmt: skip
@@ -63,13 +64,13 @@ def ours(dataset: str, model: str, steps: int, infer_steps: int) -> dict:
     isl = config.input_seq_length
     n = min(infer_steps, traj.shape[1] - isl)
     sample = traj[:, : isl + n]
-    from bench.train import neighbors as nb
+    from bench.case import graph as nb
 
     nbrs = nb.allocate(trainer.graph, sample[:, isl - 1])
-    mse, _ = trainer.fns["rollout"](state.params, trainer.stats, nbrs, sample, ptype)  # compile
+    mse, _ = trainer.fns["validation_rollout"](state.params, trainer.stats, nbrs, sample, ptype)  # compile
     jax.block_until_ready(mse)
     t0 = time.perf_counter()
-    mse, _ = trainer.fns["rollout"](state.params, trainer.stats, nbrs, sample, ptype)
+    mse, _ = trainer.fns["validation_rollout"](state.params, trainer.stats, nbrs, sample, ptype)
     jax.block_until_ready(mse)
     infer_ms = (time.perf_counter() - t0) / n * 1e3
     edges = int((np.asarray(state.nbrs.idx[1]) < len(ptype)).sum())

@@ -43,7 +43,7 @@ def make_rollout(make_dataset, tmp_path):
     fluid. `diverge_at` {trajectory: step}: from that step on its positions are NaN and its
     metrics stop there, as a diverged rollout's are. Returns (rollout folder, dataset folder)."""
     from bench.evaluate import Evaluation, split_chunks, write_evaluation
-    from bench.metrics.evaluate import MetricConfig, TrajectoryMetrics
+    from bench.metrics.rollout_metrics import MetricConfig, TrajectoryMetrics
     from bench.relax import RelaxParams
 
     def make(scene_name="ldc2d", n_steps=8, isl=6, n_trajs=2, noise=0.3, relax=RelaxParams(), diverge_at=None,

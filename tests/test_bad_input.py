@@ -24,6 +24,7 @@ CORRUPT = "truncated or corrupt"
 def world(tmp_path_factory):
     """Datasets of three scenes (2D periodic, 3D periodic, 2D walled) and a tgv2d GNS checkpoint."""
     from conftest import synthetic_runs
+
     from bench.data.assemble import assemble_dataset
 
     root = tmp_path_factory.mktemp("bad_input")
@@ -187,7 +188,7 @@ def test_spec_with_an_unknown_key(world, capsys, tmp_path):
     nothing_written(tmp_path / "runs")
 
 
-@pytest.mark.parametrize("a,l,b,key,value", [
+@pytest.mark.parametrize("a,loops,b,key,value", [
     ("[-0.01]", "[3]", "[]", "alpha_grid", "-0.01"),  # negative alpha
     ("[0.01]", "[0, 3]", "[]", "loops_grid", "0"),  # loops = 0 in the grid (alpha is always set there)
     ("[0.01]", "[3]", "[-0.2]", "beta_grid", "-0.2"),
@@ -196,9 +197,9 @@ def test_spec_with_an_unknown_key(world, capsys, tmp_path):
     ("0.01", "[3]", "[]", "alpha_grid", "0.01"),  # not a list
     ("[high]", "[3]", "[]", "alpha_grid", "high"),
 ])  # fmt: skip
-def test_spec_with_an_out_of_range_value(world, capsys, tmp_path, a, l, b, key, value):
+def test_spec_with_an_out_of_range_value(world, capsys, tmp_path, a, loops, b, key, value):
     spec = tmp_path / "spec.yaml"
-    spec.write_text(GRID.format(a=a, l=l, b=b))
+    spec.write_text(GRID.format(a=a, l=loops, b=b))
     fails(capsys, ["plan", "--preset", "tiny", "--spec", spec, "--runs-dir", tmp_path / "runs"], [spec, key, value], f"fix {key}|write it as")
     nothing_written(tmp_path / "runs")
 
@@ -261,7 +262,7 @@ def test_unwritable_output_folder(world, capsys, unwritable, command):
 
 # A quota folder needs root and a mount (or a loop device), which the tests cannot rely on, so a
 # full disk is simulated in-process: os.fsync (which every atomic writer of bench/atomic.py and
-# bench/train/checkpoint.py calls after writing, as a real full disk reports ENOSPC at write or
+# bench/case/checkpoint.py calls after writing, as a real full disk reports ENOSPC at write or
 # flush time) raises ENOSPC once the files of the output were partly written.
 @pytest.fixture
 def full_disk(monkeypatch):

@@ -139,7 +139,7 @@ def test_overflow_says_which_buffer_ran_short():
 
 
 def test_graph_grow_enlarges_only_the_buffer_that_ran_short():
-    from bench.train import neighbors as nb
+    from bench.case import graph as nb
 
     spec = nb.GraphSpec(box=(1.0, 1.0), periodic=(False, False), cutoff=0.1, capacity_multiplier=1.25)
     spread, piled = _spread_and_piled()

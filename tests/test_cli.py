@@ -29,10 +29,10 @@ def test_scenes_lists_all_seven_with_needs(capsys):
 
 def test_plan_marks_what_is_done_and_run_all_refuses_a_bad_executor(capsys, tmp_path):
     from bench.harness.pipeline import Pipeline
-    from bench.harness.spec import load_spec
+    from bench.harness.spec import load_benchmark_spec
     from bench.harness.store import RunStore
 
-    spec = load_spec("tiny", scenes=["tgv2d"])
+    spec = load_benchmark_spec("tiny", scenes=["tgv2d"])
     key = Pipeline(spec, tmp_path / "runs", tmp_path / "data").generate_task("tgv2d")["key"]
     RunStore(tmp_path / "runs").write(key, "generate", {}, "done", {}, None, 0.0)
     assert main(["plan", "--preset", "tiny", "--scenes", "tgv2d", "--runs-dir", str(tmp_path / "runs"),
@@ -66,7 +66,7 @@ def test_train_missing_dataset_names_the_fix(capsys, tmp_path):
 
 
 def test_train_config_unknown_key_is_an_error():
-    from bench.train.configs import ConfigError, train_config
+    from bench.train.recipes import ConfigError, train_config
 
     spec = {"presets": {"tiny": {"gns": {"latent_size": 16, "latnet_size": 3}}}}
     with pytest.raises(ConfigError, match="unknown key\\(s\\) latnet_size"):
@@ -74,7 +74,7 @@ def test_train_config_unknown_key_is_an_error():
 
 
 def test_cpu_trainings_scale_their_schedule_with_the_scene_step_count():
-    from bench.train.configs import train_config
+    from bench.train.recipes import train_config
 
     base = train_config("cpu", "gns", "tgv2d")
     small = train_config("cpu", "gns", "rpf3d")
@@ -91,7 +91,7 @@ def test_cpu_trainings_scale_their_schedule_with_the_scene_step_count():
 def test_steps_scales_the_schedule_as_a_scene_step_count_does():
     # `bench train ldc2d --steps N` gets the schedule the preset would give a scene of N steps:
     # learning-rate warm-up and decay, pushforward switches, validations, checkpoints
-    from bench.train.configs import train_config
+    from bench.train.recipes import train_config
 
     own = train_config("cpu", "gns", "ldc2d")
     longer = train_config("cpu", "gns", "ldc2d", steps=3 * own.step_max)
@@ -104,7 +104,7 @@ def test_steps_scales_the_schedule_as_a_scene_step_count_does():
 
 
 def test_a_variant_block_overrides_that_variant_only():
-    from bench.train.configs import ConfigError, train_config
+    from bench.train.recipes import ConfigError, train_config
 
     spec = {"presets": {"tiny": {"scale_schedule_with_steps": True,
                                  "segnn": {"latent_size": 8, "step_max": 100, "eval_every": 10},

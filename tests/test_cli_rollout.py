@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from bench.cli import main
-from bench.train.trainer import TrainConfig, train
+from bench.train.config import TrainConfig
+from bench.train.loop import train
 
 TINY = dict(latent_size=8, num_mp_steps=1, noise_std=0.0, step_max=4, pushforward_steps=(-1,),
             pushforward_unrolls=(0,), pushforward_probs=(1,), eval_every=2, eval_n_trajs=1,
@@ -15,10 +16,10 @@ TINY = dict(latent_size=8, num_mp_steps=1, noise_std=0.0, step_max=4, pushforwar
 
 @pytest.fixture(scope="module")
 def trained(tmp_path_factory):
-    from conftest import synthetic_runs
-    from bench.data.assemble import assemble_dataset
-
     import jax
+    from conftest import synthetic_runs
+
+    from bench.data.assemble import assemble_dataset
 
     # as `bench train` runs (every bench command enables float64): `bench rollout` below reuses the
     # cached neighbour functions of this process, which keep the dtypes they were built with

@@ -4,6 +4,7 @@ import os
 import h5py
 import numpy as np
 import pytest
+from conftest import synthetic_runs
 
 from bench.data import read_split
 from bench.data.assemble import assemble_dataset, dataset_path
@@ -13,8 +14,6 @@ from bench.data.splits import split_counts
 from bench.data.statistics import normalization_statistics
 from bench.data.windows import eval_chunks, train_windows
 from bench.scenes import get_scene
-
-from conftest import synthetic_runs
 
 
 def test_round_trip_arrays_and_metadata(make_dataset):

@@ -105,10 +105,10 @@ def test_plan_after_the_chain_lists_every_run_it_did_as_done(tiny):
     """`bench plan` replays the tuning recipe on the store: after a finished chain no step is left
     as a placeholder ("after alpha", "after tuning") and every listed run is one the chain did."""
     from bench.harness.pipeline import plan
-    from bench.harness.spec import load_spec
+    from bench.harness.spec import load_benchmark_spec
 
     root, _ = tiny
-    entries = plan(load_spec("tiny", scenes=SCENES.split(",")), root / "runs", root / "datasets")
+    entries = plan(load_benchmark_spec("tiny", scenes=SCENES.split(",")), root / "runs", root / "datasets")
     assert [e for e in entries if e["status"] != "done"] == []
     stages = {e["stage"] for e in entries}
     assert {"tune baseline", "tune alpha", "tune loops", "tune beta", "evaluate", "timing"} <= stages
@@ -174,7 +174,7 @@ def test_kill_during_training_then_resume_recomputes_nothing_finished(tiny, tmp_
 def test_dask_local_cluster_gives_the_same_tables(tiny, tmp_path):
     distributed = pytest.importorskip("distributed")
     from bench.harness.executors import DaskExecutor
-    from bench.harness.pipeline import run_all
+    from bench.reports.chain import run_all
 
     root, _ = tiny
     reference = tmp_path.parent / "inprocess_tables"

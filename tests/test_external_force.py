@@ -1,4 +1,4 @@
-"""External-force treatment (`_g`), bench.train.external_force, against values derived independently."""
+"""External-force treatment (`_g`), bench.case.external_force, against values derived independently."""
 
 import dataclasses
 import math
@@ -10,9 +10,7 @@ import pytest
 from scipy import integrate
 from scipy.special import erf
 
-from bench.scenes import get_scene
-from bench.sph.space import box_space
-from bench.train.external_force import (
+from bench.case.external_force import (
     force_scale,
     kernel_h_for_sigma,
     kernel_smoothed_force,
@@ -21,8 +19,10 @@ from bench.train.external_force import (
     rpf_erf_force,
     smoothing_sigma,
 )
-from bench.train.features import integrate as integrate_frame
-from bench.train.features import normalization_stats, target_acceleration
+from bench.case.features import integrate as integrate_frame
+from bench.case.features import normalization_stats, target_acceleration
+from bench.scenes import get_scene
+from bench.sph.space import box_space
 
 jax.config.update("jax_enable_x64", True)
 

@@ -1,22 +1,22 @@
-"""LagrangeBench preprocessing (bench.train.features) against hand-computed numpy values."""
+"""LagrangeBench preprocessing (bench.case.features) against hand-computed numpy values."""
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from bench.scenes import FLUID, MOVING_WALL, PAD, SOLID_WALL, get_scene
-from bench.sph.space import box_space
-from bench.train.features import (
+from bench.case.features import (
     FeatureConfig,
     NormalizationStats,
     build_features,
     feature_config,
     integrate,
     normalization_stats,
-    random_walk_noise,
     target_acceleration,
 )
+from bench.scenes import FLUID, MOVING_WALL, PAD, SOLID_WALL, get_scene
+from bench.sph.space import box_space
+from bench.train.noise import random_walk_noise
 
 ISL = 6
 
@@ -254,7 +254,7 @@ def test_random_walk_noise():
 
 # ---- 5. edges --------------------------------------------------------------------------------------
 def test_edges_padding_and_relative_displacement():
-    box, r = np.array([1.0, 1.0, 0.5]), 0.1
+    r = 0.1
     meta = _metadata(case="LDC", dim=3, bounds=[[0.0, 1.0], [0.0, 1.0], [0.0, 0.5]], radius=r)
     cfg = feature_config(meta, None)
     assert cfg.periodic == (False, False, True)

@@ -25,10 +25,13 @@ from hypothesis.extra import numpy as hnp
 from bench.data.errors import DatasetError
 from bench.data.h5format import PARTICLE_TYPES, read_split
 from bench.data.metadata import REQUIRED_KEYS, box_size, load_metadata, periodic_axes
-from bench.harness.spec import KEYS as SPEC_KEYS, load_spec
-from bench.relax import RelaxGeometry, RelaxParams, RelaxationConfigError
-from bench.train.configs import load_spec as load_train_spec, train_config
-from bench.train.trainer import TrainConfig
+from bench.geometry.box import DxGeometry
+from bench.harness.spec import KEYS as SPEC_KEYS
+from bench.harness.spec import load_benchmark_spec
+from bench.relax import RelaxationConfigError, RelaxParams
+from bench.train.config import TrainConfig
+from bench.train.recipes import load_training_spec as load_train_spec
+from bench.train.recipes import train_config
 
 FUZZ = settings(deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
 
@@ -58,6 +61,7 @@ def one_line(e: Exception, *names) -> str:
 def base(tmp_path_factory):
     """A valid tiny tgv2d dataset: its metadata and its train.h5 bytes."""
     from conftest import synthetic_runs
+
     from bench.data.assemble import assemble_dataset
 
     scene, runs, tags = synthetic_runs("tgv2d", 3, 20)
@@ -90,7 +94,7 @@ def check_metadata(folder: Path) -> None:
     box = box_size(m)
     assert box.shape == (dim,) and np.all(np.isfinite(box)) and np.all(box > 0)
     assert len(periodic_axes(m)) >= dim and all(isinstance(p, bool) for p in periodic_axes(m))
-    g = RelaxGeometry.from_metadata(m)
+    g = DxGeometry.from_metadata(m)
     assert all(math.isfinite(v) and v > 0 for v in (g.dx, g.frame_time, *g.box))
     for k in ("vel_mean", "vel_std", "acc_mean", "acc_std"):
         assert np.all(np.isfinite(np.asarray(m[k], dtype=float))), k
@@ -187,7 +191,7 @@ GOOD_BLOCK = {"alpha_grid": [0.01, 0.03], "loops_grid": [3], "beta_grid": [0.2]}
 
 def check_spec(path: Path, block) -> None:
     try:
-        spec = load_spec("tiny", path)
+        spec = load_benchmark_spec("tiny", path)
     except ValueError as e:
         one_line(e, path, *((k for k in block if isinstance(k, str)) if isinstance(block, dict) else ()))
         return

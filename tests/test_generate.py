@@ -9,7 +9,7 @@ from bench.data import read_split
 from bench.data.metadata import load_metadata
 from bench.data.verify import verify_dataset
 from bench.generate import GenerateOptions, generate_scene, work_folder
-from bench.scenes import Preset, get_scene
+from bench.scenes import get_scene
 from bench.sph.solver import SPHSolver
 
 

@@ -4,10 +4,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from random_graph import random_graph_features
 
 from bench.models.gns import GNS, count_params
-
-from random_graph import random_graph_features
 
 N_NODES = 50
 N_EDGES = 300

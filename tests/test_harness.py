@@ -8,7 +8,7 @@ import pytest
 
 from bench.harness import tuning
 from bench.harness.pipeline import plan, stage_eta_s
-from bench.harness.spec import load_spec
+from bench.harness.spec import load_benchmark_spec
 from bench.harness.store import RunStore, run_key
 from bench.relax import RelaxParams
 from bench.reports.tables import all_tables, pareto_front
@@ -20,7 +20,7 @@ def metrics(mse, sink, ekin, diverged=0):
 
 
 def test_spec_derives_variants_chains_and_rows_from_the_scenes():
-    spec = load_spec("paper")
+    spec = load_benchmark_spec("paper")
     assert spec.variants("tgv2d") == ("baseline",) and spec.variants("dam2d") == ("baseline", "g")
     assert {v for s, _, v in spec.trainings() if s == "ldc3d"} == {"baseline"}
     assert len(spec.trainings()) == 2 * (7 + 3)  # both models; _g for rpf2d, dam2d, rpf3d
@@ -37,12 +37,12 @@ def test_spec_errors_name_the_problem(tmp_path):
     bad = tmp_path / "spec.yaml"
     bad.write_text("presets:\n  tiny:\n    models: [gns]\n    alpha_grid: [0.01]\n    loops_grid: [3]\n    beta_grid: []\n    colour: red\n")
     with pytest.raises(ValueError, match="unknown key.*colour"):
-        load_spec("tiny", bad)
+        load_benchmark_spec("tiny", bad)
     bad.write_text("presets:\n  tiny:\n    alpha_grid: [-0.01]\n    loops_grid: [3]\n    beta_grid: []\n")
     with pytest.raises(ValueError, match="alpha_grid"):
-        load_spec("tiny", bad)
+        load_benchmark_spec("tiny", bad)
     with pytest.raises(ValueError, match="unknown scene"):
-        load_spec("tiny", scenes=["tgv4d"])
+        load_benchmark_spec("tiny", scenes=["tgv4d"])
 
 
 def test_score_and_selection_exclude_diverged_and_prefer_the_geometric_mean():
@@ -96,7 +96,7 @@ def test_tuning_chain_with_a_stability_limit_keeps_the_margin_through_the_loops_
 
         return wave
 
-    spec = load_spec("cpu", scenes=["tgv2d"])
+    spec = load_benchmark_spec("cpu", scenes=["tgv2d"])
     assert spec.alpha_grid == (0.005, 0.01, 0.02, 0.03) and spec.loops_grid == (3, 5) and spec.alpha_margin == 2
     seen = []
     choices = Pipeline(spec, tmp_path / "runs", tmp_path / "data", echo=lambda _: None).tune(fake_wave(seen))
@@ -275,7 +275,7 @@ def test_tables_from_results_json_round_trip(tmp_path):
 
 
 def test_plan_for_the_paper_preset_lists_the_full_grid(tmp_path):
-    spec = load_spec("paper")
+    spec = load_benchmark_spec("paper")
     entries = plan(spec, tmp_path / "runs", tmp_path / "data")
     stages = {}
     for e in entries:
@@ -301,7 +301,7 @@ def test_plan_lists_the_next_tuning_step_by_key_once_the_step_before_is_stored(t
     loops runs appear by key at that alpha, beta waits as a placeholder, test rows after tuning."""
     from bench.harness.pipeline import Pipeline
 
-    spec = load_spec("tiny", scenes=["tgv2d"])
+    spec = load_benchmark_spec("tiny", scenes=["tgv2d"])
     pipe = Pipeline(spec, tmp_path / "runs", tmp_path / "data", echo=lambda _: None)
     (chain,) = spec.chains()
     better = {0.01: 1e-3, 0.03: 1e-5}  # alpha 0.03 scores lower: the loops wave must use it
@@ -343,7 +343,7 @@ def test_a_training_task_checks_memory_mappings_before_and_at_each_validation(ma
     # a pool worker trains one model after another; the check runs before the training and at
     # each of its validations (here 2), not only before evaluations
     from bench.harness import tasks
-    from bench.train.trainer import TrainConfig
+    from bench.train.config import TrainConfig
 
     folder, _, _ = make_dataset("tgv2d", n_runs=4, n_frames=20)
     cfg = TrainConfig(latent_size=8, num_mp_steps=1, noise_std=0.0, step_max=4, eval_every=2, eval_n_trajs=1,
@@ -391,11 +391,11 @@ def test_timing_runs_alone_in_the_main_process_whatever_the_executor(tmp_path, m
     class Pool:  # stands in for a process pool or a Dask cluster
         name, parallelism = "pool", 2
 
-    spec = load_spec("tiny")
+    spec = load_benchmark_spec("tiny")
     pipe = Pipeline(spec, tmp_path / "runs", tmp_path / "data", tmp_path / "reports", executor=Pool(), echo=lambda _: None)
     calls = []
     monkeypatch.setattr(pipe, "run_stage", lambda name, tasks, executor=None: calls.append((name, executor, tasks)) or {})
-    pipe.evaluate({})
+    pipe.evaluate_test_rows({})
     stages = {name: (executor, tasks) for name, executor, tasks in calls}
     assert set(stages) == {"evaluate", "timing"}
     assert stages["evaluate"][0] is None  # the pipeline's own executor
@@ -430,7 +430,7 @@ def test_training_estimate_counts_the_selection_rollouts_over_the_test_horizon()
     for select_rollout_steps 195, and above the one without selection rollouts by more than the
     20-step validation rollouts alone cost."""
     from bench.harness import cost
-    from bench.train.configs import train_config
+    from bench.train.recipes import train_config
 
     config = train_config("cpu", "gns", "dam2d").to_dict()
     assert config["select_rollout_steps"] == -1
@@ -451,7 +451,7 @@ def test_evaluation_estimate_counts_the_chunks_the_split_holds(make_dataset, sce
     from bench.evaluate import split_chunks
     from bench.harness import cost
     from bench.scenes import get_scene
-    from bench.train.configs import train_config
+    from bench.train.recipes import train_config
 
     p = get_scene(scene_name).preset("tiny")
     folder, _, _ = make_dataset(scene_name, n_runs=p.n_trajectories, n_frames=p.n_frames)
@@ -483,7 +483,7 @@ def test_solver_timing_is_a_stored_run_that_a_resumed_chain_reuses(tmp_path):
     from bench.harness.pipeline import Pipeline
     from bench.harness.tasks import execute_task
 
-    spec = load_spec("tiny")
+    spec = load_benchmark_spec("tiny")
     pipe = Pipeline(spec, tmp_path / "runs", tmp_path / "data", tmp_path / "reports", echo=lambda _: None)
     task = pipe.solver_timing_task(spec.timing_scenes()[0])
     first = execute_task(task, str(tmp_path / "runs"))

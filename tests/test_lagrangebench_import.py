@@ -31,16 +31,18 @@ import numpy as np
 import pytest
 import yaml
 
+from bench.case import graph as nb
+from bench.case.config import CaseConfig
+from bench.case.features import build_features, feature_config, normalization_stats
+from bench.case.learned_case import build_model
 from bench.models.lagrangebench_checkpoint import (
-    build_model,
+    case_config_fields,
     model_settings,
     read_checkpoint,
     to_flax_params,
     write_checkpoint,
 )
 from bench.scenes import scene_from_metadata
-from bench.train import neighbors as nb
-from bench.train.features import build_features, feature_config, normalization_stats
 
 DATA = Path(__file__).parent / "data" / "lagrangebench"
 FIXTURES = ("gns_tgv2d", "gns_ldc2d", "segnn_tgv2d")
@@ -94,8 +96,8 @@ def imported(folder: Path, features: dict, particle_type, **model_kw):
     """(bench model, its params converted from the checkpoint in `folder`) for these features."""
     ck = read_checkpoint(folder)
     settings = model_settings(ck.config, ck.params)
-    model = build_model(settings, 2, homogeneous_particles=bool(particle_type.min() == particle_type.max()),
-                        has_bound="bound" in features)  # fmt: skip
+    model = build_model(CaseConfig(**case_config_fields(settings)), 2, bound_axes=(0, 1) if "bound" in features else None,
+                        homogeneous_particles=bool(particle_type.min() == particle_type.max()))  # fmt: skip
     if model_kw:
         model = model.clone(**model_kw)
     template = jax.eval_shape(model.init, jax.random.PRNGKey(0), float32(features), particle_type)
@@ -157,7 +159,7 @@ def test_settings_and_checkpoint_metadata(name):
     assert ck.state == {}
     assert ck.config["model"]["name"] == name.split("_")[0]
     # the settings that are TrainConfig fields make a valid TrainConfig
-    from bench.train.trainer import TrainConfig
+    from bench.train.config import TrainConfig
 
     fields = {f.name for f in dataclasses.fields(TrainConfig)}
     shared = {"model", "latent_size", "num_mp_steps", "blocks_per_step", "input_seq_length", "magnitude_features",
@@ -278,7 +280,7 @@ def test_ldc2d_scene_features_differ_from_lagrangebench_exactly_as_stated():
 
     # the LagrangeBench GNS does not fit the scene features: its encoder takes 26 inputs
     ck = read_checkpoint(fx.folder)
-    model = build_model(settings, dim, has_bound=True)
+    model = build_model(CaseConfig(**case_config_fields(settings)), dim)
     template = jax.eval_shape(model.init, jax.random.PRNGKey(0), float32(ours), fx.particle_type)
     with pytest.raises(ValueError, match=r"gns/~_encoder/MLP/~/linear_0/w has shape \(26, 16\), flax MLP_0/Dense_0/kernel \(30, 16\)"):
         to_flax_params("gns", ck.params, template)
@@ -416,7 +418,7 @@ def test_config_from_the_run_folder_and_missing_config(ckp):
 def test_shape_mismatch_and_unmatched_parameters():
     fx = fixture("gns_tgv2d")
     ck = read_checkpoint(fx.folder)
-    model = build_model(model_settings(ck.config), 2)
+    model = build_model(CaseConfig(**case_config_fields(model_settings(ck.config))), 2)
     template = jax.eval_shape(model.init, jax.random.PRNGKey(0), float32(fx.features), fx.particle_type)
 
     bad = {k: dict(v) for k, v in ck.params.items()}
@@ -530,10 +532,10 @@ def lb_ldc2d(tmp_path_factory):
 def test_imported_checkpoint_rolls_out_as_lagrangebench_steps(lb_ldc2d, capsys):
     """`bench models import` + the harness's simulator: one rollout step from LagrangeBench's stored
     window equals LagrangeBench's own step (its acceleration, integrated as LagrangeBench does)."""
+    from bench.case.checkpoint import load_checkpoint
+    from bench.case.simulator import load_simulator
     from bench.cli import main
     from bench.relax import RelaxParams
-    from bench.rollout import load_simulator
-    from bench.train.checkpoint import load_checkpoint
 
     root, _, lb = lb_ldc2d
     fx = fixture("gns_ldc2d")

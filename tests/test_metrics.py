@@ -8,9 +8,9 @@ import pytest
 from bench.metrics.aggregate import per_step_curves, summarize
 from bench.metrics.chamfer import chamfer_distance
 from bench.metrics.divergence import first_diverged_step
-from bench.metrics.evaluate import MetricComputer, MetricConfig, TrajectoryMetrics
 from bench.metrics.kinetic_energy import kinetic_energy
 from bench.metrics.position import position_mse
+from bench.metrics.rollout_metrics import MetricComputer, MetricConfig, TrajectoryMetrics
 from bench.metrics.sinkhorn import sinkhorn_divergence, sinkhorn_divergence_info
 from bench.metrics.sinkhorn_ott import sinkhorn_divergence_ott
 from bench.sph.space import box_space

@@ -8,12 +8,11 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 import pytest
+from random_graph import random_graph_features
 
+from bench.case.checkpoint import load_checkpoint, save_checkpoint
 from bench.models.gns import GNS
 from bench.models.segnn import segnn_for
-from bench.train.checkpoint import load_checkpoint, save_checkpoint
-
-from random_graph import random_graph_features
 
 
 def _float64_matmuls(fn, *args) -> list:

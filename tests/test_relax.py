@@ -5,7 +5,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from bench.relax import RelaxationConfigError, RelaxGeometry, RelaxParams, Relaxation
+from bench.geometry.box import DxGeometry
+from bench.relax import Relaxation, RelaxationConfigError, RelaxParams
 from bench.scenes import FLUID, SOLID_WALL
 
 jax.config.update("jax_enable_x64", True)
@@ -19,7 +20,7 @@ def lattice(nx, ny, dx=DX, offset=(0.0, 0.0)):
 
 
 def geometry(box, periodic, dx=DX):
-    return RelaxGeometry(dim=2, dx=dx, lower=(0.0, 0.0), box=tuple(b / dx for b in box), periodic=periodic,
+    return DxGeometry(dim=2, dx=dx, lower=(0.0, 0.0), box=tuple(b / dx for b in box), periodic=periodic,
                          frame_time=1.0)  # fmt: skip
 
 

@@ -1,18 +1,18 @@
-"""Rollouts (bench.rollout): an oracle reproduces the stored trajectory; relaxation and divergence."""
+"""Rollouts (bench.case.simulator): an oracle reproduces the stored trajectory; relaxation and divergence."""
 
-import dataclasses
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from bench.case.simulator import OracleModel, Simulator, oracle_params_for_step
 from bench.data.h5format import read_split
-from bench.metrics.evaluate import MetricComputer, MetricConfig
+from bench.metrics.rollout_metrics import MetricComputer, MetricConfig
 from bench.relax import RelaxParams
-from bench.rollout import OracleModel, Simulator, oracle_params_for_step
 from bench.scenes import FLUID
-from bench.train.trainer import Trainer, TrainConfig
+from bench.train.config import TrainConfig
+from bench.train.trainer import Trainer
 
 jax.config.update("jax_enable_x64", True)
 
@@ -23,7 +23,7 @@ TINY = dict(latent_size=8, num_mp_steps=1, noise_std=0.0, step_max=0, pushforwar
 def simulator(folder, variant="baseline", oracle=False):
     trainer = Trainer(TrainConfig(variant=variant, **TINY), folder)
     params = trainer.init_state().params
-    sim = Simulator.from_trainer(trainer, params)
+    sim = Simulator.from_case(trainer.case, params)
     if oracle:
         sim = Simulator(OracleModel(), None, sim.stats, sim.fcfg, sim.graph, sim.force, sim.metadata, sim.scene, sim.isl)
     return sim, trainer
@@ -111,7 +111,7 @@ def test_a_model_that_clusters_the_fluid_stops_the_rollout_there(make_dataset):
     # the oracle, except that step 3 squeezes every particle 10x toward the box centre (100x the
     # density): the next step's graph would need ~100x the pairs; the rollout is diverged at step 4
     # instead of growing the list toward N^2 (each size recompiling the model step)
-    from bench.train import neighbors as nb
+    from bench.case import graph as nb
 
     folder, _, _ = make_dataset("tgv2d", n_runs=3, n_frames=30)
     sim, traj, pos, n_steps, oracle = oracle_case(folder)
@@ -134,12 +134,12 @@ def test_a_model_that_clusters_the_fluid_stops_the_rollout_there(make_dataset):
 def test_an_evaluation_reports_the_mse_of_standing_still_on_its_chunks(make_dataset):
     # the reference every MSE_n is read against: every particle left at its last input position,
     # computed here by hand from the stored chunks (LDC: no periodic axis, so no minimum image)
-    from bench.evaluate import evaluate, split_chunks
+    from bench.evaluate import evaluate_split, split_chunks
 
     folder, _, _ = make_dataset("ldc2d", n_runs=3, n_frames=20)
     sim, _ = simulator(folder)
     n_steps = 8
-    ev = evaluate(sim, folder, "test", n_steps=n_steps, metric_config=MetricConfig(stride=4, metrics=("mse",)))
+    ev = evaluate_split(sim, folder, "test", n_steps=n_steps, metric_config=MetricConfig(stride=4, metrics=("mse",)))
     by_hand = []
     for traj, _ in split_chunks(folder, "test", sim.isl, n_steps):
         truth, last = traj[:, sim.isl : sim.isl + n_steps], traj[:, sim.isl - 1 : sim.isl]

@@ -5,7 +5,7 @@ import pytest
 
 from bench.scenes import FLUID, MOVING_WALL, PRESETS, SCENES, SOLID_WALL, connectivity_radius, get_scene
 
-# ../shared/reference/lagrangebench.md §1.6: particles, box, dx, R of the real datasets
+# LagrangeBench's published datasets: particles, box, dx, R
 LAGRANGEBENCH_TABLE = {
     "tgv2d": (2500, (1.0, 1.0), 0.02, 0.029),
     "rpf2d": (3200, (1.0, 2.0), 0.025, 0.036),

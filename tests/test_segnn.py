@@ -6,6 +6,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 from e3nn_jax import Irreps, IrrepsArray
+from random_graph import random_graph_features
 
 from bench.models.segnn import (
     SEGNN,
@@ -16,8 +17,6 @@ from bench.models.segnn import (
     segnn_for,
     weight_balanced_irreps,
 )
-
-from random_graph import random_graph_features
 
 N_NODES = 40
 N_EDGES = 200

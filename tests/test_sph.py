@@ -9,9 +9,9 @@ from scipy.integrate import quad
 
 jax.config.update("jax_enable_x64", True)
 
+from bench.scene_setup import initial_velocity, production_config, production_particles, relax_lattice  # noqa: E402
 from bench.scenes import FLUID, get_scene  # noqa: E402
 from bench.sph.kernel import QuinticKernel  # noqa: E402
-from bench.sph.setups import initial_velocity, production_config, production_particles, relax_lattice  # noqa: E402
 from bench.sph.solver import SimulationError, SPHSolver  # noqa: E402
 from bench.sph.timestep import TimeStepError  # noqa: E402
 
@@ -147,7 +147,7 @@ def test_neighbour_overflow_reallocates_and_matches(caplog):
 def test_neighbour_skin_gives_the_same_trajectory():
     scene = get_scene("ldc2d")
     r, tags = scene.initial_lattice("tiny")
-    from bench.sph.setups import prescribed_wall_velocity
+    from bench.scene_setup import prescribed_wall_velocity
 
     results = []
     for skin in (0.0, 0.5):
@@ -181,7 +181,7 @@ def test_very_low_viscosity_stays_finite_and_bounded():
      ("tgv2d", "relaxation", "auto")],  # the transport-velocity terms
 )  # fmt: skip
 def test_half_pair_list_gives_the_full_lists_physics(name, stage, backend):
-    from bench.sph.setups import prescribed_wall_velocity, relaxation_config
+    from bench.scene_setup import prescribed_wall_velocity, relaxation_config
 
     scene = get_scene(name)
     r, tags = scene.initial_lattice("tiny")

@@ -9,11 +9,11 @@ the baseline). `execute_task` makes every task size its lists from its own frame
 import numpy as np
 import pytest
 
+from bench.case import graph as nb
+from bench.case.checkpoint import load_checkpoint
 from bench.data.metadata import load_metadata
 from bench.harness.tasks import execute_task, make_task
-from bench.train import neighbors as nb
-from bench.train.checkpoint import load_checkpoint
-from bench.train.trainer import TrainConfig
+from bench.train.config import TrainConfig
 
 CONFIG = TrainConfig(latent_size=8, num_mp_steps=1, step_max=4, eval_every=0, log_every=0, checkpoint_every=0,
                      input_seq_length=2, pushforward_steps=(-1,), pushforward_unrolls=(0,), pushforward_probs=(1,))  # fmt: skip
@@ -37,16 +37,16 @@ def _crowded(runs, scale: float) -> np.ndarray:
 def test_a_training_after_other_work_in_the_process_is_bit_identical_to_one_alone(make_dataset, tmp_path):
     folder, runs, _ = make_dataset("tgv2d", n_runs=4, n_frames=12)
     spec = nb.graph_spec(load_metadata(folder), CONFIG.capacity_multiplier)
-    nb.neighbor_fns.cache_clear()  # a fresh process
+    nb.graph_list_fns.cache_clear()  # a fresh process
     alone, alone_info = _train(folder, tmp_path / "alone")
 
     # earlier work of this process on the same particle count, with denser frames: a list whose
     # buffers hold the training's frames and are less than twice what they need, so an allocation
     # that remembered it would reuse its (larger) sizes
-    fresh = nb.capacity(nb.neighbor_fns(spec).allocate(runs[0][0]))
+    fresh = nb.capacity(nb.graph_list_fns(spec).allocate(runs[0][0]))
     earlier = None
     for scale in (0.9, 0.85, 0.8, 0.75):
-        cap = nb.capacity(nb.neighbor_fns(spec).allocate(_crowded(runs, scale)))
+        cap = nb.capacity(nb.graph_list_fns(spec).allocate(_crowded(runs, scale)))
         if cap["pair"] > fresh["pair"] and cap["pair"] < 2 * fresh["pair"] and cap["cell"] < 2 * fresh["cell"]:
             earlier = cap
             break
@@ -61,7 +61,7 @@ def test_a_training_after_other_work_in_the_process_is_bit_identical_to_one_alon
 def test_forgetting_sizes_drops_the_lists_cached_relaxations_kept(make_dataset):
     import jax.numpy as jnp
 
-    from bench.rollout import compiled_relaxation, forget_neighbour_buffer_sizes
+    from bench.case.simulator import compiled_relaxation, forget_neighbour_buffer_sizes
     from bench.scenes import get_scene
 
     folder, runs, tags = make_dataset("ldc2d", n_runs=4, n_frames=12)  # walled: bench's cell list

@@ -9,7 +9,8 @@ import pytest
 
 from bench.data.assemble import assemble_dataset
 from bench.scenes import FLUID, get_scene
-from bench.train.trainer import Trainer, TrainConfig
+from bench.train.config import TrainConfig
+from bench.train.trainer import Trainer
 
 
 @pytest.fixture(scope="module")
@@ -56,7 +57,7 @@ def zero_model(folder, variant):
     state = trainer.init_state()
     state.params = jax.tree_util.tree_map(jnp.zeros_like, state.params)
     loss = trainer.loss_and_grad(state, trainer.batch(0))[0]
-    return trainer.evaluate(state.params), float(loss), trainer
+    return trainer.validation_loss(state.params), float(loss), trainer
 
 
 def test_g_variant_subtracts_and_adds_back_exactly_the_force(free_fall):

@@ -1,9 +1,9 @@
 import numpy as np
+from conftest import synthetic_runs
 
 from bench.data.assemble import assemble_dataset
-from bench.train.trainer import TrainConfig, train
-
-from conftest import synthetic_runs
+from bench.train.config import TrainConfig
+from bench.train.loop import train
 
 
 def test_segnn_trains_with_isotropic_stats_and_force(tmp_path):

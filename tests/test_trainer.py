@@ -7,11 +7,14 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from bench.case.checkpoint import load_checkpoint
 from bench.data.assemble import assemble_dataset
 from bench.scenes import FLUID, MOVING_WALL, PAD, SOLID_WALL, get_scene
-from bench.train.checkpoint import load_checkpoint
+from bench.train.config import TrainConfig
+from bench.train.loop import train
+from bench.train.objective import masked_mse
 from bench.train.pushforward import PushforwardSampler
-from bench.train.trainer import Trainer, TrainConfig, masked_mse, train
+from bench.train.trainer import Trainer
 
 TINY = dict(latent_size=16, num_mp_steps=2, blocks_per_step=2, eval_rollout_steps=3, eval_n_trajs=1, log_every=0)
 
@@ -97,7 +100,7 @@ def test_resume_is_bit_identical(dataset, tmp_path):
 def test_the_kept_checkpoint_prefers_rollouts_that_hold_the_horizon(dataset, tmp_path, monkeypatch):
     # scripted outcomes: the first validation's rollout holds the horizon, the later ones leave the
     # domain; whatever their MSE, best/ is the step whose rollout held
-    from bench.case.horizon import HorizonOutcome
+    from bench.horizon import HorizonOutcome
 
     scripted = iter([[HorizonOutcome(None, 0.1, 1.0)], [HorizonOutcome(2, 0.1, 1.0)], [HorizonOutcome(1, 0.1, 1.0)]])
     monkeypatch.setattr(Trainer, "horizon_outcomes", lambda self, params: next(scripted))
@@ -127,8 +130,8 @@ def test_the_kept_checkpoint_prefers_rollouts_that_hold_the_horizon(dataset, tmp
 def test_a_validation_rollout_that_clusters_scores_diverged_not_grown_toward_n_squared(dataset, caplog):
     # a stand-in for the jitted rollout of a model whose validation rollout needs `demand` times the
     # pairs of its first frame (particles piling up): the list grows 2x per overflow until it holds
+    from bench.case import graph as nb
     from bench.sph.cell_list import PAIR_SHORT
-    from bench.train import neighbors as nb
 
     trainer = Trainer(TrainConfig(**TINY), dataset)
     params = trainer.init_state().params
@@ -143,22 +146,22 @@ def test_a_validation_rollout_that_clusters_scores_diverged_not_grown_toward_n_s
             return jnp.full((3,), 0.5), jnp.int32(PAIR_SHORT if short else 0)
         return rollout
 
-    trainer.fns["rollout"] = rollout_needing(3)  # a model that packs 3x: grown, and scored
-    assert trainer.evaluate(params) == 0.5
-    grown = nb.capacity(trainer._eval_nbrs)["pair"]
+    trainer.fns["validation_rollout"] = rollout_needing(3)  # a model that packs 3x: grown, and scored
+    assert trainer.validation_loss(params) == 0.5
+    grown = nb.capacity(trainer.validation.nbrs)["pair"]
     assert 3 * first["pair"] <= grown <= nb.COLLAPSE_FACTOR * first["pair"]
     calls.clear()
-    trainer.fns["rollout"] = rollout_needing(1000)  # clustering: diverged once past the factor
+    trainer.fns["validation_rollout"] = rollout_needing(1000)  # clustering: diverged once past the factor
     with caplog.at_level("WARNING"):
-        assert trainer.evaluate(params) == np.inf
+        assert trainer.validation_loss(params) == np.inf
     assert "clustered its particles" in caplog.text
     assert max(calls) <= nb.COLLAPSE_FACTOR * first["pair"]  # never rolled out on a larger list
-    assert nb.capacity(trainer._eval_nbrs)["pair"] == grown  # nor keeps one for later validations
+    assert nb.capacity(trainer.validation.nbrs)["pair"] == grown  # nor keeps one for later validations
 
 
 def test_a_chunk_holds_only_alive_and_closer_than_standing_still():
-    from bench.case.horizon import HorizonOutcome
-    from bench.train.trainer import better_checkpoint
+    from bench.horizon import HorizonOutcome
+    from bench.train.loop import better_checkpoint
 
     assert HorizonOutcome(None, 0.5, 1.0).held
     assert not HorizonOutcome(None, 1.0, 1.0).held  # a model that does no better than not moving
@@ -214,8 +217,8 @@ def test_loss_ignores_kinematic_particles():
 
 
 def test_the_wall_loss_weight_counts_fluid_that_sees_a_wall_more():
-    from bench.train import neighbors as nb
-    from bench.train.trainer import near_wall_weight
+    from bench.case import graph as nb
+    from bench.train.objective import near_wall_weight
 
     rng = np.random.default_rng(1)
     # a row of particles 1 apart, cutoff 1.5: the fluid next to the wall (index 1) sees it, the rest not

@@ -4,7 +4,6 @@ import sys
 
 import h5py
 import numpy as np
-import pytest
 
 from bench.cli import main
 from bench.data.verify import verify_dataset

@@ -1,7 +1,8 @@
-"""The learned simulator, in one place: what a dataset's metadata says about its geometry
-(`geometry`), the model and everything it needs resolved from a training config and a dataset
-(`learned_case`), and the one model step, model -> integrate -> shift the window (`step`).
+"""The learned simulator, in one place: its config (`config`), features and normalisation
+(`features`), graph (`graph`), external-force treatment (`external_force`), the model and
+everything it needs resolved for a dataset (`learned_case`), the one model step (`step`), the
+rollout with or without relaxation (`simulator`), and its checkpoints (`checkpoint`).
 
-Training (bench.train.trainer), rollouts (bench.rollout), the stability report and the
-LagrangeBench importer build on these; a rollout needs no Trainer and reads no training data.
+Training (bench.train), evaluation, the stability report and the LagrangeBench importer build on
+these; nothing here imports training, and a rollout needs no Trainer and reads no training data.
 """

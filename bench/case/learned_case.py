@@ -1,7 +1,7 @@
 """A learned simulator resolved for one dataset: force treatment, features, normalisation
 statistics, graph and model, from a training config and the dataset's metadata.
 
-What `Trainer` trains and what `bench.rollout.Simulator` rolls out; building one reads the
+What `Trainer` trains and what `bench.case.simulator.Simulator` rolls out; building one reads the
 metadata and the training split's particle tags (SEGNN needs to know whether the particles are
 all of one kind), never a trajectory's positions."""
 
@@ -14,20 +14,21 @@ from typing import Any
 import jax
 import numpy as np
 
+from bench.case import graph as nb
+from bench.case.config import CaseConfig
+from bench.case.external_force import ForceTreatment, resolve_force_treatment
+from bench.case.features import FeatureConfig, NormalizationStats, feature_config, normalization_stats
 from bench.case.step import StepStatic, graph_features
 from bench.data.h5format import split_particle_types
 from bench.data.metadata import load_metadata, model_periodicity
 from bench.models.gns import GNS
 from bench.models.segnn import segnn_for
 from bench.scenes import scene_from_metadata
-from bench.train import neighbors as nb
-from bench.train.external_force import ForceTreatment, resolve_force_treatment
-from bench.train.features import FeatureConfig, NormalizationStats, feature_config, normalization_stats
 
 
 @dataclass(frozen=True)
 class LearnedCase:
-    config: Any  # bench.train.trainer.TrainConfig
+    config: CaseConfig  # or a TrainConfig, which holds one
     dataset_dir: Path
     metadata: dict
     scene: Any  # bench.scenes.Scene, or None for a foreign dataset
@@ -38,7 +39,7 @@ class LearnedCase:
     model: Any  # GNS or SEGNN
 
     @classmethod
-    def resolve(cls, config, dataset_dir: str | Path, particle_types: list[np.ndarray] | None = None) -> "LearnedCase":
+    def resolve(cls, config: CaseConfig, dataset_dir: str | Path, particle_types: list[np.ndarray] | None = None) -> "LearnedCase":
         """`particle_types`: the training split's tags, if the caller has read them already."""
         dataset_dir = Path(dataset_dir)
         metadata = load_metadata(dataset_dir)
@@ -54,7 +55,7 @@ class LearnedCase:
         graph = nb.graph_spec(metadata, config.capacity_multiplier, periodic=periodic)
         if config.model == "segnn" and particle_types is None:
             particle_types = split_particle_types(dataset_dir, "train")
-        model = build_model(config, int(metadata["dim"]), fcfg, particle_types)
+        model = model_for(config, int(metadata["dim"]), fcfg, particle_types)
         return cls(config, dataset_dir, metadata, scene, force, fcfg, stats, graph, model)
 
     @property
@@ -72,26 +73,39 @@ class LearnedCase:
 
         def init(window, particle_type, nbrs, stats):
             feats, _ = graph_features(self.step_static, window, particle_type, nbrs, stats)
-            return self.model.init(jax.random.PRNGKey(self.config.seed), feats, particle_type)
+            # shapes only: the key's value does not matter
+            return self.model.init(jax.random.PRNGKey(0), feats, particle_type)
 
         # the features are traced with the model, not computed: nothing here is compiled
         return jax.eval_shape(init, window, particle_type, nbrs, self.stats)
 
 
-def build_model(config, dim: int, fcfg: FeatureConfig, particle_types: list[np.ndarray] | None):
-    """GNS or SEGNN as `config` says, its inputs as `fcfg` builds them."""
+def build_model(config: CaseConfig, dim: int, *, bound_axes: tuple[int, ...] | None = None, has_force: bool = False,
+                homogeneous_particles: bool = True, receivers_sorted: bool = False):  # fmt: skip
+    """GNS or SEGNN as `config` says, for inputs with a `bound` feature on `bound_axes` (None: no
+    walled axis), a `force` feature when `has_force`, and particle types unless all are one kind.
+    `receivers_sorted`: the graph's receivers come ascending (bench's cell list), which the GNS's
+    segment sums may assume."""
     if config.model == "gns":
-        # the training graph's receivers are ascending (bench/sph/cell_list.py)
         return GNS(particle_dimension=dim, latent_size=config.latent_size, blocks_per_step=config.blocks_per_step,
-                   num_mp_steps=config.num_mp_steps, receivers_sorted=True)  # fmt: skip
-    types = np.unique(np.concatenate([np.unique(t) for t in particle_types]))
-    walled = tuple(fcfg.non_periodic_axes)
+                   num_mp_steps=config.num_mp_steps, receivers_sorted=receivers_sorted)  # fmt: skip
     return segnn_for(
-        dim, has_bound=bool(walled), has_force=fcfg.force_fn is not None,
-        homogeneous_particles=len(types) == 1, has_magnitudes=config.magnitude_features,
+        dim, has_bound=bool(bound_axes), has_force=has_force,
+        homogeneous_particles=homogeneous_particles, has_magnitudes=config.magnitude_features,
         n_vels=config.input_seq_length - 1, scalar_units=config.latent_size,
         num_mp_steps=config.num_mp_steps, blocks_per_step=config.blocks_per_step,
         lmax_attributes=config.segnn_lmax_attributes, lmax_hidden=config.segnn_lmax_hidden,
         velocity_aggregate=config.segnn_velocity_aggregate, decoder_blocks=config.segnn_decoder_blocks,
-        bound_axes=walled or None,
+        bound_axes=bound_axes or None,
     )  # fmt: skip
+
+
+def model_for(config: CaseConfig, dim: int, fcfg: FeatureConfig, particle_types: list[np.ndarray] | None):
+    """`build_model` for the inputs `fcfg` builds; SEGNN needs the training split's tags."""
+    homogeneous = True
+    if config.model == "segnn":
+        types = np.unique(np.concatenate([np.unique(t) for t in particle_types]))
+        homogeneous = len(types) == 1
+    # the training graph's receivers are ascending (bench/sph/cell_list.py)
+    return build_model(config, dim, bound_axes=tuple(fcfg.non_periodic_axes) or None,
+                       has_force=fcfg.force_fn is not None, homogeneous_particles=homogeneous, receivers_sorted=True)  # fmt: skip

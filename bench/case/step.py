@@ -1,7 +1,7 @@
 """The one learned-simulator step: graph and features of the input window, model, integration
 (adding back the external force a `_g` model leaves out), and the window shifted by the new frame.
 
-Training's pushforward, the trainer's validation rollouts and `bench.rollout.Simulator` all call
+Training's pushforward, the trainer's validation rollouts and `bench.case.simulator.Simulator` all call
 these, so the three cannot drift apart. Pure functions of a hashable `StepStatic` (model, feature
 config, graph, force treatment, input length), traced into the callers' jitted code."""
 
@@ -13,16 +13,16 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 
-from bench.train import neighbors as nb
-from bench.train.features import build_features, integrate
+from bench.case import graph as nb
+from bench.case.features import build_features, integrate
 
 
 @dataclass(frozen=True)
 class StepStatic:
     model: Any  # GNS or SEGNN (flax modules)
-    fcfg: Any  # bench.train.features.FeatureConfig
+    fcfg: Any  # bench.case.features.FeatureConfig
     graph: nb.GraphSpec
-    force: Any  # bench.train.external_force.ForceTreatment
+    force: Any  # bench.case.external_force.ForceTreatment
     isl: int  # input_seq_length: frames in the window
 
 

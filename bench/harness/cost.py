@@ -1,6 +1,7 @@
-"""Rough run-time estimates for `bench plan`, from throughputs measured on this 2-core CPU
-(benchmarks/sph_throughput.py, train_throughput.py, cpu_training_sizes.py). Order-of-magnitude
-guides for planning, not promises; the measured times of finished runs are in the run store.
+"""Rough run-time estimates for `bench plan`, from per-particle throughputs of a small CPU
+machine (benchmarks/sph_throughput.py, train_throughput.py and cpu_training_sizes.py measure them
+on yours). Order-of-magnitude guides for planning, not promises: the measured times of finished
+runs are in the run store.
 """
 
 from __future__ import annotations
@@ -15,10 +16,9 @@ SPH_PARTICLE_STEPS_PER_S = {2: 3e5, 3: 1e5}  # float64 ground truth
 # train_throughput.py's GNS-10-128 and SEGNN-10-64 at 2500 particles. Other widths scale with the
 # square root of the width ratio, not its square: at the cpu preset's widths the gathers and
 # segment sums (linear in the width) and the per-step overheads outweigh the matrix products
-# (checked against the cpu chain's 2D training walls, in its 2-worker pool)
 TRAIN_S_PER_PARTICLE_LAYER = {"gns": (3.1e-5, 128), "segnn": (7.8e-5, 64)}
 WIDTH_EXPONENT = 0.5
-DIM_FACTOR = {2: 1.0, 3: 1.7}  # per particle-layer, a 3D step over a 2D one (the cpu chain's 3D training walls)
+DIM_FACTOR = {2: 1.0, 3: 1.7}  # per particle-layer, a 3D step over a 2D one
 RELAX_S_PER_PARTICLE_LOOP = {2: 2e-6, 3: 8e-6}
 METRIC_S_PER_PARTICLE_FRAME = 2e-5
 

@@ -1,4 +1,5 @@
-"""`bench run all`: datasets -> trainings -> three-step tuning -> test evaluation -> reports.
+"""`bench run all`: datasets -> trainings -> three-step tuning -> test evaluation -> results.json
+(bench.reports.chain writes the reports from them).
 
 Each stage is a list of independent tasks (bench/harness/tasks.py) run by one executor; a task
 whose record is done is not recomputed, so a killed run resumes where it stopped. The tuning
@@ -18,8 +19,9 @@ from bench.data.assemble import dataset_path
 from bench.harness import cost, tuning
 from bench.harness.executors import InProcessExecutor
 from bench.harness.pretrained import checkpoint_fingerprint, find_lagrangebench_checkpoints
-from bench.harness.solver_timing import FRAMES as SOLVER_TIMING_FRAMES, REPEATS as SOLVER_TIMING_REPEATS
-from bench.harness.spec import Row, Spec, TIMING_ALPHA, load_spec
+from bench.harness.solver_timing import FRAMES as SOLVER_TIMING_FRAMES
+from bench.harness.solver_timing import REPEATS as SOLVER_TIMING_REPEATS
+from bench.harness.spec import TIMING_ALPHA, Row, Spec
 from bench.harness.store import RunStore, dataset_fingerprint
 from bench.harness.tasks import make_task
 from bench.metrics.version import METRICS_VERSION
@@ -70,7 +72,6 @@ class Pipeline:
         self.reports_dir = Path(reports_dir) / spec.preset
         self.store = RunStore(self.runs_dir)
         self.pretrained = find_lagrangebench_checkpoints(spec.pretrained) if spec.pretrained else {}
-        self.animations = True  # the report's rollout animations (`bench run all --no-animations`: off)
         self.executor = executor or InProcessExecutor()
         self.echo = echo
         self.stage_times: dict[str, float] = {}
@@ -89,7 +90,7 @@ class Pipeline:
 
     def train_task(self, scene: str, model: str, variant: str) -> dict[str, Any]:
         """The training of (scene, model, variant), or its import where --pretrained has it."""
-        from bench.train.configs import train_config
+        from bench.train.recipes import train_config
 
         ds = self.dataset(scene)
         source = self.pretrained.get((scene, model)) if variant == "baseline" else None
@@ -106,7 +107,7 @@ class Pipeline:
         return task
 
     def train_cost_s(self, scene: str, model: str, variant: str) -> float:
-        from bench.train.configs import train_config
+        from bench.train.recipes import train_config
 
         if variant == "baseline" and (scene, model) in self.pretrained:
             return IMPORT_COST_S
@@ -168,7 +169,7 @@ class Pipeline:
     # ---- the chain -----------------------------------------------------------------------------
     def run(self) -> dict[str, Any]:
         spec = self.spec
-        t_start = time.perf_counter()
+        t_start = self.t_start = time.perf_counter()
         # longest first: a pool of workers then ends a stage together, not waiting on a late long task
         scenes = sorted(spec.scenes, key=lambda s: -cost.generate_s(s, spec.preset))
         gen_tasks = [self.generate_task(s) for s in scenes]
@@ -179,29 +180,14 @@ class Pipeline:
         train_tasks = [self.train_task(*t) for t in trainings]
         self.run_stage("train", train_tasks, est_s={task["key"]: self.train_cost_s(*t) for t, task in zip(trainings, train_tasks)})
         choices = self.tune()
-        results = self.evaluate(choices)
+        results = self.evaluate_test_rows(choices)
         results["trainings"] = self.training_summaries()
         results["stage_s"] = dict(self.stage_times)
         results["stage_runs"] = {k: dict(v) for k, v in self.stage_runs.items()}
         results["total_s"] = time.perf_counter() - t_start
         results["failures"] = self.failures
         write_results(results, self.reports_dir / "results.json")
-        from bench.reports.tables import write_all_tables
-
-        t0 = time.perf_counter()
-        written = write_all_tables(results, self.reports_dir)
-        from bench.reports.plots import write_all_plots
-
-        written += write_all_plots(results, self.store, self.reports_dir)
-        from bench.reports.html_report import write_report
-
-        written += write_report(results, self.store, self.reports_dir, progress=lambda m: self.echo(f"[report] {m}"),
-                                animations=self.animations)  # fmt: skip
-        self.stage_times["report"] = time.perf_counter() - t0
-        results["stage_s"] = dict(self.stage_times)
-        results["total_s"] = time.perf_counter() - t_start
-        write_results(results, self.reports_dir / "results.json")
-        results["written"] = [str(p) for p in written]
+        self.t_start = t_start
         return results
 
     def training_summaries(self) -> list[dict[str, Any]]:
@@ -306,7 +292,7 @@ class Pipeline:
                 return ch.p if row.relax == "p" else ch.nu
         return None
 
-    def evaluate(self, choices: dict) -> dict[str, Any]:
+    def evaluate_test_rows(self, choices: dict) -> dict[str, Any]:
         spec = self.spec
         tasks, rows = [], []
         for scene in spec.scenes:
@@ -365,7 +351,7 @@ class Pipeline:
 
 
 def train_config_dict(preset: str, scene: str, model: str, variant: str) -> dict[str, Any]:
-    from bench.train.configs import train_config
+    from bench.train.recipes import train_config
 
     return train_config(preset, model, scene, variant=variant).to_dict()
 
@@ -393,22 +379,13 @@ def _describe(task: dict[str, Any]) -> str:
     return kind
 
 
-def run_all(preset: str, runs_dir="runs", data_dir="datasets", reports_dir="reports", executor=None,
-            scenes: list[str] | None = None, spec_path=None, echo: Print = print, pretrained=None,
-            animations: bool = True) -> dict[str, Any]:  # fmt: skip
-    spec = load_spec(preset, spec_path, scenes, pretrained=pretrained)
-    pipe = Pipeline(spec, runs_dir, data_dir, reports_dir, executor, echo)
-    pipe.animations = animations
-    return pipe.run()
-
-
 # ---- bench plan ------------------------------------------------------------------------------------
 def plan(spec: Spec, runs_dir="runs", data_dir="datasets") -> list[dict[str, Any]]:
     """Every run `bench run all` would do, its status in the store and an estimated cost.
 
     Each tuning step depends on the choice of the one before: its runs are listed by key once
     the store holds that step, as placeholders before; the relaxed test rows likewise."""
-    from bench.train.configs import train_config
+    from bench.train.recipes import train_config
 
     pipe = Pipeline(spec, runs_dir, data_dir, echo=lambda _: None)
     store = pipe.store

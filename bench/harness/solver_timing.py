@@ -19,8 +19,8 @@ def solver_timing(scene_name: str, preset: str, frames: int = FRAMES, repeats: i
     "repeats"}; the first advance (compilation) is not timed."""
     import jax
 
+    from bench.scene_setup import initial_velocity, prescribed_wall_velocity, production_config
     from bench.scenes import get_scene
-    from bench.sph.setups import initial_velocity, prescribed_wall_velocity, production_config
     from bench.sph.solver import SPHSolver
 
     if frames < 1 or repeats < 1:

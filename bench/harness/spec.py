@@ -14,12 +14,12 @@ from typing import Any
 
 import yaml
 
+from bench.case.config import MODELS
 from bench.scenes import PRESETS, SCENES, Scene
 
 DEFAULT_SPEC = Path(__file__).resolve().parents[2] / "experiments" / "benchmark.yaml"
 KEYS = {"models", "tune_models", "alpha_grid", "loops_grid", "beta_grid", "viscous_min_gain", "alpha_margin", "valid_trajs",
         "test_trajs", "metric_stride", "timing_loops", "scenes", "workers", "pretrained"}  # fmt: skip
-MODELS = ("gns", "segnn")
 MODEL_LABEL = {"gns": "GNS", "segnn": "SEGNN"}
 TIMING_SCENES = ("rpf2d", "rpf3d")  # the paper's Table 4
 TIMING_ALPHA = 0.001  # as the authors' timing runs
@@ -99,7 +99,7 @@ class Spec:
         return tuple(s for s in TIMING_SCENES if s in self.scenes)
 
 
-def load_spec(preset: str, path: str | Path | None = None, scenes: list[str] | None = None,
+def load_benchmark_spec(preset: str, path: str | Path | None = None, scenes: list[str] | None = None,
               pretrained: str | Path | None = None) -> Spec:  # fmt: skip
     """The spec of one preset from `path` (default experiments/benchmark.yaml); a bad file, key or
     value raises ValueError naming the file, the key and what is allowed."""

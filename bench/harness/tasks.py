@@ -55,7 +55,7 @@ def release_compiled_if_crowded(limit: float = MAP_PRESSURE_LIMIT) -> bool:
     import jax
 
     before = map_pressure()
-    from bench.rollout import clear_compiled_relaxations
+    from bench.case.simulator import clear_compiled_relaxations
 
     _SIMULATORS.clear()
     clear_compiled_relaxations()
@@ -89,7 +89,8 @@ def _generate(task: dict[str, Any]) -> dict[str, Any]:
 
 
 def _train(task: dict[str, Any]) -> dict[str, Any]:
-    from bench.train.trainer import TrainConfig, train
+    from bench.train.config import TrainConfig
+    from bench.train.loop import train
 
     c = task["config"]
     config = TrainConfig.from_dict(c["train_config"])
@@ -115,7 +116,7 @@ def _train(task: dict[str, Any]) -> dict[str, Any]:
 
 def _import(task: dict[str, Any]) -> dict[str, Any]:
     """A LagrangeBench checkpoint as the training of its (scene, model): bench.train.import_lagrangebench."""
-    from bench.train.checkpoint import load_checkpoint
+    from bench.case.checkpoint import load_checkpoint
     from bench.train.import_lagrangebench import import_checkpoint
 
     c = task["config"]
@@ -127,10 +128,10 @@ def _import(task: dict[str, Any]) -> dict[str, Any]:
 
 
 def _evaluate(task: dict[str, Any], tmp_folder_holder: dict) -> dict[str, Any]:
-    from bench.evaluate import evaluate
-    from bench.metrics.evaluate import MetricConfig
+    from bench.case.simulator import load_simulator
+    from bench.evaluate import evaluate_split
+    from bench.metrics.rollout_metrics import MetricConfig
     from bench.relax import RelaxParams
-    from bench.rollout import load_simulator
 
     c = task["config"]
     release_compiled_if_crowded()
@@ -141,7 +142,7 @@ def _evaluate(task: dict[str, Any], tmp_folder_holder: dict) -> dict[str, Any]:
         _SIMULATORS[cache_key] = load_simulator(task["checkpoint"], task["dataset"])
     sim, _ = _SIMULATORS[cache_key]
     relax = RelaxParams(**c["relax"])
-    ev = evaluate(sim, task["dataset"], c["split"], relax, c["n_steps"], c["n_trajs"], MetricConfig(stride=c["stride"]),
+    ev = evaluate_split(sim, task["dataset"], c["split"], relax, c["n_steps"], c["n_trajs"], MetricConfig(stride=c["stride"]),
                   walls_first=c.get("walls_first", True), keep_positions=c.get("keep_positions", False))  # fmt: skip
     ev.info["checkpoint"] = str(task["checkpoint"])
     tmp_folder_holder["evaluation"] = ev
@@ -169,7 +170,7 @@ def execute_task(task: dict[str, Any], runs_dir: str) -> dict[str, Any]:
     if existing is not None and existing.status == "done":
         return {"key": key, "kind": kind, "status": "done", "result": existing.result, "error": None, "cached": True}
     store.mark_running(key, kind, task["config"])
-    from bench.rollout import forget_neighbour_buffer_sizes
+    from bench.case.simulator import forget_neighbour_buffer_sizes
 
     # a run's numbers must not depend on which runs this process did before it (pool or Dask
     # workers take tasks in any order): neighbour buffers sized from this task's frames only

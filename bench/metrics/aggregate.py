@@ -13,7 +13,7 @@ from typing import Sequence
 
 import numpy as np
 
-from bench.metrics.evaluate import TrajectoryMetrics
+from bench.metrics.rollout_metrics import TrajectoryMetrics
 
 
 def summarize(trajs: Sequence[TrajectoryMetrics]) -> dict[str, dict[str, float]]:

@@ -6,7 +6,7 @@ the xy, xx and yy problems), computed differently where that pays on a CPU:
 
 - Costs are recomputed per row block from coordinates laid out per axis, (dim, N): the block's
   (B, M) distance arrays then vectorise along M. ott's online geometry vmaps a (dim,)-sized cost
-  function, which XLA turns into loops over a size-2 or size-3 minor axis, 4x slower here.
+  function, which XLA turns into loops over a size-2 or size-3 minor axis, several times slower.
 - One pass per potential update instead of two: the log-sum-exp is shifted by max_j h_j, a bound
   of every term since C >= 0, so the row maximum is not needed. The kernel exp(-C/eps) is
   evaluated in float32 (the costly N x M part; float64 for epsilons below 0.01 mean(C), see
@@ -131,7 +131,7 @@ def _marginal_error(f_old: jax.Array, f_new: jax.Array, eps: jax.Array) -> jax.A
 
 def _symmetric(eps, z, geom, threshold, max_iter):
     """OT_eps(z, z): averaged fixed-point iteration; returns (value, f, iterations, error).
-    (Anderson acceleration of this map was tried: more iterations, 10 vs 7 on rpf2d.)"""
+    (Anderson acceleration of this map takes more iterations, not fewer.)"""
     lw = -jnp.log(z.shape[1])
     t = lambda f: softmin(eps, z, z, lw + f / eps, geom)  # noqa: E731
 

@@ -60,8 +60,8 @@ from bench.atomic import atomic_folder
 
 PARAMS_TREE, PARAMS_ARRAY = "params_tree.pkl", "params_array.npy"
 STATE_TREE, STATE_ARRAY = "state_tree.pkl", "state_array.npy"
-METADATA_FILE, CONFIG_FILE, OPT_STATE_FILE = "metadata_ckp.json", "config.yaml", "opt_state.pkl"
-BENCH_CHECKPOINT_FILE = "checkpoint.msgpack"  # bench.train.checkpoint.CHECKPOINT_FILE
+METADATA_FILE, LAGRANGEBENCH_CONFIG_FILE, OPT_STATE_FILE = "metadata_ckp.json", "config.yaml", "opt_state.pkl"
+BENCH_CHECKPOINT_FILE = "checkpoint.msgpack"  # bench.case.checkpoint.CHECKPOINT_FILE
 
 # lagrangebench.defaults (0.2.0) for the keys model_settings reads; config.yaml is the merged
 # config, so these only fill in for a hand-written or older one, as LagrangeBench's own merge would.
@@ -155,7 +155,7 @@ def _read_pytree(folder: Path, tree_file: str, array_file: str) -> dict:
 def _not_a_checkpoint(folder: Path) -> ValueError:
     if (folder / BENCH_CHECKPOINT_FILE).is_file():
         return _fail(folder, f"a bench checkpoint ({BENCH_CHECKPOINT_FILE}), not a LagrangeBench one",
-                     "load it with bench.train.checkpoint.load_checkpoint")  # fmt: skip
+                     "load it with bench.case.checkpoint.load_checkpoint")  # fmt: skip
     inner = sorted(str(p.parent) for p in folder.glob("*/" + PARAMS_TREE)) if folder.is_dir() else []
     hint = f"checkpoints below it: {', '.join(inner)}" if inner else "pass a run folder or its best/ as LagrangeBench's save_haiku writes them"
     what = "not a folder" if not folder.is_dir() else f"not a LagrangeBench checkpoint (no {PARAMS_TREE})"
@@ -180,11 +180,11 @@ def read_checkpoint(folder: str | Path) -> LagrangeBenchCheckpoint:
     except (ValueError, KeyError, TypeError) as e:
         raise _fail(meta_path, f"not {{'step': int, 'loss': float}} ({type(e).__name__}: {e})", "copy the checkpoint again") from None
 
-    for cfg_path in (folder / CONFIG_FILE, folder.parent / CONFIG_FILE):
+    for cfg_path in (folder / LAGRANGEBENCH_CONFIG_FILE, folder.parent / LAGRANGEBENCH_CONFIG_FILE):
         if cfg_path.is_file():
             break
     else:
-        raise _fail(folder, f"no {CONFIG_FILE} here or in {folder.parent}",
+        raise _fail(folder, f"no {LAGRANGEBENCH_CONFIG_FILE} here or in {folder.parent}",
                     "LagrangeBench's runner writes it into the run folder and best/: copy it along")  # fmt: skip
     try:
         config = yaml.safe_load(cfg_path.read_text())
@@ -245,25 +245,19 @@ def model_settings(config: dict[str, Any], haiku_params: dict | None = None) -> 
     return settings
 
 
-def build_model(settings: dict[str, Any], particle_dimension: int, *, has_bound: bool = False, has_force: bool = False,
-                homogeneous_particles: bool = True, bound_axes: tuple[int, ...] | None = None):  # fmt: skip
-    """bench's flax model for ``model_settings``; the feature flags say which node features the
-    inputs carry (with LagrangeBench's features: no ``bound`` once any axis is periodic)."""
-    if settings["model"] == "gns":
-        from bench.models.gns import GNS
+# model_settings keys -> the fields of bench's model config (bench.case.config.CaseConfig)
+CASE_CONFIG_FIELDS = {"model": "model", "latent_size": "latent_size", "num_mp_steps": "num_mp_steps",
+                      "blocks_per_step": "blocks_per_step", "input_seq_length": "input_seq_length",
+                      "magnitude_features": "magnitude_features", "noise_std": "noise_std",
+                      "feature_periodicity": "feature_periodicity", "lmax_attributes": "segnn_lmax_attributes",
+                      "lmax_hidden": "segnn_lmax_hidden", "velocity_aggregate": "segnn_velocity_aggregate",
+                      "decoder_blocks": "segnn_decoder_blocks"}  # fmt: skip
 
-        return GNS(particle_dimension=particle_dimension, latent_size=settings["latent_size"],
-                   blocks_per_step=settings["blocks_per_step"], num_mp_steps=settings["num_mp_steps"])  # fmt: skip
-    from bench.models.segnn import segnn_for
 
-    return segnn_for(
-        particle_dimension, has_bound=has_bound, has_force=has_force, homogeneous_particles=homogeneous_particles,
-        has_magnitudes=settings["magnitude_features"], n_vels=settings["input_seq_length"] - 1,
-        scalar_units=settings["latent_size"], num_mp_steps=settings["num_mp_steps"],
-        blocks_per_step=settings["blocks_per_step"], decoder_blocks=settings["decoder_blocks"],
-        lmax_attributes=settings["lmax_attributes"], lmax_hidden=settings["lmax_hidden"],
-        velocity_aggregate=settings["velocity_aggregate"], bound_axes=bound_axes,
-    )  # fmt: skip
+def case_config_fields(settings: dict[str, Any]) -> dict[str, Any]:
+    """``model_settings`` as the fields of bench's model config: one record builds the model
+    (bench.case.learned_case.build_model), whether it was trained by bench or imported."""
+    return {CASE_CONFIG_FIELDS[k]: v for k, v in settings.items() if k in CASE_CONFIG_FIELDS}
 
 
 # ---- parameter names -----------------------------------------------------------------------------
@@ -489,5 +483,5 @@ def write_checkpoint(folder: str | Path, model, params: dict, config: dict[str, 
         with open(tmp / OPT_STATE_FILE, "wb") as f:
             pickle.dump(None, f)
         (tmp / METADATA_FILE).write_text(json.dumps({"step": int(step), "loss": loss}))
-        (tmp / CONFIG_FILE).write_text(yaml.safe_dump(config, sort_keys=False))
+        (tmp / LAGRANGEBENCH_CONFIG_FILE).write_text(yaml.safe_dump(config, sort_keys=False))
     return folder

@@ -1,5 +1,5 @@
 """The paper's Tables 1 and 2 (MSE_400, Sinkhorn, MSE_Ekin), transcribed from
-../shared/paper/neural_sph_icml2024.md, keyed by (scene, row label).
+Toshev et al., ICML 2024, keyed by (scene, row label).
 
 Table 2 (SEGNN) in the Markdown copy has its row labels shifted down by one inside each scene
 ("SEGNN" / scene name / "SEGNN_g" / "SEGNN_g,p"); its caption says "same structure as Table 1",

@@ -22,7 +22,7 @@ import numpy as np
 
 from bench.harness.store import RunStore
 from bench.metrics.aggregate import per_step_curves
-from bench.metrics.evaluate import TrajectoryMetrics
+from bench.metrics.rollout_metrics import TrajectoryMetrics
 from bench.reports.tables import SCENE_LABEL, pareto_front
 
 CURVE_METRICS = (("mse", "MSE"), ("sinkhorn", "Sinkhorn"), ("ekin", "E_kin sq. error"), ("rho_mae", "ρ-MAE"))

@@ -150,7 +150,7 @@ def _candidates(r, grid: CellGrid):
     j = order[jnp.clip(k, 0, n_particles - 1)]
     j = jnp.where(valid, j, n_particles).reshape(n_particles, -1)
     # the distance axis by axis: gathers and arithmetic on (N, K*C) planes vectorise, where
-    # (N, K*C, dim) rows of 2 or 3 do not (~20x slower on a CPU); the minimum image is
+    # (N, K*C, dim) rows of 2 or 3 do not (far slower on a CPU); the minimum image is
     # box_space's, along the periodic axes
     j_safe = jnp.minimum(j, n_particles - 1)
     d2 = jnp.zeros(j.shape, r.dtype)

@@ -12,7 +12,6 @@ from __future__ import annotations
 import logging
 import math
 from dataclasses import dataclass
-from functools import partial
 from typing import Callable, NamedTuple
 
 import jax
@@ -38,7 +37,7 @@ from bench.sph.walls import wall_state
 
 log = logging.getLogger(__name__)
 
-MAX_REALLOCATIONS = 8
+SOLVER_REALLOCATIONS = 8
 
 
 class SimulationError(RuntimeError):
@@ -99,7 +98,7 @@ class SPHSolver:
         skin = c.neighbor_skin * c.dx
         backend = c.neighbor_backend
         if backend == "auto":
-            backend = "cells"  # faster than jax-md's at every size measured (benchmarks/sph_throughput.py --backends)
+            backend = "cells"  # faster than jax-md's on a CPU (benchmarks/sph_throughput.py --backends compares them)
         if backend == "cells":
             self.neighbor_fn = CellListFns(self.displacement, c.box, c.periodic, self.kernel.cutoff, skin, c.capacity_multiplier, half=c.half_pairs)
         elif backend == "jaxmd":
@@ -205,7 +204,7 @@ class SPHSolver:
 
     def advance(self, state: SPHState, nbrs, n_steps: int, where: str = "") -> tuple[SPHState, object]:
         """Run n_steps; re-allocate and redo on neighbour overflow; check the result."""
-        for attempt in range(MAX_REALLOCATIONS + 1):
+        for attempt in range(SOLVER_REALLOCATIONS + 1):
             new_state, new_nbrs, overflow = self._advance(state, nbrs, n_steps)
             if not bool(overflow):
                 self.check_state(new_state, where)
@@ -219,7 +218,7 @@ class SPHSolver:
             nbrs = max((self.allocate(rc, extra) for rc in candidates), key=lambda nb: nb.idx.shape[1])
             self.reallocations += 1
             log.info("neighbour list overflow %s: capacity %d -> %d pairs, block redone", where, old, nbrs.idx.shape[1])
-        raise SimulationError(f"{where}: neighbour list still overflows after {MAX_REALLOCATIONS} re-allocations")
+        raise SimulationError(f"{where}: neighbour list still overflows after {SOLVER_REALLOCATIONS} re-allocations")
 
     def check_state(self, state: SPHState, where: str) -> None:
         r = np.asarray(state.r)

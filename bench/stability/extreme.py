@@ -15,9 +15,10 @@ from typing import Callable
 import jax.numpy as jnp
 import numpy as np
 
-from bench.metrics.evaluate import MetricComputer, MetricConfig
-from bench.relax import Relaxation, RelaxGeometry
+from bench.geometry.box import DxGeometry
+from bench.metrics.rollout_metrics import MetricComputer, MetricConfig
 from bench.particle_types import FLUID, SOLID_WALL
+from bench.relax import Relaxation
 
 SIDE = 16
 ALPHA = 0.03  # the largest alpha of the cpu tuning grid
@@ -38,10 +39,10 @@ def lattice(n: int = SIDE, spacing: float = 1.0) -> np.ndarray:
     return np.stack([(i.ravel() + 0.5) * spacing, (j.ravel() + 0.5) * spacing], axis=1)
 
 
-def _geometry(periodic: tuple[bool, bool]) -> RelaxGeometry:
+def _geometry(periodic: tuple[bool, bool]) -> DxGeometry:
     lower = (0.0, 0.0) if periodic[1] else (0.0, -3.0)
     box = (SIDE, SIDE) if periodic[1] else (SIDE, SIDE + 6.0)
-    return RelaxGeometry(dim=2, dx=1.0, lower=lower, box=box, periodic=periodic, frame_time=1.0)
+    return DxGeometry(dim=2, dx=1.0, lower=lower, box=box, periodic=periodic, frame_time=1.0)
 
 
 def _metadata(periodic: tuple[bool, bool]) -> dict:

@@ -18,7 +18,7 @@ import numpy as np
 
 from bench.evaluate import finite_or_none
 from bench.harness.pipeline import Pipeline
-from bench.harness.spec import load_spec
+from bench.harness.spec import load_benchmark_spec
 from bench.relax import RelaxParams
 from bench.stability import extreme, rollouts, stiff
 
@@ -38,8 +38,8 @@ def tuned_relaxations(pipe: Pipeline) -> dict[str, RelaxParams]:
 
 
 def scene_stability(pipe: Pipeline, scene: str, tuned: RelaxParams | None, echo: Callable[[str], None]) -> dict:
+    from bench.case.simulator import load_simulator
     from bench.data.h5format import read_split
-    from bench.rollout import load_simulator
 
     rec = pipe.store.get(pipe.train_task(scene, "gns", "baseline")["key"])
     sim, trainer = load_simulator(rec.result["checkpoint"], pipe.dataset(scene))
@@ -73,7 +73,7 @@ def run_stability(preset: str, scenes: list[str] | None = None, *, runs_dir="run
     import jax
 
     jax.config.update("jax_enable_x64", True)  # as every bench task
-    spec = load_spec(preset, scenes=scenes)
+    spec = load_benchmark_spec(preset, scenes=scenes)
     pipe = Pipeline(spec, runs_dir, data_dir, reports_dir, echo=echo)
     t0 = time.perf_counter()
     result: dict = {"preset": preset, "scenes": []}

@@ -17,11 +17,11 @@ from dataclasses import dataclass
 import jax.numpy as jnp
 import numpy as np
 
-from bench.metrics.evaluate import MetricComputer, MetricConfig
+from bench.case.features import kinematic_mask
+from bench.case.simulator import Simulator
 from bench.metrics.kinetic_energy import kinetic_energy_sq_error
+from bench.metrics.rollout_metrics import MetricComputer, MetricConfig
 from bench.relax import RelaxParams
-from bench.rollout import Simulator
-from bench.train.features import kinematic_mask
 
 ALPHA_GRID = tuple(float(a) for a in np.geomspace(1e-3, 1.0, 16))  # ratio 1.585 between neighbours
 LOOP_COUNTS = (1, 3, 5, 10)

@@ -26,7 +26,7 @@ CASES = ((10.0, 1.0), (20.0, 1.0), (40.0, 1.0), (10.0, 0.1), (40.0, 0.1))  # (c0
 
 
 def stiff_run(preset: str, c_factor: float, nu_factor: float, t_end: float = 0.4) -> dict:
-    from bench.sph.setups import initial_velocity, production_config, production_particles, relax_lattice
+    from bench.scene_setup import initial_velocity, production_config, production_particles, relax_lattice
     from bench.sph.solver import SPHSolver
 
     base = get_scene("tgv2d")

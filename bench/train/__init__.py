@@ -1,1 +1,2 @@
-"""Learned-simulator training: LagrangeBench-style preprocessing (features, noise, targets, integration)."""
+"""What training adds to the learned simulator (bench.case): noise, pushforward, objective and
+optimiser, the jitted step, validation, the Trainer and its loop."""

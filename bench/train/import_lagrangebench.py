@@ -18,27 +18,18 @@ from typing import Any
 
 import numpy as np
 
-from bench.models.lagrangebench_checkpoint import model_settings, read_checkpoint, to_flax_params
-
-# model_settings keys -> TrainConfig fields
-SETTING_FIELDS = {"model": "model", "latent_size": "latent_size", "num_mp_steps": "num_mp_steps",
-                  "blocks_per_step": "blocks_per_step", "input_seq_length": "input_seq_length",
-                  "magnitude_features": "magnitude_features", "noise_std": "noise_std",
-                  "feature_periodicity": "feature_periodicity", "lmax_attributes": "segnn_lmax_attributes",
-                  "lmax_hidden": "segnn_lmax_hidden", "velocity_aggregate": "segnn_velocity_aggregate",
-                  "decoder_blocks": "segnn_decoder_blocks"}  # fmt: skip
+from bench.models.lagrangebench_checkpoint import case_config_fields, model_settings, read_checkpoint, to_flax_params
 
 
 def imported_train_config(settings: dict[str, Any], step: int, variant: str = "baseline"):
     """The TrainConfig of an imported model (training fields at their defaults: it is not trained)."""
-    from bench.train.trainer import TrainConfig
+    from bench.train.config import TrainConfig
 
     isotropic = settings.get("isotropic_norm")
     if isotropic is not None and bool(isotropic) != (settings["model"] == "segnn"):
         raise ValueError(f"model.isotropic_norm {isotropic} with model {settings['model']}: bench normalises SEGNN "
                          "isotropically and GNS per axis, as LagrangeBench's configs do; this checkpoint does otherwise")  # fmt: skip
-    fields = {SETTING_FIELDS[k]: v for k, v in settings.items() if k in SETTING_FIELDS}
-    return TrainConfig(**fields, variant=variant, step_max=int(step), eval_every=0, checkpoint_every=0)
+    return TrainConfig(**case_config_fields(settings), variant=variant, step_max=int(step), eval_every=0, checkpoint_every=0)
 
 
 def import_checkpoint(folder: str | Path, dataset_dir: str | Path, out: str | Path, variant: str = "baseline") -> Path:
@@ -67,9 +58,9 @@ def import_checkpoint(folder: str | Path, dataset_dir: str | Path, out: str | Pa
 
 def check_imported(best: str | Path, dataset_dir: str | Path) -> dict[str, Any]:
     """One validation window rolled out 1 step by the imported model: its output is finite."""
+    from bench.case.simulator import load_simulator
     from bench.evaluate import split_chunks
     from bench.relax import RelaxParams
-    from bench.rollout import load_simulator
 
     sim, _ = load_simulator(best, dataset_dir)
     (traj, ptype), *_ = split_chunks(dataset_dir, "valid", sim.isl, 1, 1)

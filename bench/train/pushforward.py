@@ -1,4 +1,4 @@
-"""Pushforward trick (../shared/reference/lagrangebench.md §5, `push_forward_sample_steps`).
+"""Pushforward trick (LagrangeBench's `push_forward_sample_steps`).
 
 At training step s, idx = #(steps < s); the unroll u is drawn from unrolls[:idx] with probabilities
 proportional to probs[:idx]. With the defaults: only u=0 up to step 20000, then {0,1} as 18:2, ...

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from bench.metrics.evaluate import MetricComputer, MetricConfig
+from bench.metrics.rollout_metrics import MetricComputer, MetricConfig
 from bench.relax import RelaxParams
 
 
@@ -56,7 +56,7 @@ class HorizonProbe:
         return standing_still_mse(self.metrics, traj, ptype, self.isl, self.n_steps)
 
     def outcomes(self, sim) -> list[HorizonOutcome]:
-        """`sim` (bench.rollout.Simulator) rolled out on every chunk."""
+        """`sim` (bench.case.simulator.Simulator) rolled out on every chunk."""
         out = []
         for (traj, ptype), still in zip(self.chunks, self.still):
             res = sim.rollout(traj, ptype, self.n_steps, RelaxParams())

@@ -8,18 +8,17 @@ from typing import Any
 
 import yaml
 
-from bench.train.trainer import TrainConfig
+from bench.case.config import MODEL_VARIANTS, MODELS
+from bench.train.config import TrainConfig
 
 DEFAULT_SPEC = Path(__file__).resolve().parents[2] / "experiments" / "train.yaml"
-MODELS = ("gns", "segnn")
-VARIANTS = ("baseline", "g")
 
 
 class ConfigError(ValueError):
     pass
 
 
-def load_spec(path: str | Path = DEFAULT_SPEC) -> dict[str, Any]:
+def load_training_spec(path: str | Path = DEFAULT_SPEC) -> dict[str, Any]:
     path = Path(path)
     if not path.is_file():
         raise ConfigError(f"{path}: training spec missing; it ships with the repository under experiments/")
@@ -55,7 +54,7 @@ def train_config(preset: str, model: str, scene: str, spec: dict[str, Any] | Non
     steps: train that many steps instead of the scene's step_max, with the schedule (learning-rate
     warm-up and decay, pushforward switches, validation, checkpoints) scaled along, as a scene's
     own step_max scales the preset's; a `step_max` override keeps the schedule as it is."""
-    spec = load_spec() if spec is None else spec
+    spec = load_training_spec() if spec is None else spec
     if model not in MODELS:
         raise ConfigError(f"model {model!r} is not trainable yet; choose one of {', '.join(MODELS)}")
     try:
@@ -72,7 +71,7 @@ def train_config(preset: str, model: str, scene: str, spec: dict[str, Any] | Non
         scene_model = dict(scene_block.pop(model, {})) if isinstance(scene_block.get(model), dict) else {}
         for other in MODELS:
             scene_block.pop(other, None)
-        variant_blocks = {v: scene_model.pop(v) for v in VARIANTS if v in scene_model}
+        variant_blocks = {v: scene_model.pop(v) for v in MODEL_VARIANTS if v in scene_model}
         for v, b in variant_blocks.items():
             if not isinstance(b, dict):
                 raise ConfigError(f"experiments/train.yaml ({preset}/{scene}/{model}): '{v}' must be a "

@@ -1,4 +1,4 @@
-"""The 3 dx neighbour lists of the dx-unit frame (bench.case.geometry.DxGeometry): the
+"""The 3 dx neighbour lists of the dx-unit frame (bench.geometry.box.DxGeometry): the
 relaxation's (kept between steps with a skin) and the density metrics' and renders' (allocated
 per frame). Cutoff 3 dx: the quintic kernel's support with h = dx."""
 
@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import functools
 
-from bench.case.geometry import DxGeometry
+from bench.geometry.box import DxGeometry
 from bench.sph.cell_list import CellListFns
 from bench.sph.space import box_space
 
@@ -15,7 +15,7 @@ DEFAULT_SKIN = 0.5  # in dx
 
 
 @functools.lru_cache(maxsize=64)
-def neighbor_fns(geometry: DxGeometry, skin: float = DEFAULT_SKIN, capacity_multiplier: float = 1.25) -> CellListFns:
+def relaxation_list_fns(geometry: DxGeometry, skin: float = DEFAULT_SKIN, capacity_multiplier: float = 1.25) -> CellListFns:
     """The relaxation's 3 dx list: a half list (each pair once, bench/sph/pairs.py) from
     bench/sph/cell_list.py, which also handles particles that left a walled box (they are clipped
     into the border cells, not wrapped, so no pair is lost). One object per geometry: the list's

@@ -1,4 +1,4 @@
-"""The training graph: a cell list over the most recent input frame (../shared/reference/lagrangebench.md §3.7).
+"""The model's neighbour graph: a cell list over the most recent input frame (LagrangeBench's).
 
 Radius R = metadata["default_connectivity_radius"], skin 0 (every `update` rebuilds), self edges
 included, capacity multiplier 1.25 (2.0 for walled scenes, as LagrangeBench's ldc/dam configs).
@@ -64,7 +64,7 @@ def graph_spec(metadata: dict[str, Any], capacity_multiplier: float | None = Non
 
 
 @functools.lru_cache(maxsize=None)
-def neighbor_fns(spec: GraphSpec) -> CellListFns:
+def graph_list_fns(spec: GraphSpec) -> CellListFns:
     displacement, _ = spec.space()
     return CellListFns(displacement, spec.box, spec.periodic, cutoff=spec.cutoff, skin=0.0,
                        capacity_multiplier=spec.capacity_multiplier)  # fmt: skip
@@ -84,7 +84,7 @@ def outgrows(nbrs: CellNeighborList, first: dict[str, int], factor: float = COLL
 def allocate(spec: GraphSpec, r, capacity: dict[str, int] | None = None) -> CellNeighborList:
     """A list built on positions r (N, dim). With `capacity`, exactly those buffer sizes (a restored
     run); an overflow then shows in `did_buffer_overflow` and is handled like any other."""
-    nbrs = neighbor_fns(spec).allocate(np.asarray(r))
+    nbrs = graph_list_fns(spec).allocate(np.asarray(r))
     return nbrs if capacity is None else _resized(nbrs, r, capacity)
 
 
@@ -105,9 +105,9 @@ def grow(spec: GraphSpec, old: CellNeighborList, r, growth: float = GROWTH, shor
     recompiles what takes the list: rollouts grow by more than training steps.
 
     Growing only the short buffer matters when particles pile into a few cells (a model pushing
-    fluid through a wall): before, each cell overflow also grew the pair buffer 1.5x, and a dam2d
-    validation rollout ended with 30x the pairs it needed, every padded pair computed each step."""
-    fresh = neighbor_fns(spec).allocate(np.asarray(r))
+    fluid through a wall): growing both on every cell overflow leaves a rollout with many times
+    the pairs it needs, and every padded pair is computed at each step."""
+    fresh = graph_list_fns(spec).allocate(np.asarray(r))
     short = CELL_SHORT | PAIR_SHORT if not short else int(short)
     cell, pair = old.grid.cell_capacity, old.grid.pair_capacity
     if short & CELL_SHORT:

@@ -18,8 +18,6 @@ The msgpack file alone is the resume state, so a crash leaves either the old or 
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -28,9 +26,11 @@ import jax
 import numpy as np
 from flax import serialization
 
+from bench.atomic import atomic_file
+
 FORMAT = 1
 CHECKPOINT_FILE = "checkpoint.msgpack"
-CONFIG_FILE = "config.json"
+CONFIG_JSON = "config.json"
 REQUIRED = {"format", "params", "opt_state", "step", "jax_key", "numpy_rng", "config", "extra"}
 
 
@@ -46,19 +46,9 @@ class Checkpoint:
 
 
 def atomic_write(path: str | Path, data: bytes) -> None:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    """`data` as file `path`, all or nothing (bench.atomic.atomic_file)."""
+    with atomic_file(path) as tmp:
+        tmp.write_bytes(data)
 
 
 def _numpy_tree(tree):
@@ -92,13 +82,13 @@ def save_checkpoint(
     }
     path = folder / CHECKPOINT_FILE
     atomic_write(path, serialization.msgpack_serialize(payload))
-    atomic_write(folder / CONFIG_FILE, (json.dumps(config, indent=2) + "\n").encode())
+    atomic_write(folder / CONFIG_JSON, (json.dumps(config, indent=2) + "\n").encode())
     return path
 
 
 def _as_template_dtypes(template, tree):
-    # checkpoints of bench < 0.4 hold float64 GNS parameters (an init bug under jax_enable_x64):
-    # restored as they were, the model would run in float64, twice as slow
+    # a checkpoint's parameters take the template's dtypes (a float64 leaf restored as it was
+    # would run the model in float64, twice as slow)
     return jax.tree.map(lambda t, x: np.asarray(x, dtype=t.dtype) if hasattr(t, "dtype") else x, template, tree)
 
 

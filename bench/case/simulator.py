@@ -12,8 +12,8 @@ rollout that produces a non-finite position, fluid beyond the walls (bench.metri
 model or relaxation that collapses particles into clusters (either neighbour list outgrowing
 COLLAPSE_FACTOR times its first frame's) stops there and is marked diverged at that step (the
 remaining frames are NaN; metrics stop at that step).
-Trajectories run one after another: on CPU a vmapped model is slower than a loop (benchmarks/
-train_throughput.py measured batched gathers/scatters at 0.4-0.8x), so there is nothing to gain.
+Trajectories run one after another: on a CPU a vmapped model is slower than a loop (batched
+gathers and scatters; benchmarks/train_throughput.py compares them), so there is nothing to gain.
 """
 
 from __future__ import annotations
@@ -30,17 +30,17 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from bench.case.geometry import Geometry
+from bench.case import graph as nb
+from bench.case.features import kinematic_mask
 from bench.case.learned_case import LearnedCase
-from bench.case.step import StepStatic, model_step
+from bench.case.step import StepStatic, model_step, shift_window
+from bench.geometry.box import DxGeometry, Geometry
 from bench.metrics.divergence import outside_walls
-from bench.relax import RelaxGeometry, Relaxation, RelaxParams, relaxation_for
-from bench.train import neighbors as nb
-from bench.train.features import kinematic_mask
+from bench.overflow import MAX_REALLOCATIONS, StillOverflowing
+from bench.relax import Relaxation, RelaxParams, relaxation_for
 
 log = logging.getLogger(__name__)
 
-MAX_REALLOCATIONS = 20
 # a graph or relaxation list that must grow beyond this factor of its first frame's has clustered
 # particles far outside the weakly compressible band: the rollout is marked diverged at that step
 COLLAPSE_FACTOR = nb.COLLAPSE_FACTOR
@@ -72,7 +72,7 @@ def compiled_relaxation(metadata: dict[str, Any], scene, ptype: np.ndarray, visc
     """The relaxation of a dataset's particle set and its jitted `relax`, shared by every simulator
     of that dataset (a model and its `_g` variant relax alike), the last few kept."""
     ptype = np.asarray(ptype, np.int32)
-    key = (RelaxGeometry.from_metadata(metadata), getattr(scene, "name", None), ptype.tobytes(), bool(viscous))
+    key = (DxGeometry.from_metadata(metadata), getattr(scene, "name", None), ptype.tobytes(), bool(viscous))
     if key not in _RELAXATIONS:
         rlx = relaxation_for(metadata, scene, ptype)
         _RELAXATIONS[key] = (rlx, jax.jit(functools.partial(rlx.relax, viscous=bool(viscous))))
@@ -114,10 +114,6 @@ class Simulator:
     @classmethod
     def from_case(cls, case: LearnedCase, params) -> "Simulator":
         return cls(case.model, params, case.stats, case.fcfg, case.graph, case.force, case.metadata, case.scene, case.isl)
-
-    @classmethod
-    def from_trainer(cls, trainer, params) -> "Simulator":
-        return cls.from_case(trainer.case, params)
 
     def relaxation(self, ptype: np.ndarray, viscous: bool) -> tuple[Relaxation, Callable]:
         return compiled_relaxation(self.metadata, self.scene, ptype, viscous)
@@ -176,7 +172,7 @@ class Simulator:
                 if nb.outgrows(nbrs, graph0, COLLAPSE_FACTOR):
                     break
             else:
-                raise RuntimeError(f"graph neighbour list still overflows after {MAX_REALLOCATIONS} re-allocations")
+                raise StillOverflowing("graph")
             if nb.outgrows(nbrs, graph0, COLLAPSE_FACTOR):
                 diverged = t  # the model clustered the last frame's particles
                 log.warning("rollout diverged at step %d: the model clustered particles (graph neighbour list "
@@ -200,7 +196,7 @@ class Simulator:
                     # the overflow happened inside the loops: size the list on the densest state seen
                     candidates = [nxt] + ([relaxed] if bool(jnp.all(jnp.isfinite(relaxed))) else [])
                     extra = 4 * (attempt + 1)
-                    rlx_nbrs = max((rlx.allocate(c, extra) for c in candidates), key=lambda l: l.idx.shape[1])
+                    rlx_nbrs = max((rlx.allocate(c, extra) for c in candidates), key=lambda lst: lst.idx.shape[1])
                     reallocs += 1
                     if rlx_nbrs.idx.shape[1] > COLLAPSE_FACTOR * rlx_pairs0:
                         collapsed = True
@@ -229,7 +225,7 @@ class Simulator:
                 out[t:] = np.nan
                 log.warning("rollout diverged at step %d (%s)", t, "non-finite" if not np.isfinite(frame).all() else "left the domain")
                 break
-            window = jnp.concatenate([window[:, 1:], nxt[:, None]], axis=1)
+            window = shift_window(window, nxt)
             if progress is not None:
                 progress(t + 1)
         return RolloutResult(out, model_s, relax_s, diverged, reallocs)
@@ -247,7 +243,7 @@ class OracleModel:
 
 def oracle_params_for_step(sim: Simulator, traj: np.ndarray) -> Callable[[int], jax.Array]:
     """params_for_step(t) for OracleModel: the ground truth's normalised acceleration at step t."""
-    from bench.train.features import target_acceleration
+    from bench.case.features import target_acceleration
 
     disp, _ = sim.graph.space()
     traj_j = jnp.asarray(traj, sim.stats.acc_std.dtype)
@@ -269,18 +265,18 @@ def load_simulator(checkpoint: str | Path, dataset_dir: str | Path | None = None
     and no training data loaded.
 
     A checkpoint of another scene or dimension than the dataset is refused with the reason."""
+    from bench.case.checkpoint import load_checkpoint
+    from bench.case.config import CaseConfig
     from bench.data.h5format import first_frames
     from bench.data.metadata import load_metadata
     from bench.scenes import scene_from_metadata
-    from bench.train.checkpoint import load_checkpoint
-    from bench.train.trainer import TrainConfig
 
     checkpoint = Path(checkpoint)
     if not (checkpoint / "checkpoint.msgpack").is_file():
         hint = " (pass the run's best/ or latest/ folder)" if (checkpoint / "best").is_dir() or (checkpoint / "latest").is_dir() else ""
         raise ValueError(f"{checkpoint}: no checkpoint.msgpack here{hint}")
     raw = load_checkpoint(checkpoint)
-    config = TrainConfig.from_dict(raw.config)
+    config = CaseConfig.from_record(raw.config)
     trained_on = raw.extra.get("dataset_dir")
     if dataset_dir is None:
         if trained_on is None:

@@ -1,4 +1,4 @@
-"""External-force treatment, the paper's `_g` variant (Eq. (4), Appendix D; ../shared/reference/neuralsph.md §4).
+"""External-force treatment, the paper's `_g` variant (Eq. (4), Appendix D, as the authors' code does it).
 
 Training target and inference integration, per frame (dt = 1 per stored frame):
 
@@ -29,11 +29,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from bench.case.config import MODEL_VARIANTS
 from bench.data.metadata import box_size
 from bench.scenes import SCENES, VERTICAL_AXIS, Scene, scene_from_metadata
 from bench.sph.kernel import SUPPORT, QuinticKernel
 
-VARIANTS = ("baseline", "g")
 SMOOTHINGS = ("erf", "kernel", "none")
 INPUT_FEATURES = ("smoothed", "raw")
 DEFAULT_NOISE_STD = 3e-4  # LagrangeBench's training noise for RPF (TrainConfig.noise_std)
@@ -305,8 +305,8 @@ def resolve_force_treatment(
     "kernel" is route (ii) with h = kernel_h_for_sigma(σ, dim). σ = smoothing_sigma(metadata,
     noise_std) unless `sigma` is given (the authors' code hard-codes 0.025 / 0.05).
     """
-    if variant not in VARIANTS:
-        raise ValueError(f"unknown variant {variant!r}; choose one of {VARIANTS}")
+    if variant not in MODEL_VARIANTS:
+        raise ValueError(f"unknown variant {variant!r}; choose one of {MODEL_VARIANTS}")
     if smoothing is not None and smoothing not in SMOOTHINGS:
         raise ValueError(f"unknown smoothing {smoothing!r}; choose one of {SMOOTHINGS}")
     if input_feature not in INPUT_FEATURES:

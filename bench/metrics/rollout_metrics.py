@@ -18,6 +18,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from bench.geometry.box import Geometry
+from bench.geometry.dx_lists import DEFAULT_SKIN as DENSITY_SKIN
+from bench.geometry.dx_lists import cell_list_fns
 from bench.metrics.chamfer import chamfer_distance
 from bench.metrics.density import density_and_gradient, density_mae, dirichlet_energy
 from bench.metrics.divergence import first_diverged_step
@@ -25,9 +28,7 @@ from bench.metrics.kinetic_energy import kinetic_energy_sq_error
 from bench.metrics.position import position_mse
 from bench.metrics.sinkhorn import THRESHOLD as SINKHORN_THRESHOLD
 from bench.metrics.sinkhorn import sinkhorn_divergence_info
-from bench.case.dx_lists import DEFAULT_SKIN as DENSITY_SKIN
-from bench.case.dx_lists import cell_list_fns
-from bench.case.geometry import Geometry
+from bench.overflow import MAX_REALLOCATIONS, StillOverflowing
 from bench.particle_types import FLUID
 from bench.sph.space import box_space
 
@@ -102,7 +103,7 @@ class MetricComputer:
         nbrs = None
         for k, frame in enumerate(frames):
             r_hat = self.geometry.to_dx(jnp.asarray(frame))
-            for _ in range(20):
+            for _ in range(MAX_REALLOCATIONS):
                 if nbrs is None:
                     nbrs = self._density_nbrs_fn.allocate(r_hat)
                 m, d, new = self._density_fn(nbrs, r_hat)
@@ -110,7 +111,7 @@ class MetricComputer:
                     break
                 nbrs = self._density_nbrs_fn.allocate(r_hat, extra_capacity=8)
             else:
-                raise RuntimeError("density neighbour list still overflows after 20 re-allocations")
+                raise StillOverflowing("density")
             nbrs = new
             mae[k], dirichlet[k] = float(m), float(d)
         return mae, dirichlet
@@ -146,7 +147,7 @@ class MetricComputer:
             raise ValueError(f"prediction {pred.shape} and ground truth {target.shape} differ in shape")
         if pred.ndim != 3 or pred.shape[1] == 0:
             raise ValueError(f"no particles to score: frames of shape {pred.shape}; metrics need (T, N >= 1, dim)")
-        c, s, m = self.config, self.config.stride, self.config.metrics
+        s, m = self.config.stride, self.config.metrics
         out = TrajectoryMetrics()
         # energy first: it can mark a divergence the rollout did not see (e.g. wrapped in a periodic box)
         e_p, e_t, e_err = (np.asarray(a) for a in kinetic_energy_sq_error(

@@ -1,0 +1,151 @@
+"""The training loop: optimiser steps, validation and checkpoint selection, checkpoints, and a
+run folder that an interrupted call leaves resumable (or removes, when nothing was saved yet).
+
+Evaluation (every eval_every steps) is bench.train.validation's; the best checkpoint is kept in
+out_dir/best/, the latest in out_dir/latest/ (bench.case.checkpoint).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import shutil
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+from tqdm.auto import tqdm
+
+from bench.atomic import first_missing, remove_empty_parents
+from bench.case.checkpoint import CHECKPOINT_FILE
+from bench.train.config import TrainConfig
+from bench.train.trainer import Trainer, TrainState
+
+logger = logging.getLogger(__name__)
+
+
+def better_checkpoint(held: int, val: float, best_held: int, best_val: float) -> bool:
+    """Does a validation (chunks holding the selection horizon, validation MSE) beat the kept
+    checkpoint's? More chunks held first, then the lower MSE. A non-finite MSE never wins."""
+    if not math.isfinite(val):
+        return False
+    return (-held, val) < (-best_held, best_val)
+
+
+@dataclass
+class TrainResult:
+    params: Any
+    step: int
+    start_step: int
+    train_losses: list[float]  # one per step run by this call (steps start_step .. step-1)
+    # one entry per validation: {"step", "val_loss", "wall_s" (since this call began, validation
+    # included), "eval_s" (of which validation so far)}, the selection rollouts' "horizon" and
+    # "diverged_at" where select_rollout_steps asks for them, and what `on_eval` returned
+    eval_history: list[dict[str, Any]] = field(default_factory=list)
+    best_step: int = -1
+    best_val_loss: float = math.inf
+    n_reallocations: int = 0
+    out_dir: Path | None = None
+    wall_s: float = 0.0
+
+
+def train(
+    config: TrainConfig,
+    dataset_dir: str | Path,
+    out_dir: str | Path,
+    *,
+    resume_from: str | Path | None = None,
+    progress: bool = True,
+    on_eval: Callable[[Trainer, int, Any], dict[str, Any]] | None = None,
+) -> TrainResult:
+    """Train a GNS up to config.step_max steps; checkpoints in out_dir/latest/ (every
+    checkpoint_every steps and at the end) and out_dir/best/ (best validation loss).
+
+    on_eval(trainer, step, params), called after each validation, adds its dict to that step's entry of
+    the eval history (a learning-curve benchmark rolls the model out there); its time is not
+    counted in the entries' wall_s."""
+    out_dir = Path(out_dir)
+    # the dataset and the checkpoint to resume are read and checked before anything is written
+    trainer = Trainer(config, dataset_dir)
+    state = trainer.restore(resume_from) if resume_from is not None else trainer.init_state()
+    created = first_missing(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    try:
+        (out_dir / "config.json").write_text(json.dumps(config.to_dict(), indent=2) + "\n")
+        return _train_loop(trainer, state, config, out_dir, progress, on_eval)
+    except BaseException:
+        # a run folder this call created that holds no checkpoint yet is nothing to resume: remove it
+        if created is not None and not any((out_dir / d / CHECKPOINT_FILE).is_file() for d in ("latest", "best")):
+            shutil.rmtree(out_dir, ignore_errors=True)
+            remove_empty_parents(out_dir.parent, created)
+        raise
+
+
+def _train_loop(trainer: Trainer, state: TrainState, config: TrainConfig, out_dir: Path, progress: bool,
+                on_eval: Callable[[Trainer, int, Any], dict[str, Any]] | None = None) -> TrainResult:  # fmt: skip
+    result = TrainResult(state.params, state.step, state.step, [], out_dir=out_dir)
+    result.eval_history = state.eval_history  # the same list: validations of earlier calls first
+    before_s = state.wall_s  # training time of the calls before this one
+    t0 = time.perf_counter()
+
+    def elapsed() -> float:
+        return before_s + time.perf_counter() - t0 - outside_s
+
+    outside_s = 0.0  # time spent in on_eval, not training
+    eval_s = state.eval_history[-1]["eval_s"] if state.eval_history else 0.0  # time in validation (part of wall_s)
+    t_log, s_log = t0, state.step
+    bar = tqdm(total=config.step_max, initial=state.step, disable=not progress, desc="train", dynamic_ncols=True)
+    saved_at = -1
+    try:
+        while state.step < config.step_max:
+            s = state.step
+            unroll = state.sampler.sample(s)
+            loss = trainer.update(state, trainer.batch(s), unroll)
+            result.train_losses.append(loss)
+            bar.update(1)
+            if config.log_every and state.step % config.log_every == 0:
+                now = time.perf_counter()
+                rate = (state.step - s_log) / max(now - t_log, 1e-9)
+                t_log, s_log = now, state.step
+                bar.set_postfix(loss=f"{loss:.4g}", steps_s=f"{rate:.1f}")
+                logger.info("step %d loss %.6g (%.1f steps/s)", state.step, loss, rate)
+            if config.eval_every and state.step % config.eval_every == 0:
+                t_eval = time.perf_counter()
+                val = trainer.validation_loss(state.params)
+                held = 0
+                entry = {"step": state.step, "val_loss": val}
+                if trainer.selection_horizon():
+                    outcomes = trainer.horizon_outcomes(state.params)
+                    held = sum(o.held for o in outcomes)
+                    entry.update(horizon=trainer.selection_horizon(), diverged_at=[o.diverged_at for o in outcomes],
+                                 horizon_mse=[o.mse for o in outcomes], still_mse=[o.still_mse for o in outcomes])  # fmt: skip
+                eval_s += time.perf_counter() - t_eval
+                entry["wall_s"] = elapsed()
+                entry["eval_s"] = eval_s
+                if on_eval is not None:
+                    t_cb = time.perf_counter()
+                    entry.update(on_eval(trainer, state.step, state.params))
+                    outside_s += time.perf_counter() - t_cb
+                result.eval_history.append(entry)
+                state.wall_s = elapsed()
+                logger.info("step %d val/loss %.6g", state.step, val)
+                if better_checkpoint(held, val, state.best_held, state.best_val_loss):
+                    state.best_val_loss, state.best_step, state.best_held = val, state.step, held
+                    trainer.save(state, out_dir / "best", {"val_loss": val})
+            if config.checkpoint_every and state.step % config.checkpoint_every == 0:
+                state.wall_s = elapsed()
+                trainer.save(state, out_dir / "latest")
+                saved_at = state.step
+        if saved_at != state.step:
+            state.wall_s = elapsed()
+            trainer.save(state, out_dir / "latest")
+    finally:
+        bar.close()
+    result.params, result.step = state.params, state.step
+    result.best_step, result.best_val_loss = state.best_step, state.best_val_loss
+    result.n_reallocations = trainer.n_reallocations
+    result.wall_s = elapsed()
+    return result
+
