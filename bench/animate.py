@@ -84,12 +84,22 @@ def check_same_rollout(folders: Sequence[RolloutFolder]) -> None:
         if key(f) != key(first):
             names = ("dataset", "split", "n_steps", "input_seq_length")
             diff = "; ".join(f"{n} {a} vs {b}" for n, a, b in zip(names, key(first), key(f)) if a != b)
-            raise RolloutFolderError(f.path, f"is not a rollout of the same ground truth as {first.path} ({diff})",
-                                     "animate rollouts of one dataset, split and number of steps together")  # fmt: skip
+            raise RolloutFolderError(
+                f.path,
+                f"is not a rollout of the same ground truth as {first.path} ({diff})",
+                "animate rollouts of one dataset, split and number of steps together",
+            )
 
 
-def animate(folders: Sequence[RolloutFolder], trajectory: int, out: str | Path, color: str = "density", fps: float = 20.0,
-            every: int = 1, progress: bool = True) -> Animation:  # fmt: skip
+def animate(
+    folders: Sequence[RolloutFolder],
+    trajectory: int,
+    out: str | Path,
+    color: str = "density",
+    fps: float = 20.0,
+    every: int = 1,
+    progress: bool = True,
+) -> Animation:
     """Write the animation of `trajectory` to `out` (.mp4, or .gif); every `every`-th step is a frame."""
     if color not in COLORS:
         raise ValueError(f"--color {color!r}: choose one of {', '.join(COLORS)}")
@@ -130,8 +140,9 @@ def _write_mp4(path: Path, images: Iterator[np.ndarray], fps: float) -> None:
     try:
         import imageio.v2 as iio
 
-        writer = iio.get_writer(path, format="FFMPEG", mode="I", fps=fps, codec="libx264", pixelformat="yuv420p",
-                                macro_block_size=2)  # fmt: skip
+        writer = iio.get_writer(
+            path, format="FFMPEG", mode="I", fps=fps, codec="libx264", pixelformat="yuv420p", macro_block_size=2
+        )
         # the ffmpeg process starts with the first frame; jax warns at every fork, but this one
         # execs ffmpeg at once (no Python runs in the child), so there is nothing to deadlock
         with warnings.catch_warnings():
@@ -158,8 +169,9 @@ def _write_gif(path: Path, images: Iterator[np.ndarray], fps: float) -> None:
             writer.append_data(image)
 
 
-def _render(folder: RolloutFolder, k: int, panels: list[_Panel], steps: list[int], color: str,
-            progress: bool) -> Iterator[np.ndarray]:  # fmt: skip
+def _render(
+    folder: RolloutFolder, k: int, panels: list[_Panel], steps: list[int], color: str, progress: bool
+) -> Iterator[np.ndarray]:
     """RGB frames (H, W, 3) uint8, even H and W (yuv420p needs them), one per step."""
     import matplotlib
     from matplotlib.backends.backend_agg import FigureCanvasAgg

@@ -53,7 +53,10 @@ def cmd_scenes(args: argparse.Namespace) -> int:
             f"{s.force or '-':9s} {_yn(s.free_surface)}"
         )
     print()
-    print("scene   preset  particles (fluid+walls)  dx        box                      R       dt        every  trajs  frames  skip  rollout")
+    print(
+        "scene   preset  particles (fluid+walls)  dx        box                      R       dt        every  "
+        "trajs  frames  skip  rollout"
+    )
     for s in SCENES.values():
         for p in presets:
             pr = s.preset(p)
@@ -117,9 +120,13 @@ def cmd_datasets_generate(args: argparse.Namespace) -> int:
     scenes = [get_scene(n) for n in names]  # fail on a bad name before any work
     _check_writable(args.out)
     options = GenerateOptions(
-        preset=args.preset, out=Path(args.out), seed=args.seed, float64=not args.float32,
-        neighbor_skin=args.skin, progress=not args.no_progress,
-    )  # fmt: skip
+        preset=args.preset,
+        out=Path(args.out),
+        seed=args.seed,
+        float64=not args.float32,
+        neighbor_skin=args.skin,
+        progress=not args.no_progress,
+    )
     for scene in scenes:
         t0 = time.time()
         folder = generate_scene(scene, options)
@@ -138,7 +145,9 @@ def cmd_datasets_validate(args: argparse.Namespace) -> int:
         scene = get_scene(name)
         folder = Path(args.path) if args.path else dataset_path(args.data_dir, scene, args.preset)
         if not folder.is_dir():
-            raise CommandError(f"{folder}: no dataset; generate it with `bench datasets generate {name} --preset {args.preset}`")
+            raise CommandError(
+                f"{folder}: no dataset; generate it with `bench datasets generate {name} --preset {args.preset}`"
+            )
         result = validate(folder, args.preset, report_dir=Path(args.reports) / "validation" / args.preset)
         print(result.text())
         failed += not all(ok for ok, _ in result.checks.values())
@@ -157,10 +166,14 @@ def cmd_train(args: argparse.Namespace) -> int:
     scene = get_scene(args.scene)
     if args.variant == "g" and not scene.has_external_force:
         forced = ", ".join(s.name for s in SCENES.values() if s.has_external_force)
-        raise CommandError(f"{scene.name} has no external force, so it has no _g variant; the _g variant exists for {forced}")
+        raise CommandError(
+            f"{scene.name} has no external force, so it has no _g variant; the _g variant exists for {forced}"
+        )
     folder = Path(args.path) if args.path else dataset_path(args.data_dir, scene, args.preset)
     if not folder.is_dir():
-        raise CommandError(f"{folder}: no dataset; generate it with `bench datasets generate {scene.name} --preset {args.preset}`")
+        raise CommandError(
+            f"{folder}: no dataset; generate it with `bench datasets generate {scene.name} --preset {args.preset}`"
+        )
     overrides = {"variant": args.variant, "steps": args.steps}
     config = train_config(args.preset, args.model, scene.name, **overrides)
     out = Path(args.out) / args.preset / f"{scene.name}_{args.model}_{args.variant}"
@@ -172,10 +185,16 @@ def cmd_train(args: argparse.Namespace) -> int:
         print(f"resuming from {resume}")
     result = train(config, folder, out, resume_from=resume, progress=not args.no_progress)
     if result.best_step >= 0:
-        val = f"best val/loss (MSE over {config.eval_rollout_steps} rollout steps) {result.best_val_loss:.4g} at step {result.best_step}"
+        val = (
+            f"best val/loss (MSE over {config.eval_rollout_steps} rollout steps) {result.best_val_loss:.4g} at "
+            f"step {result.best_step}"
+        )
     else:
         val = f"not evaluated yet (validation every {config.eval_every} steps)"
-    print(f"{scene.name} {args.model} {args.variant} [{args.preset}]: step {result.step}, {val}, {result.wall_s:.0f} s; checkpoints in {out}")
+    print(
+        f"{scene.name} {args.model} {args.variant} [{args.preset}]: step {result.step}, {val}, "
+        f"{result.wall_s:.0f} s; checkpoints in {out}"
+    )
     return 0
 
 
@@ -200,21 +219,48 @@ def cmd_rollout(args: argparse.Namespace) -> int:
     run_name = checkpoint.parent.name
     out = Path(args.out) / f"{run_name}" / f"{args.split}_{relax.label()}_{n_steps}steps"
     show = (lambda msg: print(f"  {msg}", flush=True)) if not args.no_progress else None
-    ev = evaluate_split(sim, trainer.dataset_dir, args.split, relax, n_steps, args.n_trajs,
-                  MetricConfig(stride=args.stride), walls_first=not args.reference_order,
-                  keep_positions=not args.no_positions, progress=show)  # fmt: skip
-    ev.info.update({"checkpoint": str(checkpoint), "dataset": str(trainer.dataset_dir), "model": trainer.config.model,
-                    "variant": trainer.config.variant, "walls_first": not args.reference_order})  # fmt: skip
+    ev = evaluate_split(
+        sim,
+        trainer.dataset_dir,
+        args.split,
+        relax,
+        n_steps,
+        args.n_trajs,
+        MetricConfig(stride=args.stride),
+        walls_first=not args.reference_order,
+        keep_positions=not args.no_positions,
+        progress=show,
+    )
+    ev.info.update(
+        {
+            "checkpoint": str(checkpoint),
+            "dataset": str(trainer.dataset_dir),
+            "model": trainer.config.model,
+            "variant": trainer.config.variant,
+            "walls_first": not args.reference_order,
+        }
+    )
     write_evaluation(ev, out)
     summary = ev.summary()
     m = summary["metrics"]
     div = m["diverged"]
-    cells = [f"{k} {m[k]['mean']:.4g}" for k in ("mse", "sinkhorn", "ekin", "rho_mae", "dirichlet", "chamfer") if k in m]
-    flag = f"; DIVERGED {div['count']}/{div['n_trajectories']} (first at step {div['first_step']})" if div["count"] else ""
+    cells = [
+        f"{k} {m[k]['mean']:.4g}" for k in ("mse", "sinkhorn", "ekin", "rho_mae", "dirichlet", "chamfer") if k in m
+    ]
+    flag = (
+        f"; DIVERGED {div['count']}/{div['n_trajectories']} (first at step {div['first_step']})" if div["count"] else ""
+    )
     t = summary["timing"]
-    print(f"{run_name} {args.split} {relax.label()} {n_steps} steps x {len(ev.trajectories)} trajectories: " + ", ".join(cells) + flag)
+    print(
+        f"{run_name} {args.split} {relax.label()} {n_steps} steps x {len(ev.trajectories)} trajectories: "
+        + ", ".join(cells)
+        + flag
+    )
     relax_time = f"relaxation {1e3 * t['relax_s_per_step_median']:.2f} ms" if relax.loops else "no relaxation"
-    print(f"  per step (median after compilation): model {1e3 * t['model_s_per_step_median']:.2f} ms, {relax_time}; wrote {out}")
+    print(
+        f"  per step (median after compilation): model {1e3 * t['model_s_per_step_median']:.2f} ms, {relax_time}; "
+        f"wrote {out}"
+    )
     return 0
 
 
@@ -231,8 +277,13 @@ def cmd_render(args: argparse.Namespace) -> int:
         raise CommandError(f"--steps {bad}: the rollout has steps 0..{len(traj) - 1}")
     out = Path(args.out) if args.out else folder / f"density_traj{args.trajectory}.png"
     name = Path(summary["checkpoint"]).parent.name if summary.get("checkpoint") else folder.name
-    render_density([traj[s] for s in steps], [f"step {s + 1}" for s in steps], meta, out,
-                   suptitle=f"{name} {summary.get('relax_label', '')}")  # fmt: skip
+    render_density(
+        [traj[s] for s in steps],
+        [f"step {s + 1}" for s in steps],
+        meta,
+        out,
+        suptitle=f"{name} {summary.get('relax_label', '')}",
+    )
     print(f"wrote {out}")
     return 0
 
@@ -246,12 +297,15 @@ def cmd_animate(args: argparse.Namespace) -> int:
     if out.is_dir():
         raise CommandError(f"{out}: is a folder; pass --out a file name ending in .mp4 or .gif")
     _check_writable(out.parent if out.exists() else out)  # an existing video is replaced
-    result = animate(folders, args.trajectory, out, color=args.color, fps=args.fps, every=args.every,
-                     progress=not args.no_progress)  # fmt: skip
+    result = animate(
+        folders, args.trajectory, out, color=args.color, fps=args.fps, every=args.every, progress=not args.no_progress
+    )
     if result.note:
         print(result.note)
-    print(f"wrote {result.path}: {result.n_frames} frames, {result.duration_s:.3g} s at {result.fps:g} fps, "
-          f"{result.size_bytes / 1e6:.2f} MB ({result.format.upper()})")  # fmt: skip
+    print(
+        f"wrote {result.path}: {result.n_frames} frames, {result.duration_s:.3g} s at {result.fps:g} fps, "
+        f"{result.size_bytes / 1e6:.2f} MB ({result.format.upper()})"
+    )
     return 0
 
 
@@ -263,8 +317,10 @@ def cmd_export_vtk(args: argparse.Namespace) -> int:
     if kind == "rollout":
         rollout = RolloutFolder.open(args.input)
         if args.split is not None and args.split != rollout.split:
-            raise CommandError(f"--split {args.split}: {args.input} is a rollout of the {rollout.split} split; "
-                               "--split chooses the split of a dataset folder")  # fmt: skip
+            raise CommandError(
+                f"--split {args.split}: {args.input} is a rollout of the {rollout.split} split; "
+                "--split chooses the split of a dataset folder"
+            )
         rollout.check_trajectory(args.trajectory)
         out = Path(args.out) if args.out else rollout.path / f"vtk_traj{args.trajectory}"
         _check_writable(out)
@@ -286,7 +342,9 @@ def cmd_models_import(args: argparse.Namespace) -> int:
 
     dataset = Path(args.dataset)
     if not (dataset / "metadata.json").is_file():
-        raise CommandError(f"--dataset {dataset}: no metadata.json; pass the LagrangeBench-format dataset folder the model is for")
+        raise CommandError(
+            f"--dataset {dataset}: no metadata.json; pass the LagrangeBench-format dataset folder the model is for"
+        )
     scene = scene_from_metadata(load_metadata(dataset))
     name = f"{scene.name if scene else dataset.name}_{Path(args.checkpoint).resolve().name}_lagrangebench"
     out = Path(args.out) / name
@@ -294,9 +352,14 @@ def cmd_models_import(args: argparse.Namespace) -> int:
     best = import_checkpoint(args.checkpoint, dataset, out, args.variant)
     check = check_imported(best, dataset)
     if not check["finite"]:
-        raise CommandError(f"{best}: the imported model's first step on {dataset} is not finite; the checkpoint does not fit this dataset")
-    print(f"imported {args.checkpoint} -> {best} (one validation step: MSE {check['one_step_mse']:.3g}); "
-          f"roll it out with `bench rollout {best}`")
+        raise CommandError(
+            f"{best}: the imported model's first step on {dataset} is not finite; the checkpoint does not fit "
+            "this dataset"
+        )
+    print(
+        f"imported {args.checkpoint} -> {best} (one validation step: MSE {check['one_step_mse']:.3g}); "
+        f"roll it out with `bench rollout {best}`"
+    )
     return 0
 
 
@@ -327,10 +390,18 @@ def cmd_run(args: argparse.Namespace) -> int:
     print(f"bench run all --preset {args.preset}", flush=True)
     executor = _executor(args)
     try:
-        results = run_all(args.preset, args.runs_dir, args.data_dir, args.reports, executor,
-                          scenes=args.scenes.split(",") if args.scenes else None,
-                          echo=lambda m: print(m, flush=True), spec_path=args.spec, pretrained=args.pretrained,
-                          animations=not args.no_animations)  # fmt: skip
+        results = run_all(
+            args.preset,
+            args.runs_dir,
+            args.data_dir,
+            args.reports,
+            executor,
+            scenes=args.scenes.split(",") if args.scenes else None,
+            echo=lambda m: print(m, flush=True),
+            spec_path=args.spec,
+            pretrained=args.pretrained,
+            animations=not args.no_animations,
+        )
     except StageFailed as e:
         raise CommandError(str(e)) from None
     finally:
@@ -338,8 +409,10 @@ def cmd_run(args: argparse.Namespace) -> int:
     from bench.reports.stage_times import stage_times_text
 
     print(f"done in {(time.time() - t0) / 60:.1f} min ({stage_times_text(results)})")
-    print(f"tables and figures: {Path(args.reports) / args.preset}/ (tables.md, table1..4, paper_vs_ours, figures/); "
-          f"runs: {Path(args.runs_dir) / 'store'}/")  # fmt: skip
+    print(
+        f"tables and figures: {Path(args.reports) / args.preset}/ (tables.md, table1..4, paper_vs_ours, figures/); "
+        f"runs: {Path(args.runs_dir) / 'store'}/"
+    )
     if results["failures"]:
         print(f"{len(results['failures'])} run(s) failed; see `bench runs --status failed --runs-dir {args.runs_dir}`")
         return 1
@@ -353,8 +426,14 @@ def cmd_stability(args: argparse.Namespace) -> int:
 
     logging.basicConfig(level=logging.WARNING)
     scenes = None if args.scene == "all" else args.scene.split(",")
-    written = run_stability(args.preset, scenes, runs_dir=args.runs_dir, data_dir=args.data_dir,
-                            reports_dir=args.reports, echo=lambda m: print(m, flush=True))  # fmt: skip
+    written = run_stability(
+        args.preset,
+        scenes,
+        runs_dir=args.runs_dir,
+        data_dir=args.data_dir,
+        reports_dir=args.reports,
+        echo=lambda m: print(m, flush=True),
+    )
     print("wrote " + ", ".join(str(p) for p in written))
     return 0
 
@@ -363,11 +442,15 @@ def cmd_plan(args: argparse.Namespace) -> int:
     from bench.harness.pipeline import plan
     from bench.harness.spec import load_benchmark_spec
 
-    spec = load_benchmark_spec(args.preset, args.spec, scenes=args.scenes.split(",") if args.scenes else None, pretrained=args.pretrained)
+    spec = load_benchmark_spec(
+        args.preset, args.spec, scenes=args.scenes.split(",") if args.scenes else None, pretrained=args.pretrained
+    )
     entries = plan(spec, args.runs_dir, args.data_dir)
-    print(f"plan for preset {spec.preset}: scenes {', '.join(spec.scenes)}; models {', '.join(spec.models)} "
-          f"(tuned on {', '.join(spec.tune_models)}); alpha grid {list(spec.alpha_grid)}, loops grid "
-          f"{list(spec.loops_grid)}, beta grid {list(spec.beta_grid)}")  # fmt: skip
+    print(
+        f"plan for preset {spec.preset}: scenes {', '.join(spec.scenes)}; models {', '.join(spec.models)} "
+        f"(tuned on {', '.join(spec.tune_models)}); alpha grid {list(spec.alpha_grid)}, loops grid "
+        f"{list(spec.loops_grid)}, beta grid {list(spec.beta_grid)}"
+    )
     total, todo = 0.0, 0.0
     for e in entries:
         total += e["est_s"]
@@ -377,14 +460,19 @@ def cmd_plan(args: argparse.Namespace) -> int:
     counts = {}
     for e in entries:
         counts[e["stage"]] = counts.get(e["stage"], 0) + 1
-    print(f"{len(entries)} entries ({', '.join(f'{k}: {v}' for k, v in counts.items())}); estimated "
-          f"{_duration(total)} in all, {_duration(todo)} still to run (rough, from the throughputs of a small CPU machine)")  # fmt: skip
+    print(
+        f"{len(entries)} entries ({', '.join(f'{k}: {v}' for k, v in counts.items())}); estimated "
+        f"{_duration(total)} in all, {_duration(todo)} still to run (rough, from the throughputs of a small CPU "
+        "machine)"
+    )
     if spec.workers > 1:
         # cost.py's constants are fitted to run walls inside the pool, so the pool's stages end after about
         # the sum over their runs divided by the workers
-        print(f"(each estimate is a run's wall inside the pool of {spec.workers} workers that preset {spec.preset} "
-              f"runs: the chain takes about the sum / {spec.workers}, {_duration(todo / spec.workers)} still to run, "
-              "plus the report)")  # fmt: skip
+        print(
+            f"(each estimate is a run's wall inside the pool of {spec.workers} workers that preset {spec.preset} "
+            f"runs: the chain takes about the sum / {spec.workers}, {_duration(todo / spec.workers)} still to run, "
+            "plus the report)"
+        )
     return 0
 
 
@@ -411,8 +499,22 @@ def cmd_runs(args: argparse.Namespace) -> int:
         if len(matches) != 1:
             raise CommandError(f"{len(matches)} runs match {args.key!r} in {store.store}; give more of the key")
         r = matches[0]
-        print(json.dumps({"key": r.key, "kind": r.kind, "status": r.status, "config": r.config, "result": r.result,
-                          "error": r.error, "wall_s": r.wall_s, "folder": str(r.folder)}, indent=2, default=str))  # fmt: skip
+        print(
+            json.dumps(
+                {
+                    "key": r.key,
+                    "kind": r.kind,
+                    "status": r.status,
+                    "config": r.config,
+                    "result": r.result,
+                    "error": r.error,
+                    "wall_s": r.wall_s,
+                    "folder": str(r.folder),
+                },
+                indent=2,
+                default=str,
+            )
+        )
         return 0
     rows = [r for r in store.records() if args.status is None or r.status == args.status]
     if not rows:
@@ -467,7 +569,9 @@ def cmd_report(args: argparse.Namespace) -> int:
         raise CommandError(f"{folder}: not writable; pass --reports a writable folder holding PRESET/results.json")
     runs = Path(args.runs_dir or results.get("runs_dir") or "runs")
     if not (runs / "store").is_dir():
-        raise CommandError(f"{runs}: no run store; pass --runs-dir the folder `bench run all --preset {args.preset}` wrote")
+        raise CommandError(
+            f"{runs}: no run store; pass --runs-dir the folder `bench run all --preset {args.preset}` wrote"
+        )
     store = RunStore(runs)
     tables = write_all_tables(results, folder)
     figures = write_all_plots(results, store, folder)
@@ -518,29 +622,48 @@ def build_parser() -> argparse.ArgumentParser:
     q = dsub.add_parser("generate", help="simulate the SPH ground truth of a scene (resumable) and write its dataset")
     q.add_argument("scene", help=f"a scene ({', '.join(SCENES)}) or all")
     q.add_argument("--preset", choices=PRESETS, default=DEFAULT_PRESET, help=f"scale (default: {DEFAULT_PRESET})")
-    q.add_argument("--out", default=str(DEFAULT_DATA_DIR), help="root folder; the dataset goes to OUT/PRESET/NAME (default: datasets/)")
+    q.add_argument(
+        "--out",
+        default=str(DEFAULT_DATA_DIR),
+        help="root folder; the dataset goes to OUT/PRESET/NAME (default: datasets/)",
+    )
     q.add_argument("--seed", type=int, default=0, help="first seed (runs use seed, seed+1, ...; RPF/LDC use 123+seed)")
     q.add_argument("--float32", action="store_true", help="simulate in float32 (default float64, as jax-sph)")
-    q.add_argument("--skin", type=float, default=0.5, help="neighbour-list skin in dx (default 0.5; 0 rebuilds every step as jax-sph)")
+    q.add_argument(
+        "--skin",
+        type=float,
+        default=0.5,
+        help="neighbour-list skin in dx (default 0.5; 0 rebuilds every step as jax-sph)",
+    )
     q.add_argument("--no-progress", action="store_true", help="no progress bar")
     q.set_defaults(func=cmd_datasets_generate)
     q = dsub.add_parser("validate", help="check a generated dataset against its physical reference; writes a figure")
     q.add_argument("scene", help=f"a scene ({', '.join(SCENES)}) or all")
     _add_dataset_location(q)
-    q.add_argument("--reports", default="reports", help="where figures go: REPORTS/validation/PRESET/ (default: reports/)")
+    q.add_argument(
+        "--reports", default="reports", help="where figures go: REPORTS/validation/PRESET/ (default: reports/)"
+    )
     q.set_defaults(func=cmd_datasets_validate)
 
-    p = sub.add_parser("train", help="train GNS or SEGNN on a scene's dataset (baseline | g); resumes from the last checkpoint")
+    p = sub.add_parser(
+        "train", help="train GNS or SEGNN on a scene's dataset (baseline | g); resumes from the last checkpoint"
+    )
     p.add_argument("scene", help=f"a scene ({', '.join(SCENES)})")
     p.add_argument("--model", choices=["gns", "segnn"], default="gns", help="the learned simulator (default gns)")
-    p.add_argument("--variant", choices=["baseline", "g"], default="baseline", help="g: external force removed from the target")
+    p.add_argument(
+        "--variant", choices=["baseline", "g"], default="baseline", help="g: external force removed from the target"
+    )
     _add_dataset_location(p)
-    p.add_argument("--out", default="runs/train", help="checkpoints go to OUT/PRESET/SCENE_MODEL_VARIANT (default: runs/train)")
+    p.add_argument(
+        "--out", default="runs/train", help="checkpoints go to OUT/PRESET/SCENE_MODEL_VARIANT (default: runs/train)"
+    )
     p.add_argument("--steps", type=int, help="override the preset's number of training steps")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_train)
 
-    p = sub.add_parser("rollout", help="roll a trained model out on a split, with or without relaxation; metrics, timings, positions")
+    p = sub.add_parser(
+        "rollout", help="roll a trained model out on a split, with or without relaxation; metrics, timings, positions"
+    )
     p.add_argument("checkpoint", help="a checkpoint folder (runs/train/PRESET/RUN/best or .../latest)")
     p.add_argument("--dataset", help="dataset folder (default: the one the checkpoint was trained on)")
     p.add_argument("--split", choices=["valid", "test"], default="test", help="which split (default test)")
@@ -550,8 +673,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--steps", type=int, help="rollout steps (default: the preset's horizon, e.g. 400 at paper scale)")
     p.add_argument("--n-trajs", type=int, default=-1, help="number of evaluation chunks (default all)")
     p.add_argument("--stride", type=int, default=10, help="stride of Sinkhorn, E_kin, rho-MAE, Dirichlet (default 10)")
-    p.add_argument("--reference-order", action="store_true", help="set walls to the truth after relaxing (the authors' order)")
-    p.add_argument("--out", default="runs/rollout", help="results go to OUT/RUN/SPLIT_RELAX_STEPS (default runs/rollout)")
+    p.add_argument(
+        "--reference-order", action="store_true", help="set walls to the truth after relaxing (the authors' order)"
+    )
+    p.add_argument(
+        "--out", default="runs/rollout", help="results go to OUT/RUN/SPLIT_RELAX_STEPS (default runs/rollout)"
+    )
     p.add_argument("--no-positions", action="store_true", help="do not store the predicted positions")
     p.add_argument("--no-progress", action="store_true", help="no per-trajectory progress lines")
     p.set_defaults(func=cmd_rollout)
@@ -564,20 +691,31 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_render)
 
     p = sub.add_parser("animate", help="MP4 of the ground truth beside stored rollouts (density or speed colouring)")
-    p.add_argument("rollouts", nargs="+", metavar="ROLLOUT", help="folder(s) written by `bench rollout` or `bench run all`, "
-                   "of one dataset, split and number of steps (e.g. the unrelaxed and the relaxed rollout of a model)")
+    p.add_argument(
+        "rollouts",
+        nargs="+",
+        metavar="ROLLOUT",
+        help="folder(s) written by `bench rollout` or `bench run all`, "
+        "of one dataset, split and number of steps (e.g. the unrelaxed and the relaxed rollout of a model)",
+    )
     p.add_argument("--color", choices=["density", "speed"], default="density", help="rho/rho_ref (default) or |v|")
     p.add_argument("--fps", type=float, default=20.0, help="frames per second (default 20)")
-    _add_frame_options(p, "one frame every N rollout steps", "an .mp4 (or .gif) path (default FIRST_ROLLOUT/animation_trajK.mp4)")
+    _add_frame_options(
+        p, "one frame every N rollout steps", "an .mp4 (or .gif) path (default FIRST_ROLLOUT/animation_trajK.mp4)"
+    )
     p.set_defaults(func=cmd_animate)
 
     p = sub.add_parser("export", help="export a trajectory for other tools (vtk: ParaView time series)")
     esub = p.add_subparsers(dest="export_command", metavar="FORMAT")
     esub.required = True
     q = esub.add_parser("vtk", help="one .vtu file per frame and a .pvd time series (velocity, density, particle_type)")
-    q.add_argument("input", metavar="ROLLOUT_OR_DATASET", help="a rollout folder (model and truth series) or a dataset folder")
+    q.add_argument(
+        "input", metavar="ROLLOUT_OR_DATASET", help="a rollout folder (model and truth series) or a dataset folder"
+    )
     q.add_argument("--split", choices=["train", "valid", "test"], help="a dataset folder's split (default test)")
-    _add_frame_options(q, "one file every N frames", "output folder (default ROLLOUT/vtk_trajK/ or DATASET/vtk_SPLIT_trajK/)")
+    _add_frame_options(
+        q, "one file every N frames", "output folder (default ROLLOUT/vtk_trajK/ or DATASET/vtk_SPLIT_trajK/)"
+    )
     q.set_defaults(func=cmd_export_vtk)
 
     p = sub.add_parser("models", help="bring trained models from elsewhere into bench")
@@ -587,21 +725,35 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("format", choices=["lagrangebench"], help="the checkpoint's format")
     q.add_argument("checkpoint", help="a LagrangeBench checkpoint folder (the run folder or its best/)")
     q.add_argument("--dataset", required=True, help="the LagrangeBench-format dataset folder it is evaluated on")
-    q.add_argument("--variant", choices=["baseline", "g"], default="baseline",
-                   help="baseline (LagrangeBench's models) or g (a model trained without the external force)")
-    q.add_argument("--out", default="runs/imported", help="writes OUT/SCENE_NAME_lagrangebench/best (default runs/imported)")
+    q.add_argument(
+        "--variant",
+        choices=["baseline", "g"],
+        default="baseline",
+        help="baseline (LagrangeBench's models) or g (a model trained without the external force)",
+    )
+    q.add_argument(
+        "--out", default="runs/imported", help="writes OUT/SCENE_NAME_lagrangebench/best (default runs/imported)"
+    )
     q.set_defaults(func=cmd_models_import)
 
     def harness_options(p, executor: bool = False):
         p.add_argument("--preset", choices=PRESETS, default=DEFAULT_PRESET, help=f"scale (default: {DEFAULT_PRESET})")
         p.add_argument("--data-dir", default=str(DEFAULT_DATA_DIR), help="where datasets live (default: datasets/)")
         p.add_argument("--runs-dir", default="runs", help="the run store and checkpoints (default: runs/)")
-        p.add_argument("--reports", default="reports", help="tables and figures go to REPORTS/PRESET/ (default: reports/)")
+        p.add_argument(
+            "--reports", default="reports", help="tables and figures go to REPORTS/PRESET/ (default: reports/)"
+        )
         p.add_argument("--scenes", help="comma-separated subset of the scenes (default: all seven)")
         if executor:
-            p.add_argument("--executor", choices=["local", "dask"], default="local", help="local (default) or a Dask cluster")
-            p.add_argument("--workers", type=int, default=None,
-                           help="local process-pool size (default: the preset's `workers`, 1 = in this process)")
+            p.add_argument(
+                "--executor", choices=["local", "dask"], default="local", help="local (default) or a Dask cluster"
+            )
+            p.add_argument(
+                "--workers",
+                type=int,
+                default=None,
+                help="local process-pool size (default: the preset's `workers`, 1 = in this process)",
+            )
             p.add_argument("--scheduler", help="Dask scheduler address (with --executor dask), e.g. tcp://host:8786")
 
     p = sub.add_parser("run", help="run the whole chain: datasets -> training -> tuning -> evaluation -> reports")
@@ -609,11 +761,17 @@ def build_parser() -> argparse.ArgumentParser:
     harness_options(p, executor=True)
     p.add_argument("--spec", help=SPEC_HELP)
     p.add_argument("--no-animations", action="store_true", help="the report's run pages without rollout animations")
-    p.add_argument("--pretrained", help="a folder of LagrangeBench checkpoints: used instead of the matching baseline "
-                   "trainings (LagrangeBench publishes no _g models; those are trained)")
+    p.add_argument(
+        "--pretrained",
+        help="a folder of LagrangeBench checkpoints: used instead of the matching baseline "
+        "trainings (LagrangeBench publishes no _g models; those are trained)",
+    )
     p.set_defaults(func=cmd_run)
 
-    p = sub.add_parser("stability", help="stability report: relaxation alpha limits, long horizons, stiff SPH, extreme inputs, float32 vs float64")
+    p = sub.add_parser(
+        "stability",
+        help="stability report: relaxation alpha limits, long horizons, stiff SPH, extreme inputs, float32 vs float64",
+    )
     p.add_argument("scene", nargs="?", default="all", help="a scene, a comma-separated list, or all (default)")
     harness_options(p)
     p.set_defaults(func=cmd_stability)
@@ -621,8 +779,11 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("plan", help="list every run of `bench run all`, its status and an estimated cost")
     harness_options(p)
     p.add_argument("--spec", help=SPEC_HELP)
-    p.add_argument("--pretrained", help="a folder of LagrangeBench checkpoints: used instead of the matching baseline "
-                   "trainings (LagrangeBench publishes no _g models; those are trained)")
+    p.add_argument(
+        "--pretrained",
+        help="a folder of LagrangeBench checkpoints: used instead of the matching baseline "
+        "trainings (LagrangeBench publishes no _g models; those are trained)",
+    )
     p.set_defaults(func=cmd_plan)
 
     p = sub.add_parser("runs", help="list the run store (or `bench runs show KEY`)")
@@ -637,9 +798,13 @@ def build_parser() -> argparse.ArgumentParser:
     harness_options(p)
     p.set_defaults(func=cmd_table)
 
-    p = sub.add_parser("report", help="write the HTML report (reports/PRESET/index.html, one page per run) with its tables and figures")
+    p = sub.add_parser(
+        "report", help="write the HTML report (reports/PRESET/index.html, one page per run) with its tables and figures"
+    )
     p.add_argument("--preset", choices=PRESETS, default=DEFAULT_PRESET, help=f"scale (default: {DEFAULT_PRESET})")
-    p.add_argument("--reports", default="reports", help="reads REPORTS/PRESET/results.json, writes there (default: reports/)")
+    p.add_argument(
+        "--reports", default="reports", help="reads REPORTS/PRESET/results.json, writes there (default: reports/)"
+    )
     p.add_argument("--runs-dir", help="the run store (default: the one results.json names, else runs/)")
     p.add_argument("--no-progress", action="store_true", help="no progress lines")
     p.add_argument("--no-animations", action="store_true", help="run pages without the rollout animations")

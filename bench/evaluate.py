@@ -61,7 +61,9 @@ class Evaluation:
                 "model_s_per_step_median": float(np.median(steps)) if steps.size else None,
                 "relax_s_per_step_median": float(np.median(rel)) if rel.size else None,
                 "step_s_median": float(np.median(steps + rel)) if steps.size else None,
-                "relax_share": float(np.median(rel) / np.median(steps + rel)) if steps.size and np.median(steps + rel) > 0 else None,
+                "relax_share": float(np.median(rel) / np.median(steps + rel))
+                if steps.size and np.median(steps + rel) > 0
+                else None,
             },
             "wall_s": self.wall_s,
             **self.info,
@@ -75,10 +77,12 @@ def chunks_of(trajs: list, isl: int, n_steps: int, n_trajs: int = -1) -> list[tu
     if n_trajs >= 0:
         chunks = chunks[:n_trajs]
     return [
-        (np.swapaxes(trajs[c.trajectory].position[c.start : c.start + isl + n_steps], 0, 1),
-         np.asarray(trajs[c.trajectory].particle_type, np.int32))
+        (
+            np.swapaxes(trajs[c.trajectory].position[c.start : c.start + isl + n_steps], 0, 1),
+            np.asarray(trajs[c.trajectory].particle_type, np.int32),
+        )
         for c in chunks
-    ]  # fmt: skip
+    ]
 
 
 def split_chunks(dataset_dir: str | Path, split: str, isl: int, n_steps: int, n_trajs: int = -1):
@@ -149,14 +153,19 @@ def write_evaluation(ev: Evaluation, folder: str | Path) -> Path:
 
 def write_evaluation_files(ev: Evaluation, tmp: Path) -> None:
     """The evaluation's files into an existing (temporary) folder; see write_evaluation."""
-    (tmp / "summary.json").write_text(json.dumps(finite_or_none(ev.summary()), indent=2, default=_json_default, allow_nan=False) + "\n")
+    (tmp / "summary.json").write_text(
+        json.dumps(finite_or_none(ev.summary()), indent=2, default=_json_default, allow_nan=False) + "\n"
+    )
     rows = []
     for k, tm in enumerate(ev.trajectories):
         for name, (steps, values) in tm.series.items():
             rows.extend((k, name, int(s), repr(float(v))) for s, v in zip(steps, values))
     _write_csv(tmp / "metrics.csv", ["trajectory", "metric", "step", "value"], rows)
-    rows = [(k, t, repr(float(m)), repr(float(r))) for k, (ms, rs) in enumerate(zip(ev.model_s, ev.relax_s))
-            for t, (m, r) in enumerate(zip(ms, rs))]  # fmt: skip
+    rows = [
+        (k, t, repr(float(m)), repr(float(r)))
+        for k, (ms, rs) in enumerate(zip(ev.model_s, ev.relax_s))
+        for t, (m, r) in enumerate(zip(ms, rs))
+    ]
     _write_csv(tmp / "timings.csv", ["trajectory", "step", "model_s", "relax_s"], rows)
     if ev.positions:
         np.savez_compressed(tmp / "rollout.npz", positions=np.stack(ev.positions))

@@ -44,17 +44,21 @@ EXPORT_SUFFIXES = (".vtu", ".pvd")
 
 
 def detect_input(path: str | Path) -> str:
-    """"rollout" or "dataset", else ValueError naming the path."""
+    """ "rollout" or "dataset", else ValueError naming the path."""
     path = Path(path)
     if not path.is_dir():
-        raise ValueError(f"{path}: no such folder; pass a rollout folder (summary.json, rollout.npz) or a dataset folder "
-                         "(metadata.json, {train,valid,test}.h5)")  # fmt: skip
+        raise ValueError(
+            f"{path}: no such folder; pass a rollout folder (summary.json, rollout.npz) or a dataset folder "
+            "(metadata.json, {train,valid,test}.h5)"
+        )
     if (path / "summary.json").is_file():
         return "rollout"
     if (path / "metadata.json").is_file():
         return "dataset"
-    raise ValueError(f"{path}: neither a rollout folder (no summary.json) nor a dataset folder (no metadata.json); pass "
-                     "a folder written by `bench rollout` or `bench run all`, or a LagrangeBench dataset folder")  # fmt: skip
+    raise ValueError(
+        f"{path}: neither a rollout folder (no summary.json) nor a dataset folder (no metadata.json); pass "
+        "a folder written by `bench rollout` or `bench run all`, or a LagrangeBench dataset folder"
+    )
 
 
 def check_output(out: str | Path) -> None:
@@ -67,8 +71,10 @@ def check_output(out: str | Path) -> None:
         other = [n for n in other if Path(n).suffix not in EXPORT_SUFFIXES]
     if other is None or other:
         what = "is not a folder" if other is None else f"holds other files ({', '.join(sorted(other)[:3])})"
-        raise ValueError(f"{out}: exists and {what}; the export replaces its output folder whole, so pass --out a new "
-                         "folder (or an earlier export's)")  # fmt: skip
+        raise ValueError(
+            f"{out}: exists and {what}; the export replaces its output folder whole, so pass --out a new "
+            "folder (or an earlier export's)"
+        )
 
 
 def export_rollout(folder: RolloutFolder, k: int, out: str | Path, every: int = 1, progress: bool = True) -> list[Path]:
@@ -83,15 +89,19 @@ def export_rollout(folder: RolloutFolder, k: int, out: str | Path, every: int = 
     return _write(series, ptype, frames, folder.metadata, Path(out), every, progress)
 
 
-def export_dataset(dataset: str | Path, split: str, k: int, out: str | Path, every: int = 1,
-                   progress: bool = True) -> list[Path]:  # fmt: skip
+def export_dataset(
+    dataset: str | Path, split: str, k: int, out: str | Path, every: int = 1, progress: bool = True
+) -> list[Path]:
     """Every frame of trajectory k of a dataset split; returns the .pvd path (a list of one)."""
     metadata = load_metadata(dataset)
     with open_split(dataset, split) as f:
         keys = trajectory_keys(f)
         if not 0 <= k < len(keys):
-            raise DatasetError(f.filename, f"trajectory {k} is out of range: the {split} split holds trajectories "
-                               f"0..{len(keys) - 1}", f"pass --trajectory 0..{len(keys) - 1}")  # fmt: skip
+            raise DatasetError(
+                f.filename,
+                f"trajectory {k} is out of range: the {split} split holds trajectories 0..{len(keys) - 1}",
+                f"pass --trajectory 0..{len(keys) - 1}",
+            )
         traj = read_trajectory(f, keys[k])
     position = traj.position  # (T, N, dim)
     if len(position) > 1:
@@ -103,8 +113,15 @@ def export_dataset(dataset: str | Path, split: str, k: int, out: str | Path, eve
     return _write(series, traj.particle_type, np.arange(len(position)), metadata, Path(out), every, progress)
 
 
-def _write(series: list[tuple[str, np.ndarray, np.ndarray]], ptype: np.ndarray, frames: np.ndarray,
-           metadata: dict[str, Any], out: Path, every: int, progress: bool) -> list[Path]:  # fmt: skip
+def _write(
+    series: list[tuple[str, np.ndarray, np.ndarray]],
+    ptype: np.ndarray,
+    frames: np.ndarray,
+    metadata: dict[str, Any],
+    out: Path,
+    every: int,
+    progress: bool,
+) -> list[Path]:
     from tqdm import tqdm
 
     if every < 1:
@@ -128,7 +145,9 @@ def _write(series: list[tuple[str, np.ndarray, np.ndarray]], ptype: np.ndarray, 
     return [out / f"{name}.pvd" for name, _, _ in series]
 
 
-def _write_frame(path: Path, position: np.ndarray, velocity: np.ndarray, ptype: np.ndarray, metadata: dict[str, Any]) -> None:
+def _write_frame(
+    path: Path, position: np.ndarray, velocity: np.ndarray, ptype: np.ndarray, metadata: dict[str, Any]
+) -> None:
     import meshio
 
     n, dim = position.shape
@@ -161,4 +180,3 @@ def write_pvd(path: Path, files: list[tuple[float, str]]) -> None:
         ET.SubElement(collection, "DataSet", timestep=repr(t), group="", part="0", file=file)
     ET.indent(root)
     ET.ElementTree(root).write(path, encoding="utf-8", xml_declaration=True)
-

@@ -81,8 +81,12 @@ def generate_scene(scene: Scene, options: GenerateOptions) -> Path:
             bar.close()
     _, tags = scene.initial_lattice(options.preset)
     mask = scene.dataset_particle_mask(options.preset)
-    extra = {"seeds": seeds, "float64": options.float64, "relax_steps": preset.relax_steps,
-             "skip_first_n_frames": preset.skip_first_n_frames}  # fmt: skip
+    extra = {
+        "seeds": seeds,
+        "float64": options.float64,
+        "relax_steps": preset.relax_steps,
+        "skip_first_n_frames": preset.skip_first_n_frames,
+    }
     assemble_dataset(scene, options.preset, runs, tags[mask], folder, extra=extra)
     shutil.rmtree(work, ignore_errors=True)
     return folder
@@ -111,7 +115,9 @@ class _Solvers:
         return self._relax
 
 
-def _run(scene: Scene, options: GenerateOptions, solvers: _Solvers, seed: int, run_dir: Path, bar, label: str) -> np.ndarray:
+def _run(
+    scene: Scene, options: GenerateOptions, solvers: _Solvers, seed: int, run_dir: Path, bar, label: str
+) -> np.ndarray:
     """One run's stored frames (n_frames, N_dataset, dim), resuming from its segments."""
     from bench.scene_setup import initial_velocity, production_particles, relax_lattice
     from bench.sph.solver import SPHState
@@ -162,7 +168,9 @@ def _run(scene: Scene, options: GenerateOptions, solvers: _Solvers, seed: int, r
     while frame < total_frames - 1:
         n_seg = min(SEGMENT_FRAMES, total_frames - 1 - frame)
         for _ in range(n_seg):
-            state, nbrs = solver.advance(state, nbrs, preset.write_every, where=f"{scene.name} seed {seed} frame {frame + 1}")
+            state, nbrs = solver.advance(
+                state, nbrs, preset.write_every, where=f"{scene.name} seed {seed} frame {frame + 1}"
+            )
             frame += 1
             if frame >= preset.skip_first_n_frames:
                 stored.append(np.asarray(state.r)[mask].astype(np.float32))
@@ -176,7 +184,9 @@ def _run(scene: Scene, options: GenerateOptions, solvers: _Solvers, seed: int, r
     frames = _collect_segments(run_dir, mask)
     expected = preset.n_frames
     if len(frames) != expected:
-        raise RuntimeError(f"{run_dir}: collected {len(frames)} frames, expected {expected}; delete the folder to regenerate")
+        raise RuntimeError(
+            f"{run_dir}: collected {len(frames)} frames, expected {expected}; delete the folder to regenerate"
+        )
     _save_atomic(done_file, position=frames)
     for seg in run_dir.glob("segment_*.npz"):
         seg.unlink()

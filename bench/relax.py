@@ -70,7 +70,8 @@ class RelaxParams:
     def __post_init__(self):
         if not isinstance(self.loops, (int, np.integer)) or isinstance(self.loops, bool) or self.loops < 0:
             raise RelaxationConfigError(
-                f"relaxation loops must be an integer >= 0, got {self.loops!r}: give loops=0 (no relaxation) or loops >= 1"
+                f"relaxation loops must be an integer >= 0, got {self.loops!r}: give loops=0 (no relaxation) or "
+                "loops >= 1"
             )
         for name in ("alpha", "beta"):
             v = getattr(self, name)
@@ -98,8 +99,6 @@ class RelaxParams:
             return "none"
         s = f"l{self.loops}_a{self.alpha:g}"
         return s + (f"_b{self.beta:g}" if self.beta else "")
-
-
 
 
 class Relaxation:
@@ -224,4 +223,3 @@ def relaxation_for(metadata: dict[str, Any], scene, particle_type: np.ndarray, *
     geometry = DxGeometry.from_metadata(metadata)
     wall_u = prescribed_wall_velocity(scene, np.asarray(particle_type)) if scene.has_walls else None
     return Relaxation(geometry, particle_type, has_walls=scene.has_walls, wall_velocity=wall_u, **kwargs)
-

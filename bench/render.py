@@ -32,8 +32,9 @@ def particle_density(frame: np.ndarray, metadata: dict[str, Any]) -> np.ndarray:
     return np.asarray(rho)
 
 
-def render_density(frames: Sequence[np.ndarray], titles: Sequence[str], metadata: dict[str, Any], out: str | Path,
-                   suptitle: str = "") -> Path:  # fmt: skip
+def render_density(
+    frames: Sequence[np.ndarray], titles: Sequence[str], metadata: dict[str, Any], out: str | Path, suptitle: str = ""
+) -> Path:
     """One panel per frame (N, dim); writes a PNG to `out`."""
     import matplotlib
 

@@ -21,8 +21,20 @@ import pandas as pd
 # the metrics of the paper's Tables 1-2 and of the extended table, in table order
 METRICS = ("mse", "sinkhorn", "ekin", "mse_fluid", "rho_mae", "dirichlet", "chamfer")
 ROW_COLUMNS = ["scene", "model", "variant", "label", "relax_kind", "loops", "alpha", "beta", "split", "key"]
-SUMMARY_COLUMNS = [*ROW_COLUMNS, "n_steps", "status", "metric", "mean", "std", "q25", "q75", "n",
-                   "n_diverged", "n_trajectories", "first_diverged"]  # fmt: skip
+SUMMARY_COLUMNS = [
+    *ROW_COLUMNS,
+    "n_steps",
+    "status",
+    "metric",
+    "mean",
+    "std",
+    "q25",
+    "q75",
+    "n",
+    "n_diverged",
+    "n_trajectories",
+    "first_diverged",
+]
 LONG_COLUMNS = [*ROW_COLUMNS, "trajectory", "metric", "step", "value", "diverged_at"]
 
 
@@ -53,12 +65,20 @@ def load_results(source: str | Path = "cpu", reports_dir: str | Path = "reports"
     try:
         results = json.loads(f.read_text())
     except (json.JSONDecodeError, UnicodeDecodeError) as e:
-        raise ResultsError(f"{f}: not valid JSON ({e}); rerun `bench run all --preset {preset}` "
-                           "(finished runs are kept, only the tables are rewritten)") from None  # fmt: skip
-    missing = [k for k in ("preset", "rows", "models", "scenes") if k not in results] if isinstance(results, dict) else ["a JSON object"]
+        raise ResultsError(
+            f"{f}: not valid JSON ({e}); rerun `bench run all --preset {preset}` "
+            "(finished runs are kept, only the tables are rewritten)"
+        ) from None
+    missing = (
+        [k for k in ("preset", "rows", "models", "scenes") if k not in results]
+        if isinstance(results, dict)
+        else ["a JSON object"]
+    )
     if missing:
-        raise ResultsError(f"{f}: not a results file of `bench run all` (no {', '.join(missing)}); "
-                           f"rerun `bench run all --preset {preset}`")  # fmt: skip
+        raise ResultsError(
+            f"{f}: not a results file of `bench run all` (no {', '.join(missing)}); "
+            f"rerun `bench run all --preset {preset}`"
+        )
     return results
 
 
@@ -80,10 +100,18 @@ def _as_results(source, reports_dir) -> dict[str, Any]:
 
 def _row_fields(r: dict[str, Any]) -> dict[str, Any]:
     relax = r.get("relax") or {}
-    return {"scene": r["scene"], "model": r["model"], "variant": r["variant"], "label": r["label"],
-            "relax_kind": r.get("relax_kind"), "loops": relax.get("loops", 0), "alpha": relax.get("alpha", 0.0),
-            "beta": relax.get("beta", 0.0), "split": (r.get("summary") or {}).get("split", "test"),
-            "key": r.get("key")}  # fmt: skip
+    return {
+        "scene": r["scene"],
+        "model": r["model"],
+        "variant": r["variant"],
+        "label": r["label"],
+        "relax_kind": r.get("relax_kind"),
+        "loops": relax.get("loops", 0),
+        "alpha": relax.get("alpha", 0.0),
+        "beta": relax.get("beta", 0.0),
+        "split": (r.get("summary") or {}).get("split", "test"),
+        "key": r.get("key"),
+    }
 
 
 def _nan(v) -> float:
@@ -108,11 +136,20 @@ def summary(source: str | Path | dict = "cpu", reports_dir: str | Path = "report
         names = [m for m in METRICS if m in metrics] + sorted(set(metrics) - set(METRICS) - {"diverged"})
         for m in names or METRICS[:3]:
             v = metrics.get(m, {})
-            records.append({**base, "metric": m, "mean": _nan(v.get("mean")), "std": _nan(v.get("std")),
-                            "q25": _nan(v.get("q25")), "q75": _nan(v.get("q75")), "n": v.get("n", 0),
-                            "n_diverged": div.get("count", 0) if s else np.nan,
-                            "n_trajectories": div.get("n_trajectories", np.nan) if s else np.nan,
-                            "first_diverged": _nan(div.get("first_step"))})  # fmt: skip
+            records.append(
+                {
+                    **base,
+                    "metric": m,
+                    "mean": _nan(v.get("mean")),
+                    "std": _nan(v.get("std")),
+                    "q25": _nan(v.get("q25")),
+                    "q75": _nan(v.get("q75")),
+                    "n": v.get("n", 0),
+                    "n_diverged": div.get("count", 0) if s else np.nan,
+                    "n_trajectories": div.get("n_trajectories", np.nan) if s else np.nan,
+                    "first_diverged": _nan(div.get("first_step")),
+                }
+            )
     frame = pd.DataFrame.from_records(records, columns=SUMMARY_COLUMNS)
     for c in ("n_diverged", "n_trajectories", "first_diverged", "n_steps"):
         frame[c] = frame[c].astype("float64").astype("Int64")  # integers with <NA> where unknown
@@ -127,8 +164,12 @@ def runs_folder(results: dict[str, Any], runs_dir: str | Path | None) -> Path:
     return Path("runs")
 
 
-def load(source: str | Path | dict = "cpu", reports_dir: str | Path = "reports", runs_dir: str | Path | None = None,
-         metrics: tuple[str, ...] | None = None) -> pd.DataFrame:  # fmt: skip
+def load(
+    source: str | Path | dict = "cpu",
+    reports_dir: str | Path = "reports",
+    runs_dir: str | Path | None = None,
+    metrics: tuple[str, ...] | None = None,
+) -> pd.DataFrame:
     """Every per-step value of the test evaluations in long form: the row's scene, model, variant,
     label, relaxation (loops, alpha, beta) and split, then trajectory, metric, step, value and the
     trajectory's diverged_at (the first diverged step, <NA> for a rollout that held). A diverged
@@ -142,8 +183,10 @@ def load(source: str | Path | dict = "cpu", reports_dir: str | Path = "reports",
             continue
         f = root / r["key"] / "metrics.csv"
         if not f.is_file():
-            raise ResultsError(f"{f}: missing; the run store of these results is elsewhere (pass runs_dir=) "
-                               "or was removed (rerun `bench run all`)")  # fmt: skip
+            raise ResultsError(
+                f"{f}: missing; the run store of these results is elsewhere (pass runs_dir=) "
+                "or was removed (rerun `bench run all`)"
+            )
         df = pd.read_csv(f, dtype={"trajectory": "int64", "metric": "string", "step": "int64", "value": "float64"})
         if metrics is not None:
             df = df[df["metric"].isin(metrics)]
@@ -166,4 +209,3 @@ def per_step(frame: pd.DataFrame, quantiles: tuple[float, float] = (0.25, 0.75))
     for q in quantiles:
         out[f"q{round(100 * q):02d}"] = g.quantile(q)
     return out.reset_index()
-

@@ -52,21 +52,33 @@ class RolloutFolder:
     def open(cls, path: str | Path) -> "RolloutFolder":
         path = Path(path)
         if not path.is_dir():
-            raise RolloutFolderError(path, "no such folder", "pass a folder written by `bench rollout` (runs/rollout/RUN/"
-                                     "SPLIT_RELAX_STEPS) or by `bench run all` (runs/store/KEY)")  # fmt: skip
+            raise RolloutFolderError(
+                path,
+                "no such folder",
+                "pass a folder written by `bench rollout` (runs/rollout/RUN/"
+                "SPLIT_RELAX_STEPS) or by `bench run all` (runs/store/KEY)",
+            )
         summary = _read_summary(path / "summary.json")
         for key in ("dataset", "split"):
             if key not in summary:
-                raise RolloutFolderError(path / "summary.json", f"no {key!r} (written by an older bench, which did not record "
-                                         "where the rollout's ground truth is)", RERUN)  # fmt: skip
+                raise RolloutFolderError(
+                    path / "summary.json",
+                    f"no {key!r} (written by an older bench, which did not record where the rollout's ground truth is)",
+                    RERUN,
+                )
         positions = _read_positions(path / "rollout.npz")
         try:
             metadata = load_metadata(summary["dataset"])
         except DatasetError as e:
-            raise RolloutFolderError(path / "summary.json", f"its dataset cannot be read ({e.path}: {e.problem})", MOVED) from None
+            raise RolloutFolderError(
+                path / "summary.json", f"its dataset cannot be read ({e.path}: {e.problem})", MOVED
+            ) from None
         if positions.shape[-1] != int(metadata["dim"]):
-            raise RolloutFolderError(path / "rollout.npz", f"positions are {positions.shape[-1]}D but the dataset "
-                                     f"{summary['dataset']} is {metadata['dim']}D", RERUN)  # fmt: skip
+            raise RolloutFolderError(
+                path / "rollout.npz",
+                f"positions are {positions.shape[-1]}D but the dataset {summary['dataset']} is {metadata['dim']}D",
+                RERUN,
+            )
         return cls(path, summary, positions, metadata)
 
     # -- what the folder holds
@@ -98,8 +110,11 @@ class RolloutFolder:
     def input_seq_length(self) -> int:
         isl = self.summary.get("input_seq_length")
         if not isinstance(isl, int) or isinstance(isl, bool) or isl < 1:
-            raise RolloutFolderError(self.path / "summary.json", "no 'input_seq_length' (written by an older bench), so "
-                                     "the ground truth of its steps cannot be found", RERUN)  # fmt: skip
+            raise RolloutFolderError(
+                self.path / "summary.json",
+                "no 'input_seq_length' (written by an older bench), so the ground truth of its steps cannot be found",
+                RERUN,
+            )
         return isl
 
     @property
@@ -123,8 +138,11 @@ class RolloutFolder:
     def check_trajectory(self, k: int) -> int:
         if not 0 <= k < self.n_trajectories:
             last = self.n_trajectories - 1
-            raise RolloutFolderError(self.path, f"trajectory {k} is out of range: rollout.npz holds trajectories 0..{last}",
-                                     f"pass --trajectory 0..{last}")  # fmt: skip
+            raise RolloutFolderError(
+                self.path,
+                f"trajectory {k} is out of range: rollout.npz holds trajectories 0..{last}",
+                f"pass --trajectory 0..{last}",
+            )
         return k
 
     def trajectory(self, k: int) -> np.ndarray:
@@ -174,17 +192,23 @@ class RolloutFolder:
         try:
             chunks = split_chunks(self.dataset, self.split, isl, self.n_steps, self.n_trajectories)
         except DatasetError as e:
-            raise RolloutFolderError(self.path / "summary.json", f"its ground truth cannot be read ({e.path}: {e.problem})",
-                                     MOVED) from None  # fmt: skip
+            raise RolloutFolderError(
+                self.path / "summary.json", f"its ground truth cannot be read ({e.path}: {e.problem})", MOVED
+            ) from None
         except ValueError as e:  # the split's trajectories are too short for the rollout's chunks
-            raise RolloutFolderError(self.path, f"its dataset {self.dataset} does not hold the rollout's chunks ({e})",
-                                     RERUN) from None  # fmt: skip
+            raise RolloutFolderError(
+                self.path, f"its dataset {self.dataset} does not hold the rollout's chunks ({e})", RERUN
+            ) from None
         want = self.positions.shape[2:]
         if len(chunks) < self.n_trajectories or any((c.shape[0], c.shape[2]) != want for c, _ in chunks):
             got = sorted({(c.shape[0], c.shape[2]) for c, _ in chunks})
-            raise RolloutFolderError(self.path / "rollout.npz", f"{self.n_trajectories} trajectories of (N, dim) {want}, but "
-                                     f"the {self.split} split of {self.dataset} has {len(chunks)} chunks of {got}: the "
-                                     "dataset changed since the rollout", RERUN)  # fmt: skip
+            raise RolloutFolderError(
+                self.path / "rollout.npz",
+                f"{self.n_trajectories} trajectories of (N, dim) {want}, but "
+                f"the {self.split} split of {self.dataset} has {len(chunks)} chunks of {got}: the "
+                "dataset changed since the rollout",
+                RERUN,
+            )
         return chunks
 
     @cached_property
@@ -204,8 +228,11 @@ class RolloutFolder:
 
 def _read_summary(path: Path) -> dict[str, Any]:
     if not path.is_file():
-        raise RolloutFolderError(path.parent, "no summary.json, so not a rollout folder",
-                                 "pass a folder written by `bench rollout` or by `bench run all` (runs/store/KEY)")  # fmt: skip
+        raise RolloutFolderError(
+            path.parent,
+            "no summary.json, so not a rollout folder",
+            "pass a folder written by `bench rollout` or by `bench run all` (runs/store/KEY)",
+        )
     try:
         summary = json.loads(path.read_text())
     except (json.JSONDecodeError, UnicodeDecodeError) as e:
@@ -217,8 +244,11 @@ def _read_summary(path: Path) -> dict[str, Any]:
 
 def _read_positions(path: Path) -> np.ndarray:
     if not path.is_file():
-        raise RolloutFolderError(path, "missing, so the folder holds no predicted positions",
-                                 "re-run `bench rollout CHECKPOINT` without --no-positions, which writes them")  # fmt: skip
+        raise RolloutFolderError(
+            path,
+            "missing, so the folder holds no predicted positions",
+            "re-run `bench rollout CHECKPOINT` without --no-positions, which writes them",
+        )
     try:
         with np.load(path) as npz:
             positions = np.asarray(npz["positions"]) if "positions" in npz.files else None
@@ -227,7 +257,9 @@ def _read_positions(path: Path) -> np.ndarray:
     if positions is None:
         raise RolloutFolderError(path, "holds no 'positions' array", RERUN)
     if positions.ndim != 4 or positions.shape[0] == 0 or positions.shape[1] == 0 or positions.shape[-1] not in (2, 3):
-        raise RolloutFolderError(path, f"positions must be (n_traj >= 1, n_steps >= 1, N, 2|3), got {positions.shape}", RERUN)
+        raise RolloutFolderError(
+            path, f"positions must be (n_traj >= 1, n_steps >= 1, N, 2|3), got {positions.shape}", RERUN
+        )
     return positions
 
 

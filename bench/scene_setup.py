@@ -87,9 +87,14 @@ def relaxation_solver(scene: Scene, preset: str, **overrides) -> SPHSolver:
 
 
 def relax_lattice(
-    scene: Scene, preset: str, seed: int, steps: int | None = None, block: int = 100,
-    solver: SPHSolver | None = None, **overrides,
-) -> np.ndarray:  # fmt: skip
+    scene: Scene,
+    preset: str,
+    seed: int,
+    steps: int | None = None,
+    block: int = 100,
+    solver: SPHSolver | None = None,
+    **overrides,
+) -> np.ndarray:
     """Fluid positions after the transport-velocity relaxation (fluid particles, lattice order).
 
     Pass `solver` (from `relaxation_solver`) to reuse one compiled solver across seeds.

@@ -260,96 +260,167 @@ FORCE_PY_SOURCE = {
 
 def _tgv2d() -> Scene:
     return Scene(
-        name="tgv2d", case="TGV", dim=2, reference_length=1.0,
-        fluid_size=(1.0, 1.0), tank_size=(1.0, 1.0), walled_axes=(False, False),
-        frame_dt=0.04, viscosity=0.01, u_ref=1.0, p_bg_factor=0.0, relax_p_bg_factor=0.0,
+        name="tgv2d",
+        case="TGV",
+        dim=2,
+        reference_length=1.0,
+        fluid_size=(1.0, 1.0),
+        tank_size=(1.0, 1.0),
+        walled_axes=(False, False),
+        frame_dt=0.04,
+        viscosity=0.01,
+        u_ref=1.0,
+        p_bg_factor=0.0,
+        relax_p_bg_factor=0.0,
         presets={
             "paper": Preset(50, 100, 200, 126, 0, 5000, 120),
             "cpu": Preset(25, 50, 8, 126, 0, 1000, 120),
             "tiny": Preset(10, 20, 4, 51, 0, 200, 20),
         },
-    )  # fmt: skip
+    )
 
 
 def _tgv3d() -> Scene:
     two_pi = 2.0 * math.pi
     return Scene(
-        name="tgv3d", case="TGV", dim=3, reference_length=two_pi,
-        fluid_size=(two_pi,) * 3, tank_size=(two_pi,) * 3, walled_axes=(False,) * 3,
-        frame_dt=0.5, viscosity=0.02, u_ref=1.0, p_bg_factor=0.0, relax_p_bg_factor=0.01,
+        name="tgv3d",
+        case="TGV",
+        dim=3,
+        reference_length=two_pi,
+        fluid_size=(two_pi,) * 3,
+        tank_size=(two_pi,) * 3,
+        walled_axes=(False,) * 3,
+        frame_dt=0.5,
+        viscosity=0.02,
+        u_ref=1.0,
+        p_bg_factor=0.0,
+        relax_p_bg_factor=0.01,
         presets={
             "paper": Preset(20, 100, 400, 61, 0, 5000, 55),
             "cpu": Preset(10, 50, 4, 61, 0, 500, 55),
             "tiny": Preset(6, 25, 3, 31, 0, 100, 20),
         },
-    )  # fmt: skip
+    )
 
 
 def _rpf2d() -> Scene:
     return Scene(
-        name="rpf2d", case="RPF", dim=2, reference_length=1.0,
-        fluid_size=(1.0, 2.0), tank_size=(1.0, 2.0), walled_axes=(False, False),
-        frame_dt=0.05, viscosity=0.1, u_ref=1.0, p_bg_factor=0.05, relax_p_bg_factor=0.05,
-        g_ext_magnitude=1.0, force="rpf_step", u_max_factor=1.25,
+        name="rpf2d",
+        case="RPF",
+        dim=2,
+        reference_length=1.0,
+        fluid_size=(1.0, 2.0),
+        tank_size=(1.0, 2.0),
+        walled_axes=(False, False),
+        frame_dt=0.05,
+        viscosity=0.1,
+        u_ref=1.0,
+        p_bg_factor=0.05,
+        relax_p_bg_factor=0.05,
+        g_ext_magnitude=1.0,
+        force="rpf_step",
+        u_max_factor=1.25,
         presets={
             # paper: 41 001 frames, the first 998 skipped -> 40 003 stored (jaxsph.md §9.2)
             "paper": Preset(40, 100, 1, 40003, 998, 5000, 400),
             "cpu": Preset(20, 50, 1, 1000, 400, 1000, 100),
             "tiny": Preset(10, 25, 1, 120, 20, 200, 20),
         },
-    )  # fmt: skip
+    )
 
 
 def _rpf3d() -> Scene:
     return Scene(
-        name="rpf3d", case="RPF", dim=3, reference_length=1.0,
-        fluid_size=(1.0, 2.0, 0.5), tank_size=(1.0, 2.0, 0.5), walled_axes=(False, False, False),
-        frame_dt=0.1, viscosity=0.1, u_ref=1.0, p_bg_factor=0.02, relax_p_bg_factor=0.05,
-        g_ext_magnitude=1.0, force="rpf_step", u_max_factor=1.25,
+        name="rpf3d",
+        case="RPF",
+        dim=3,
+        reference_length=1.0,
+        fluid_size=(1.0, 2.0, 0.5),
+        tank_size=(1.0, 2.0, 0.5),
+        walled_axes=(False, False, False),
+        frame_dt=0.1,
+        viscosity=0.1,
+        u_ref=1.0,
+        p_bg_factor=0.02,
+        relax_p_bg_factor=0.05,
+        g_ext_magnitude=1.0,
+        force="rpf_step",
+        u_max_factor=1.25,
         presets={
             "paper": Preset(20, 100, 1, 20003, 498, 5000, 400),
             # z = 0.5 must hold two kernel supports (6 dx) for the minimum image: at least 12 cells
             "cpu": Preset(12, 60, 1, 240, 50, 500, 50),
             "tiny": Preset(12, 60, 1, 40, 5, 100, 4),
         },
-    )  # fmt: skip
+    )
 
 
 def _ldc2d() -> Scene:
     return Scene(
-        name="ldc2d", case="LDC", dim=2, reference_length=1.0,
-        fluid_size=(1.0, 1.0), tank_size=(1.0, 1.0), walled_axes=(True, True),
-        frame_dt=0.04, viscosity=0.01, u_ref=1.0, p_bg_factor=0.01, relax_p_bg_factor=0.0,
+        name="ldc2d",
+        case="LDC",
+        dim=2,
+        reference_length=1.0,
+        fluid_size=(1.0, 1.0),
+        tank_size=(1.0, 1.0),
+        walled_axes=(True, True),
+        frame_dt=0.04,
+        viscosity=0.01,
+        u_ref=1.0,
+        p_bg_factor=0.01,
+        relax_p_bg_factor=0.0,
         lid_velocity=(1.0, 0.0),
         presets={
             "paper": Preset(50, 100, 1, 20003, 1248, 5000, 400),
             "cpu": Preset(25, 50, 1, 1000, 750, 1000, 100),
             "tiny": Preset(10, 20, 1, 120, 50, 200, 20),
         },
-    )  # fmt: skip
+    )
 
 
 def _ldc3d() -> Scene:
     return Scene(
-        name="ldc3d", case="LDC", dim=3, reference_length=1.0,
-        fluid_size=(1.0, 1.0, 0.5), tank_size=(1.0, 1.0, 0.5), walled_axes=(True, True, False),
-        frame_dt=0.09, viscosity=0.01, u_ref=1.0, p_bg_factor=0.01, relax_p_bg_factor=0.0,
+        name="ldc3d",
+        case="LDC",
+        dim=3,
+        reference_length=1.0,
+        fluid_size=(1.0, 1.0, 0.5),
+        tank_size=(1.0, 1.0, 0.5),
+        walled_axes=(True, True, False),
+        frame_dt=0.09,
+        viscosity=0.01,
+        u_ref=1.0,
+        p_bg_factor=0.01,
+        relax_p_bg_factor=0.0,
         lid_velocity=(1.0, 0.0, 0.0),
         presets={
             "paper": Preset(24, 100, 1, 20001, 555, 5000, 400),
             "cpu": Preset(12, 50, 1, 240, 200, 500, 50),
             "tiny": Preset(12, 50, 1, 40, 5, 100, 4),
         },
-    )  # fmt: skip
+    )
 
 
 def _dam2d() -> Scene:
     return Scene(
-        name="dam2d", case="DAM", dim=2, reference_length=1.0,  # the column height H
-        fluid_size=(2.0, 1.0), tank_size=(5.366, 2.0), walled_axes=(True, True),
-        frame_dt=0.03, viscosity=5e-5, u_ref=math.sqrt(2.0), p_bg_factor=0.0, relax_p_bg_factor=0.0,
-        density_evolution=True, artificial_alpha=0.1, g_ext_magnitude=1.0, force="gravity",
-        free_surface=True, u_max_factor=math.sqrt(2.0),
+        name="dam2d",
+        case="DAM",
+        dim=2,
+        reference_length=1.0,  # the column height H
+        fluid_size=(2.0, 1.0),
+        tank_size=(5.366, 2.0),
+        walled_axes=(True, True),
+        frame_dt=0.03,
+        viscosity=5e-5,
+        u_ref=math.sqrt(2.0),
+        p_bg_factor=0.0,
+        relax_p_bg_factor=0.0,
+        density_evolution=True,
+        artificial_alpha=0.1,
+        g_ext_magnitude=1.0,
+        force="gravity",
+        free_surface=True,
+        u_max_factor=math.sqrt(2.0),
         presets={
             # paper: 100 kept seeds (of 115; 15 blew up in LagrangeBench's generation)
             "paper": Preset(50, 100, 100, 401, 0, 5000, 395),
@@ -359,7 +430,7 @@ def _dam2d() -> Scene:
             "cpu": Preset(25, 50, 8, 201, 0, 1000, 195),
             "tiny": Preset(10, 20, 4, 61, 0, 200, 20),
         },
-    )  # fmt: skip
+    )
 
 
 SCENES: dict[str, Scene] = {s.name: s for s in (_tgv2d(), _rpf2d(), _ldc2d(), _dam2d(), _tgv3d(), _rpf3d(), _ldc3d())}

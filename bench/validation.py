@@ -26,10 +26,48 @@ from bench.metrics.divergence import LAYER_ALLOWANCE_DX, outside_walls
 from bench.scenes import FLUID, N_WALL_LAYERS, Scene, scene_from_metadata
 
 # Ghia, Ghia & Shin (1982), Re = 100, u on the vertical centreline (validation.md)
-GHIA_Y = np.array([1.0, 0.9766, 0.9688, 0.9609, 0.9531, 0.8516, 0.7344, 0.6172, 0.5, 0.4531, 0.2813, 0.1719,
-                   0.1016, 0.0703, 0.0625, 0.0547, 0.0])  # fmt: skip
-GHIA_U = np.array([1.0, 0.84123, 0.78871, 0.73722, 0.68717, 0.23151, 0.00332, -0.13641, -0.20581, -0.2109,
-                   -0.15662, -0.1015, -0.06434, -0.04775, -0.04192, -0.03717, 0.0])  # fmt: skip
+GHIA_Y = np.array(
+    [
+        1.0,
+        0.9766,
+        0.9688,
+        0.9609,
+        0.9531,
+        0.8516,
+        0.7344,
+        0.6172,
+        0.5,
+        0.4531,
+        0.2813,
+        0.1719,
+        0.1016,
+        0.0703,
+        0.0625,
+        0.0547,
+        0.0,
+    ]
+)
+GHIA_U = np.array(
+    [
+        1.0,
+        0.84123,
+        0.78871,
+        0.73722,
+        0.68717,
+        0.23151,
+        0.00332,
+        -0.13641,
+        -0.20581,
+        -0.2109,
+        -0.15662,
+        -0.1015,
+        -0.06434,
+        -0.04775,
+        -0.04192,
+        -0.03717,
+        0.0,
+    ]
+)
 # LagrangeBench's 2D_TGV_2500_10kevery100 metadata (lagrangebench.md §1.3), for the paper preset
 LAGRANGEBENCH_TGV2D_STATS = {"vel_std": 0.0063568, "acc_std": 8.7553e-4}
 DENSITY_FRAMES = 12  # frames per trajectory sampled for the bulk-density check
@@ -78,15 +116,25 @@ def load_for_validation(folder: str | Path) -> _Data:
     metadata = load_metadata(folder)
     scene = scene_from_metadata(metadata)
     if scene is None:
-        raise ValueError(f"{folder}: case {metadata.get('case')!r} {metadata.get('dim')}D is not one of the seven scenes")
+        raise ValueError(
+            f"{folder}: case {metadata.get('case')!r} {metadata.get('dim')}D is not one of the seven scenes"
+        )
     splits = {s: read_split(folder, s) for s in SPLITS}
     tags = splits["train"][0].particle_type
     if scene.preset("paper").n_trajectories == 1:
         runs = [np.concatenate([splits[s][0].position for s in SPLITS]).astype(np.float64)]  # one long run, in order
     else:
         runs = [t.position.astype(np.float64) for s in SPLITS for t in splits[s]]
-    return _Data(scene, metadata, runs, tags, box_size(metadata), np.asarray(scene.periodic),
-                 metadata["dt"] * metadata["write_every"], metadata["dx"])  # fmt: skip
+    return _Data(
+        scene,
+        metadata,
+        runs,
+        tags,
+        box_size(metadata),
+        np.asarray(scene.periodic),
+        metadata["dt"] * metadata["write_every"],
+        metadata["dx"],
+    )
 
 
 def velocities(data: _Data, run: np.ndarray) -> np.ndarray:
@@ -104,7 +152,11 @@ def validate(folder: str | Path, preset: str, report_dir: str | Path | None = No
         result.figure = str(_figure(Path(report_dir), data.scene.name, preset, fig_data))
         Path(report_dir).mkdir(parents=True, exist_ok=True)
         (Path(report_dir) / f"{data.scene.name}.json").write_text(
-            json.dumps({"numbers": result.numbers, "checks": {k: list(v) for k, v in result.checks.items()}}, indent=2, default=float)
+            json.dumps(
+                {"numbers": result.numbers, "checks": {k: list(v) for k, v in result.checks.items()}},
+                indent=2,
+                default=float,
+            )
         )
     return result
 
@@ -114,20 +166,34 @@ def _common_checks(data: _Data, result: ValidationResult) -> None:
     n_fluid = {int((data.tags == FLUID).sum())}
     finite = all(np.isfinite(r).all() for r in data.runs)
     inside = all(((r >= -1e-6) & (r <= data.box + 1e-6)).all() for r in data.runs)
-    result.checks["mass"] = (len(n_fluid) == 1, f"{n_fluid.pop()} fluid particles of mass rho0 dx^dim in every frame (no particle created or lost)")
-    result.checks["finite, inside the domain"] = (finite and inside, "all positions finite and inside the bounds" if finite and inside else "NaN or particles outside")
+    result.checks["mass"] = (
+        len(n_fluid) == 1,
+        f"{n_fluid.pop()} fluid particles of mass rho0 dx^dim in every frame (no particle created or lost)",
+    )
+    result.checks["finite, inside the domain"] = (
+        finite and inside,
+        "all positions finite and inside the bounds" if finite and inside else "NaN or particles outside",
+    )
     bounds = np.asarray(data.metadata["bounds"], dtype=np.float64)[: data.scene.dim]
     fluid = data.tags == FLUID
-    escaped = sum(int(outside_walls(r, bounds[:, 0], bounds[:, 1], data.periodic, data.dx, fluid).sum()) for r in data.runs)
+    escaped = sum(
+        int(outside_walls(r, bounds[:, 0], bounds[:, 1], data.periodic, data.dx, fluid).sum()) for r in data.runs
+    )
     result.checks["fluid inside the rollouts' wall test"] = (
         escaped == 0,
-        f"no fluid more than {LAYER_ALLOWANCE_DX:g} dx beyond the stored wall layer, the line past which a rollout counts as diverged"
-        if escaped == 0 else f"{escaped} frames put fluid beyond it: a model trained on this truth would be called diverged for following it",
-    )  # fmt: skip
+        f"no fluid more than {LAYER_ALLOWANCE_DX:g} dx beyond the stored wall layer, the line past which a "
+        "rollout counts as diverged"
+        if escaped == 0
+        else f"{escaped} frames put fluid beyond it: a model trained on this truth would be called diverged for "
+        "following it",
+    )
     dev = _bulk_density_deviation(data)
     result.numbers["bulk density max |rho/rho0 - 1|"] = dev["max"]
     result.numbers["bulk density p99 |rho/rho0 - 1|"] = dev["p99"]
-    result.checks["density band"] = (dev["p99"] <= 0.03, f"99% of bulk fluid within {dev['p99']:.2%} of rho0 (max {dev['max']:.2%}); target ±3%")
+    result.checks["density band"] = (
+        dev["p99"] <= 0.03,
+        f"99% of bulk fluid within {dev['p99']:.2%} of rho0 (max {dev['max']:.2%}); target ±3%",
+    )
 
 
 def _bulk_density_deviation(data: _Data) -> dict:
@@ -191,7 +257,10 @@ def _tgv(data: _Data, result: ValidationResult, preset: str):
     label = "while E > E0/10" if data.scene.dim == 2 else "for t <= 2 (early phase)"
     result.numbers[f"max relative error of E(t) {label}, mean over runs"] = float(np.mean(errors))
     result.numbers[f"max relative error of E(t) {label}, worst run"] = float(np.max(errors))
-    result.checks["energy decay"] = (float(np.mean(errors)) <= 0.05, f"mean max relative error {np.mean(errors):.1%}; target 5%")
+    result.checks["energy decay"] = (
+        float(np.mean(errors)) <= 0.05,
+        f"mean max relative error {np.mean(errors):.1%}; target 5%",
+    )
     if data.scene.dim == 2 and preset == "paper":
         vs, as_ = data.metadata["vel_std"], data.metadata["acc_std"]
         result.numbers["vel_std vs LagrangeBench 0.0063568"] = [v / LAGRANGEBENCH_TGV2D_STATS["vel_std"] for v in vs]
@@ -209,7 +278,9 @@ def _rpf(data: _Data, result: ValidationResult, preset: str):
     edges = np.arange(0.0, data.box[1] + 1e-12, data.dx)
     centres = 0.5 * (edges[1:] + edges[:-1])
     which = np.clip(np.digitize(y, edges) - 1, 0, len(centres) - 1)
-    profile = np.bincount(which, weights=ux, minlength=len(centres)) / np.maximum(np.bincount(which, minlength=len(centres)), 1)
+    profile = np.bincount(which, weights=ux, minlength=len(centres)) / np.maximum(
+        np.bincount(which, minlength=len(centres)), 1
+    )
     exact = np.where(centres < 1.0, centres * (1 - centres), -(centres - 1) * (2 - centres)) / (2 * nu)
     l2 = float(np.linalg.norm(profile - exact) / np.linalg.norm(exact))
     energy = 0.5 * np.mean(np.sum(v**2, -1), axis=1)
@@ -218,7 +289,15 @@ def _rpf(data: _Data, result: ValidationResult, preset: str):
     result.numbers["late-time E_kin relative std"] = float(late_e.std() / late_e.mean())
     result.numbers["late-time u_max (exact 1/(8 nu))"] = [float(profile.max()), 1 / (8 * nu)]
     result.checks["velocity profile"] = (l2 <= 0.05, f"L2 relative error {l2:.2%} against the parabolas; target 5%")
-    return {"kind": "profile", "x": centres, "sim": profile, "exact_x": centres, "exact": exact, "xlabel": "y", "ylabel": "u_x"}
+    return {
+        "kind": "profile",
+        "x": centres,
+        "sim": profile,
+        "exact_x": centres,
+        "exact": exact,
+        "xlabel": "y",
+        "ylabel": "u_x",
+    }
 
 
 def _ldc(data: _Data, result: ValidationResult, preset: str):
@@ -244,7 +323,16 @@ def _ldc(data: _Data, result: ValidationResult, preset: str):
     deviation = float(np.max(np.abs(sim_at_ghia - GHIA_U[interior])))
     result.numbers["max |u - u_Ghia| at interior points"] = deviation
     result.checks["centreline profile"] = (deviation <= 0.05, f"max deviation {deviation:.3f} from Ghia; target 0.05")
-    return {"kind": "profile", "x": centres, "sim": profile, "exact_x": GHIA_Y, "exact": GHIA_U, "xlabel": "y", "ylabel": "u_x (x = 0.5)", "markers": True}
+    return {
+        "kind": "profile",
+        "x": centres,
+        "sim": profile,
+        "exact_x": GHIA_Y,
+        "exact": GHIA_U,
+        "xlabel": "y",
+        "ylabel": "u_x (x = 0.5)",
+        "markers": True,
+    }
 
 
 def _dam(data: _Data, result: ValidationResult, preset: str):
@@ -261,7 +349,9 @@ def _dam(data: _Data, result: ValidationResult, preset: str):
     t_hit = float(t[reached[0]]) if len(reached) else float("nan")
     result.numbers["max front speed (Ritter bound 2 sqrt(gH) = 2)"] = float(speed.max())
     result.numbers["time the front reaches the far wall (t sqrt(g/H); ~2.5 expected)"] = t_hit
-    result.numbers["front x_f at t = 0.5, 1.0, 1.5, 2.0"] = [float(np.interp(s, t, mean_front)) for s in (0.5, 1.0, 1.5, 2.0)]
+    result.numbers["front x_f at t = 0.5, 1.0, 1.5, 2.0"] = [
+        float(np.interp(s, t, mean_front)) for s in (0.5, 1.0, 1.5, 2.0)
+    ]
     result.checks["front speed"] = (float(speed.max()) < 2.0, f"max {speed.max():.3f} below the dry-bed bound 2")
     ok = not math.isnan(t_hit) and abs(t_hit - 2.5) <= 0.5
     result.checks["far-wall arrival"] = (ok, f"t = {t_hit:.3g}, expected about 2.5")

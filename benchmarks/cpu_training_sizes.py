@@ -41,8 +41,15 @@ def measure(scene, model: str, steps: int, data_dir: str) -> dict:
     t0 = time.perf_counter()
     trainer.validation_loss(state.params)
     eval_s = time.perf_counter() - t0
-    return {"scene": scene.name, "model": model, "particles": int(trainer.batch(0).positions.shape[1]),
-            "steps_per_s": rate, "compile_s": compile_s, "eval_first_s": eval_first_s, "eval_s": eval_s}  # fmt: skip
+    return {
+        "scene": scene.name,
+        "model": model,
+        "particles": int(trainer.batch(0).positions.shape[1]),
+        "steps_per_s": rate,
+        "compile_s": compile_s,
+        "eval_first_s": eval_first_s,
+        "eval_s": eval_s,
+    }
 
 
 def main() -> None:

@@ -53,8 +53,13 @@ SETTINGS = {"system": ("system", ""), "reuse": ("reuse", ""), "huge pages": ("re
 def measure(setting: str, args) -> dict:
     choice, tunables = SETTINGS[setting]
     env = {**os.environ, ENV: choice, "GLIBC_TUNABLES": tunables}
-    out = subprocess.run([sys.executable, "-c", CHILD, args.path, args.scene, args.model, str(args.steps)],
-                         env=env, capture_output=True, text=True, check=True)  # fmt: skip
+    out = subprocess.run(
+        [sys.executable, "-c", CHILD, args.path, args.scene, args.model, str(args.steps)],
+        env=env,
+        capture_output=True,
+        text=True,
+        check=True,
+    )
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
@@ -75,9 +80,11 @@ def main() -> None:
     print(f"{args.model} {args.scene}, median of {args.rounds} rounds")
     print(f"{'setting':10s} {'ms/step':>8s} {'user ms':>8s} {'kernel ms':>9s} {'faults':>8s} {'speed-up':>8s}")
     for s, m in med.items():
-        print(f"{s:10s} {m['s_per_step'] * 1e3:8.1f} {m['user_s_per_step'] * 1e3:8.1f} "
-              f"{m['sys_s_per_step'] * 1e3:9.1f} {m['minor_faults_per_step']:8.0f} "
-              f"{med['system']['s_per_step'] / m['s_per_step']:7.2f}x")  # fmt: skip
+        print(
+            f"{s:10s} {m['s_per_step'] * 1e3:8.1f} {m['user_s_per_step'] * 1e3:8.1f} "
+            f"{m['sys_s_per_step'] * 1e3:9.1f} {m['minor_faults_per_step']:8.0f} "
+            f"{med['system']['s_per_step'] / m['s_per_step']:7.2f}x"
+        )
 
 
 if __name__ == "__main__":

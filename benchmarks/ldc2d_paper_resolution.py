@@ -58,7 +58,9 @@ def main() -> None:
     yy = np.concatenate([[0.0], centres[counts > 0], [1.0]])
     uu = np.concatenate([[0.0], profile[counts > 0], [1.0]])
     dev = np.abs(np.interp(GHIA_Y[interior], yy, uu) - GHIA_U[interior])
-    print(f"ldc2d paper resolution: t_end {args.t_end}, averaged over the last {args.t_average}; {time.time() - t0:.0f} s")
+    print(
+        f"ldc2d paper resolution: t_end {args.t_end}, averaged over the last {args.t_average}; {time.time() - t0:.0f} s"
+    )
     print(f"max |u - u_Ghia| at interior points: {dev.max():.4f} (at y = {GHIA_Y[interior][dev.argmax()]:.4f})")
 
 

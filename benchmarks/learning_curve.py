@@ -72,12 +72,19 @@ def survival_probe(dataset: Path, n_steps: int, n_trajs: int, splits: tuple[str,
                 probes[split] = HorizonProbe(trainer.metadata, chunks, isl, n_steps)
             outcomes = probes[split].outcomes(sim)
             prefix = "" if split == "valid" else f"{split}_"
-            entry.update({f"{prefix}diverged_at": [o.diverged_at for o in outcomes],
-                          f"{prefix}horizon_mse": [o.mse for o in outcomes],
-                          f"{prefix}still_mse": [o.still_mse for o in outcomes]})  # fmt: skip
-            print(f"  step {step} {split}: held {sum(o.held for o in outcomes)}/{len(outcomes)}, diverged at "
-                  f"{[o.diverged_at for o in outcomes]}, MSE / still {[None if o.mse is None else round(o.mse / o.still_mse, 3) for o in outcomes]}",
-                  flush=True)  # fmt: skip
+            entry.update(
+                {
+                    f"{prefix}diverged_at": [o.diverged_at for o in outcomes],
+                    f"{prefix}horizon_mse": [o.mse for o in outcomes],
+                    f"{prefix}still_mse": [o.still_mse for o in outcomes],
+                }
+            )
+            print(
+                f"  step {step} {split}: held {sum(o.held for o in outcomes)}/{len(outcomes)}, diverged at "
+                f"{[o.diverged_at for o in outcomes]}, MSE / still "
+                f"{[None if o.mse is None else round(o.mse / o.still_mse, 3) for o in outcomes]}",
+                flush=True,
+            )
         return entry
 
     return on_eval
@@ -95,9 +102,14 @@ def main(argv=None) -> dict:
     p.add_argument("--n-trajs", type=int, default=2, help="validation chunks rolled out over the horizon")
     p.add_argument("--horizon", type=int, help="rollout steps (default: the scene's test horizon)")
     p.add_argument("--data-dir", default="datasets")
-    p.add_argument("--dataset", help="a dataset folder instead of DATA_DIR/PRESET/NAME (e.g. one made with other settings)")
-    p.add_argument("--test-probe", action="store_true",
-                   help="also roll every test chunk out at each validation (read-only: survival on test vs validation)")
+    p.add_argument(
+        "--dataset", help="a dataset folder instead of DATA_DIR/PRESET/NAME (e.g. one made with other settings)"
+    )
+    p.add_argument(
+        "--test-probe",
+        action="store_true",
+        help="also roll every test chunk out at each validation (read-only: survival on test vs validation)",
+    )
     p.add_argument("--out", help="JSON output path")
     args = p.parse_args(argv)
     scene = SCENES[args.scene]
@@ -111,18 +123,35 @@ def main(argv=None) -> dict:
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory() as out:
         splits = ("valid", "test") if args.test_probe else ("valid",)
-        result = train(config, dataset, out, progress=False, on_eval=survival_probe(dataset, horizon, args.n_trajs, splits))
-    report = {"scene": args.scene, "model": args.model, "variant": args.variant, "set": overrides,
-              "config": config.to_dict(), "horizon": horizon, "train_wall_s": result.wall_s,
-              "total_wall_s": time.perf_counter() - t0, "entries": result.eval_history}  # fmt: skip
-    print(f"{args.scene} {args.model} {args.variant} {overrides or 'preset recipe'}: {config.step_max} steps, "
-          f"train {result.wall_s:.0f} s, horizon {horizon}")
-    print("step  wall_s  train_s  val_MSE20  survived  diverged_at  horizon MSE / still" + ("  | test" if args.test_probe else ""))
+        result = train(
+            config, dataset, out, progress=False, on_eval=survival_probe(dataset, horizon, args.n_trajs, splits)
+        )
+    report = {
+        "scene": args.scene,
+        "model": args.model,
+        "variant": args.variant,
+        "set": overrides,
+        "config": config.to_dict(),
+        "horizon": horizon,
+        "train_wall_s": result.wall_s,
+        "total_wall_s": time.perf_counter() - t0,
+        "entries": result.eval_history,
+    }
+    print(
+        f"{args.scene} {args.model} {args.variant} {overrides or 'preset recipe'}: {config.step_max} steps, "
+        f"train {result.wall_s:.0f} s, horizon {horizon}"
+    )
+    print(
+        "step  wall_s  train_s  val_MSE20  survived  diverged_at  horizon MSE / still"
+        + ("  | test" if args.test_probe else "")
+    )
     for e in result.eval_history:
         line = f"{e['step']:>5} {e['wall_s']:7.0f} {e['wall_s'] - e['eval_s']:8.0f}  {e['val_loss']:.3e}  "
         for prefix in ("", "test_") if args.test_probe else ("",):
             d = e[f"{prefix}diverged_at"]
-            ratio = ["-" if m is None else f"{m / s:.2f}" for m, s in zip(e[f"{prefix}horizon_mse"], e[f"{prefix}still_mse"])]
+            ratio = [
+                "-" if m is None else f"{m / s:.2f}" for m, s in zip(e[f"{prefix}horizon_mse"], e[f"{prefix}still_mse"])
+            ]
             line += f"{'| ' if prefix else ''}{sum(x is None for x in d)}/{len(d)} {d} {ratio}  "
         print(line)
     if args.out:

@@ -76,9 +76,18 @@ FIXTURES = {
     ),
     "segnn_tgv2d": dict(
         dataset="2D_TGV_*",
-        model={"name": "segnn", "latent_dim": 16, "num_mp_steps": 2, "num_mlp_layers": 2, "isotropic_norm": True,
-               "magnitude_features": True, "lmax_attributes": 1, "lmax_hidden": 1, "segnn_norm": "none",
-               "velocity_aggregate": "avg"},
+        model={
+            "name": "segnn",
+            "latent_dim": 16,
+            "num_mp_steps": 2,
+            "num_mlp_layers": 2,
+            "isotropic_norm": True,
+            "magnitude_features": True,
+            "lmax_attributes": 1,
+            "lmax_hidden": 1,
+            "segnn_norm": "none",
+            "velocity_aggregate": "avg",
+        },
         train={"noise_std": 3e-4},
         neighbors={"multiplier": 1.25},
     ),
@@ -92,8 +101,10 @@ def _dataset_copy(src_root: str, pattern: str, work: str, lagrangebench_pbc: boo
     LagrangeBench's published datasets; everything else is bench's dataset unchanged."""
     found = sorted(glob.glob(os.path.join(src_root, pattern)))
     if len(found) != 1:
-        sys.exit(f"{src_root}: expected one dataset matching {pattern}, found {found}; "
-                 "generate it with `bench datasets generate <scene> --preset tiny`")
+        sys.exit(
+            f"{src_root}: expected one dataset matching {pattern}, found {found}; "
+            "generate it with `bench datasets generate <scene> --preset tiny`"
+        )
     name = os.path.basename(found[0])
     rel = os.path.join("datasets", name + ("_lbpbc" if lagrangebench_pbc else ""))
     dst = os.path.join(work, rel)
@@ -113,15 +124,18 @@ def _config(name: str, spec: dict, dataset_rel: str):
     from lagrangebench.defaults import defaults
     from omegaconf import OmegaConf
 
-    return OmegaConf.merge(defaults, {
-        "mode": "train",
-        "dataset": {"src": dataset_rel},
-        "model": spec["model"],
-        "train": {**spec["train"], "step_max": STEPS, "num_workers": 0, "optimizer": {"lr_start": 1e-3}},
-        "eval": {"n_rollout_steps": N_ROLLOUT_STEPS, "train": {"n_trajs": -1}},
-        "logging": {"log_steps": EVAL_STEPS, "eval_steps": EVAL_STEPS, "ckp_dir": "ckp", "run_name": name},
-        "neighbors": spec["neighbors"],
-    })  # fmt: skip
+    return OmegaConf.merge(
+        defaults,
+        {
+            "mode": "train",
+            "dataset": {"src": dataset_rel},
+            "model": spec["model"],
+            "train": {**spec["train"], "step_max": STEPS, "num_workers": 0, "optimizer": {"lr_start": 1e-3}},
+            "eval": {"n_rollout_steps": N_ROLLOUT_STEPS, "train": {"n_trajs": -1}},
+            "logging": {"log_steps": EVAL_STEPS, "eval_steps": EVAL_STEPS, "ckp_dir": "ckp", "run_name": name},
+            "neighbors": spec["neighbors"],
+        },
+    )
 
 
 def _case_and_model(cfg):
@@ -130,16 +144,28 @@ def _case_and_model(cfg):
     from lagrangebench.case_setup import case_builder
     from lagrangebench.data import H5Dataset
 
-    data_train = H5Dataset("train", cfg.dataset.src, input_seq_length=cfg.model.input_seq_length,
-                           extra_seq_length=cfg.train.pushforward.unrolls[-1])  # fmt: skip
+    data_train = H5Dataset(
+        "train",
+        cfg.dataset.src,
+        input_seq_length=cfg.model.input_seq_length,
+        extra_seq_length=cfg.train.pushforward.unrolls[-1],
+    )
     meta = data_train.metadata
     bounds = np.array(meta["bounds"])
-    case = case_builder(box=bounds[:, 1] - bounds[:, 0], metadata=meta, input_seq_length=cfg.model.input_seq_length,
-                        cfg_neighbors=cfg.neighbors, cfg_model=cfg.model, noise_std=cfg.train.noise_std,
-                        external_force_fn=data_train.external_force_fn, dtype=cfg.dtype)  # fmt: skip
+    case = case_builder(
+        box=bounds[:, 1] - bounds[:, 0],
+        metadata=meta,
+        input_seq_length=cfg.model.input_seq_length,
+        cfg_neighbors=cfg.neighbors,
+        cfg_model=cfg.model,
+        noise_std=cfg.train.noise_std,
+        external_force_fn=data_train.external_force_fn,
+        dtype=cfg.dtype,
+    )
     _, ptype = data_train[0]
-    model = _model(cfg, meta, ptype.max() == ptype.min(), data_train.external_force_fn is not None,
-                   case.normalization_stats)  # fmt: skip
+    model = _model(
+        cfg, meta, ptype.max() == ptype.min(), data_train.external_force_fn is not None, case.normalization_stats
+    )
     return case, model, meta
 
 
@@ -149,8 +175,13 @@ def _model(cfg, meta, homogeneous_particles, has_external_force, normalization_s
     import jmp
     from lagrangebench.runner import setup_model
 
-    model_fn, MODEL = setup_model(cfg, metadata=meta, homogeneous_particles=homogeneous_particles,
-                                  has_external_force=has_external_force, normalization_stats=normalization_stats)  # fmt: skip
+    model_fn, MODEL = setup_model(
+        cfg,
+        metadata=meta,
+        homogeneous_particles=homogeneous_particles,
+        has_external_force=has_external_force,
+        normalization_stats=normalization_stats,
+    )
     model = hk.without_apply_rng(hk.transform_with_state(model_fn))
     hk.mixed_precision.set_policy(MODEL, jmp.get_policy("params=float32,compute=float32,output=float32"))
     return model
@@ -199,16 +230,28 @@ def make(name: str, spec: dict, datasets: str, work: str, out: str) -> None:
         acc=acc,
         acc_best=acc_best,
         **{f"feat_{k}": v for k, v in features.items() if k != "abs_pos"},
-        **{f"stats_{short}_{s}": np.asarray(stats[long][s]) for short, long in (("acc", "acceleration"), ("vel", "velocity"))
-           for s in ("mean", "std")},
-    )  # fmt: skip
+        **{
+            f"stats_{short}_{s}": np.asarray(stats[long][s])
+            for short, long in (("acc", "acceleration"), ("vel", "velocity"))
+            for s in ("mean", "std")
+        },
+    )
     with open(os.path.join(dst, "dataset_metadata.json"), "w") as f:
         json.dump(meta, f, indent=2)
     n_edges = int((features["receivers"] < pos.shape[0]).sum())
-    print(json.dumps({"fixture": name, "x64": bool(jax.config.jax_enable_x64), "particles": int(pos.shape[0]),
-                      "edges": n_edges, "edge_capacity": int(features["receivers"].shape[0]),
-                      "node_features": {k: list(v.shape) for k, v in features.items()},
-                      "acc_abs_max": float(np.abs(acc).max())}))  # fmt: skip
+    print(
+        json.dumps(
+            {
+                "fixture": name,
+                "x64": bool(jax.config.jax_enable_x64),
+                "particles": int(pos.shape[0]),
+                "edges": n_edges,
+                "edge_capacity": int(features["receivers"].shape[0]),
+                "node_features": {k: list(v.shape) for k, v in features.items()},
+                "acc_abs_max": float(np.abs(acc).max()),
+            }
+        )
+    )
 
 
 def check(checkpoint: str, window: str, acc_path: str) -> None:
@@ -226,7 +269,7 @@ def check(checkpoint: str, window: str, acc_path: str) -> None:
     with open(os.path.join(os.path.dirname(window), "dataset_metadata.json")) as f:
         meta = json.load(f)
     w = np.load(window)
-    features = {k[len("feat_"):]: w[k] for k in w.files if k.startswith("feat_")}
+    features = {k[len("feat_") :]: w[k] for k in w.files if k.startswith("feat_")}
     ptype = w["particle_type"]
     # the fixtures' datasets have no force.py
     model = _model(cfg, meta, ptype.max() == ptype.min(), has_external_force=False)

@@ -51,8 +51,14 @@ def one(scene_name: str, metric: str) -> dict:
 
     x, y, box, dx = clouds(scene_name)
     scene = get_scene(scene_name)
-    meta = {"dim": scene.dim, "dx": dx, "dt": 1.0, "write_every": 1, "bounds": [[0.0, b] for b in box],
-            "periodic_boundary_conditions": list(scene.periodic) + [False] * (3 - scene.dim)}  # fmt: skip
+    meta = {
+        "dim": scene.dim,
+        "dx": dx,
+        "dt": 1.0,
+        "write_every": 1,
+        "bounds": [[0.0, b] for b in box],
+        "periodic_boundary_conditions": list(scene.periodic) + [False] * (3 - scene.dim),
+    }
     mc = MetricComputer(meta)
     rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     if metric == "sinkhorn":
@@ -96,8 +102,14 @@ def one(scene_name: str, metric: str) -> dict:
     seconds = (time.perf_counter() - t0) / reps / (DENSITY_FRAMES if metric == "density" else 1)
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     v = value if np.ndim(value) == 0 else float(np.asarray(value[0])[0])
-    return {"scene": scene_name, "n": len(x), "metric": metric, "seconds": seconds, "value": float(v),
-            "peak_rss_growth_mb": (rss - rss0) / 1024}  # fmt: skip
+    return {
+        "scene": scene_name,
+        "n": len(x),
+        "metric": metric,
+        "seconds": seconds,
+        "value": float(v),
+        "peak_rss_growth_mb": (rss - rss0) / 1024,
+    }
 
 
 def main() -> None:
@@ -132,8 +144,10 @@ def main() -> None:
             else:
                 print(out.stderr[-2000:], file=sys.stderr)
         rows.append((scene, per, peer))
-    print("\nscene  N     metric     ours s/frame  ours MB   LB s/frame  LB MB   "
-          "value: converged ref | ours (rel) | LB (rel) | ott dense 1e-8 (rel)")
+    print(
+        "\nscene  N     metric     ours s/frame  ours MB   LB s/frame  LB MB   "
+        "value: converged ref | ours (rel) | LB (rel) | ott dense 1e-8 (rel)"
+    )
     for scene, per, peer in rows:
         for metric, r in per.items():
             if metric.startswith("sinkhorn_"):
@@ -144,9 +158,11 @@ def main() -> None:
                 rel = lambda v: abs(v - ref) / abs(ref)  # noqa: E731
                 ott = per.get("sinkhorn_ott")
                 ott_s = f" | {ott['value']:.6g} ({rel(ott['value']):.1e})" if ott else ""
-                extra = (f"  {peer['seconds']:9.3f}  {peer['peak_rss_growth_mb']:6.0f}   {ref:.6g} | {r['value']:.6g} "
-                         f"({rel(r['value']):.1e}) | {peer['value']:.6g} ({rel(peer['value']):.1e}){ott_s}; "
-                         f"time {peer['seconds'] / r['seconds']:.1f}x less")  # fmt: skip
+                extra = (
+                    f"  {peer['seconds']:9.3f}  {peer['peak_rss_growth_mb']:6.0f}   {ref:.6g} | {r['value']:.6g} "
+                    f"({rel(r['value']):.1e}) | {peer['value']:.6g} ({rel(peer['value']):.1e}){ott_s}; "
+                    f"time {peer['seconds'] / r['seconds']:.1f}x less"
+                )
             print(f"{scene:6s} {r['n']:5d} {metric:10s} {r['seconds']:12.4f} {r['peak_rss_growth_mb']:8.0f}{extra}")
         total = sum(r["seconds"] for r in per.values() if not r["metric"].startswith("sinkhorn_"))
         print(f"{scene:6s} all six metrics of a frame: {total:.3f} s")

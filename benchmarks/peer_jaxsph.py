@@ -97,8 +97,7 @@ class WalledBox2D(SimulationSetup):
         r_w = self._init_walls_2d(dx, n_walls)
         r_f = n_walls * dx + pos_init_cartesian_2d(np.array(self.fluid), dx)
         r = jnp.concatenate([r_w, r_f])
-        tag = jnp.concatenate([jnp.full(len(r_w), Tag.SOLID_WALL, dtype=int),
-                               jnp.full(len(r_f), Tag.FLUID, dtype=int)])
+        tag = jnp.concatenate([jnp.full(len(r_w), Tag.SOLID_WALL, dtype=int), jnp.full(len(r_f), Tag.FLUID, dtype=int)])
         if self.u_lid:  # the top wall layers move
             lid = r[:, 1] > self.inner[1] + n_walls * dx
             tag = jnp.where(lid, Tag.MOVING_WALL, tag)
@@ -139,17 +138,23 @@ class DAM(WalledBox2D):
 
 # (case class, config overrides {section: {key: value}})
 CASES = {
-    "tgv2d": (TGV, {"case": {"dim": 2, "dx": 0.02, "viscosity": 0.01},
-                    "solver": {"dt": 4e-4}}),
-    "ldc2d": (LDC, {"case": {"dim": 2, "dx": 0.02, "viscosity": 0.01},
-                    "solver": {"dt": 4e-4, "is_bc_trick": True},
-                    "eos": {"p_bg_factor": 0.01}}),
-    "dam2d": (DAM, {"case": {"dim": 2, "dx": 0.02, "viscosity": 5e-5,
-                             "g_ext_magnitude": 1.0, "u_ref": 2**0.5},
-                    "solver": {"dt": 3e-4, "is_bc_trick": True,
-                               "density_evolution": True, "artificial_alpha": 0.1}}),
-    "tgv3d": (TGV, {"case": {"dim": 3, "dx": 0.314159265, "viscosity": 0.02},
-                    "solver": {"dt": 5e-3}}),
+    "tgv2d": (TGV, {"case": {"dim": 2, "dx": 0.02, "viscosity": 0.01}, "solver": {"dt": 4e-4}}),
+    "ldc2d": (
+        LDC,
+        {
+            "case": {"dim": 2, "dx": 0.02, "viscosity": 0.01},
+            "solver": {"dt": 4e-4, "is_bc_trick": True},
+            "eos": {"p_bg_factor": 0.01},
+        },
+    ),
+    "dam2d": (
+        DAM,
+        {
+            "case": {"dim": 2, "dx": 0.02, "viscosity": 5e-5, "g_ext_magnitude": 1.0, "u_ref": 2**0.5},
+            "solver": {"dt": 3e-4, "is_bc_trick": True, "density_evolution": True, "artificial_alpha": 0.1},
+        },
+    ),
+    "tgv3d": (TGV, {"case": {"dim": 3, "dx": 0.314159265, "viscosity": 0.02}, "solver": {"dt": 5e-3}}),
 }
 
 
@@ -166,21 +171,38 @@ def build(name, backend):
         for key, value in values.items():
             cfg[section][key] = value
 
-    cfg, box, state, g_ext_fn, bc_fn, nw_fn, eos, _, disp_fn, shift_fn = Case(
-        cfg).initialize()
-    solver = WCSPH(disp_fn, eos, g_ext_fn, cfg.case.dx, cfg.case.dim, cfg.solver.dt,
-                   cfg.case.c_ref, cfg.solver.eta_limiter, cfg.solver.name,
-                   cfg.kernel.name, cfg.solver.is_bc_trick,
-                   cfg.solver.density_evolution, cfg.solver.artificial_alpha,
-                   cfg.solver.free_slip, cfg.solver.density_renormalize,
-                   cfg.solver.heat_conduction)
+    cfg, box, state, g_ext_fn, bc_fn, nw_fn, eos, _, disp_fn, shift_fn = Case(cfg).initialize()
+    solver = WCSPH(
+        disp_fn,
+        eos,
+        g_ext_fn,
+        cfg.case.dx,
+        cfg.case.dim,
+        cfg.solver.dt,
+        cfg.case.c_ref,
+        cfg.solver.eta_limiter,
+        cfg.solver.name,
+        cfg.kernel.name,
+        cfg.solver.is_bc_trick,
+        cfg.solver.density_evolution,
+        cfg.solver.artificial_alpha,
+        cfg.solver.free_slip,
+        cfg.solver.density_renormalize,
+        cfg.solver.heat_conduction,
+    )
     neighbor_fn = partition.neighbor_list(
-        disp_fn, box, r_cutoff=solver._kernel_fn.cutoff, backend=backend,
-        capacity_multiplier=1.25, mask_self=False, format=Sparse,
-        num_particles_max=state["r"].shape[0], num_partitions=cfg.nl.num_partitions,
-        pbc=np.array(cfg.case.pbc))
-    advance = jax.jit(si_euler(cfg.solver.tvf, solver.forward_wrapper(), shift_fn,
-                               bc_fn, nw_fn))
+        disp_fn,
+        box,
+        r_cutoff=solver._kernel_fn.cutoff,
+        backend=backend,
+        capacity_multiplier=1.25,
+        mask_self=False,
+        format=Sparse,
+        num_particles_max=state["r"].shape[0],
+        num_partitions=cfg.nl.num_partitions,
+        pbc=np.array(cfg.case.pbc),
+    )
+    advance = jax.jit(si_euler(cfg.solver.tvf, solver.forward_wrapper(), shift_fn, bc_fn, nw_fn))
     return cfg, state, neighbor_fn, advance
 
 
@@ -221,14 +243,23 @@ def main():
     seconds = time.perf_counter() - t0
 
     if reallocs:
-        print(f"neighbour list reallocated {reallocs}x in the timed steps",
-              file=sys.stderr)
+        print(f"neighbour list reallocated {reallocs}x in the timed steps", file=sys.stderr)
     if not bool(jnp.isfinite(state["u"]).all()):
         print("warning: non-finite velocities", file=sys.stderr)
-    print(json.dumps({
-        "case": args.case, "particles": n, "steps": args.steps,
-        "seconds": round(seconds, 4), "steps_per_s": round(args.steps / seconds, 3),
-        "backend": args.backend, "dtype": "float32", "jax_sph": "0.1.0"}))
+    print(
+        json.dumps(
+            {
+                "case": args.case,
+                "particles": n,
+                "steps": args.steps,
+                "seconds": round(seconds, 4),
+                "steps_per_s": round(args.steps / seconds, 3),
+                "backend": args.backend,
+                "dtype": "float32",
+                "jax_sph": "0.1.0",
+            }
+        )
+    )
 
 
 if __name__ == "__main__":

@@ -119,46 +119,85 @@ def main():
     ap.add_argument("--nl-multiplier", type=float, default=1.25, help="LB default 1.25; LB's LDC/DAM 2D configs: 2.0")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--max-steps", type=int, default=None, help="optional cap on training steps")
-    ap.add_argument("--eval-timeout-s", type=float, default=300.0,
-                    help="give up a validation after this long and record it as unfinished: LagrangeBench 0.2.0's "
-                         "rollout re-allocates its neighbour list at the same size forever once a rollout's "
-                         "neighbour buffer overflows for good (seen on rpf2d GNS-5-64 after ~250 steps)")
+    ap.add_argument(
+        "--eval-timeout-s",
+        type=float,
+        default=300.0,
+        help="give up a validation after this long and record it as unfinished: LagrangeBench 0.2.0's "
+        "rollout re-allocates its neighbour list at the same size forever once a rollout's "
+        "neighbour buffer overflows for good (seen on rpf2d GNS-5-64 after ~250 steps)",
+    )
     ap.add_argument("--model", choices=sorted(MODELS), default="GNS-5-64")
-    ap.add_argument("--final-rollout-steps", type=int, default=0,
-                    help="after training, roll the best (lowest val_mse20) and the last parameters out over this "
-                         "many steps on the --n-trajs validation chunks and write their positions to --rollout-out")
+    ap.add_argument(
+        "--final-rollout-steps",
+        type=int,
+        default=0,
+        help="after training, roll the best (lowest val_mse20) and the last parameters out over this "
+        "many steps on the --n-trajs validation chunks and write their positions to --rollout-out",
+    )
     ap.add_argument("--rollout-out", help="npz of the final rollouts (with --final-rollout-steps)")
     ap.add_argument("--out", required=True, help="JSON output file")
     args = ap.parse_args()
     if args.final_rollout_steps and not args.rollout_out:
         ap.error("--final-rollout-steps needs --rollout-out FILE.npz")
 
-    cfg = OmegaConf.merge(defaults, {
-        "dtype": "float32", "seed": args.seed, "model": MODELS[args.model],
-        "neighbors": {"backend": "jaxmd_vmap", "multiplier": args.nl_multiplier},
-        "train": {"noise_std": args.noise_std, "optimizer": {"lr_start": 5e-4}, "num_workers": 0},
-        "eval": {"n_rollout_steps": args.n_rollout_steps, "train": {"n_trajs": args.n_trajs}},
-    })  # fmt: skip
+    cfg = OmegaConf.merge(
+        defaults,
+        {
+            "dtype": "float32",
+            "seed": args.seed,
+            "model": MODELS[args.model],
+            "neighbors": {"backend": "jaxmd_vmap", "multiplier": args.nl_multiplier},
+            "train": {"noise_std": args.noise_std, "optimizer": {"lr_start": 5e-4}, "num_workers": 0},
+            "eval": {"n_rollout_steps": args.n_rollout_steps, "train": {"n_trajs": args.n_trajs}},
+        },
+    )
     isl, noise_std, pf = cfg.model.input_seq_length, cfg.train.noise_std, cfg.train.pushforward
     # as lagrangebench.runner.setup_data
-    data = H5Dataset("train", args.dataset, input_seq_length=isl, extra_seq_length=pf.unrolls[-1],
-                     nl_backend=cfg.neighbors.backend)
-    data_valid = H5Dataset("valid", args.dataset, input_seq_length=isl, extra_seq_length=args.n_rollout_steps,
-                           nl_backend=cfg.neighbors.backend)
+    data = H5Dataset(
+        "train", args.dataset, input_seq_length=isl, extra_seq_length=pf.unrolls[-1], nl_backend=cfg.neighbors.backend
+    )
+    data_valid = H5Dataset(
+        "valid",
+        args.dataset,
+        input_seq_length=isl,
+        extra_seq_length=args.n_rollout_steps,
+        nl_backend=cfg.neighbors.backend,
+    )
     meta = data.metadata
     bounds = np.array(meta["bounds"])
-    case = case_builder(box=bounds[:, 1] - bounds[:, 0], metadata=meta, input_seq_length=isl,
-                        cfg_neighbors=cfg.neighbors, cfg_model=cfg.model, noise_std=noise_std,
-                        external_force_fn=data.external_force_fn, dtype=cfg.dtype)
+    case = case_builder(
+        box=bounds[:, 1] - bounds[:, 0],
+        metadata=meta,
+        input_seq_length=isl,
+        cfg_neighbors=cfg.neighbors,
+        cfg_model=cfg.model,
+        noise_std=noise_std,
+        external_force_fn=data.external_force_fn,
+        dtype=cfg.dtype,
+    )
     _, ptype0 = data[0]
-    model_fn, MODEL = setup_model(cfg, metadata=meta, homogeneous_particles=ptype0.max() == ptype0.min(),
-                                  has_external_force=data.external_force_fn is not None,
-                                  normalization_stats=case.normalization_stats)
+    model_fn, MODEL = setup_model(
+        cfg,
+        metadata=meta,
+        homogeneous_particles=ptype0.max() == ptype0.min(),
+        has_external_force=data.external_force_fn is not None,
+        normalization_stats=case.normalization_stats,
+    )
     model = hk.without_apply_rng(hk.transform_with_state(model_fn))
     hk.mixed_precision.set_policy(MODEL, jmp.get_policy("params=float32,compute=float32,output=float32"))
 
-    trainer = Trainer(model, case, data, data_valid, cfg_train=cfg.train, cfg_eval=cfg.eval,
-                      cfg_logging=cfg.logging, input_seq_length=isl, seed=cfg.seed)
+    trainer = Trainer(
+        model,
+        case,
+        data,
+        data_valid,
+        cfg_train=cfg.train,
+        cfg_eval=cfg.eval,
+        cfg_logging=cfg.logging,
+        input_seq_length=isl,
+        seed=cfg.seed,
+    )
     loader, loader_valid = trainer.loader_train, trainer.loader_valid
     n_trajs = trainer.cfg_eval.train.n_trajs
 
@@ -179,8 +218,9 @@ def main():
     n_params = int(sum(x.size for x in jax.tree_util.tree_leaves(params)))
 
     # --- evaluation: the body of lagrangebench.evaluate.rollout.eval_rollout ---
-    forward_eval_vmap = jax.vmap(partial(_forward_eval, model_apply=model_apply, case_integrate=case.integrate),
-                                 in_axes=(None, None, 0, 0, 0))
+    forward_eval_vmap = jax.vmap(
+        partial(_forward_eval, model_apply=model_apply, case_integrate=case.integrate), in_axes=(None, None, 0, 0, 0)
+    )
     preprocess_eval_vmap = jax.vmap(case.preprocess_eval, in_axes=(0, 0))
     metrics_vmap = jax.vmap(trainer.metrics_computer, in_axes=(0, 0))
     disp_vmap = jax.vmap(case.displacement, in_axes=(0, 0))  # over particles
@@ -197,13 +237,21 @@ def main():
                 break
             traj_batch = jax.tree_util.tree_map(lambda x: jnp.array(x[:left]), traj_batch)
             preds, metrics_batch, nbrs = _eval_batched_rollout(
-                forward_eval_vmap=forward_eval_vmap, preprocess_eval_vmap=preprocess_eval_vmap, case=case,
-                params=params, state=state, traj_batch_i=traj_batch, neighbors=nbrs,
-                metrics_computer_vmap=metrics_vmap, n_rollout_steps=args.n_rollout_steps, t_window=isl)
+                forward_eval_vmap=forward_eval_vmap,
+                preprocess_eval_vmap=preprocess_eval_vmap,
+                case=case,
+                params=params,
+                state=state,
+                traj_batch_i=traj_batch,
+                neighbors=nbrs,
+                metrics_computer_vmap=metrics_vmap,
+                n_rollout_steps=args.n_rollout_steps,
+                t_window=isl,
+            )
             for j in range(traj_batch[0].shape[0]):
                 lb_metrics[f"rollout_{len(lb_metrics)}"] = broadcast_from_batch(metrics_batch, j)
-                target = traj_batch[0][j][:, isl:isl + args.n_rollout_steps]
-                ours.append(float(jnp.mean(our_mse(preds[j][:args.n_rollout_steps], target))))
+                target = traj_batch[0][j][:, isl : isl + args.n_rollout_steps]
+                ours.append(float(jnp.mean(our_mse(preds[j][: args.n_rollout_steps], target))))
         return float(np.mean(ours)), averaged_metrics(lb_metrics)["val/loss"], nbrs
 
     def batches():
@@ -231,9 +279,14 @@ def main():
             _, _, _, nb = case.allocate(keys[ind], broadcast_from_batch(batch, ind), noise_std)
             nbrs_batch = broadcast_to_batch(nb, bs)
         keys = _keys
-        loss, params, state, opt_state = update_fn(params=params, state=state, features_batch=feats,
-                                                   target_batch=target, particle_type_batch=batch[1],
-                                                   opt_state=opt_state)
+        loss, params, state, opt_state = update_fn(
+            params=params,
+            state=state,
+            features_batch=feats,
+            target_batch=target,
+            particle_type_batch=batch[1],
+            opt_state=opt_state,
+        )
         step += 1
         return loss
 
@@ -253,15 +306,24 @@ def main():
             ours, lb, eval_nbrs = evaluate(params, state, eval_nbrs)
         except EvalTimeout:
             ours, lb, unfinished = float("nan"), float("nan"), True
-            print(f"validation at step {step} did not finish in {args.eval_timeout_s:g} s: recorded as NaN",
-                  file=sys.stderr, flush=True)
+            print(
+                f"validation at step {step} did not finish in {args.eval_timeout_s:g} s: recorded as NaN",
+                file=sys.stderr,
+                flush=True,
+            )
         finally:
             signal.setitimer(signal.ITIMER_REAL, 0)
         dt = time.perf_counter() - t0
         eval_wall += dt
-        row = {"step": step, "wall_s": round(train_wall, 3), "val_mse20": ours, "lb_val_loss": lb,
-               "train_loss": None if loss is None else float(loss), "eval_s": round(dt, 3),
-               "eval_unfinished": unfinished}
+        row = {
+            "step": step,
+            "wall_s": round(train_wall, 3),
+            "val_mse20": ours,
+            "lb_val_loss": lb,
+            "train_loss": None if loss is None else float(loss),
+            "eval_s": round(dt, 3),
+            "eval_unfinished": unfinished,
+        }
         history.append(row)
         if math.isfinite(ours) and ours < best["val_mse20"]:
             best.update(val_mse20=ours, step=step, params=params, state=state)
@@ -292,8 +354,13 @@ def main():
     if args.final_rollout_steps:
         # the best and the last parameters over the horizon, on the same validation chunks; positions
         # only: the wall test is bench's (benchmarks/peer_rollout_divergence.py reads the file)
-        long_valid = H5Dataset("valid", args.dataset, input_seq_length=isl,
-                               extra_seq_length=args.final_rollout_steps, nl_backend=cfg.neighbors.backend)
+        long_valid = H5Dataset(
+            "valid",
+            args.dataset,
+            input_seq_length=isl,
+            extra_seq_length=args.final_rollout_steps,
+            nl_backend=cfg.neighbors.backend,
+        )
         truth = np.stack([np.asarray(long_valid[i][0]) for i in range(n_trajs)])  # (B, N, T, d)
         ptype = np.asarray(long_valid[0][1])
         for tag, (p, st) in {"best": (best["params"], best["state"]), "last": (params, state)}.items():
@@ -301,40 +368,72 @@ def main():
             signal.setitimer(signal.ITIMER_REAL, args.eval_timeout_s)
             try:
                 preds, _, _ = _eval_batched_rollout(
-                    forward_eval_vmap=forward_eval_vmap, preprocess_eval_vmap=preprocess_eval_vmap, case=case,
-                    params=p, state=st, traj_batch_i=(jnp.asarray(truth), jnp.asarray(np.stack([ptype] * n_trajs))),
-                    neighbors=broadcast_from_batch(nbrs_batch, 0), metrics_computer_vmap=metrics_vmap,
-                    n_rollout_steps=args.final_rollout_steps, t_window=isl)
-                rollouts[tag] = np.asarray(preds)[:, :args.final_rollout_steps]  # (B, T, N, d)
+                    forward_eval_vmap=forward_eval_vmap,
+                    preprocess_eval_vmap=preprocess_eval_vmap,
+                    case=case,
+                    params=p,
+                    state=st,
+                    traj_batch_i=(jnp.asarray(truth), jnp.asarray(np.stack([ptype] * n_trajs))),
+                    neighbors=broadcast_from_batch(nbrs_batch, 0),
+                    metrics_computer_vmap=metrics_vmap,
+                    n_rollout_steps=args.final_rollout_steps,
+                    t_window=isl,
+                )
+                rollouts[tag] = np.asarray(preds)[:, : args.final_rollout_steps]  # (B, T, N, d)
             except EvalTimeout:
                 print(f"final rollout ({tag}) did not finish in {args.eval_timeout_s:g} s", file=sys.stderr, flush=True)
             finally:
                 signal.setitimer(signal.ITIMER_REAL, 0)
-        np.savez_compressed(args.rollout_out, truth=np.swapaxes(truth[:, :, isl:isl + args.final_rollout_steps], 1, 2),
-                            last_input=truth[:, :, isl - 1], particle_type=ptype, bounds=bounds, dx=float(meta.get("dx", np.nan)),
-                            periodic=np.asarray(meta["periodic_boundary_conditions"]),
-                            best_step=-1 if best["step"] is None else best["step"], last_step=step,
-                            **{f"pred_{k}": v for k, v in rollouts.items()})  # fmt: skip
+        np.savez_compressed(
+            args.rollout_out,
+            truth=np.swapaxes(truth[:, :, isl : isl + args.final_rollout_steps], 1, 2),
+            last_input=truth[:, :, isl - 1],
+            particle_type=ptype,
+            bounds=bounds,
+            dx=float(meta.get("dx", np.nan)),
+            periodic=np.asarray(meta["periodic_boundary_conditions"]),
+            best_step=-1 if best["step"] is None else best["step"],
+            last_step=step,
+            **{f"pred_{k}": v for k, v in rollouts.items()},
+        )
 
     out = {
-        "peer": "lagrangebench", "lagrangebench": lagrangebench.__version__ if hasattr(lagrangebench, "__version__")
-        else "0.2.0", "jax": jax.__version__, "model": args.model, "num_params": n_params,
-        "dataset": args.dataset, "particles": int((raw[1][0] != -1).sum()),
-        "config": {"lr_start": cfg.train.optimizer.lr_start, "lr_final": cfg.train.optimizer.lr_final,
-                   "lr_decay_rate": cfg.train.optimizer.lr_decay_rate,
-                   "lr_decay_steps": cfg.train.optimizer.lr_decay_steps, "weight_decay": 1e-8,
-                   "pushforward": OmegaConf.to_container(pf), "noise_std": noise_std, "batch_size": bs,
-                   "input_seq_length": isl, "dtype": cfg.dtype, "neighbors": OmegaConf.to_container(cfg.neighbors),
-                   "seed": cfg.seed, "n_rollout_steps": args.n_rollout_steps, "n_trajs": n_trajs},
-        "wall_s_budget": args.wall_s, "train_wall_s": round(train_wall, 3), "eval_wall_s": round(eval_wall, 3),
-        "compile_s": None if compile_s is None else round(compile_s, 3), "steps": step,
+        "peer": "lagrangebench",
+        "lagrangebench": lagrangebench.__version__ if hasattr(lagrangebench, "__version__") else "0.2.0",
+        "jax": jax.__version__,
+        "model": args.model,
+        "num_params": n_params,
+        "dataset": args.dataset,
+        "particles": int((raw[1][0] != -1).sum()),
+        "config": {
+            "lr_start": cfg.train.optimizer.lr_start,
+            "lr_final": cfg.train.optimizer.lr_final,
+            "lr_decay_rate": cfg.train.optimizer.lr_decay_rate,
+            "lr_decay_steps": cfg.train.optimizer.lr_decay_steps,
+            "weight_decay": 1e-8,
+            "pushforward": OmegaConf.to_container(pf),
+            "noise_std": noise_std,
+            "batch_size": bs,
+            "input_seq_length": isl,
+            "dtype": cfg.dtype,
+            "neighbors": OmegaConf.to_container(cfg.neighbors),
+            "seed": cfg.seed,
+            "n_rollout_steps": args.n_rollout_steps,
+            "n_trajs": n_trajs,
+        },
+        "wall_s_budget": args.wall_s,
+        "train_wall_s": round(train_wall, 3),
+        "eval_wall_s": round(eval_wall, 3),
+        "compile_s": None if compile_s is None else round(compile_s, 3),
+        "steps": step,
         "steps_per_s": None if step < 2 or compile_s is None else round((step - 1) / (train_wall - compile_s), 3),
         "neighbour_reallocations": n_realloc,
-        "final_val_mse20": history[-1]["val_mse20"], "best_step": best["step"],
+        "final_val_mse20": history[-1]["val_mse20"],
+        "best_step": best["step"],
         "final_rollouts": {"steps": args.final_rollout_steps, "file": args.rollout_out, "done": sorted(rollouts)},
         "best_val_mse20": min((h["val_mse20"] for h in history if math.isfinite(h["val_mse20"])), default=None),
         "evals": history,
-    }  # fmt: skip
+    }
     with open(args.out, "w") as f:
         json.dump(out, f, indent=1)
     print(json.dumps({k: out[k] for k in ("model", "steps", "train_wall_s", "steps_per_s", "final_val_mse20")}))

@@ -36,7 +36,11 @@ def main() -> None:
         v.block_until_ready()
     seconds = (time.perf_counter() - t0) / reps
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-    print(json.dumps({"value": value, "seconds": seconds, "peak_rss_growth_mb": (rss - rss0) / 1024, "n": int(x.shape[0])}))
+    print(
+        json.dumps(
+            {"value": value, "seconds": seconds, "peak_rss_growth_mb": (rss - rss0) / 1024, "n": int(x.shape[0])}
+        )
+    )
 
 
 if __name__ == "__main__":

@@ -76,30 +76,51 @@ def main():
     ap.add_argument("--infer-steps", type=int, default=20)
     args = ap.parse_args()
 
-    cfg = OmegaConf.merge(defaults, {"dtype": "float32", "model": PAPER_MODELS[args.model],
-                                     "train": {"optimizer": {"lr_start": 5e-4}, "num_workers": 0}})
+    cfg = OmegaConf.merge(
+        defaults,
+        {
+            "dtype": "float32",
+            "model": PAPER_MODELS[args.model],
+            "train": {"optimizer": {"lr_start": 5e-4}, "num_workers": 0},
+        },
+    )
     isl, noise_std = cfg.model.input_seq_length, cfg.train.noise_std
     data = H5Dataset("train", args.dataset, input_seq_length=isl, extra_seq_length=3)
     meta = data.metadata
     bounds = np.array(meta["bounds"])
-    case = case_builder(box=bounds[:, 1] - bounds[:, 0], metadata=meta, input_seq_length=isl,
-                        cfg_neighbors=cfg.neighbors, cfg_model=cfg.model, noise_std=noise_std,
-                        external_force_fn=data.external_force_fn, dtype=cfg.dtype)
+    case = case_builder(
+        box=bounds[:, 1] - bounds[:, 0],
+        metadata=meta,
+        input_seq_length=isl,
+        cfg_neighbors=cfg.neighbors,
+        cfg_model=cfg.model,
+        noise_std=noise_std,
+        external_force_fn=data.external_force_fn,
+        dtype=cfg.dtype,
+    )
     _, ptype = data[0]
-    model_fn, MODEL = setup_model(cfg, metadata=meta,
-                                  homogeneous_particles=ptype.max() == ptype.min(),
-                                  has_external_force=data.external_force_fn is not None,
-                                  normalization_stats=case.normalization_stats)
+    model_fn, MODEL = setup_model(
+        cfg,
+        metadata=meta,
+        homogeneous_particles=ptype.max() == ptype.min(),
+        has_external_force=data.external_force_fn is not None,
+        normalization_stats=case.normalization_stats,
+    )
     model = hk.without_apply_rng(hk.transform_with_state(model_fn))
-    hk.mixed_precision.set_policy(
-        MODEL, jmp.get_policy("params=float32,compute=float32,output=float32"))
+    hk.mixed_precision.set_policy(MODEL, jmp.get_policy("params=float32,compute=float32,output=float32"))
 
     # The Trainer's constructor builds the optimiser (adamw + exponential decay) and
     # the seeded, shuffled DataLoader; it needs a valid split only for its checks.
-    trainer = Trainer(model, case, data, data_valid=H5Dataset(
-        "valid", args.dataset, input_seq_length=isl, extra_seq_length=1),
-        cfg_train=cfg.train, cfg_eval={"n_rollout_steps": 1, "train": {"n_trajs": 1}},
-        input_seq_length=isl, seed=cfg.seed)
+    trainer = Trainer(
+        model,
+        case,
+        data,
+        data_valid=H5Dataset("valid", args.dataset, input_seq_length=isl, extra_seq_length=1),
+        cfg_train=cfg.train,
+        cfg_eval={"n_rollout_steps": 1, "train": {"n_trajs": 1}},
+        input_seq_length=isl,
+        seed=cfg.seed,
+    )
     loader = trainer.loader_train
 
     # --- set-up as at the top of Trainer.train ---
@@ -128,8 +149,7 @@ def main():
         while True:
             batch = jax.tree_util.tree_map(jnp.array, next(batch_iter))
             key, unroll = push_forward_sample_steps(key, step, cfg.train.pushforward)
-            _keys, feats, target, nbrs_batch = preprocess_vmap(
-                keys, batch, noise_std, nbrs_batch, unroll)
+            _keys, feats, target, nbrs_batch = preprocess_vmap(keys, batch, noise_std, nbrs_batch, unroll)
             if nbrs_batch.did_buffer_overflow.sum() == 0:
                 break
             print(f"reallocate neighbours at step {step}", file=sys.stderr)
@@ -138,8 +158,13 @@ def main():
             nbrs_batch = broadcast_to_batch(nb, 1)
         keys = _keys
         loss, params, state, opt_state = update_fn(
-            params=params, state=state, features_batch=feats, target_batch=target,
-            particle_type_batch=batch[1], opt_state=opt_state)
+            params=params,
+            state=state,
+            features_batch=feats,
+            target_batch=target,
+            particle_type_batch=batch[1],
+            opt_state=opt_state,
+        )
         step += 1
         return loss
 
@@ -155,8 +180,9 @@ def main():
     train_s = (time.perf_counter() - t0) / args.steps
 
     # --- inference: one step of evaluate.rollout._eval_batched_rollout, repeated ---
-    forward_vmap = jax.vmap(partial(_forward_eval, model_apply=model_apply,
-                                    case_integrate=case.integrate), in_axes=(None, None, 0, 0, 0))
+    forward_vmap = jax.vmap(
+        partial(_forward_eval, model_apply=model_apply, case_integrate=case.integrate), in_axes=(None, None, 0, 0, 0)
+    )
     preprocess_eval_vmap = jax.vmap(case.preprocess_eval, in_axes=(0, 0))
     pos, ptypes = raw[0][:, :, :isl], raw[1]
     target_pos = raw[0][:, :, isl]  # fixed positions for kinematic particles (none in TGV)
@@ -182,16 +208,20 @@ def main():
     pos.block_until_ready()
     infer_ms = 1e3 * (time.perf_counter() - t0) / args.infer_steps
 
-    print(json.dumps({
-        "model": {"gns": "GNS-10-128", "segnn": "SEGNN-10-64"}[args.model],
-        "particles": n_part,
-        "edges_per_particle": round(edges, 3),
-        "train_steps_per_s": round(1.0 / train_s, 4),
-        "train_s_per_step": round(train_s, 4),
-        "compile_s": round(compile_s, 2),
-        "infer_ms_per_step": round(infer_ms, 2),
-        "lagrangebench": "0.2.0",
-    }))
+    print(
+        json.dumps(
+            {
+                "model": {"gns": "GNS-10-128", "segnn": "SEGNN-10-64"}[args.model],
+                "particles": n_part,
+                "edges_per_particle": round(edges, 3),
+                "train_steps_per_s": round(1.0 / train_s, 4),
+                "train_s_per_step": round(train_s, 4),
+                "compile_s": round(compile_s, 2),
+                "infer_ms_per_step": round(infer_ms, 2),
+                "lagrangebench": "0.2.0",
+            }
+        )
+    )
 
 
 if __name__ == "__main__":

@@ -32,7 +32,9 @@ from bench.particle_types import FLUID
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("rollouts", help="npz of peer_lagrangebench_curve.py --rollout-out")
-    ap.add_argument("--dataset", required=True, help="the original dataset folder (its metadata.json: bounds, dx, periodicity)")
+    ap.add_argument(
+        "--dataset", required=True, help="the original dataset folder (its metadata.json: bounds, dx, periodicity)"
+    )
     args = ap.parse_args()
     meta = json.loads((Path(args.dataset) / "metadata.json").read_text())
     bounds = np.asarray(meta["bounds"], float)
@@ -47,7 +49,10 @@ def main() -> None:
         return np.where(periodic, d - box * np.round(d / box), d)
 
     steps = {"best": int(f["best_step"]), "last": int(f["last_step"])}
-    print(f"{args.rollouts}: {truth.shape[0]} chunks, {truth.shape[1]} steps, walls on axes {np.flatnonzero(~periodic).tolist()}")
+    print(
+        f"{args.rollouts}: {truth.shape[0]} chunks, {truth.shape[1]} steps, walls on axes "
+        f"{np.flatnonzero(~periodic).tolist()}"
+    )
     for tag in ("best", "last"):
         if f"pred_{tag}" not in f:
             print(f"{tag}: no rollout in the file")
@@ -60,7 +65,10 @@ def main() -> None:
             still = image(f["last_input"][b][None] - truth[b, :n]) ** 2
             mse, mse_still = float(np.mean(err)), float(np.mean(still))
             held = "held" if at is None else f"diverged at step {at}"
-            print(f"{tag} (training step {steps[tag]}), chunk {b}: {held}; MSE {mse:.3e}, MSE / still {mse / mse_still:.2f}")
+            print(
+                f"{tag} (training step {steps[tag]}), chunk {b}: {held}; MSE {mse:.3e}, MSE / still "
+                f"{mse / mse_still:.2f}"
+            )
 
 
 if __name__ == "__main__":

@@ -32,7 +32,9 @@ def main() -> None:
     ap.add_argument("--preset", default="cpu")
     ap.add_argument("--runs-dir", default="runs")
     ap.add_argument("--data-dir", default="datasets")
-    ap.add_argument("--scenes", help="comma-separated scenes, as the run's `bench run all --scenes` (default: the spec's)")
+    ap.add_argument(
+        "--scenes", help="comma-separated scenes, as the run's `bench run all --scenes` (default: the spec's)"
+    )
     args = ap.parse_args()
     spec = load_benchmark_spec(args.preset, scenes=args.scenes.split(",") if args.scenes else None)
     entries = plan(spec, args.runs_dir, args.data_dir)
@@ -50,7 +52,10 @@ def main() -> None:
             r = store.get(e["key"])
             if r is not None and r.status == "done" and r.wall_s is not None:
                 wall = r.wall_s
-                print(f"  {e['run']:55s} estimated {e['est_s']:6.0f} s  measured {wall:6.0f} s  ratio {wall / e['est_s']:.2f}")
+                print(
+                    f"  {e['run']:55s} estimated {e['est_s']:6.0f} s  measured {wall:6.0f} s  ratio "
+                    f"{wall / e['est_s']:.2f}"
+                )
     print(f"\n{'stage':10s} {'estimated':>10s} {'measured':>10s} {'measured/estimated':>19s}")
     for stage in ("datasets", "train", "tune", "evaluate"):
         est, got = estimated.get(stage, 0.0), measured.get(stage, 0.0)

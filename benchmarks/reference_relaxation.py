@@ -17,8 +17,16 @@ from jax_md import partition, space
 from bench.sph.kernel import QuinticKernel
 
 
-def reference_relaxation(box_hat, dim: int, n: int, is_bc_trick: bool, loops: int, alpha: float, beta: float = 0.0,
-                         rho_threshold: float = 0.98):  # fmt: skip
+def reference_relaxation(
+    box_hat,
+    dim: int,
+    n: int,
+    is_bc_trick: bool,
+    loops: int,
+    alpha: float,
+    beta: float = 0.0,
+    rho_threshold: float = 0.98,
+):
     """relax(r_hat, r_prev_hat, tag) in dx units, jitted; r_hat (N, dim)."""
     box_hat = jnp.asarray(box_hat)
     disp, shift = space.periodic(side=box_hat)
@@ -28,8 +36,9 @@ def reference_relaxation(box_hat, dim: int, n: int, is_bc_trick: bool, loops: in
     axes = [np.arange(int(np.floor(b))) + 0.5 for b in np.asarray(box_hat)]
     grid = np.stack([g.ravel() for g in np.meshgrid(*axes, indexing="xy")], axis=1)[:n]
     demo = jnp.mod(jnp.asarray(grid) + jax.random.normal(jax.random.PRNGKey(0), grid.shape), box_hat)
-    nbr_fn = partition.neighbor_list(disp, box_hat, 3.0, dr_threshold=0.0, capacity_multiplier=2.0, mask_self=False,
-                                     format=partition.Sparse)  # fmt: skip
+    nbr_fn = partition.neighbor_list(
+        disp, box_hat, 3.0, dr_threshold=0.0, capacity_multiplier=2.0, mask_self=False, format=partition.Sparse
+    )
     nbrs0 = nbr_fn.allocate(demo)
 
     def body(_, carry):

@@ -67,8 +67,11 @@ def rollout_times(folder: Path, model_kw: dict, loops_list, steps: int) -> dict:
         relax = RelaxParams(loops, 0.001) if loops else RelaxParams()
         sim.rollout(pos, t.particle_type, 2, relax)  # compile
         res = sim.rollout(pos, t.particle_type, steps, relax)
-        out[loops] = {"step_ms": float(np.median(res.step_s)) * 1e3, "model_ms": float(np.median(res.model_s)) * 1e3,
-                      "relax_ms": float(np.median(res.relax_s)) * 1e3}  # fmt: skip
+        out[loops] = {
+            "step_ms": float(np.median(res.step_s)) * 1e3,
+            "model_ms": float(np.median(res.model_s)) * 1e3,
+            "relax_ms": float(np.median(res.relax_s)) * 1e3,
+        }
     return out
 
 
@@ -105,8 +108,12 @@ def relaxation_vs_reference(folder: Path, skins, reps: int = 5) -> dict:
             fn(r, r_prev, nbrs)[0].block_until_ready()
         ms = (time.perf_counter() - t0) / reps / loops * 1e3
         diff = float(jnp.max(jnp.abs(g.to_dx(out) - out_ref)))  # in dx
-        res[f"ours_skin{skin:g}"] = {"ms_per_loop": ms, "pairs": int(nbrs.idx.shape[1]), "max_abs_diff_dx": diff,
-                                     "ratio_to_reference": ms / ref_ms}  # fmt: skip
+        res[f"ours_skin{skin:g}"] = {
+            "ms_per_loop": ms,
+            "pairs": int(nbrs.idx.shape[1]),
+            "max_abs_diff_dx": diff,
+            "ratio_to_reference": ms / ref_ms,
+        }
     return res
 
 
@@ -127,10 +134,15 @@ def main() -> None:
                 times = rollout_times(folder, MODELS[name], (0, 1, 3, 5), args.steps)
                 t0 = times[0]["step_ms"]
                 print(json.dumps({"scene": scene, "model": name, "times": times}), flush=True)
-                line = ", ".join(f"l={k}: {v['step_ms']:.1f} ms ({v['step_ms'] / t0:.2f}x, relax {v['relax_ms']:.1f})"
-                                 for k, v in times.items())  # fmt: skip
-                per_loop = (times[5]["relax_ms"] / 5)
-                print(f"{scene} {name}: {line}; relaxation per loop {per_loop:.1f} ms = {100 * per_loop / t0:.1f}% of the model step")
+                line = ", ".join(
+                    f"l={k}: {v['step_ms']:.1f} ms ({v['step_ms'] / t0:.2f}x, relax {v['relax_ms']:.1f})"
+                    for k, v in times.items()
+                )
+                per_loop = times[5]["relax_ms"] / 5
+                print(
+                    f"{scene} {name}: {line}; relaxation per loop {per_loop:.1f} ms = {100 * per_loop / t0:.1f}% "
+                    "of the model step"
+                )
 
 
 if __name__ == "__main__":

@@ -41,8 +41,13 @@ def run(sim, traj, ptype, steps: int, policy: str) -> dict:
         wall = time.perf_counter() - t0
     finally:
         nb.grow = real_grow
-    return {"wall_s": wall, "reallocations": res.reallocations, "final": sizes[-1] if sizes else None,
-            "median_step_ms": 1e3 * float(np.median(res.model_s)), "diverged_at": res.diverged_at}  # fmt: skip
+    return {
+        "wall_s": wall,
+        "reallocations": res.reallocations,
+        "final": sizes[-1] if sizes else None,
+        "median_step_ms": 1e3 * float(np.median(res.model_s)),
+        "diverged_at": res.diverged_at,
+    }
 
 
 def main() -> None:
@@ -62,8 +67,11 @@ def main() -> None:
         for rep in (1, 2):
             r = run(sim, traj, ptype, args.steps, policy)
             results[(policy, rep)] = r
-            print(f"{policy:18s} run {rep}: {r['wall_s']:6.1f} s, {r['reallocations']} re-allocations, final {r['final']}, "
-                  f"median step {r['median_step_ms']:.1f} ms, diverged at {r['diverged_at']}")  # fmt: skip
+            print(
+                f"{policy:18s} run {rep}: {r['wall_s']:6.1f} s, {r['reallocations']} re-allocations, final "
+                f"{r['final']}, "
+                f"median step {r['median_step_ms']:.1f} ms, diverged at {r['diverged_at']}"
+            )
     for rep in (1, 2):
         ratio = results[("both buffers", rep)]["wall_s"] / results[("short buffer only", rep)]["wall_s"]
         print(f"run {rep}: both-buffers / short-only wall = {ratio:.2f}")

@@ -26,9 +26,13 @@ def random_graph(n: int, degree: int, seed: int = 0) -> dict:
     senders = rng.integers(0, n, n * degree)
     receivers = rng.integers(0, n, n * degree)
     disp = rng.normal(size=(n * degree, 2)).astype(np.float32) * 0.05
-    return {"vel_hist": jnp.asarray(rng.normal(size=(n, 10)).astype(np.float32)),
-            "rel_disp": jnp.asarray(disp), "rel_dist": jnp.asarray(np.linalg.norm(disp, axis=1, keepdims=True)),
-            "senders": jnp.asarray(senders, jnp.int32), "receivers": jnp.asarray(receivers, jnp.int32)}  # fmt: skip
+    return {
+        "vel_hist": jnp.asarray(rng.normal(size=(n, 10)).astype(np.float32)),
+        "rel_disp": jnp.asarray(disp),
+        "rel_dist": jnp.asarray(np.linalg.norm(disp, axis=1, keepdims=True)),
+        "senders": jnp.asarray(senders, jnp.int32),
+        "receivers": jnp.asarray(receivers, jnp.int32),
+    }
 
 
 def main(argv=None) -> dict:
@@ -55,8 +59,10 @@ def main(argv=None) -> dict:
         infer = jax.jit(lambda p, f: model.apply(p, f, ptype)["acc"])
         jax.block_until_ready(train(params, feats))
         jax.block_until_ready(infer(params, feats))
-        return {"train": lambda: jax.block_until_ready(train(params, feats)),
-                "infer": lambda: jax.block_until_ready(infer(params, feats))}  # fmt: skip
+        return {
+            "train": lambda: jax.block_until_ready(train(params, feats)),
+            "infer": lambda: jax.block_until_ready(infer(params, feats)),
+        }
 
     variants = {"node_level": steps(node_level), "gather_first": steps(gather_first)}
     times = {v: {k: [] for k in ("train", "infer")} for v in variants}
@@ -67,9 +73,15 @@ def main(argv=None) -> dict:
                 fn()
                 times[v][k].append(time.perf_counter() - t0)
     med = {v: {k: float(np.median(t)) for k, t in d.items()} for v, d in times.items()}
-    report = {"n": args.n, "edges": args.n * args.degree, "model": f"SEGNN-{args.layers}-{args.latent}",
-              "median_s": med, "ratio_gather_first_over_node_level": {
-                  k: med["gather_first"][k] / med["node_level"][k] for k in ("train", "infer")}}  # fmt: skip
+    report = {
+        "n": args.n,
+        "edges": args.n * args.degree,
+        "model": f"SEGNN-{args.layers}-{args.latent}",
+        "median_s": med,
+        "ratio_gather_first_over_node_level": {
+            k: med["gather_first"][k] / med["node_level"][k] for k in ("train", "infer")
+        },
+    }
     print(json.dumps(report, indent=1))
     return report
 

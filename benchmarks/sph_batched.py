@@ -23,7 +23,7 @@ from bench.scene_setup import (  # noqa: E402
     prescribed_wall_velocity,
     production_config,
     production_particles,
-)  # fmt: skip
+)
 from bench.scenes import FLUID, get_scene  # noqa: E402
 from bench.sph.solver import SPHSolver  # noqa: E402
 
@@ -38,7 +38,9 @@ def main() -> None:
     args = ap.parse_args()
     scene = get_scene(args.scene)
     _, tags = scene.initial_lattice(args.preset)
-    solver = SPHSolver(production_config(scene, args.preset, neighbor_skin=0.5), tags, prescribed_wall_velocity(scene, tags))
+    solver = SPHSolver(
+        production_config(scene, args.preset, neighbor_skin=0.5), tags, prescribed_wall_velocity(scene, tags)
+    )
     starts = []
     for seed in range(args.seeds):
         noisy, noisy_tags = noisy_lattice(scene, args.preset, seed)  # a disordered start per seed, unrelaxed

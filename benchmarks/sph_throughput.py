@@ -45,19 +45,34 @@ def build(case: str, preset: str, skin: float, block: int, backend: str = "auto"
         jax.block_until_ready(carry[0].r)
         return time.perf_counter() - t0
 
-    info = {"case": case, "preset": preset, "particles": len(tags), "skin": skin, "backend": solver.neighbor_backend,
-            "pairs": "half" if half else "full", "dtype": str(state.r.dtype), "block": block}  # fmt: skip
+    info = {
+        "case": case,
+        "preset": preset,
+        "particles": len(tags),
+        "skin": skin,
+        "backend": solver.neighbor_backend,
+        "pairs": "half" if half else "full",
+        "dtype": str(state.r.dtype),
+        "block": block,
+    }
     return advance_block, info, solver
 
 
-def ours(case: str, steps: int, skin: float, block: int, backend: str = "auto", preset: str = "paper",
-         half: bool = True) -> dict:  # fmt: skip
+def ours(
+    case: str, steps: int, skin: float, block: int, backend: str = "auto", preset: str = "paper", half: bool = True
+) -> dict:
     advance_block, info, solver = build(case, preset, skin, block, backend, half)
     seconds, done = 0.0, 0
     while done < steps:
         seconds += advance_block()
         done += block
-    return {**info, "steps": done, "seconds": seconds, "steps_per_s": done / seconds, "reallocations": solver.reallocations}
+    return {
+        **info,
+        "steps": done,
+        "seconds": seconds,
+        "steps_per_s": done / seconds,
+        "reallocations": solver.reallocations,
+    }
 
 
 def half_against_full(case: str, preset: str, steps: int, skin: float, block: int, rounds: int) -> dict:
@@ -71,8 +86,14 @@ def half_against_full(case: str, preset: str, steps: int, skin: float, block: in
             times[half].append(sum(advance_block() for _ in range(per_round)) / (per_round * block))
     full_s, half_s = float(np.median(times[False])), float(np.median(times[True]))
     info = variants[True][1]
-    return {**info, "pairs": "half vs full", "full_ms_per_step": 1e3 * full_s, "half_ms_per_step": 1e3 * half_s,
-            "speedup": full_s / half_s, "rounds": rounds}  # fmt: skip
+    return {
+        **info,
+        "pairs": "half vs full",
+        "full_ms_per_step": 1e3 * full_s,
+        "half_ms_per_step": 1e3 * half_s,
+        "speedup": full_s / half_s,
+        "rounds": rounds,
+    }
 
 
 def peer(case: str, steps: int, python: str) -> dict | None:
@@ -95,8 +116,13 @@ def main() -> None:
     ap.add_argument("--peer-python", default="/work/.venv-jaxsph/bin/python")
     ap.add_argument("--preset", default="paper", help="the scenes' scale (paper: LagrangeBench's particle counts)")
     ap.add_argument("--x64", action="store_true", help="float64, as `bench datasets generate` runs the solver")
-    ap.add_argument("--half-vs-full", type=int, default=0, metavar="ROUNDS",
-                    help="instead of the peer comparison: our half pair list against the full one, interleaved in ROUNDS rounds")
+    ap.add_argument(
+        "--half-vs-full",
+        type=int,
+        default=0,
+        metavar="ROUNDS",
+        help="instead of the peer comparison: our half pair list against the full one, interleaved in ROUNDS rounds",
+    )
     args = ap.parse_args()
     if args.x64:
         jax.config.update("jax_enable_x64", True)
@@ -106,17 +132,37 @@ def main() -> None:
             for skin in (float(s) for s in args.skin.split(",")):
                 o = half_against_full(case, args.preset, args.steps, skin, args.block, args.half_vs_full)
                 print(json.dumps(o), flush=True)
-                print(f"{case:7s} {o['preset']:6s} {o['particles']:9d}  {o['backend']:7s}  {o['dtype']:7s}  "
-                      f"{o['full_ms_per_step']:12.2f}  {o['half_ms_per_step']:12.2f}  {o['speedup']:6.2f}", flush=True)
+                print(
+                    f"{case:7s} {o['preset']:6s} {o['particles']:9d}  {o['backend']:7s}  {o['dtype']:7s}  "
+                    f"{o['full_ms_per_step']:12.2f}  {o['half_ms_per_step']:12.2f}  {o['speedup']:6.2f}",
+                    flush=True,
+                )
         return
     rows = []
     for case in args.cases.split(","):
         p = peer(case, args.steps if case != "tgv3d" else max(20, args.steps // 10), args.peer_python)
         for backend in args.backends.split(","):
             for skin in (float(s) for s in args.skin.split(",")):
-                o = ours(case, args.steps if case != "tgv3d" else max(20, args.steps // 5), skin, args.block, backend, args.preset)
+                o = ours(
+                    case,
+                    args.steps if case != "tgv3d" else max(20, args.steps // 5),
+                    skin,
+                    args.block,
+                    backend,
+                    args.preset,
+                )
                 ratio = o["steps_per_s"] / p["steps_per_s"] if p else float("nan")
-                rows.append((case, o["particles"], o["backend"], skin, o["steps_per_s"], p["steps_per_s"] if p else float("nan"), ratio))
+                rows.append(
+                    (
+                        case,
+                        o["particles"],
+                        o["backend"],
+                        skin,
+                        o["steps_per_s"],
+                        p["steps_per_s"] if p else float("nan"),
+                        ratio,
+                    )
+                )
                 print(json.dumps({"ours": o, "jax_sph": p, "ratio": ratio}), flush=True)
     print("\ncase    particles  backend  skin  ours steps/s  jax-sph steps/s  ratio  ours particle-steps/s")
     for case, n, backend, skin, so, sp, ratio in rows:

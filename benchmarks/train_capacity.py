@@ -26,8 +26,14 @@ from bench.train.trainer import Trainer
 
 def step_time(dataset: Path, scene: str, model: str, multiplier: float, steps: int) -> dict:
     base = train_config("cpu", model, scene)
-    config = dataclasses.replace(base, capacity_multiplier=multiplier, step_max=0, pushforward_steps=(-1,),
-                          pushforward_unrolls=(0,), pushforward_probs=(1,))  # fmt: skip
+    config = dataclasses.replace(
+        base,
+        capacity_multiplier=multiplier,
+        step_max=0,
+        pushforward_steps=(-1,),
+        pushforward_unrolls=(0,),
+        pushforward_probs=(1,),
+    )
     trainer = Trainer(config, str(dataset))
     state = trainer.init_state()
     for s in range(3):  # compile and settle the list capacity
@@ -39,8 +45,11 @@ def step_time(dataset: Path, scene: str, model: str, multiplier: float, steps: i
     jax.block_until_ready(state.params)
     receivers = np.asarray(state.nbrs.idx[1])
     n = int(state.nbrs.reference_position.shape[0])  # padding slots hold index N
-    return {"ms_per_step": (time.perf_counter() - t0) / steps * 1e3, "slots": int(receivers.size),
-            "edges": int((receivers < n).sum())}
+    return {
+        "ms_per_step": (time.perf_counter() - t0) / steps * 1e3,
+        "slots": int(receivers.size),
+        "edges": int((receivers < n).sum()),
+    }
 
 
 def main() -> None:
@@ -61,8 +70,11 @@ def main() -> None:
             for m in mults:
                 r = step_time(dataset, scene, model, m, args.steps)
                 first = first or r["ms_per_step"]
-                print(f"| {scene} | {model} | {m} | {r['slots']} | {r['edges']} | {r['ms_per_step']:.1f} | "
-                      f"{first / r['ms_per_step']:.2f}x |", flush=True)  # fmt: skip
+                print(
+                    f"| {scene} | {model} | {m} | {r['slots']} | {r['edges']} | {r['ms_per_step']:.1f} | "
+                    f"{first / r['ms_per_step']:.2f}x |",
+                    flush=True,
+                )
 
 
 if __name__ == "__main__":

@@ -46,8 +46,15 @@ def ours(dataset: str, model: str, steps: int, infer_steps: int) -> dict:
     from bench.train.config import TrainConfig
     from bench.train.trainer import Trainer
 
-    config = TrainConfig(model=model, **PAPER[model], noise_std=3e-4, step_max=0, pushforward_steps=(-1,),
-                         pushforward_unrolls=(0,), pushforward_probs=(1,))  # fmt: skip
+    config = TrainConfig(
+        model=model,
+        **PAPER[model],
+        noise_std=3e-4,
+        step_max=0,
+        pushforward_steps=(-1,),
+        pushforward_unrolls=(0,),
+        pushforward_probs=(1,),
+    )
     trainer = Trainer(config, dataset)
     t0 = time.perf_counter()
     state = trainer.init_state()
@@ -74,9 +81,15 @@ def ours(dataset: str, model: str, steps: int, infer_steps: int) -> dict:
     jax.block_until_ready(mse)
     infer_ms = (time.perf_counter() - t0) / n * 1e3
     edges = int((np.asarray(state.nbrs.idx[1]) < len(ptype)).sum())
-    return {"model": model, "particles": int(len(ptype)), "edges_per_particle": edges / len(ptype),
-            "train_steps_per_s": 1 / train_s, "train_s_per_step": train_s, "compile_s": compile_s,
-            "infer_ms_per_step": infer_ms}  # fmt: skip
+    return {
+        "model": model,
+        "particles": int(len(ptype)),
+        "edges_per_particle": edges / len(ptype),
+        "train_steps_per_s": 1 / train_s,
+        "train_s_per_step": train_s,
+        "compile_s": compile_s,
+        "infer_ms_per_step": infer_ms,
+    }
 
 
 def peer_env(allocator: str) -> dict[str, str]:
@@ -93,7 +106,18 @@ def peer_env(allocator: str) -> dict[str, str]:
 def peer(dataset: str, model: str, steps: int, infer_steps: int, python: str, allocator: str) -> dict | None:
     if not Path(python).exists():
         return None
-    cmd = [python, str(PEER), "--dataset", dataset, "--model", model, "--steps", str(steps), "--infer-steps", str(infer_steps)]
+    cmd = [
+        python,
+        str(PEER),
+        "--dataset",
+        dataset,
+        "--model",
+        model,
+        "--steps",
+        str(steps),
+        "--infer-steps",
+        str(infer_steps),
+    ]
     out = subprocess.run(cmd, capture_output=True, text=True, env=peer_env(allocator))
     if out.returncode != 0:
         print(f"peer {model} failed: {out.stderr[-800:]}", file=sys.stderr)
@@ -109,8 +133,12 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=20)
     ap.add_argument("--infer-steps", type=int, default=20)
     ap.add_argument("--peer-python", default="/work/.venv-lb/bin/python")
-    ap.add_argument("--peer-allocator", choices=("system", "huge-pages"), default="system",
-                    help="glibc settings of the LagrangeBench process (ours: bench.host_allocator, in-process reuse)")
+    ap.add_argument(
+        "--peer-allocator",
+        choices=("system", "huge-pages"),
+        default="system",
+        help="glibc settings of the LagrangeBench process (ours: bench.host_allocator, in-process reuse)",
+    )
     args = ap.parse_args()
     if args.make_dataset:
         print(make_dataset(args.make_dataset))
@@ -126,14 +154,21 @@ def main() -> None:
     from bench.host_allocator import configure_host_allocator
 
     print(f"\nallocator: ours {configure_host_allocator()} (in-process), LagrangeBench {args.peer_allocator}")
-    print("model  particles  edges/p  ours train/s  LB train/s  ratio  ours infer ms  LB infer ms  ratio  ours compile s  LB compile s")
+    print(
+        "model  particles  edges/p  ours train/s  LB train/s  ratio  ours infer ms  LB infer ms  ratio  ours "
+        "compile s  LB compile s"
+    )
     for model, o, p in rows:
         lt = p["train_steps_per_s"] if p else float("nan")
         li = p["infer_ms_per_step"] if p else float("nan")
         lc = p["compile_s"] if p else float("nan")
-        print(f"{model:6s} {o['particles']:9d}  {o['edges_per_particle']:7.2f}  {o['train_steps_per_s']:12.3f}  {lt:10.3f}  "
-              f"{o['train_steps_per_s'] / lt:5.2f}  {o['infer_ms_per_step']:13.1f}  {li:11.1f}  {li / o['infer_ms_per_step']:5.2f}  "
-              f"{o['compile_s']:14.1f}  {lc:12.1f}")
+        print(
+            f"{model:6s} {o['particles']:9d}  {o['edges_per_particle']:7.2f}  {o['train_steps_per_s']:12.3f}  "
+            f"{lt:10.3f}  "
+            f"{o['train_steps_per_s'] / lt:5.2f}  {o['infer_ms_per_step']:13.1f}  {li:11.1f}  "
+            f"{li / o['infer_ms_per_step']:5.2f}  "
+            f"{o['compile_s']:14.1f}  {lc:12.1f}"
+        )
 
 
 if __name__ == "__main__":

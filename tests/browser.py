@@ -37,10 +37,23 @@ class Browser:
         # during the profile's removal does not fail the test that used the browser
         self.profile = tempfile.TemporaryDirectory(ignore_cleanup_errors=True)
         self.proc = subprocess.Popen(
-            [executable, "--headless=new", "--no-sandbox", "--disable-gpu", "--no-first-run", "--disable-extensions",
-             "--remote-debugging-port=0", f"--user-data-dir={self.profile.name}", f"--window-size={width},{height}",
-             "--allow-file-access-from-files", "about:blank"],
-            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)  # fmt: skip
+            [
+                executable,
+                "--headless=new",
+                "--no-sandbox",
+                "--disable-gpu",
+                "--no-first-run",
+                "--disable-extensions",
+                "--remote-debugging-port=0",
+                f"--user-data-dir={self.profile.name}",
+                f"--window-size={width},{height}",
+                "--allow-file-access-from-files",
+                "about:blank",
+            ],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+            start_new_session=True,
+        )
         port_file = Path(self.profile.name) / "DevToolsActivePort"
         t0 = time.time()
         while not (port_file.is_file() and len(port_file.read_text().split()) >= 2):
@@ -87,8 +100,10 @@ class Browser:
     def evaluate(self, expression: str) -> Any:
         r = self.send("Runtime.evaluate", expression=expression, returnByValue=True, awaitPromise=True)
         if "exceptionDetails" in r:
-            raise RuntimeError(f"{expression[:80]}...: {r['exceptionDetails'].get('text')} "
-                               f"{r['exceptionDetails'].get('exception', {}).get('description', '')}")  # fmt: skip
+            raise RuntimeError(
+                f"{expression[:80]}...: {r['exceptionDetails'].get('text')} "
+                f"{r['exceptionDetails'].get('exception', {}).get('description', '')}"
+            )
         return r["result"].get("value")
 
     def errors(self) -> list[str]:
@@ -99,7 +114,9 @@ class Browser:
             if m == "Runtime.exceptionThrown":
                 out.append("exception: " + p["exceptionDetails"].get("text", ""))
             elif m == "Runtime.consoleAPICalled" and p.get("type") in ("error", "assert"):
-                out.append("console: " + " ".join(str(a.get("value", a.get("description", ""))) for a in p.get("args", [])))
+                out.append(
+                    "console: " + " ".join(str(a.get("value", a.get("description", ""))) for a in p.get("args", []))
+                )
             elif m == "Log.entryAdded" and p["entry"].get("level") == "error":
                 out.append("log: " + p["entry"].get("text", "") + " " + p["entry"].get("url", ""))
             elif m == "Network.loadingFailed" and not p.get("canceled"):
@@ -110,8 +127,10 @@ class Browser:
         params: dict[str, Any] = {"format": "png"}
         if full_page:
             m = self.send("Page.getLayoutMetrics")["cssContentSize"]
-            params.update(captureBeyondViewport=True, clip={"x": 0, "y": 0, "width": m["width"],
-                                                            "height": min(m["height"], 6000), "scale": 1})  # fmt: skip
+            params.update(
+                captureBeyondViewport=True,
+                clip={"x": 0, "y": 0, "width": m["width"], "height": min(m["height"], 6000), "scale": 1},
+            )
         data = self.send("Page.captureScreenshot", **params)["data"]
         path = Path(path)
         path.write_bytes(base64.b64decode(data))

@@ -46,8 +46,18 @@ def make_rollout(make_dataset, tmp_path):
     from bench.metrics.rollout_metrics import MetricConfig, TrajectoryMetrics
     from bench.relax import RelaxParams
 
-    def make(scene_name="ldc2d", n_steps=8, isl=6, n_trajs=2, noise=0.3, relax=RelaxParams(), diverge_at=None,
-             dataset=None, name=None, seed=1):  # fmt: skip
+    def make(
+        scene_name="ldc2d",
+        n_steps=8,
+        isl=6,
+        n_trajs=2,
+        noise=0.3,
+        relax=RelaxParams(),
+        diverge_at=None,
+        dataset=None,
+        name=None,
+        seed=1,
+    ):
         folder = dataset if dataset is not None else make_dataset(scene_name)[0]
         chunks = split_chunks(folder, "test", isl, n_steps, n_trajs)
         dx = get_scene(scene_name).dx("tiny")
@@ -65,9 +75,16 @@ def make_rollout(make_dataset, tmp_path):
             ev.model_s.append(np.zeros(n_steps))
             ev.relax_s.append(np.zeros(n_steps))
             ev.positions.append(pred.astype(np.float32))
-        ev.info.update({"dataset": str(folder.resolve()), "input_seq_length": isl, "n_trajs": n_trajs,
-                        "checkpoint": str(tmp_path / "runs" / f"{scene_name}_gns_baseline" / "best"),
-                        "model": "gns", "variant": "baseline"})  # fmt: skip
+        ev.info.update(
+            {
+                "dataset": str(folder.resolve()),
+                "input_seq_length": isl,
+                "n_trajs": n_trajs,
+                "checkpoint": str(tmp_path / "runs" / f"{scene_name}_gns_baseline" / "best"),
+                "model": "gns",
+                "variant": "baseline",
+            }
+        )
         out = tmp_path / (name or f"rollout_{relax.label()}")
         write_evaluation(ev, out)
         return out, folder

@@ -4,7 +4,9 @@ import jax
 import jax.numpy as jnp
 
 
-def random_graph_features(key, dim, n, e, bound=False, force=False, vel_mag=False, self_edges=0, bound_range=(0.0, 1.0)):
+def random_graph_features(
+    key, dim, n, e, bound=False, force=False, vel_mag=False, self_edges=0, bound_range=(0.0, 1.0)
+):
     """Features and particle types of n nodes and e random edges (the first `self_edges` are self
     edges, rel_disp = 0); rel_disp = x[receivers] - x[senders] as bench.case.features builds it."""
     ks = jax.random.split(key, 8)

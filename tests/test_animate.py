@@ -26,7 +26,10 @@ def test_mp4_has_the_frames_and_duration_asked_for(make_dataset, make_rollout, c
     ds, _, _ = make_dataset("ldc2d", n_frames=40)  # two evaluation chunks of 6 + 12 frames
     plain, _ = make_rollout("ldc2d", n_steps=12, n_trajs=2, diverge_at={1: 6}, dataset=ds)
     relaxed, _ = make_rollout("ldc2d", n_steps=12, n_trajs=2, relax=RELAXED, dataset=ds, noise=0.1)
-    assert main(["animate", str(plain), str(relaxed), "--trajectory", "1", "--every", "2", "--fps", "8", "--no-progress"]) == 0
+    assert (
+        main(["animate", str(plain), str(relaxed), "--trajectory", "1", "--every", "2", "--fps", "8", "--no-progress"])
+        == 0
+    )
     out = plain / "animation_traj1.mp4"
     n_frames, secs = imageio_ffmpeg.count_frames_and_secs(str(out))
     assert (n_frames, secs) == (6, pytest.approx(6 / 8, abs=0.01))
@@ -52,7 +55,12 @@ def _has_viridis_yellow(frame: np.ndarray) -> bool:
 def test_speed_colouring_as_a_gif(make_rollout, capsys):
     ro, _ = make_rollout("ldc2d", n_steps=9)
     out = ro / "speed.gif"
-    assert main(["animate", str(ro), "--color", "speed", "--every", "3", "--fps", "10", "--out", str(out), "--no-progress"]) == 0
+    assert (
+        main(
+            ["animate", str(ro), "--color", "speed", "--every", "3", "--fps", "10", "--out", str(out), "--no-progress"]
+        )
+        == 0
+    )
     frames = iio.imread(out, index=None)
     assert frames.shape[0] == 3
     assert iio.immeta(out)["duration"] == 100  # ms per frame at 10 fps
@@ -91,12 +99,15 @@ def test_rollouts_of_different_horizons_are_refused(make_rollout, capsys, tmp_pa
     assert tree(tmp_path) == before
 
 
-@pytest.mark.parametrize("argv,match", [
-    (["--out", "{file}/x.mp4"], "is not a folder"),  # a file stands where the folder should be
-    (["--out", "{ro}/x.avi"], ".mp4 or .gif"),
-    (["--fps", "0"], "--fps"),
-    (["--every", "0"], "--every"),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    "argv,match",
+    [
+        (["--out", "{file}/x.mp4"], "is not a folder"),  # a file stands where the folder should be
+        (["--out", "{ro}/x.avi"], ".mp4 or .gif"),
+        (["--fps", "0"], "--fps"),
+        (["--every", "0"], "--every"),
+    ],
+)
 def test_bad_output_or_options_are_one_line_and_leave_nothing(make_rollout, capsys, tmp_path, argv, match):
     ro, _ = make_rollout("ldc2d", n_steps=8)
     (tmp_path / "file").write_text("not a folder")

@@ -32,7 +32,19 @@ def world(tmp_path_factory):
     for name in ("tgv2d", "tgv3d", "ldc2d"):
         scene, runs, tags = synthetic_runs(name, 3, 30)
         ds[name] = assemble_dataset(scene, "tiny", runs, tags, root / "ds" / name)
-    argv = ["train", "tgv2d", "--preset", "tiny", "--path", str(ds["tgv2d"]), "--out", str(root / "runs"), "--steps", "2", "--no-progress"]
+    argv = [
+        "train",
+        "tgv2d",
+        "--preset",
+        "tiny",
+        "--path",
+        str(ds["tgv2d"]),
+        "--out",
+        str(root / "runs"),
+        "--steps",
+        "2",
+        "--no-progress",
+    ]
     assert main(argv) == 0
     return {"root": root, "ds": ds, "ckpt": root / "runs" / "tiny" / "tgv2d_gns_baseline" / "latest"}
 
@@ -63,11 +75,37 @@ def truncate(path: Path) -> None:
 
 
 def rollout(world, out, *extra, ckpt=None):
-    return ["rollout", ckpt or world["ckpt"], "--steps", "2", "--n-trajs", "1", "--stride", "1", "--out", out, "--no-progress", *extra]
+    return [
+        "rollout",
+        ckpt or world["ckpt"],
+        "--steps",
+        "2",
+        "--n-trajs",
+        "1",
+        "--stride",
+        "1",
+        "--out",
+        out,
+        "--no-progress",
+        *extra,
+    ]
 
 
 def train(dataset, out, *extra, scene="tgv2d"):
-    return ["train", scene, "--preset", "tiny", "--path", dataset, "--out", out, "--steps", "2", "--no-progress", *extra]
+    return [
+        "train",
+        scene,
+        "--preset",
+        "tiny",
+        "--path",
+        dataset,
+        "--out",
+        out,
+        "--steps",
+        "2",
+        "--no-progress",
+        *extra,
+    ]
 
 
 # ---- missing or corrupt dataset ------------------------------------------------------------------
@@ -79,15 +117,24 @@ def test_missing_dataset_for_training(world, capsys, tmp_path):
 
 def test_missing_dataset_for_a_rollout(world, capsys, tmp_path):
     out = tmp_path / "out"
-    fails(capsys, rollout(world, out, "--dataset", tmp_path / "nope"), [tmp_path / "nope"], "pass a folder holding metadata.json")
+    fails(
+        capsys,
+        rollout(world, out, "--dataset", tmp_path / "nope"),
+        [tmp_path / "nope"],
+        "pass a folder holding metadata.json",
+    )
     nothing_written(out)
 
 
 def test_missing_dataset_in_a_real_process(world, tmp_path):
     """The exit status and stderr of the installed entry point (not only of `main`)."""
     out = tmp_path / "out"
-    p = subprocess.run([sys.executable, "-m", "bench.cli", *map(str, train(tmp_path / "nope", out))],
-                       capture_output=True, text=True, timeout=120)  # fmt: skip
+    p = subprocess.run(
+        [sys.executable, "-m", "bench.cli", *map(str, train(tmp_path / "nope", out))],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert p.returncode == 1
     assert p.stderr.strip().splitlines() == [
         f"bench: error: {tmp_path / 'nope'}: no dataset; generate it with `bench datasets generate tgv2d --preset tiny`"
@@ -109,11 +156,14 @@ def test_truncated_test_split(world, capsys, tmp_path):
     nothing_written(out)
 
 
-@pytest.mark.parametrize("text,problem", [
-    ('{"dim": 2, ', "not valid JSON"),
-    ("[1, 2]", "must hold a JSON object"),
-    ('{"dim": 2}', "missing key"),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    "text,problem",
+    [
+        ('{"dim": 2, ', "not valid JSON"),
+        ("[1, 2]", "must hold a JSON object"),
+        ('{"dim": 2}', "missing key"),
+    ],
+)
 def test_corrupt_metadata(world, capsys, tmp_path, text, problem):
     ds, out = copy_dataset(world, tmp_path), tmp_path / "out"
     (ds / "metadata.json").write_text(text)
@@ -135,15 +185,23 @@ def test_metadata_with_a_nan_statistic(world, capsys, tmp_path):
 # ---- checkpoint and dataset do not match ---------------------------------------------------------
 def test_dataset_of_the_wrong_dimension(world, capsys, tmp_path):
     out = tmp_path / "out"
-    fails(capsys, rollout(world, out, "--dataset", world["ds"]["tgv3d"]), [world["ckpt"], world["ds"]["tgv3d"], "2D", "3D"],
-          "use a 2D dataset of scene tgv2d")  # fmt: skip
+    fails(
+        capsys,
+        rollout(world, out, "--dataset", world["ds"]["tgv3d"]),
+        [world["ckpt"], world["ds"]["tgv3d"], "2D", "3D"],
+        "use a 2D dataset of scene tgv2d",
+    )
     nothing_written(out)
 
 
 def test_checkpoint_of_another_scene_for_a_rollout(world, capsys, tmp_path):
     out = tmp_path / "out"
-    fails(capsys, rollout(world, out, "--dataset", world["ds"]["ldc2d"]), [world["ckpt"], "tgv2d", "ldc2d"],
-          "evaluate it on a tgv2d dataset")  # fmt: skip
+    fails(
+        capsys,
+        rollout(world, out, "--dataset", world["ds"]["ldc2d"]),
+        [world["ckpt"], "tgv2d", "ldc2d"],
+        "evaluate it on a tgv2d dataset",
+    )
     nothing_written(out)
 
 
@@ -157,19 +215,30 @@ def _foreign_checkpoint(world, out, run):
 def test_resuming_from_a_checkpoint_of_another_model(world, capsys, tmp_path):
     out = tmp_path / "runs"
     latest, before = _foreign_checkpoint(world, out, "tgv2d_segnn_baseline")
-    fails(capsys, train(world["ds"]["tgv2d"], out, "--model", "segnn"), [latest, "gns baseline on tgv2d", "segnn baseline"],
-          "move that checkpoint away or pass another --out")  # fmt: skip
+    fails(
+        capsys,
+        train(world["ds"]["tgv2d"], out, "--model", "segnn"),
+        [latest, "gns baseline on tgv2d", "segnn baseline"],
+        "move that checkpoint away or pass another --out",
+    )
     assert {p: p.read_bytes() for p in latest.parent.rglob("*") if p.is_file()} == before  # untouched, no config.json
 
 
 def test_resuming_from_a_checkpoint_of_another_scene(world, capsys, tmp_path):
     out = tmp_path / "runs"
     latest, before = _foreign_checkpoint(world, out, "ldc2d_gns_baseline")
-    fails(capsys, train(world["ds"]["ldc2d"], out, scene="ldc2d"), [latest, "on tgv2d", "on ldc2d"], "move that checkpoint away")
+    fails(
+        capsys,
+        train(world["ds"]["ldc2d"], out, scene="ldc2d"),
+        [latest, "on tgv2d", "on ldc2d"],
+        "move that checkpoint away",
+    )
     assert {p: p.read_bytes() for p in latest.parent.rglob("*") if p.is_file()} == before
 
 
-@pytest.mark.parametrize("damage", [truncate, lambda p: p.write_bytes(b"not msgpack" * 7), lambda p: p.write_bytes(b"\x93\x01\x02\x03")])
+@pytest.mark.parametrize(
+    "damage", [truncate, lambda p: p.write_bytes(b"not msgpack" * 7), lambda p: p.write_bytes(b"\x93\x01\x02\x03")]
+)
 def test_corrupt_checkpoint(world, capsys, tmp_path, damage):
     ckpt, out = Path(shutil.copytree(world["ckpt"], tmp_path / "ckpt")), tmp_path / "out"
     damage(ckpt / "checkpoint.msgpack")
@@ -184,45 +253,66 @@ GRID = "presets:\n  tiny:\n    alpha_grid: {a}\n    loops_grid: {l}\n    beta_gr
 def test_spec_with_an_unknown_key(world, capsys, tmp_path):
     spec = tmp_path / "spec.yaml"
     spec.write_text(GRID.format(a="[0.01]", l="[3]", b="[]") + "    colour: red\n")
-    fails(capsys, ["plan", "--preset", "tiny", "--spec", spec, "--runs-dir", tmp_path / "runs"], [spec, "colour"], "allowed: alpha_grid")
+    fails(
+        capsys,
+        ["plan", "--preset", "tiny", "--spec", spec, "--runs-dir", tmp_path / "runs"],
+        [spec, "colour"],
+        "allowed: alpha_grid",
+    )
     nothing_written(tmp_path / "runs")
 
 
-@pytest.mark.parametrize("a,loops,b,key,value", [
-    ("[-0.01]", "[3]", "[]", "alpha_grid", "-0.01"),  # negative alpha
-    ("[0.01]", "[0, 3]", "[]", "loops_grid", "0"),  # loops = 0 in the grid (alpha is always set there)
-    ("[0.01]", "[3]", "[-0.2]", "beta_grid", "-0.2"),
-    ("[.nan]", "[3]", "[]", "alpha_grid", "nan"),
-    ("[0.01]", "[2.5]", "[]", "loops_grid", "2.5"),
-    ("0.01", "[3]", "[]", "alpha_grid", "0.01"),  # not a list
-    ("[high]", "[3]", "[]", "alpha_grid", "high"),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    "a,loops,b,key,value",
+    [
+        ("[-0.01]", "[3]", "[]", "alpha_grid", "-0.01"),  # negative alpha
+        ("[0.01]", "[0, 3]", "[]", "loops_grid", "0"),  # loops = 0 in the grid (alpha is always set there)
+        ("[0.01]", "[3]", "[-0.2]", "beta_grid", "-0.2"),
+        ("[.nan]", "[3]", "[]", "alpha_grid", "nan"),
+        ("[0.01]", "[2.5]", "[]", "loops_grid", "2.5"),
+        ("0.01", "[3]", "[]", "alpha_grid", "0.01"),  # not a list
+        ("[high]", "[3]", "[]", "alpha_grid", "high"),
+    ],
+)
 def test_spec_with_an_out_of_range_value(world, capsys, tmp_path, a, loops, b, key, value):
     spec = tmp_path / "spec.yaml"
     spec.write_text(GRID.format(a=a, l=loops, b=b))
-    fails(capsys, ["plan", "--preset", "tiny", "--spec", spec, "--runs-dir", tmp_path / "runs"], [spec, key, value], f"fix {key}|write it as")
+    fails(
+        capsys,
+        ["plan", "--preset", "tiny", "--spec", spec, "--runs-dir", tmp_path / "runs"],
+        [spec, key, value],
+        f"fix {key}|write it as",
+    )
     nothing_written(tmp_path / "runs")
 
 
 def test_spec_missing_a_grid(world, capsys, tmp_path):
     spec = tmp_path / "spec.yaml"
     spec.write_text("presets:\n  tiny:\n    alpha_grid: [0.01]\n")
-    fails(capsys, ["plan", "--preset", "tiny", "--spec", spec, "--runs-dir", tmp_path / "runs"], [spec, "loops_grid"], "add it")
+    fails(
+        capsys,
+        ["plan", "--preset", "tiny", "--spec", spec, "--runs-dir", tmp_path / "runs"],
+        [spec, "loops_grid"],
+        "add it",
+    )
 
 
 # Every scene can take the viscous term: RelaxParams accepts beta > 0 for any scene and
 # relaxation_for (bench/relax.py) applies it wherever beta > 0 (walls or not, free surface or not),
 # so "beta without a viscous-capable scene" cannot happen; what is refused is a beta that does
 # nothing (loops = 0) or a negative / non-finite one.
-@pytest.mark.parametrize("argv,names,fix", [
-    (["--loops", "1", "--alpha", "-0.1"], ["alpha", "-0.1"], "give alpha >= 0"),
-    (["--loops", "1", "--alpha", "nan"], ["alpha", "nan"], "give alpha >= 0"),
-    (["--loops", "0", "--alpha", "0.01"], ["alpha=0.01", "loops=0"], "set loops >= 1 to relax, or drop alpha"),
-    (["--loops", "0", "--beta", "0.2"], ["beta=0.2", "loops=0"], "set loops >= 1 to relax, or drop alpha/beta"),
-    (["--loops", "1", "--alpha", "0.01", "--beta", "-1"], ["beta", "-1"], "give beta >= 0"),
-    (["--loops", "-2"], ["loops", "-2"], "give loops=0"),
-    (["--loops", "3"], ["loops=3", "alpha=0"], "give alpha > 0 or loops=0"),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    "argv,names,fix",
+    [
+        (["--loops", "1", "--alpha", "-0.1"], ["alpha", "-0.1"], "give alpha >= 0"),
+        (["--loops", "1", "--alpha", "nan"], ["alpha", "nan"], "give alpha >= 0"),
+        (["--loops", "0", "--alpha", "0.01"], ["alpha=0.01", "loops=0"], "set loops >= 1 to relax, or drop alpha"),
+        (["--loops", "0", "--beta", "0.2"], ["beta=0.2", "loops=0"], "set loops >= 1 to relax, or drop alpha/beta"),
+        (["--loops", "1", "--alpha", "0.01", "--beta", "-1"], ["beta", "-1"], "give beta >= 0"),
+        (["--loops", "-2"], ["loops", "-2"], "give loops=0"),
+        (["--loops", "3"], ["loops=3", "alpha=0"], "give alpha > 0 or loops=0"),
+    ],
+)
 def test_rollout_with_bad_relaxation_parameters(world, capsys, tmp_path, argv, names, fix):
     out = tmp_path / "out"
     fails(capsys, rollout(world, out, *argv), names, fix)
@@ -231,7 +321,12 @@ def test_rollout_with_bad_relaxation_parameters(world, capsys, tmp_path, argv, n
 
 def test_training_with_negative_steps(world, capsys, tmp_path):
     out = tmp_path / "out"
-    fails(capsys, train(world["ds"]["tgv2d"], out)[:-3] + ["--steps", "-3", "--no-progress"], ["step_max", "-3"], "pass --steps N >= 0")
+    fails(
+        capsys,
+        train(world["ds"]["tgv2d"], out)[:-3] + ["--steps", "-3", "--no-progress"],
+        ["step_max", "-3"],
+        "pass --steps N >= 0",
+    )
     nothing_written(out)
 
 
@@ -254,9 +349,11 @@ def unwritable(tmp_path):
 
 @pytest.mark.parametrize("command", ["rollout", "train", "generate"])
 def test_unwritable_output_folder(world, capsys, unwritable, command):
-    argv = {"rollout": lambda: rollout(world, unwritable),
-            "train": lambda: train(world["ds"]["tgv2d"], unwritable),
-            "generate": lambda: ["datasets", "generate", "tgv2d", "--preset", "tiny", "--out", unwritable, "--no-progress"]}[command]()  # fmt: skip
+    argv = {
+        "rollout": lambda: rollout(world, unwritable),
+        "train": lambda: train(world["ds"]["tgv2d"], unwritable),
+        "generate": lambda: ["datasets", "generate", "tgv2d", "--preset", "tiny", "--out", unwritable, "--no-progress"],
+    }[command]()
     fails(capsys, argv, [unwritable], "pass --out a writable folder")  # the fixture checks that nothing was written
 
 
@@ -297,8 +394,11 @@ def test_results_json_missing_or_corrupt(capsys, tmp_path, case, command):
     elif case == "not a results file":
         f.write_text('{"hello": 1}')
     before = tree(tmp_path)
-    fix = {"missing": "run `bench run all --preset tiny` first", "corrupt": "not valid JSON.*rerun `bench run all --preset tiny`",
-           "not a results file": "not a results file.*rerun"}[case]  # fmt: skip
+    fix = {
+        "missing": "run `bench run all --preset tiny` first",
+        "corrupt": "not valid JSON.*rerun `bench run all --preset tiny`",
+        "not a results file": "not a results file.*rerun",
+    }[case]
     fails(capsys, [*command, "--preset", "tiny", "--reports", reports], [f], fix)
     assert tree(tmp_path) == before  # no table, figure or page written
 
@@ -307,7 +407,9 @@ def test_report_without_its_run_store(capsys, tmp_path):
     from bench.results import write_results
 
     reports = tmp_path / "reports"
-    write_results({"preset": "tiny", "rows": [], "models": ["gns"], "scenes": ["tgv2d"], "runs_dir": str(tmp_path / "gone")},
-                  reports / "tiny" / "results.json")  # fmt: skip
+    write_results(
+        {"preset": "tiny", "rows": [], "models": ["gns"], "scenes": ["tgv2d"], "runs_dir": str(tmp_path / "gone")},
+        reports / "tiny" / "results.json",
+    )
     fails(capsys, ["report", "--preset", "tiny", "--reports", reports], [tmp_path / "gone"], "pass --runs-dir")
     assert sorted(p.name for p in (reports / "tiny").iterdir()) == ["results.json"]

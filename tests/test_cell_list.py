@@ -24,11 +24,13 @@ def reference_pairs(r, box, periodic, cutoff):
 
 @pytest.mark.parametrize(
     "box,periodic",
-    [((1.0, 2.0, 0.5), (True, True, True)),  # z holds 1 cell of cutoff + skin
-     ((1.5, 1.5, 0.5), (False, False, True)),  # walled x, y; thin periodic z
-     ((1.0, 0.6), (True, True)),  # 2 cells along y
-     ((3.0, 2.0), (False, True))],
-)  # fmt: skip
+    [
+        ((1.0, 2.0, 0.5), (True, True, True)),  # z holds 1 cell of cutoff + skin
+        ((1.5, 1.5, 0.5), (False, False, True)),  # walled x, y; thin periodic z
+        ((1.0, 0.6), (True, True)),  # 2 cells along y
+        ((3.0, 2.0), (False, True)),
+    ],
+)
 @pytest.mark.parametrize("half", [False, True])
 def test_same_pairs_as_kdtree(box, periodic, half):
     rng = np.random.default_rng(0)
@@ -55,7 +57,11 @@ def test_same_pairs_as_kdtree(box, periodic, half):
     # after a small move the list is kept; after a large one it is rebuilt and still exact
     small = nbrs.update(r + skin / 4)
     assert pair_set(small.idx, n) == got
-    moved = np.where(periodic, np.mod(r + rng.normal(0, 0.05, r.shape), box), np.clip(r + rng.normal(0, 0.05, r.shape), 0, box - 1e-9))
+    moved = np.where(
+        periodic,
+        np.mod(r + rng.normal(0, 0.05, r.shape), box),
+        np.clip(r + rng.normal(0, 0.05, r.shape), 0, box - 1e-9),
+    )
     rebuilt = nbrs.update(moved)
     if not bool(rebuilt.did_buffer_overflow):
         assert pair_set(rebuilt.idx, n) == reference(moved)
@@ -116,7 +122,7 @@ def _spread_and_piled(n: int = 200, piled: int = 14):
     r = rng.uniform(0.0, 1.0, (n, 2))
     r = r[np.argsort(r[:, 0])]
     far = np.array([0.92, 0.95])  # the pile: x 0.92 ... 0.985, inside cell (9, 9)
-    r = r[np.linalg.norm(r - far, axis=1) > 0.25][:n - piled]  # keep the pile's corner empty
+    r = r[np.linalg.norm(r - far, axis=1) > 0.25][: n - piled]  # keep the pile's corner empty
     pile = far + 0.005 * np.arange(piled)[:, None] * np.array([[1.0, 0.0]])
     spread = np.concatenate([r, rng.uniform(0.1, 0.6, (piled, 2))])
     return spread, np.concatenate([r, pile])

@@ -8,8 +8,14 @@ from bench.scenes import SCENES
 
 
 def test_help_for_every_command():
-    for argv in (["--help"], ["scenes", "--help"], ["datasets", "--help"], ["datasets", "verify", "--help"],
-                 ["datasets", "list", "--help"], ["run", "--help"]):  # fmt: skip
+    for argv in (
+        ["--help"],
+        ["scenes", "--help"],
+        ["datasets", "--help"],
+        ["datasets", "verify", "--help"],
+        ["datasets", "list", "--help"],
+        ["run", "--help"],
+    ):
         proc = subprocess.run([sys.executable, "-m", "bench.cli", *argv], capture_output=True, text=True)
         assert proc.returncode == 0, (argv, proc.stderr)
         assert "usage: bench" in proc.stdout
@@ -35,8 +41,22 @@ def test_plan_marks_what_is_done_and_run_all_refuses_a_bad_executor(capsys, tmp_
     spec = load_benchmark_spec("tiny", scenes=["tgv2d"])
     key = Pipeline(spec, tmp_path / "runs", tmp_path / "data").generate_task("tgv2d")["key"]
     RunStore(tmp_path / "runs").write(key, "generate", {}, "done", {}, None, 0.0)
-    assert main(["plan", "--preset", "tiny", "--scenes", "tgv2d", "--runs-dir", str(tmp_path / "runs"),
-                 "--data-dir", str(tmp_path / "data")]) == 0  # fmt: skip
+    assert (
+        main(
+            [
+                "plan",
+                "--preset",
+                "tiny",
+                "--scenes",
+                "tgv2d",
+                "--runs-dir",
+                str(tmp_path / "runs"),
+                "--data-dir",
+                str(tmp_path / "data"),
+            ]
+        )
+        == 0
+    )
     out = capsys.readouterr().out
     assert "datasets           done" in out and "train              pending" in out
     assert main(["run", "all", "--preset", "tiny", "--executor", "dask", "--runs-dir", str(tmp_path / "r")]) == 1
@@ -50,7 +70,9 @@ def test_datasets_list(make_dataset, capsys, tmp_path):
 
 
 def test_unknown_scene_is_a_usage_error():
-    proc = subprocess.run([sys.executable, "-m", "bench.cli", "scenes", "--preset", "huge"], capture_output=True, text=True)
+    proc = subprocess.run(
+        [sys.executable, "-m", "bench.cli", "scenes", "--preset", "huge"], capture_output=True, text=True
+    )
     assert proc.returncode == 2 and "invalid choice: 'huge'" in proc.stderr
 
 
@@ -106,9 +128,15 @@ def test_steps_scales_the_schedule_as_a_scene_step_count_does():
 def test_a_variant_block_overrides_that_variant_only():
     from bench.train.recipes import ConfigError, train_config
 
-    spec = {"presets": {"tiny": {"scale_schedule_with_steps": True,
-                                 "segnn": {"latent_size": 8, "step_max": 100, "eval_every": 10},
-                                 "scenes": {"dam2d": {"segnn": {"step_max": 200, "g": {"step_max": 400}}}}}}}
+    spec = {
+        "presets": {
+            "tiny": {
+                "scale_schedule_with_steps": True,
+                "segnn": {"latent_size": 8, "step_max": 100, "eval_every": 10},
+                "scenes": {"dam2d": {"segnn": {"step_max": 200, "g": {"step_max": 400}}}},
+            }
+        }
+    }
     base = train_config("tiny", "segnn", "dam2d", spec=spec)
     g = train_config("tiny", "segnn", "dam2d", spec=spec, variant="g")
     assert (base.step_max, base.eval_every, base.variant) == (200, 20, "baseline")

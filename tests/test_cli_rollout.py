@@ -9,9 +9,20 @@ from bench.cli import main
 from bench.train.config import TrainConfig
 from bench.train.loop import train
 
-TINY = dict(latent_size=8, num_mp_steps=1, noise_std=0.0, step_max=4, pushforward_steps=(-1,),
-            pushforward_unrolls=(0,), pushforward_probs=(1,), eval_every=2, eval_n_trajs=1,
-            eval_rollout_steps=4, checkpoint_every=2, log_every=0)  # fmt: skip
+TINY = dict(
+    latent_size=8,
+    num_mp_steps=1,
+    noise_std=0.0,
+    step_max=4,
+    pushforward_steps=(-1,),
+    pushforward_unrolls=(0,),
+    pushforward_probs=(1,),
+    eval_every=2,
+    eval_n_trajs=1,
+    eval_rollout_steps=4,
+    checkpoint_every=2,
+    log_every=0,
+)
 
 
 @pytest.fixture(scope="module")
@@ -39,8 +50,23 @@ def trained(tmp_path_factory):
 def test_rollout_writes_metrics_and_render_draws_them(trained, capsys):
     root, runs = trained
     folder, run = runs["ldc2d"]
-    rc = main(["rollout", str(run / "latest"), "--steps", "8", "--loops", "1", "--alpha", "0.01", "--stride", "2",
-               "--out", str(root / "ro"), "--no-progress"])  # fmt: skip
+    rc = main(
+        [
+            "rollout",
+            str(run / "latest"),
+            "--steps",
+            "8",
+            "--loops",
+            "1",
+            "--alpha",
+            "0.01",
+            "--stride",
+            "2",
+            "--out",
+            str(root / "ro"),
+            "--no-progress",
+        ]
+    )
     assert rc == 0
     out = capsys.readouterr().out
     assert "mse" in out and "sinkhorn" in out
@@ -61,16 +87,21 @@ def test_rollout_of_a_checkpoint_on_another_scene_is_refused(trained, capsys):
     root, runs = trained
     _, ldc_run = runs["ldc2d"]
     tgv_folder, _ = runs["tgv2d"]
-    rc = main(["rollout", str(ldc_run / "latest"), "--dataset", str(tgv_folder), "--steps", "4", "--out", str(root / "x")])
+    rc = main(
+        ["rollout", str(ldc_run / "latest"), "--dataset", str(tgv_folder), "--steps", "4", "--out", str(root / "x")]
+    )
     err = capsys.readouterr().err
     assert rc == 1 and "trained on ldc2d" in err and "tgv2d" in err
     assert not (root / "x").exists()
 
 
-@pytest.mark.parametrize("argv,match", [
-    (["--loops", "0", "--alpha", "0.01"], "loops=0"),
-    (["--loops", "1", "--alpha", "-0.1"], "alpha"),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    "argv,match",
+    [
+        (["--loops", "0", "--alpha", "0.01"], "loops=0"),
+        (["--loops", "1", "--alpha", "-0.1"], "alpha"),
+    ],
+)
 def test_rollout_bad_relaxation_parameters(trained, capsys, argv, match):
     root, runs = trained
     _, run = runs["tgv2d"]
@@ -96,8 +127,26 @@ def test_rollout_runs_with_the_numerics_of_a_harness_task(trained):
     root, runs = trained
     _, run = runs["tgv2d"]
     env = {k: v for k, v in os.environ.items() if k != "JAX_ENABLE_X64"}
-    proc = subprocess.run([sys.executable, "-m", "bench.cli", "rollout", str(run / "latest"), "--steps", "4", "--stride", "2",
-                           "--out", str(root / "x64"), "--no-progress"], env=env, capture_output=True, text=True, timeout=300)  # fmt: skip
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "bench.cli",
+            "rollout",
+            str(run / "latest"),
+            "--steps",
+            "4",
+            "--stride",
+            "2",
+            "--out",
+            str(root / "x64"),
+            "--no-progress",
+        ],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert "sinkhorn" in proc.stdout
     truncated = [line for line in proc.stderr.splitlines() if "float64" in line and "not available" in line]

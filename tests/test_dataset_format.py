@@ -155,9 +155,14 @@ def test_folder_names():
     assert dataset_folder_name(2, "DAM", 5740, 50 * 401, 100) == "2D_DAM_5740_20kevery100"
     assert dataset_folder_name(3, "LDC", 8160, 9999, 100) == "3D_LDC_8160_9kevery100"
     # the generated paper-preset names are LagrangeBench's
-    for name, expected in [("tgv2d", "2D_TGV_2500_10kevery100"), ("rpf2d", "2D_RPF_3200_20kevery100"),
-                           ("ldc2d", "2D_LDC_2708_10kevery100"), ("dam2d", "2D_DAM_5740_20kevery100"),
-                           ("tgv3d", "3D_TGV_8000_10kevery100"), ("rpf3d", "3D_RPF_8000_10kevery100")]:  # fmt: skip
+    for name, expected in [
+        ("tgv2d", "2D_TGV_2500_10kevery100"),
+        ("rpf2d", "2D_RPF_3200_20kevery100"),
+        ("ldc2d", "2D_LDC_2708_10kevery100"),
+        ("dam2d", "2D_DAM_5740_20kevery100"),
+        ("tgv3d", "3D_TGV_8000_10kevery100"),
+        ("rpf3d", "3D_RPF_8000_10kevery100"),
+    ]:
         assert dataset_path("datasets", get_scene(name), "paper").name == expected
     assert dataset_path("datasets", get_scene("tgv2d"), "cpu").parent.name == "cpu"
 

@@ -22,8 +22,12 @@ import pytest
 from bench.harness.store import RunStore
 
 BENCH = [sys.executable, "-m", "bench.cli"]
-PAPER_ROWS = {"tgv2d": {"GNS", "GNS_p"}, "rpf2d": {"GNS", "GNS_g", "GNS_g,p"}, "ldc2d": {"GNS", "GNS_p"},
-              "tgv3d": {"GNS", "GNS_p"}}  # fmt: skip
+PAPER_ROWS = {
+    "tgv2d": {"GNS", "GNS_p"},
+    "rpf2d": {"GNS", "GNS_g", "GNS_g,p"},
+    "ldc2d": {"GNS", "GNS_p"},
+    "tgv3d": {"GNS", "GNS_p"},
+}
 SCENES = ",".join(PAPER_ROWS)
 
 
@@ -35,14 +39,42 @@ def run_bench(args, timeout=1500):
 def tiny(tmp_path_factory):
     if os.environ.get("BENCH_TINY_ROOT"):  # reuse a finished tiny chain (a developer's shortcut)
         root = Path(os.environ["BENCH_TINY_ROOT"])
-        out = run_bench(["run", "all", "--preset", "tiny", "--scenes", SCENES, "--data-dir", str(root / "datasets"),
-                         "--runs-dir", str(root / "runs"), "--reports", str(root / "reports")])  # fmt: skip
+        out = run_bench(
+            [
+                "run",
+                "all",
+                "--preset",
+                "tiny",
+                "--scenes",
+                SCENES,
+                "--data-dir",
+                str(root / "datasets"),
+                "--runs-dir",
+                str(root / "runs"),
+                "--reports",
+                str(root / "reports"),
+            ]
+        )
         assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-3000:]
         return root, out.stdout
     root = tmp_path_factory.mktemp("tiny")
     t0 = time.time()
-    out = run_bench(["run", "all", "--preset", "tiny", "--scenes", SCENES, "--data-dir", str(root / "datasets"),
-                     "--runs-dir", str(root / "runs"), "--reports", str(root / "reports")])  # fmt: skip
+    out = run_bench(
+        [
+            "run",
+            "all",
+            "--preset",
+            "tiny",
+            "--scenes",
+            SCENES,
+            "--data-dir",
+            str(root / "datasets"),
+            "--runs-dir",
+            str(root / "runs"),
+            "--reports",
+            str(root / "reports"),
+        ]
+    )
     wall = time.time() - t0
     assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-3000:]
     print(f"bench run all --preset tiny: {wall:.0f} s\n" + out.stdout[-1500:])
@@ -61,8 +93,19 @@ def test_tiny_chain_writes_every_table_with_the_right_rows(tiny):
         for ext in ("md", "csv", "tex"):
             assert (reports / f"{name}.{ext}").is_file(), f"{name}.{ext}"
     rows = read_csv(reports / "table1.csv")
-    assert rows[0] == ["Scene", "Model", "n", "MSE_n", "Sinkhorn", "MSE_Ekin", "MSE_n / still", "status", "diverged",
-                       "trajectories", "first diverged step"]  # fmt: skip
+    assert rows[0] == [
+        "Scene",
+        "Model",
+        "n",
+        "MSE_n",
+        "Sinkhorn",
+        "MSE_Ekin",
+        "MSE_n / still",
+        "status",
+        "diverged",
+        "trajectories",
+        "first diverged step",
+    ]
     by_scene = {}
     for scene_label, label, n, *values, still, status, diverged, n_trajs, first in rows[1:]:
         by_scene.setdefault(scene_label, set()).add(label)
@@ -125,14 +168,30 @@ def _records(runs):
 def test_kill_during_training_then_resume_recomputes_nothing_finished(tiny, tmp_path):
     root, _ = tiny
     runs = tmp_path / "runs"
-    args = ["run", "all", "--preset", "tiny", "--scenes", "tgv2d", "--data-dir", str(root / "datasets"),
-            "--runs-dir", str(runs), "--reports", str(tmp_path / "reports")]  # fmt: skip
+    args = [
+        "run",
+        "all",
+        "--preset",
+        "tiny",
+        "--scenes",
+        "tgv2d",
+        "--data-dir",
+        str(root / "datasets"),
+        "--runs-dir",
+        str(runs),
+        "--reports",
+        str(tmp_path / "reports"),
+    ]
     proc = subprocess.Popen(BENCH + args, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     running = runs / "store" / ".running"
     deadline = time.time() + 300
     killed_in_training = False
     while time.time() < deadline and proc.poll() is None:
-        markers = [json.loads(p.read_text()) for p in running.glob("*") if not p.name.startswith(".")] if running.is_dir() else []
+        markers = (
+            [json.loads(p.read_text()) for p in running.glob("*") if not p.name.startswith(".")]
+            if running.is_dir()
+            else []
+        )
         if any(m["kind"] == "train" for m in markers):
             time.sleep(3)  # well inside the training
             os.killpg(proc.pid, signal.SIGKILL)
@@ -183,7 +242,15 @@ def test_dask_local_cluster_gives_the_same_tables(tiny, tmp_path):
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
         executor = DaskExecutor(distributed.Client(cluster))
         try:
-            run_all("tiny", tmp_path / "runs", root / "datasets", tmp_path / "reports", executor, scenes=["tgv2d"], echo=lambda _: None)
+            run_all(
+                "tiny",
+                tmp_path / "runs",
+                root / "datasets",
+                tmp_path / "reports",
+                executor,
+                scenes=["tgv2d"],
+                echo=lambda _: None,
+            )
         finally:
             executor.client.close()
     for name in ("table1.csv", "table3.csv"):
@@ -212,7 +279,9 @@ def test_tidy_results_hold_every_evaluated_number(tiny):
     assert len(mine) == len(raw)
     # the time mean of a trajectory's MSE series is the summary's value (one test trajectory at tiny)
     mse = mine[(mine.metric == "mse") & (mine.trajectory == 0)]["value"]
-    assert r["summary"]["metrics"]["mse"]["n"] == 1 and math.isclose(mse.mean(), r["summary"]["metrics"]["mse"]["mean"], rel_tol=1e-12)
+    assert r["summary"]["metrics"]["mse"]["n"] == 1 and math.isclose(
+        mse.mean(), r["summary"]["metrics"]["mse"]["mean"], rel_tol=1e-12
+    )
     curves = results.per_step(steps[steps.metric == "mse"])
     assert (curves["q25"] <= curves["mean"] + 1e-15).all() and (curves["count"] >= 1).all()
     with pytest.raises(results.ResultsError, match="not valid JSON"):
@@ -252,13 +321,17 @@ def _chromium():
 
 
 def _table_column(b, table_id, col):
-    return b.evaluate(f"Array.from(document.querySelectorAll('#{table_id} tbody tr')).map(r => r.cells[{col}].textContent)")
+    return b.evaluate(
+        f"Array.from(document.querySelectorAll('#{table_id} tbody tr')).map(r => r.cells[{col}].textContent)"
+    )
 
 
 def _check_page(b, folder, page):
     """No console error or failed load, every image decoded, every link to a file that exists."""
     assert b.errors() == [], b.errors()
-    broken = b.evaluate("Array.from(document.images).filter(i => !i.complete || i.naturalWidth === 0).map(i => i.getAttribute('src'))")
+    broken = b.evaluate(
+        "Array.from(document.images).filter(i => !i.complete || i.naturalWidth === 0).map(i => i.getAttribute('src'))"
+    )
     assert broken == []
     assert b.evaluate("document.images.length") > 0
     for src in b.evaluate("Array.from(document.querySelectorAll('video')).map(v => v.getAttribute('src'))"):
@@ -290,10 +363,17 @@ def test_html_report_in_a_real_browser(tiny, tmp_path):
     with Browser(_chromium()) as b:
         b.open(index.as_uri())
         _check_page(b, reports, index)
-        counts = b.evaluate("Object.fromEntries(Array.from(document.querySelectorAll('table.sortable')).map(t => [t.id, t.tBodies[0].rows.length]))")
-        expected = {"training": len(res["trainings"]), "table1": len([r for r in res["rows"] if r["model"] == "gns"]),
-                    "table3": len(res["tuning"]), "table4": len({(t["scene"], t["model"]) for t in res["timing"]}),
-                    "paper_vs_ours": len(read_csv(reports / "paper_vs_ours.csv")) - 1}  # fmt: skip
+        counts = b.evaluate(
+            "Object.fromEntries(Array.from(document.querySelectorAll('table.sortable')).map(t => [t.id, "
+            "t.tBodies[0].rows.length]))"
+        )
+        expected = {
+            "training": len(res["trainings"]),
+            "table1": len([r for r in res["rows"] if r["model"] == "gns"]),
+            "table3": len(res["tuning"]),
+            "table4": len({(t["scene"], t["model"]) for t in res["timing"]}),
+            "paper_vs_ours": len(read_csv(reports / "paper_vs_ours.csv")) - 1,
+        }
         assert {k: counts.get(k) for k in expected} == expected and expected["paper_vs_ours"] > 0
         # a click on "MSE_n" sorts Table 1 by its numbers, a second click the other way
         before = _table_column(b, "table1", 3)
@@ -305,7 +385,10 @@ def test_html_report_in_a_real_browser(tiny, tmp_path):
         assert desc == sorted(asc, reverse=True)
         b.screenshot(shots / "report_index.png")
         # follow the link of a relaxed row to its run page
-        href = b.evaluate("Array.from(document.querySelectorAll('#table1 tbody a')).find(a => a.textContent.endsWith('_p')).getAttribute('href')")
+        href = b.evaluate(
+            "Array.from(document.querySelectorAll('#table1 tbody a')).find(a => "
+            "a.textContent.endsWith('_p')).getAttribute('href')"
+        )
         b.events.clear()
         b.evaluate(f"document.querySelector('#table1 a[href=\"{href}\"]').click()")
         b.wait_for("Page.loadEventFired")
@@ -317,8 +400,11 @@ def test_html_report_in_a_real_browser(tiny, tmp_path):
         # duration, one frame per rollout step at 10 fps (the tiny horizon is under 40 steps)
         duration = b.evaluate("""new Promise(done => { const v = document.querySelector('video');
             if (!v) return done(null); if (v.readyState >= 1) return done(v.duration);
-            v.onloadedmetadata = () => done(v.duration); v.onerror = () => done(-1); setTimeout(() => done(-2), 10000); })""")
-        assert duration is not None and math.isclose(duration, res["n_steps"][href_scene(res, href)] / 10.0, rel_tol=0.06), duration
+            v.onloadedmetadata = () => done(v.duration); v.onerror = () => done(-1);
+            setTimeout(() => done(-2), 10000); })""")
+        assert duration is not None and math.isclose(
+            duration, res["n_steps"][href_scene(res, href)] / 10.0, rel_tol=0.06
+        ), duration
         b.screenshot(shots / "report_run.png")
     assert (shots / "report_index.png").stat().st_size > 10_000
 
@@ -336,7 +422,10 @@ def test_the_browser_check_sees_a_missing_image(tiny, tmp_path):
     with Browser(_chromium()) as b:
         b.open((copy / "index.html").as_uri())
         assert any("load failed" in e for e in b.errors())
-        broken = b.evaluate("Array.from(document.images).filter(i => !i.complete || i.naturalWidth === 0).map(i => i.getAttribute('src'))")
+        broken = b.evaluate(
+            "Array.from(document.images).filter(i => !i.complete || i.naturalWidth === 0).map(i => "
+            "i.getAttribute('src'))"
+        )
         assert broken == ["figures/learning_curves.png"]
 
 
@@ -346,7 +435,16 @@ def test_pretrained_lagrangebench_models_replace_their_trainings(tiny, tmp_path)
     ldc2d GNS) belong to pairs this run does not have and are left alone."""
     root, _ = tiny
     pre = Path(__file__).parent / "data" / "lagrangebench"
-    where = ["--preset", "tiny", "--scenes", "tgv2d", "--data-dir", str(root / "datasets"), "--runs-dir", str(tmp_path / "runs")]
+    where = [
+        "--preset",
+        "tiny",
+        "--scenes",
+        "tgv2d",
+        "--data-dir",
+        str(root / "datasets"),
+        "--runs-dir",
+        str(tmp_path / "runs"),
+    ]
     planned = run_bench(["plan", *where, "--pretrained", str(pre)])
     assert planned.returncode == 0, planned.stderr[-2000:]
     assert "import tgv2d GNS baseline from" in planned.stdout and "train tgv2d" not in planned.stdout

@@ -66,7 +66,9 @@ def test_rollout_series_hold_the_rollout_and_the_truth(make_dataset, make_rollou
 
 def test_every_n_frames_of_a_dataset_trajectory(make_dataset, capsys):
     ds, _, _ = make_dataset("tgv2d", n_runs=4, n_frames=30)
-    assert main(["export", "vtk", str(ds), "--split", "train", "--trajectory", "1", "--every", "4", "--no-progress"]) == 0
+    assert (
+        main(["export", "vtk", str(ds), "--split", "train", "--trajectory", "1", "--every", "4", "--no-progress"]) == 0
+    )
     out = ds / "vtk_train_traj1"
     meta, ft = _meta(ds)
     with h5py.File(ds / "train.h5") as f:
@@ -141,9 +143,13 @@ def test_an_earlier_export_is_replaced(make_rollout, capsys):
     assert main(["export", "vtk", str(ro), "--no-progress"]) == 0
     assert main(["export", "vtk", str(ro), "--every", "4", "--no-progress"]) == 0
     assert sorted(p.name for p in (ro / "vtk_traj0").iterdir()) == [
-        "rollout_traj0.pvd", "rollout_traj0_00006.vtu", "rollout_traj0_00010.vtu",
-        "truth_traj0.pvd", "truth_traj0_00006.vtu", "truth_traj0_00010.vtu",
-    ]  # fmt: skip
+        "rollout_traj0.pvd",
+        "rollout_traj0_00006.vtu",
+        "rollout_traj0_00010.vtu",
+        "truth_traj0.pvd",
+        "truth_traj0_00006.vtu",
+        "truth_traj0_00010.vtu",
+    ]
 
 
 def test_an_interrupted_export_leaves_nothing(make_rollout, capsys, interrupt_after, tmp_path):

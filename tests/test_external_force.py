@@ -34,11 +34,17 @@ NOISE = 3e-4
 
 def _meta(case, dim, dt, write_every, bounds, vel_std=None):
     return {
-        "case": case, "dim": dim, "dt": dt, "write_every": write_every, "bounds": bounds,
+        "case": case,
+        "dim": dim,
+        "dt": dt,
+        "write_every": write_every,
+        "bounds": bounds,
         "periodic_boundary_conditions": [True, True, True],
-        "vel_mean": [0.0] * dim, "vel_std": vel_std or [1e-3] * dim,
-        "acc_mean": [0.0] * dim, "acc_std": [1e-4] * dim,
-    }  # fmt: skip
+        "vel_mean": [0.0] * dim,
+        "vel_std": vel_std or [1e-3] * dim,
+        "acc_mean": [0.0] * dim,
+        "acc_std": [1e-4] * dim,
+    }
 
 
 RPF2D_META = _meta("RPF", 2, 5e-4, 100, [[0.0, 1.0], [0.0, 2.0]], RPF2D_VEL_STD)
@@ -222,7 +228,12 @@ def test_input_feature_smoothed_by_default_and_switchable():
 # ---- e. round trip -------------------------------------------------------------------------------
 @pytest.mark.parametrize(
     "name, meta, smoothing",
-    [("rpf2d", RPF2D_META, "erf"), ("rpf2d", RPF2D_META, "kernel"), ("rpf3d", RPF3D_META, "erf"), ("dam2d", DAM2D_META, None)],
+    [
+        ("rpf2d", RPF2D_META, "erf"),
+        ("rpf2d", RPF2D_META, "kernel"),
+        ("rpf3d", RPF3D_META, "erf"),
+        ("dam2d", DAM2D_META, None),
+    ],
 )
 def test_round_trip(name, meta, smoothing):
     scene = get_scene(name)

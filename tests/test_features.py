@@ -61,8 +61,14 @@ def test_integrate_inverts_target_across_periodic_seam(unroll):
     traj = np.mod(traj, box).transpose(1, 0, 2).astype(np.float32)  # (N, T, dim)
     assert traj[0, frame - 1, 0] > 0.99 and traj[0, frame, 0] < 0.01  # the seam is crossed
 
-    meta = _metadata(dim=2, bounds=[[0.0, 1.0], [0.0, 2.0]], case="FOREIGN", pbc=[True, True],
-                     acc_mean=[1e-5, -2e-5], acc_std=[3e-4, 5e-4])  # fmt: skip
+    meta = _metadata(
+        dim=2,
+        bounds=[[0.0, 1.0], [0.0, 2.0]],
+        case="FOREIGN",
+        pbc=[True, True],
+        acc_mean=[1e-5, -2e-5],
+        acc_std=[3e-4, 5e-4],
+    )
     stats = normalization_stats(meta, noise_std=3e-4)
     disp, shift = box_space(box, periodic)
     target = target_acceleration(jnp.asarray(traj), stats, disp, ISL, unroll)
@@ -149,8 +155,9 @@ def test_bound_only_for_non_periodic_axes(case, dim, columns):
     last[3, 1] = hi[1] + 0.5  # far outside: clipped to -1
     pos = np.repeat(last[:, None], ISL, axis=1).astype(np.float32)
     pos[:, 0] += 0.01  # earlier frames must not matter
-    f = build_features(jnp.asarray(pos), jnp.zeros(n, jnp.int32), jnp.arange(n), jnp.arange(n),
-                       normalization_stats(meta), cfg)  # fmt: skip
+    f = build_features(
+        jnp.asarray(pos), jnp.zeros(n, jnp.int32), jnp.arange(n), jnp.arange(n), normalization_stats(meta), cfg
+    )
     if not columns:
         assert "bound" not in f
         return
@@ -182,8 +189,9 @@ def test_wall_distance_from_the_stored_layer_sees_the_wall_before_fluid_crosses_
     stats = normalization_stats(meta)
     plain = build_features(pos, ptype, idx, idx, stats, feature_config(meta, None))["bound"]
     assert np.all(np.asarray(plain)[fluid] == 1.0)
-    layered = build_features(pos, ptype, idx, idx, stats,
-                             feature_config(meta, None, wall_distance="wall_layer", wall_distance_reach=4.0))["bound"]  # fmt: skip
+    layered = build_features(
+        pos, ptype, idx, idx, stats, feature_config(meta, None, wall_distance="wall_layer", wall_distance_reach=4.0)
+    )["bound"]
     layered = np.asarray(layered)
     dx, r = float(meta["dx"]), float(meta["default_connectivity_radius"])
     lo, hi = np.asarray(meta["bounds"])[:, 0] + 2.5 * dx, np.asarray(meta["bounds"])[:, 1] - 2.5 * dx
@@ -206,11 +214,18 @@ def test_force_feature_from_scene():
     pos[:, :, 0] = 0.5
     pos[0, :, 1], pos[1, :, 1] = 0.4, 1.6
     pos[0, :-1, 1] = 1.6  # only the most recent frame counts
-    f = build_features(jnp.asarray(pos), jnp.zeros(2, jnp.int32), jnp.arange(2), jnp.arange(2),
-                       normalization_stats(meta), cfg)  # fmt: skip
+    f = build_features(
+        jnp.asarray(pos), jnp.zeros(2, jnp.int32), jnp.arange(2), jnp.arange(2), normalization_stats(meta), cfg
+    )
     np.testing.assert_allclose(np.asarray(f["force"]), [[1.0, 0.0], [-1.0, 0.0]])
-    assert "force" not in build_features(jnp.asarray(pos), jnp.zeros(2, jnp.int32), jnp.arange(2), jnp.arange(2),
-                                         normalization_stats(meta), feature_config(meta, None))  # fmt: skip
+    assert "force" not in build_features(
+        jnp.asarray(pos),
+        jnp.zeros(2, jnp.int32),
+        jnp.arange(2),
+        jnp.arange(2),
+        normalization_stats(meta),
+        feature_config(meta, None),
+    )
 
 
 # ---- 4. random-walk noise --------------------------------------------------------------------------
@@ -247,8 +262,9 @@ def test_random_walk_noise():
 
     again = np.asarray(random_walk_noise(key, jnp.asarray(pos), jnp.asarray(ptype), sigma, ISL, shift_fn=shift))
     np.testing.assert_array_equal(again, noisy)
-    other = np.asarray(random_walk_noise(jax.random.PRNGKey(8), jnp.asarray(pos), jnp.asarray(ptype), sigma, ISL,
-                                         shift_fn=shift))  # fmt: skip
+    other = np.asarray(
+        random_walk_noise(jax.random.PRNGKey(8), jnp.asarray(pos), jnp.asarray(ptype), sigma, ISL, shift_fn=shift)
+    )
     assert not np.array_equal(other[500:], noisy[500:])
 
 
@@ -263,8 +279,14 @@ def test_edges_padding_and_relative_displacement():
     pos = np.repeat(last[:, None], ISL, axis=1).astype(np.float32)
     senders = np.array([0, 1, 2, 3, 0, n, 2, n])
     receivers = np.array([1, 0, 3, 2, 0, 1, n, n])
-    f = build_features(jnp.asarray(pos), jnp.zeros(n, jnp.int32), jnp.asarray(senders), jnp.asarray(receivers),
-                       normalization_stats(meta), cfg)  # fmt: skip
+    f = build_features(
+        jnp.asarray(pos),
+        jnp.zeros(n, jnp.int32),
+        jnp.asarray(senders),
+        jnp.asarray(receivers),
+        normalization_stats(meta),
+        cfg,
+    )
     rel = np.asarray(f["rel_disp"])
     dist = np.asarray(f["rel_dist"])
     assert rel.shape == (8, 3) and dist.shape == (8, 1)
@@ -282,8 +304,9 @@ def test_edges_padding_and_relative_displacement():
 
     # the self-edge's zero distance has a finite gradient (safe norm)
     def total(p):
-        return build_features(p, jnp.zeros(n, jnp.int32), jnp.asarray(senders), jnp.asarray(receivers),
-                              normalization_stats(meta), cfg)["rel_dist"].sum()  # fmt: skip
+        return build_features(
+            p, jnp.zeros(n, jnp.int32), jnp.asarray(senders), jnp.asarray(receivers), normalization_stats(meta), cfg
+        )["rel_dist"].sum()
 
     assert np.all(np.isfinite(np.asarray(jax.grad(total)(jnp.asarray(pos)))))
 
@@ -302,12 +325,16 @@ def test_feature_config_is_static_and_jittable():
 
 @pytest.mark.parametrize(
     "case, dim, pbc, scene_axes, lagrangebench_axes",
-    [("LDC", 2, [True, True, True], (False, False), (True, True)),         # LagrangeBench's published LDC2D
-     ("LDC", 3, [False, False, True], (False, False, True), (True, True, True)),  # ours: walls x, y; z periodic
-     ("LDC", 2, [False, False], (False, False), (False, False)),            # ours: honest flags
-     ("TGV", 2, [True, True, True], (True, True), (True, True))],
+    [
+        ("LDC", 2, [True, True, True], (False, False), (True, True)),  # LagrangeBench's published LDC2D
+        ("LDC", 3, [False, False, True], (False, False, True), (True, True, True)),  # ours: walls x, y; z periodic
+        ("LDC", 2, [False, False], (False, False), (False, False)),  # ours: honest flags
+        ("TGV", 2, [True, True, True], (True, True), (True, True)),
+    ],
 )
-def test_lagrangebench_feature_periodicity_reads_the_flags_as_lagrangebench(case, dim, pbc, scene_axes, lagrangebench_axes):
+def test_lagrangebench_feature_periodicity_reads_the_flags_as_lagrangebench(
+    case, dim, pbc, scene_axes, lagrangebench_axes
+):
     """LagrangeBench wraps every axis as soon as one flag is periodic and builds `bound` only when
     none is: an imported LagrangeBench model must see those inputs; the scene mode keeps walls."""
     from bench.data.metadata import model_periodicity

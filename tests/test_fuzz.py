@@ -42,11 +42,22 @@ def fuzz(n: int) -> settings:
 
 
 # JSON / YAML values: scalars of every kind (NaN, inf, huge integers, text), nested a little
-SCALARS = (st.none() | st.booleans() | st.integers(-(2**70), 2**70) | st.floats() | st.text(max_size=6)
-           | st.sampled_from([0, 1, 2, 3, -1, 0.5, 1e308, -0.0]))  # fmt: skip
-VALUES = st.recursive(SCALARS, lambda inner: st.lists(inner, max_size=4) | st.dictionaries(st.text(max_size=5), inner, max_size=3),
-                      max_leaves=10)  # fmt: skip
-NUMBER_LISTS = st.lists(st.floats() | st.integers(-5, 5), max_size=4) | st.lists(st.lists(st.floats(), max_size=3), max_size=4)
+SCALARS = (
+    st.none()
+    | st.booleans()
+    | st.integers(-(2**70), 2**70)
+    | st.floats()
+    | st.text(max_size=6)
+    | st.sampled_from([0, 1, 2, 3, -1, 0.5, 1e308, -0.0])
+)
+VALUES = st.recursive(
+    SCALARS,
+    lambda inner: st.lists(inner, max_size=4) | st.dictionaries(st.text(max_size=5), inner, max_size=3),
+    max_leaves=10,
+)
+NUMBER_LISTS = st.lists(st.floats() | st.integers(-5, 5), max_size=4) | st.lists(
+    st.lists(st.floats(), max_size=3), max_size=4
+)
 DELETE = object()
 
 
@@ -101,8 +112,15 @@ def check_metadata(folder: Path) -> None:
 
 
 @fuzz(300)
-@given(edits=st.lists(st.tuples(st.sampled_from([*REQUIRED_KEYS, "case", "bench", "sequence_length_train"]) | st.text(max_size=4),
-                                st.just(DELETE) | VALUES | NUMBER_LISTS), max_size=4))  # fmt: skip
+@given(
+    edits=st.lists(
+        st.tuples(
+            st.sampled_from([*REQUIRED_KEYS, "case", "bench", "sequence_length_train"]) | st.text(max_size=4),
+            st.just(DELETE) | VALUES | NUMBER_LISTS,
+        ),
+        max_size=4,
+    )
+)
 def test_metadata_with_random_keys_types_and_values(base, scratch, edits):
     meta = copy.deepcopy(base["metadata"])
     for key, value in edits:
@@ -116,11 +134,18 @@ def test_metadata_with_random_keys_types_and_values(base, scratch, edits):
 
 
 @fuzz(200)
-@given(cut=st.floats(0, 1), noise=st.binary(max_size=64), mode=st.sampled_from(["truncate", "append", "replace", "bytes"]))
+@given(
+    cut=st.floats(0, 1), noise=st.binary(max_size=64), mode=st.sampled_from(["truncate", "append", "replace", "bytes"])
+)
 def test_metadata_file_with_damaged_bytes(base, scratch, cut, noise, mode):
     text = json.dumps(base["metadata"]).encode()
     i = int(cut * len(text))
-    data = {"truncate": text[:i], "append": text + noise, "replace": text[:i] + noise + text[i + len(noise):], "bytes": noise}[mode]
+    data = {
+        "truncate": text[:i],
+        "append": text + noise,
+        "replace": text[:i] + noise + text[i + len(noise) :],
+        "bytes": noise,
+    }[mode]
     folder = scratch()
     (folder / "metadata.json").write_bytes(data)
     check_metadata(folder)
@@ -141,8 +166,11 @@ def check_split(folder: Path) -> None:
 
 
 @fuzz(300)
-@given(cut=st.floats(0, 1), flips=st.lists(st.tuples(st.floats(0, 1), st.integers(1, 255)), max_size=6),
-       mode=st.sampled_from(["truncate", "flip", "both"]))  # fmt: skip
+@given(
+    cut=st.floats(0, 1),
+    flips=st.lists(st.tuples(st.floats(0, 1), st.integers(1, 255)), max_size=6),
+    mode=st.sampled_from(["truncate", "flip", "both"]),
+)
 def test_split_file_truncated_or_with_flipped_bytes(base, scratch, cut, flips, mode):
     data = bytearray(base["train"])
     if mode in ("flip", "both"):
@@ -158,8 +186,10 @@ def test_split_file_truncated_or_with_flipped_bytes(base, scratch, cut, flips, m
 DTYPES = st.sampled_from([np.float32, np.float64, np.float16, np.int32, np.uint8, np.bool_, np.int64])
 SHAPES = hnp.array_shapes(min_dims=0, max_dims=4, min_side=0, max_side=4)
 ARRAYS = st.tuples(DTYPES, SHAPES).flatmap(lambda ds: hnp.arrays(ds[0], ds[1]))
-TRAJ = st.fixed_dictionaries({}, optional={"position": ARRAYS | st.text(max_size=3), "particle_type": ARRAYS | st.integers(-3, 6),
-                                           "extra": ARRAYS})  # fmt: skip
+TRAJ = st.fixed_dictionaries(
+    {},
+    optional={"position": ARRAYS | st.text(max_size=3), "particle_type": ARRAYS | st.integers(-3, 6), "extra": ARRAYS},
+)
 
 
 @st.composite
@@ -204,9 +234,18 @@ def check_spec(path: Path, block) -> None:
 
 
 @fuzz(300)
-@given(edits=st.lists(st.tuples(st.sampled_from(sorted(SPEC_KEYS)) | st.text(max_size=4),
-                                st.just(DELETE) | VALUES | NUMBER_LISTS | st.lists(st.sampled_from(["gns", "segnn", "tgv2d", "x"]), max_size=3)),
-                      max_size=4))  # fmt: skip
+@given(
+    edits=st.lists(
+        st.tuples(
+            st.sampled_from(sorted(SPEC_KEYS)) | st.text(max_size=4),
+            st.just(DELETE)
+            | VALUES
+            | NUMBER_LISTS
+            | st.lists(st.sampled_from(["gns", "segnn", "tgv2d", "x"]), max_size=3),
+        ),
+        max_size=4,
+    )
+)
 def test_experiment_spec_with_random_keys_and_values(scratch, edits):
     block = dict(GOOD_BLOCK)
     for key, value in edits:
@@ -220,7 +259,11 @@ def test_experiment_spec_with_random_keys_and_values(scratch, edits):
 
 
 @fuzz(200)
-@given(doc=VALUES | st.text(max_size=40) | st.dictionaries(st.sampled_from(["presets", "x"]), VALUES | st.dictionaries(st.just("tiny"), VALUES)))
+@given(
+    doc=VALUES
+    | st.text(max_size=40)
+    | st.dictionaries(st.sampled_from(["presets", "x"]), VALUES | st.dictionaries(st.just("tiny"), VALUES))
+)
 def test_experiment_spec_with_a_random_document(scratch, doc):
     path = scratch() / "spec.yaml"
     path.write_text(doc if isinstance(doc, str) else yaml.safe_dump(doc))
@@ -251,7 +294,9 @@ def test_relaxation_parameters(loops, alpha, beta):
 # train_config's own arguments (preset, model, scene, spec) are not overrides
 FIELDS = sorted(f.name for f in dataclasses.fields(TrainConfig) if f.name != "model")
 TRAIN_SPEC = load_train_spec()
-NAMES = st.sampled_from(FIELDS) | st.text(min_size=1, max_size=5).filter(lambda k: k not in ("preset", "model", "scene", "spec"))
+NAMES = st.sampled_from(FIELDS) | st.text(min_size=1, max_size=5).filter(
+    lambda k: k not in ("preset", "model", "scene", "spec")
+)
 
 
 @fuzz(300)

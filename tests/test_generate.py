@@ -16,8 +16,9 @@ from bench.sph.solver import SPHSolver
 def small(name, n_trajectories, n_frames=12, skip=0):
     """A scene with a test preset smaller than `tiny`, so generation runs in seconds."""
     scene = get_scene(name)
-    preset = dataclasses.replace(scene.preset("tiny"), n_trajectories=n_trajectories, n_frames=n_frames,
-                                 skip_first_n_frames=skip, relax_steps=40)  # fmt: skip
+    preset = dataclasses.replace(
+        scene.preset("tiny"), n_trajectories=n_trajectories, n_frames=n_frames, skip_first_n_frames=skip, relax_steps=40
+    )
     return dataclasses.replace(scene, presets={"tiny": preset})
 
 
@@ -70,7 +71,7 @@ def test_interrupted_generation_resumes_without_recomputing(tmp_path, monkeypatc
     assert not folder.exists(), "an interrupted generation must not leave a dataset folder"
     assert len(list(work_folder(folder).rglob("segment_*.npz"))) == 3  # frame 0, 4 and 8
 
-    calls["n"] = -10**9  # no more interruptions; count the frames computed on resume
+    calls["n"] = -(10**9)  # no more interruptions; count the frames computed on resume
     resumed = generate_scene(scene, opts)
     frames_after_resume = calls["n"] + 10**9
     assert frames_after_resume == (3 + 14 - 1) - 8  # only frames 9..16; relaxation not redone

@@ -15,8 +15,12 @@ from bench.reports.tables import all_tables, pareto_front
 
 
 def metrics(mse, sink, ekin, diverged=0):
-    return {"mse": {"mean": mse}, "sinkhorn": {"mean": sink}, "ekin": {"mean": ekin},
-            "diverged": {"count": diverged, "first_step": 7 if diverged else None, "n_trajectories": 4}}  # fmt: skip
+    return {
+        "mse": {"mean": mse},
+        "sinkhorn": {"mean": sink},
+        "ekin": {"mean": ekin},
+        "diverged": {"count": diverged, "first_step": 7 if diverged else None, "n_trajectories": 4},
+    }
 
 
 def test_spec_derives_variants_chains_and_rows_from_the_scenes():
@@ -35,7 +39,10 @@ def test_spec_derives_variants_chains_and_rows_from_the_scenes():
 
 def test_spec_errors_name_the_problem(tmp_path):
     bad = tmp_path / "spec.yaml"
-    bad.write_text("presets:\n  tiny:\n    models: [gns]\n    alpha_grid: [0.01]\n    loops_grid: [3]\n    beta_grid: []\n    colour: red\n")
+    bad.write_text(
+        "presets:\n  tiny:\n    models: [gns]\n    alpha_grid: [0.01]\n    loops_grid: [3]\n    beta_grid: []\n  "
+        "  colour: red\n"
+    )
     with pytest.raises(ValueError, match="unknown key.*colour"):
         load_benchmark_spec("tiny", bad)
     bad.write_text("presets:\n  tiny:\n    alpha_grid: [-0.01]\n    loops_grid: [3]\n    beta_grid: []\n")
@@ -47,7 +54,11 @@ def test_spec_errors_name_the_problem(tmp_path):
 
 def test_score_and_selection_exclude_diverged_and_prefer_the_geometric_mean():
     a, b, c = RelaxParams(1, 0.01), RelaxParams(1, 0.02), RelaxParams(1, 0.03)
-    cands = [(a, metrics(1e-2, 1e-6, 1e-4)), (b, metrics(1e-2, 1e-8, 1e-4)), (c, metrics(1e-5, 1e-10, 1e-8, diverged=1))]
+    cands = [
+        (a, metrics(1e-2, 1e-6, 1e-4)),
+        (b, metrics(1e-2, 1e-8, 1e-4)),
+        (c, metrics(1e-5, 1e-10, 1e-8, diverged=1)),
+    ]
     chosen, s = tuning.best(cands)
     assert chosen == b and s == pytest.approx((-2 - 8 - 4) / 3)
     assert tuning.score(metrics(1, 1, 1, diverged=2)) == math.inf
@@ -69,7 +80,12 @@ def test_the_margin_keeps_a_choice_whose_doubled_alpha_survives():
     assert chosen == RelaxParams(1, 0.02) and math.isfinite(s) and why == "2x alpha (0.04 at 1 loop) survives"
     assert tuning.largest_surviving_alpha(results, 1) == (0.04, True)
     # a probe never becomes the choice, even when it scores best
-    assert tuning.best_with_margin([(p, metrics(1e-9 if p.alpha == 0.04 else 1e-2, 1e-6, 1e-4)) for p in runs], grid, 2.0)[0].alpha != 0.04
+    assert (
+        tuning.best_with_margin([(p, metrics(1e-9 if p.alpha == 0.04 else 1e-2, 1e-6, 1e-4)) for p in runs], grid, 2.0)[
+            0
+        ].alpha
+        != 0.04
+    )
     # no surviving candidate keeps the margin: the best surviving one, and Table 3 says so
     no_margin = [(p, metrics(1e-3, 1e-6, 1e-4, diverged=int(p.alpha >= 0.02))) for p in runs]
     chosen, _, why = tuning.best_with_margin(no_margin, grid, 2.0)
@@ -90,8 +106,16 @@ def test_tuning_chain_with_a_stability_limit_keeps_the_margin_through_the_loops_
             out = {}
             for c, ps in candidates.items():
                 seen.extend(ps)
-                out[c] = [(p, metrics(1e-3 / (1 + 100 * p.loops * p.alpha), 1e-6, 1e-4,
-                                      diverged=int(p.loops * p.alpha > 0.13)), {}) for p in ps]  # fmt: skip
+                out[c] = [
+                    (
+                        p,
+                        metrics(
+                            1e-3 / (1 + 100 * p.loops * p.alpha), 1e-6, 1e-4, diverged=int(p.loops * p.alpha > 0.13)
+                        ),
+                        {},
+                    )
+                    for p in ps
+                ]
             return out
 
         return wave
@@ -105,12 +129,28 @@ def test_tuning_chain_with_a_stability_limit_keeps_the_margin_through_the_loops_
     # alpha 0.03 keeps its margin at 1 loop (0.06); 3 loops at 0.03 survive (0.09) but not at 0.06
     assert (p.loops, p.alpha) == (1, 0.03) and RelaxParams(3, 0.06) in seen
     assert ch.margin == "2x alpha (0.06 at 1 loop) survives" and ch.alpha_limit == "0.06 (none tried diverged)"
-    unguarded = Pipeline(dataclasses.replace(spec, alpha_margin=1.0), tmp_path / "r2", tmp_path / "data", echo=lambda _: None)
+    unguarded = Pipeline(
+        dataclasses.replace(spec, alpha_margin=1.0), tmp_path / "r2", tmp_path / "data", echo=lambda _: None
+    )
     (free,) = unguarded.tune(fake_wave([])).values()
     assert (free.p.loops, free.p.alpha) == (3, 0.03)
-    res = {"tune_models": ["gns"], "alpha_margin": 2.0, "tuning": [{"scene": "tgv2d", "model": "gns", "variant": "baseline",
-           "p": dataclasses.asdict(p), "nu": None, "nu_reason": "", "margin": ch.margin, "alpha_limit": ch.alpha_limit,
-           "trace": ch.trace}]}  # fmt: skip
+    res = {
+        "tune_models": ["gns"],
+        "alpha_margin": 2.0,
+        "tuning": [
+            {
+                "scene": "tgv2d",
+                "model": "gns",
+                "variant": "baseline",
+                "p": dataclasses.asdict(p),
+                "nu": None,
+                "nu_reason": "",
+                "margin": ch.margin,
+                "alpha_limit": ch.alpha_limit,
+                "trace": ch.trace,
+            }
+        ],
+    }
     t3 = table3(res)
     assert t3.rows[0][6] == ch.margin and "2x its α" in t3.notes
 
@@ -120,13 +160,43 @@ def test_training_table_says_which_models_hold_the_horizon(tmp_path):
     from bench.reports.tables import training_table
 
     curve = [{"step": 100 * k, "val_loss": 1e-3 / k, "wall_s": 10.0 * k} for k in (1, 2, 3)]
-    res = {"preset": "cpu", "trainings": [
-        {"scene": "ldc2d", "model": "gns", "variant": "baseline", "architecture": "GNS-5-64", "steps": 300,
-         "train_wall_s": 31.0, "best_val_loss": 3.3e-4, "best_step": 300, "eval_rollout_steps": 20, "eval_history": curve,
-         "valid_horizon": 100, "valid_trajectories": 2, "valid_diverged": 1, "valid_first_diverged": 41},
-        {"scene": "dam2d", "model": "segnn", "variant": "g", "architecture": "SEGNN-3-32", "steps": 200,
-         "train_wall_s": 12.0, "best_val_loss": None, "best_step": -1, "eval_rollout_steps": 20, "eval_history": [],
-         "valid_horizon": 195, "valid_trajectories": None, "valid_diverged": None, "valid_first_diverged": None}]}  # fmt: skip
+    res = {
+        "preset": "cpu",
+        "trainings": [
+            {
+                "scene": "ldc2d",
+                "model": "gns",
+                "variant": "baseline",
+                "architecture": "GNS-5-64",
+                "steps": 300,
+                "train_wall_s": 31.0,
+                "best_val_loss": 3.3e-4,
+                "best_step": 300,
+                "eval_rollout_steps": 20,
+                "eval_history": curve,
+                "valid_horizon": 100,
+                "valid_trajectories": 2,
+                "valid_diverged": 1,
+                "valid_first_diverged": 41,
+            },
+            {
+                "scene": "dam2d",
+                "model": "segnn",
+                "variant": "g",
+                "architecture": "SEGNN-3-32",
+                "steps": 200,
+                "train_wall_s": 12.0,
+                "best_val_loss": None,
+                "best_step": -1,
+                "eval_rollout_steps": 20,
+                "eval_history": [],
+                "valid_horizon": 195,
+                "valid_trajectories": None,
+                "valid_diverged": None,
+                "valid_first_diverged": None,
+            },
+        ],
+    }
     t = training_table(res)
     assert t.header[4] == "best validation MSE_20 @ step"
     assert t.rows[0] == ["2D LDC", "GNS-5-64", 300, "31", "3.3e-04 @ 300", "1/2 (first diverged@41) over 100"]
@@ -176,20 +246,65 @@ def test_pareto_front():
 
 
 def _results(diverged=False, failed=False):
-    summary = {"n_steps": 10, "metrics": {**metrics(1e-3, 2e-6, 3e-5, diverged=int(diverged)), "rho_mae": {"mean": 0.01},
-                                          "dirichlet": {"mean": 0.5}, "chamfer": {"mean": 0.02}, "mse_fluid": {"mean": 1e-3}},
-               "timing": {"step_s_median": 0.01, "relax_share": 0.1}}  # fmt: skip
-    rows = [{"scene": "tgv2d", "model": "gns", "variant": "baseline", "relax_kind": "none", "label": "GNS",
-             "relax": {"loops": 0, "alpha": 0.0, "beta": 0.0}, "key": "a", "status": "failed" if failed else "done",
-             "summary": None if failed else summary},
-            {"scene": "tgv2d", "model": "gns", "variant": "baseline", "relax_kind": "p", "label": "GNS_p",
-             "relax": {"loops": 3, "alpha": 0.02, "beta": 0.0}, "key": "b", "status": "done", "summary": summary}]  # fmt: skip
-    trace = [{"step": "baseline", "relax": {"loops": 0, "alpha": 0, "beta": 0}, "score": -4.0, "step_s": 0.01},
-             {"step": "alpha", "relax": {"loops": 1, "alpha": 0.02, "beta": 0}, "score": None, "step_s": 0.012}]  # fmt: skip
-    return {"preset": "tiny", "scenes": ["tgv2d"], "models": ["gns"], "tune_models": ["gns"], "rows": rows,
-            "tuning": [{"scene": "tgv2d", "model": "gns", "variant": "baseline", "p": {"loops": 3, "alpha": 0.02, "beta": 0.0},
-                        "nu": None, "nu_reason": "no gain", "trace": trace}],
-            "timing": [], "solver_ms_per_frame": {}}  # fmt: skip
+    summary = {
+        "n_steps": 10,
+        "metrics": {
+            **metrics(1e-3, 2e-6, 3e-5, diverged=int(diverged)),
+            "rho_mae": {"mean": 0.01},
+            "dirichlet": {"mean": 0.5},
+            "chamfer": {"mean": 0.02},
+            "mse_fluid": {"mean": 1e-3},
+        },
+        "timing": {"step_s_median": 0.01, "relax_share": 0.1},
+    }
+    rows = [
+        {
+            "scene": "tgv2d",
+            "model": "gns",
+            "variant": "baseline",
+            "relax_kind": "none",
+            "label": "GNS",
+            "relax": {"loops": 0, "alpha": 0.0, "beta": 0.0},
+            "key": "a",
+            "status": "failed" if failed else "done",
+            "summary": None if failed else summary,
+        },
+        {
+            "scene": "tgv2d",
+            "model": "gns",
+            "variant": "baseline",
+            "relax_kind": "p",
+            "label": "GNS_p",
+            "relax": {"loops": 3, "alpha": 0.02, "beta": 0.0},
+            "key": "b",
+            "status": "done",
+            "summary": summary,
+        },
+    ]
+    trace = [
+        {"step": "baseline", "relax": {"loops": 0, "alpha": 0, "beta": 0}, "score": -4.0, "step_s": 0.01},
+        {"step": "alpha", "relax": {"loops": 1, "alpha": 0.02, "beta": 0}, "score": None, "step_s": 0.012},
+    ]
+    return {
+        "preset": "tiny",
+        "scenes": ["tgv2d"],
+        "models": ["gns"],
+        "tune_models": ["gns"],
+        "rows": rows,
+        "tuning": [
+            {
+                "scene": "tgv2d",
+                "model": "gns",
+                "variant": "baseline",
+                "p": {"loops": 3, "alpha": 0.02, "beta": 0.0},
+                "nu": None,
+                "nu_reason": "no gain",
+                "trace": trace,
+            }
+        ],
+        "timing": [],
+        "solver_ms_per_frame": {},
+    }
 
 
 def test_table3_marks_a_choice_on_the_edge_of_its_grid():
@@ -221,15 +336,18 @@ def test_tables_flag_divergence_and_failures_never_nan():
     assert ratio[("GNS_p / GNS", "Sinkhorn")][3] == f"{1.7e-8 / 5.4e-7:.2f}"
 
 
-@pytest.mark.parametrize("paper, ours, diverged, verdict", [
-    (0.5, 0.6, False, "reproduced"),            # log sizes 0.22 vs 0.30: more than half
-    (0.01, 0.71, False, "weaker"),              # the right way, but 0.15 of the paper's 2 decades
-    (0.5, 1.05, False, "NOT reproduced"),       # no change where the paper halves
-    (0.5, 2.0, False, "NOT reproduced"),        # the other way
-    (0.5, 0.01, False, "reproduced"),           # a stronger effect still reproduces
-    (1.02, 0.5, False, "paper: no change; ours lower"),
-    (0.5, 0.4, True, "diverged"),               # means over different steps: not compared
-])
+@pytest.mark.parametrize(
+    "paper, ours, diverged, verdict",
+    [
+        (0.5, 0.6, False, "reproduced"),  # log sizes 0.22 vs 0.30: more than half
+        (0.01, 0.71, False, "weaker"),  # the right way, but 0.15 of the paper's 2 decades
+        (0.5, 1.05, False, "NOT reproduced"),  # no change where the paper halves
+        (0.5, 2.0, False, "NOT reproduced"),  # the other way
+        (0.5, 0.01, False, "reproduced"),  # a stronger effect still reproduces
+        (1.02, 0.5, False, "paper: no change; ours lower"),
+        (0.5, 0.4, True, "diverged"),  # means over different steps: not compared
+    ],
+)
 def test_finding_verdicts_weigh_direction_and_size(paper, ours, diverged, verdict):
     from bench.reports.tables import finding_verdict
 
@@ -284,14 +402,23 @@ def test_plan_for_the_paper_preset_lists_the_full_grid(tmp_path):
     alphas = {e["run"].split()[-1] for e in stages["tune alpha"]}
     assert alphas == {f"l1_a{a:g}" for a in (0.001, 0.002, 0.005, 0.01, 0.02, 0.03, 0.05)}
     assert len(stages["tune alpha"]) == 7 * len(spec.chains()) and len(spec.chains()) == 9
-    assert all("loops [3, 5, 7, 10]" in e["run"] and "beta [0.1, 0.2, 0.5, 1.0]" in e["run"] for e in stages["tune loops, beta"])
+    assert all(
+        "loops [3, 5, 7, 10]" in e["run"] and "beta [0.1, 0.2, 0.5, 1.0]" in e["run"]
+        for e in stages["tune loops, beta"]
+    )
     rows = [e["run"] for e in stages["evaluate"] if e["run"].startswith("test")]
     assert "test rpf2d GNS_g,p,ν" in rows and "test dam2d SEGNN_g,p" in rows
-    assert all(e["est_s"] > 0 for e in entries) and all(e["status"] == "pending" or e["status"].startswith("after") for e in entries)
+    assert all(e["est_s"] > 0 for e in entries) and all(
+        e["status"] == "pending" or e["status"].startswith("after") for e in entries
+    )
     # Table 4's runs are a stage of their own (run in-process, one at a time, whatever the executor)
     # (2 models x 4 loop counts per scene, and the SPH solver's own time for the speed-up column)
-    assert len(stages["timing"]) == len(spec.timing_scenes()) * (2 * 4 + 1) and all(e["run"].startswith("timing") for e in stages["timing"])
-    assert sorted(e["run"] for e in stages["timing"] if "solver" in e["run"]) == [f"timing SPH solver {s}" for s in sorted(spec.timing_scenes())]
+    assert len(stages["timing"]) == len(spec.timing_scenes()) * (2 * 4 + 1) and all(
+        e["run"].startswith("timing") for e in stages["timing"]
+    )
+    assert sorted(e["run"] for e in stages["timing"] if "solver" in e["run"]) == [
+        f"timing SPH solver {s}" for s in sorted(spec.timing_scenes())
+    ]
     gns_train = [e for e in stages["train"] if "GNS-10-128" in e["run"]]
     assert gns_train and all("500000 steps" in e["run"] for e in gns_train)
 
@@ -319,10 +446,13 @@ def test_plan_lists_the_next_tuning_step_by_key_once_the_step_before_is_stored(t
     assert all(e["status"] == "done" for e in by_stage["tune baseline"] + by_stage["tune alpha"])
     loops = by_stage["tune loops"]
     # then the probes at 2 x alpha for the loop counts (1 loop at 0.06 is the alpha step's probe)
-    assert [e["run"].split()[-1] for e in loops] == (["l1_a0.03"] + [f"l{n}_a0.03" for n in spec.loops_grid]
-                                                    + [f"l{n}_a0.06" for n in spec.loops_grid])  # fmt: skip
+    assert [e["run"].split()[-1] for e in loops] == (
+        ["l1_a0.03"] + [f"l{n}_a0.03" for n in spec.loops_grid] + [f"l{n}_a0.06" for n in spec.loops_grid]
+    )
     # loops = 1 at that alpha is the alpha step's own run (same key), the others are to run
-    assert all(e["key"] for e in loops) and [e["status"] for e in loops] == ["done"] + ["pending"] * 2 * len(spec.loops_grid)
+    assert all(e["key"] for e in loops) and [e["status"] for e in loops] == ["done"] + ["pending"] * 2 * len(
+        spec.loops_grid
+    )
     assert [e["status"] for e in by_stage["tune beta"]] == ["after loops"] and "tune loops, beta" not in by_stage
     assert {e["status"] for e in by_stage["evaluate"] if "_p" in e["run"]} == {"after tuning"}
 
@@ -338,7 +468,6 @@ def test_cached_simulators_are_dropped_when_memory_mappings_crowd(monkeypatch):
     assert tasks.release_compiled_if_crowded() and not tasks._SIMULATORS
 
 
-
 def test_a_training_task_checks_memory_mappings_before_and_at_each_validation(make_dataset, tmp_path, monkeypatch):
     # a pool worker trains one model after another; the check runs before the training and at
     # each of its validations (here 2), not only before evaluations
@@ -346,9 +475,20 @@ def test_a_training_task_checks_memory_mappings_before_and_at_each_validation(ma
     from bench.train.config import TrainConfig
 
     folder, _, _ = make_dataset("tgv2d", n_runs=4, n_frames=20)
-    cfg = TrainConfig(latent_size=8, num_mp_steps=1, noise_std=0.0, step_max=4, eval_every=2, eval_n_trajs=1,
-                      eval_rollout_steps=2, checkpoint_every=0, log_every=0, pushforward_steps=(-1,),
-                      pushforward_unrolls=(0,), pushforward_probs=(1,))  # fmt: skip
+    cfg = TrainConfig(
+        latent_size=8,
+        num_mp_steps=1,
+        noise_std=0.0,
+        step_max=4,
+        eval_every=2,
+        eval_n_trajs=1,
+        eval_rollout_steps=2,
+        checkpoint_every=0,
+        log_every=0,
+        pushforward_steps=(-1,),
+        pushforward_unrolls=(0,),
+        pushforward_probs=(1,),
+    )
     task = tasks.make_task("train", {"train_config": cfg.to_dict()}, dataset=folder, checkpoints=tmp_path / "ckpt")
     checks = []
     monkeypatch.setattr(tasks, "release_compiled_if_crowded", lambda: checks.append(True) or False)
@@ -377,8 +517,14 @@ def test_compiled_executables_persist_beside_the_run_store(tmp_path, from_env):
     if from_env:  # an explicit JAX_COMPILATION_CACHE_DIR wins over the run store's folder
         expected = tmp_path / "shared_cache"
         env["JAX_COMPILATION_CACHE_DIR"] = str(expected)
-    out = subprocess.run([sys.executable, "-c", CACHE_PROBE, str(tmp_path / "runs")], env=env, capture_output=True,
-                         text=True, timeout=120, check=True)  # fmt: skip
+    out = subprocess.run(
+        [sys.executable, "-c", CACHE_PROBE, str(tmp_path / "runs")],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=True,
+    )
     assert out.stdout.strip() == str(expected)
     assert any(expected.iterdir()), f"no cache entry written under {expected}"
     assert from_env != (tmp_path / "runs" / "xla_cache").exists()
@@ -392,9 +538,13 @@ def test_timing_runs_alone_in_the_main_process_whatever_the_executor(tmp_path, m
         name, parallelism = "pool", 2
 
     spec = load_benchmark_spec("tiny")
-    pipe = Pipeline(spec, tmp_path / "runs", tmp_path / "data", tmp_path / "reports", executor=Pool(), echo=lambda _: None)
+    pipe = Pipeline(
+        spec, tmp_path / "runs", tmp_path / "data", tmp_path / "reports", executor=Pool(), echo=lambda _: None
+    )
     calls = []
-    monkeypatch.setattr(pipe, "run_stage", lambda name, tasks, executor=None: calls.append((name, executor, tasks)) or {})
+    monkeypatch.setattr(
+        pipe, "run_stage", lambda name, tasks, executor=None: calls.append((name, executor, tasks)) or {}
+    )
     pipe.evaluate_test_rows({})
     stages = {name: (executor, tasks) for name, executor, tasks in calls}
     assert set(stages) == {"evaluate", "timing"}
@@ -414,8 +564,14 @@ def test_html_marks_diverged_values_not_notes_that_mention_divergence():
 
     from bench.reports.tables import Table
 
-    shown = pd.DataFrame({"MSE_n": ["3.2e-03 diverged@14 (2/2)", "1.0e-03"], "verdict": ["diverged: not compared", "reproduced"],
-                          "largest surviving α": ["0.06 (none tried diverged)", "failed"]}, dtype=object)  # fmt: skip
+    shown = pd.DataFrame(
+        {
+            "MSE_n": ["3.2e-03 diverged@14 (2/2)", "1.0e-03"],
+            "verdict": ["diverged: not compared", "reproduced"],
+            "largest surviving α": ["0.06 (none tried diverged)", "failed"],
+        },
+        dtype=object,
+    )
     html = Table("t", "T", pd.DataFrame({"MSE_n": [3.2e-3, 1e-3]}), shown).html("t")
     cells = [c.split(">", 1) for c in html.split("<td")[1:]]
     classes = {text.split("</td>")[0].strip(): attrs for attrs, text in cells}

@@ -26,8 +26,8 @@ for _ in range(20):
 # first calls (XLA may free a call's buffers while the next one allocates) and then serves a call
 # without faulting, while under glibc's defaults every call maps its temporaries afresh
 faults = min(per_call[10:])
-child = subprocess.run([sys.executable, "-c", "import bench; from bench.host_allocator import configure_host_allocator as c; print(c())"],
-                       capture_output=True, text=True, check=True).stdout.strip()
+probe = "import bench; from bench.host_allocator import configure_host_allocator as c; print(c())"
+child = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True).stdout.strip()
 print(json.dumps({"setting": configure_host_allocator(), "faults_per_call": faults,
                   "tunables": os.environ.get("GLIBC_TUNABLES", ""), "child": child}))
 """
@@ -53,13 +53,22 @@ def test_freed_buffers_are_reused_and_children_start_on_huge_pages():
 def test_existing_tunables_are_kept():
     env = {**os.environ, "GLIBC_TUNABLES": "glibc.malloc.tcache_count=7"}
     env.pop("BENCH_HOST_ALLOCATOR", None)
-    out = subprocess.run([sys.executable, "-c", "import os, bench; print(os.environ['GLIBC_TUNABLES'])"], env=env,
-                         capture_output=True, text=True, check=True)  # fmt: skip
+    out = subprocess.run(
+        [sys.executable, "-c", "import os, bench; print(os.environ['GLIBC_TUNABLES'])"],
+        env=env,
+        capture_output=True,
+        text=True,
+        check=True,
+    )
     assert out.stdout.strip() == "glibc.malloc.tcache_count=7:glibc.malloc.hugetlb=1"
 
 
 def test_an_unknown_setting_names_the_variable_and_the_choices():
-    out = subprocess.run([sys.executable, "-c", "import bench"], env={**os.environ, "BENCH_HOST_ALLOCATOR": "fast"},
-                         capture_output=True, text=True)  # fmt: skip
+    out = subprocess.run(
+        [sys.executable, "-c", "import bench"],
+        env={**os.environ, "BENCH_HOST_ALLOCATOR": "fast"},
+        capture_output=True,
+        text=True,
+    )
     assert out.returncode != 0
     assert "BENCH_HOST_ALLOCATOR='fast'" in out.stderr and "'system'" in out.stderr

@@ -54,14 +54,38 @@ FIXTURE_SCRIPT = Path(__file__).parents[1] / "benchmarks" / "make_lagrangebench_
 
 # what benchmarks/make_lagrangebench_fixture.py asked LagrangeBench for (its FIXTURES)
 EXPECTED_SETTINGS = {
-    "gns_tgv2d": dict(model="gns", latent_size=16, num_mp_steps=2, blocks_per_step=2, noise_std=3e-4,
-                      magnitude_features=False, isotropic_norm=False),
-    "gns_ldc2d": dict(model="gns", latent_size=16, num_mp_steps=2, blocks_per_step=3, noise_std=1e-3,
-                      magnitude_features=False, isotropic_norm=False),
-    "segnn_tgv2d": dict(model="segnn", latent_size=16, num_mp_steps=2, blocks_per_step=2, noise_std=3e-4,
-                        magnitude_features=True, isotropic_norm=True, lmax_attributes=1, lmax_hidden=1,
-                        velocity_aggregate="avg", decoder_blocks=2),
-}  # fmt: skip
+    "gns_tgv2d": dict(
+        model="gns",
+        latent_size=16,
+        num_mp_steps=2,
+        blocks_per_step=2,
+        noise_std=3e-4,
+        magnitude_features=False,
+        isotropic_norm=False,
+    ),
+    "gns_ldc2d": dict(
+        model="gns",
+        latent_size=16,
+        num_mp_steps=2,
+        blocks_per_step=3,
+        noise_std=1e-3,
+        magnitude_features=False,
+        isotropic_norm=False,
+    ),
+    "segnn_tgv2d": dict(
+        model="segnn",
+        latent_size=16,
+        num_mp_steps=2,
+        blocks_per_step=2,
+        noise_std=3e-4,
+        magnitude_features=True,
+        isotropic_norm=True,
+        lmax_attributes=1,
+        lmax_hidden=1,
+        velocity_aggregate="avg",
+        decoder_blocks=2,
+    ),
+}
 
 
 @dataclasses.dataclass
@@ -73,7 +97,7 @@ class Fixture:
     @property
     def features(self) -> dict:
         """LagrangeBench's model inputs (float64 as its case built them; indices as they were)."""
-        return {k[len("feat_"):]: self.window[k] for k in self.window if k.startswith("feat_")}
+        return {k[len("feat_") :]: self.window[k] for k in self.window if k.startswith("feat_")}
 
     @property
     def particle_type(self) -> np.ndarray:
@@ -89,15 +113,22 @@ def fixture(name: str) -> Fixture:
 
 def float32(features: dict) -> dict:
     """The model's inputs: LagrangeBench's jmp policy casts the float features to float32."""
-    return {k: (np.asarray(v, np.float32) if np.asarray(v).dtype.kind == "f" else np.asarray(v)) for k, v in features.items()}
+    return {
+        k: (np.asarray(v, np.float32) if np.asarray(v).dtype.kind == "f" else np.asarray(v))
+        for k, v in features.items()
+    }
 
 
 def imported(folder: Path, features: dict, particle_type, **model_kw):
     """(bench model, its params converted from the checkpoint in `folder`) for these features."""
     ck = read_checkpoint(folder)
     settings = model_settings(ck.config, ck.params)
-    model = build_model(CaseConfig(**case_config_fields(settings)), 2, bound_axes=(0, 1) if "bound" in features else None,
-                        homogeneous_particles=bool(particle_type.min() == particle_type.max()))  # fmt: skip
+    model = build_model(
+        CaseConfig(**case_config_fields(settings)),
+        2,
+        bound_axes=(0, 1) if "bound" in features else None,
+        homogeneous_particles=bool(particle_type.min() == particle_type.max()),
+    )
     if model_kw:
         model = model.clone(**model_kw)
     template = jax.eval_shape(model.init, jax.random.PRNGKey(0), float32(features), particle_type)
@@ -162,8 +193,16 @@ def test_settings_and_checkpoint_metadata(name):
     from bench.train.config import TrainConfig
 
     fields = {f.name for f in dataclasses.fields(TrainConfig)}
-    shared = {"model", "latent_size", "num_mp_steps", "blocks_per_step", "input_seq_length", "magnitude_features",
-              "noise_std", "feature_periodicity"}  # fmt: skip
+    shared = {
+        "model",
+        "latent_size",
+        "num_mp_steps",
+        "blocks_per_step",
+        "input_seq_length",
+        "magnitude_features",
+        "noise_std",
+        "feature_periodicity",
+    }
     assert shared <= fields
     config = TrainConfig(**{k: settings[k] for k in shared})
     assert (config.model, config.latent_size, config.feature_periodicity) == (name.split("_")[0], 16, "lagrangebench")
@@ -198,7 +237,9 @@ def test_normalisation_stats_equal_lagrangebench(name):
 def _bench_features(fx: Fixture, settings: dict, periodic=None, senders=None, receivers=None):
     """bench's features of the stored window (float64, as LagrangeBench's default preprocessing),
     on LagrangeBench's edges unless given, with the scene's axes unless `periodic`."""
-    cfg = feature_config(fx.metadata, scene_from_metadata(fx.metadata), settings["magnitude_features"], input_seq_length=ISL)
+    cfg = feature_config(
+        fx.metadata, scene_from_metadata(fx.metadata), settings["magnitude_features"], input_seq_length=ISL
+    )
     if periodic is not None:
         cfg = dataclasses.replace(cfg, periodic=tuple(periodic))
     stats = normalization_stats(fx.metadata, settings["noise_std"], isotropic=settings["isotropic_norm"])
@@ -274,7 +315,9 @@ def test_ldc2d_scene_features_differ_from_lagrangebench_exactly_as_stated():
     assert lb_edges - scene_edges == through_wrap  # in this window: the lid's two end particles
 
     # on LagrangeBench's edges bench's scene displacements differ only on the wrapped ones
-    wrapped = np.array([(int(s), int(r)) in through_wrap for s, r in zip(fx.features["senders"], fx.features["receivers"])])
+    wrapped = np.array(
+        [(int(s), int(r)) in through_wrap for s, r in zip(fx.features["senders"], fx.features["receivers"])]
+    )
     differ = np.abs(ours["rel_disp"] - fx.features["rel_disp"]).max(axis=1) > 1e-9
     assert np.array_equal(differ, wrapped)
 
@@ -282,7 +325,9 @@ def test_ldc2d_scene_features_differ_from_lagrangebench_exactly_as_stated():
     ck = read_checkpoint(fx.folder)
     model = build_model(CaseConfig(**case_config_fields(settings)), dim)
     template = jax.eval_shape(model.init, jax.random.PRNGKey(0), float32(ours), fx.particle_type)
-    with pytest.raises(ValueError, match=r"gns/~_encoder/MLP/~/linear_0/w has shape \(26, 16\), flax MLP_0/Dense_0/kernel \(30, 16\)"):
+    with pytest.raises(
+        ValueError, match=r"gns/~_encoder/MLP/~/linear_0/w has shape \(26, 16\), flax MLP_0/Dense_0/kernel \(30, 16\)"
+    ):
         to_flax_params("gns", ck.params, template)
 
 
@@ -381,7 +426,9 @@ def test_one_leaf_too_many_in_the_tree(ckp):
         tree = pickle.load(f)  # our own fixture: plain dicts
     tree["gns/~/extra"] = {"w": 0}
     (ckp / "params_tree.pkl").write_bytes(pickle.dumps(tree))
-    with pytest.raises(ValueError, match=r"params_array\.npy: array \d+ of the \d+ that params_tree\.pkl names is unreadable"):
+    with pytest.raises(
+        ValueError, match=r"params_array\.npy: array \d+ of the \d+ that params_tree\.pkl names is unreadable"
+    ):
         read_checkpoint(ckp)
 
 
@@ -423,7 +470,10 @@ def test_shape_mismatch_and_unmatched_parameters():
 
     bad = {k: dict(v) for k, v in ck.params.items()}
     bad["gns/~_processor/MLP_1/~/linear_0"]["w"] = np.zeros((31, 16), np.float32)
-    with pytest.raises(ValueError, match=r"gns/~_processor/MLP_1/~/linear_0/w has shape \(31, 16\), flax MLP_2/Dense_0/kernel \(32, 16\)"):
+    with pytest.raises(
+        ValueError,
+        match=r"gns/~_processor/MLP_1/~/linear_0/w has shape \(31, 16\), flax MLP_2/Dense_0/kernel \(32, 16\)",
+    ):
         to_flax_params("gns", bad, template)
 
     extra = {**ck.params, "gns/~_decoder/MLP/~/linear_2": {"w": np.zeros((16, 2), np.float32)}}
@@ -496,9 +546,22 @@ def test_lagrangebench_loads_the_written_checkpoint(name, tmp_path):
     model, params = imported(fx.folder, fx.features, fx.particle_type)
     out = write_checkpoint(tmp_path / "written", model, params, ck.config, step=ck.step, loss=ck.loss)
     np.save(tmp_path / "acc.npy", fx.window["acc"])
-    run = subprocess.run([LB_PYTHON, str(FIXTURE_SCRIPT), "check", "--checkpoint", str(out),
-                          "--window", str(fx.folder / "window.npz"), "--acc", str(tmp_path / "acc.npy")],
-                         capture_output=True, text=True, timeout=300)  # fmt: skip
+    run = subprocess.run(
+        [
+            LB_PYTHON,
+            str(FIXTURE_SCRIPT),
+            "check",
+            "--checkpoint",
+            str(out),
+            "--window",
+            str(fx.folder / "window.npz"),
+            "--acc",
+            str(tmp_path / "acc.npy"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert run.returncode == 0, run.stderr[-2000:]
     result = json.loads(run.stdout.strip().splitlines()[-1])
     assert result["max_abs_diff"] <= ACC_RTOL * result["acc_abs_max"], result
@@ -539,12 +602,17 @@ def test_imported_checkpoint_rolls_out_as_lagrangebench_steps(lb_ldc2d, capsys):
 
     root, _, lb = lb_ldc2d
     fx = fixture("gns_ldc2d")
-    assert main(["models", "import", "lagrangebench", str(fx.folder), "--dataset", str(lb), "--out", str(root / "imp")]) == 0
+    assert (
+        main(["models", "import", "lagrangebench", str(fx.folder), "--dataset", str(lb), "--out", str(root / "imp")])
+        == 0
+    )
     out = capsys.readouterr().out
     (best,) = list((root / "imp").glob("*/best"))
     assert str(best) in out
     raw = load_checkpoint(best)
-    assert raw.config["feature_periodicity"] == "lagrangebench" and raw.extra["imported_from"] == str(fx.folder.resolve())
+    assert raw.config["feature_periodicity"] == "lagrangebench" and raw.extra["imported_from"] == str(
+        fx.folder.resolve()
+    )
     sim, trainer = load_simulator(best, lb)
     stats = trainer.stats
     np.testing.assert_allclose(np.asarray(stats.acc_std), fx.window["stats_acc_std"], rtol=1e-6)  # the same dataset
@@ -567,8 +635,18 @@ def test_import_onto_features_the_model_never_saw_names_the_parameter(lb_ldc2d, 
     from bench.cli import main
 
     root, honest, _ = lb_ldc2d
-    rc = main(["models", "import", "lagrangebench", str(fixture("gns_ldc2d").folder), "--dataset", str(honest),
-               "--out", str(root / "imp_honest")])  # fmt: skip
+    rc = main(
+        [
+            "models",
+            "import",
+            "lagrangebench",
+            str(fixture("gns_ldc2d").folder),
+            "--dataset",
+            str(honest),
+            "--out",
+            str(root / "imp_honest"),
+        ]
+    )
     err = capsys.readouterr().err.strip().splitlines()
     assert rc == 1 and len(err) == 1 and "linear_0/w has shape (26, 16)" in err[0] and "(30, 16)" in err[0], err
     assert not (root / "imp_honest").exists() or not any((root / "imp_honest").rglob("checkpoint.msgpack"))

@@ -27,8 +27,14 @@ def lattice(n=20, dx=DX):
 
 
 def metadata(periodic=True, n=20):
-    return {"dim": 2, "dx": DX, "dt": 0.01, "write_every": 10, "bounds": [[0.0, n * DX], [0.0, n * DX]],
-            "periodic_boundary_conditions": [periodic, periodic, False]}  # fmt: skip
+    return {
+        "dim": 2,
+        "dx": DX,
+        "dt": 0.01,
+        "write_every": 10,
+        "bounds": [[0.0, n * DX], [0.0, n * DX]],
+        "periodic_boundary_conditions": [periodic, periodic, False],
+    }
 
 
 def test_position_mse_of_a_uniform_shift_is_d_squared_per_dimension():
@@ -151,7 +157,9 @@ def test_chamfer_of_a_small_shift_is_twice_the_shift():
     np.testing.assert_allclose(c, 2 * d, rtol=1e-9)
     assert chamfer_distance(x, x, (0, 0), BOX, (True, True)) == 0.0
     # walled box: a particle far outside is still found (no wrapping)
-    c_out = chamfer_distance(np.concatenate([x, [[5.0, 0.5]]]), np.concatenate([x, [[0.5, 0.5]]]), (0, 0), BOX, (False, False))
+    c_out = chamfer_distance(
+        np.concatenate([x, [[5.0, 0.5]]]), np.concatenate([x, [[0.5, 0.5]]]), (0, 0), BOX, (False, False)
+    )
     assert c_out > 0
 
 
@@ -228,7 +236,9 @@ def test_fluid_beyond_the_walls_is_diverged_a_wall_particle_or_a_periodic_axis_i
     assert mc.trajectory(wall_out, truth, ptype).diverged_at is None
     periodic = MetricComputer(metadata(periodic=True, n=26), MetricConfig(stride=2))
     assert periodic.trajectory(left, truth, ptype).diverged_at is None
-    assert first_diverged_step(left, [0, 0], [upper, upper], [True, False], DX) is None  # out along a periodic axis only
+    assert (
+        first_diverged_step(left, [0, 0], [upper, upper], [True, False], DX) is None
+    )  # out along a periodic axis only
     assert first_diverged_step(left, [0, 0], [upper, upper], [False, True], DX) == 2
 
 

@@ -35,8 +35,15 @@ def _float64_matmuls(fn, *args) -> list:
 
 def _models(dim, feats):
     yield GNS(particle_dimension=dim, latent_size=16, num_mp_steps=2)
-    yield segnn_for(dim, has_bound="bound" in feats, has_force="force" in feats, has_magnitudes="vel_mag" in feats,
-                    homogeneous_particles=False, scalar_units=8, num_mp_steps=2)  # fmt: skip
+    yield segnn_for(
+        dim,
+        has_bound="bound" in feats,
+        has_force="force" in feats,
+        has_magnitudes="vel_mag" in feats,
+        homogeneous_particles=False,
+        scalar_units=8,
+        num_mp_steps=2,
+    )
 
 
 @pytest.mark.parametrize("dim", [2, 3])
@@ -47,7 +54,11 @@ def test_models_stay_float32_under_x64(dim):
         feats = jax.tree.map(lambda a: a.astype(jnp.float32) if jnp.issubdtype(a.dtype, jnp.floating) else a, feats)
         for model in _models(dim, feats):
             params = model.init(jax.random.PRNGKey(0), feats, ptype)
-            wide = [jax.tree_util.keystr(p) for p, x in jax.tree_util.tree_leaves_with_path(params) if x.dtype != jnp.float32]
+            wide = [
+                jax.tree_util.keystr(p)
+                for p, x in jax.tree_util.tree_leaves_with_path(params)
+                if x.dtype != jnp.float32
+            ]
             assert not wide, f"{type(model).__name__} parameters not float32 under x64: {wide}"
             assert model.apply(params, feats, ptype)["acc"].dtype == jnp.float32
 
@@ -65,8 +76,9 @@ def test_a_float64_checkpoint_restores_as_float32(tmp_path):
     params = model.init(jax.random.PRNGKey(1), feats, ptype)
     opt = optax.adamw(1e-3)
     wide = jax.tree.map(lambda x: np.asarray(x, np.float64), params)
-    save_checkpoint(tmp_path, params=wide, opt_state=opt.init(wide), step=3, jax_key=np.zeros(2, np.uint32),
-                    numpy_rng={}, config={})  # fmt: skip
+    save_checkpoint(
+        tmp_path, params=wide, opt_state=opt.init(wide), step=3, jax_key=np.zeros(2, np.uint32), numpy_rng={}, config={}
+    )
     template = jax.eval_shape(lambda: params)
     ckpt = load_checkpoint(tmp_path, template, jax.eval_shape(lambda: opt.init(params)))
     assert {x.dtype for x in jax.tree.leaves(ckpt.params)} == {np.dtype(np.float32)}

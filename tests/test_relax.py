@@ -20,8 +20,7 @@ def lattice(nx, ny, dx=DX, offset=(0.0, 0.0)):
 
 
 def geometry(box, periodic, dx=DX):
-    return DxGeometry(dim=2, dx=dx, lower=(0.0, 0.0), box=tuple(b / dx for b in box), periodic=periodic,
-                         frame_time=1.0)  # fmt: skip
+    return DxGeometry(dim=2, dx=dx, lower=(0.0, 0.0), box=tuple(b / dx for b in box), periodic=periodic, frame_time=1.0)
 
 
 def relax(rlx, r, r_prev=None, alpha=0.01, beta=0.0, loops=1):

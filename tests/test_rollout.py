@@ -1,6 +1,5 @@
 """Rollouts (bench.case.simulator): an oracle reproduces the stored trajectory; relaxation and divergence."""
 
-
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -16,8 +15,15 @@ from bench.train.trainer import Trainer
 
 jax.config.update("jax_enable_x64", True)
 
-TINY = dict(latent_size=8, num_mp_steps=1, noise_std=0.0, step_max=0, pushforward_steps=(-1,),
-            pushforward_unrolls=(0,), pushforward_probs=(1,))  # fmt: skip
+TINY = dict(
+    latent_size=8,
+    num_mp_steps=1,
+    noise_std=0.0,
+    step_max=0,
+    pushforward_steps=(-1,),
+    pushforward_unrolls=(0,),
+    pushforward_probs=(1,),
+)
 
 
 def simulator(folder, variant="baseline", oracle=False):
@@ -25,7 +31,9 @@ def simulator(folder, variant="baseline", oracle=False):
     params = trainer.init_state().params
     sim = Simulator.from_case(trainer.case, params)
     if oracle:
-        sim = Simulator(OracleModel(), None, sim.stats, sim.fcfg, sim.graph, sim.force, sim.metadata, sim.scene, sim.isl)
+        sim = Simulator(
+            OracleModel(), None, sim.stats, sim.fcfg, sim.graph, sim.force, sim.metadata, sim.scene, sim.isl
+        )
     return sim, trainer
 
 
@@ -38,7 +46,9 @@ def oracle_case(folder):
     return sim, traj, pos, pos.shape[1] - sim.isl, oracle_params_for_step(sim, pos)
 
 
-@pytest.mark.parametrize("scene,variant", [("tgv2d", "baseline"), ("ldc2d", "baseline"), ("rpf2d", "g"), ("dam2d", "g")])
+@pytest.mark.parametrize(
+    "scene,variant", [("tgv2d", "baseline"), ("ldc2d", "baseline"), ("rpf2d", "g"), ("dam2d", "g")]
+)
 def test_oracle_rollout_reproduces_the_stored_trajectory(make_dataset, scene, variant):
     folder, _, _ = make_dataset(scene, n_runs=3, n_frames=30)
     sim, _ = simulator(folder, variant, oracle=True)

@@ -132,7 +132,9 @@ COMMANDS = {
 
 
 # render needs no ground truth, so a folder without input_seq_length is fine for it (test above)
-CASES = [(case, command) for command in COMMANDS for case in BAD if (command, case) != ("render", "no input_seq_length")]
+CASES = [
+    (case, command) for command in COMMANDS for case in BAD if (command, case) != ("render", "no input_seq_length")
+]
 
 
 @pytest.mark.parametrize("case, command", CASES)

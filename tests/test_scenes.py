@@ -77,7 +77,9 @@ def test_minimum_image_check_catches_thin_periodic_axes():
     import dataclasses
 
     scene = get_scene("rpf3d")
-    thin = dataclasses.replace(scene, presets={**scene.presets, "tiny": dataclasses.replace(scene.preset("tiny"), cells=8)})
+    thin = dataclasses.replace(
+        scene, presets={**scene.presets, "tiny": dataclasses.replace(scene.preset("tiny"), cells=8)}
+    )
     with pytest.raises(ValueError, match="periodic axis z spans 4 dx < 6 dx"):
         thin.check_minimum_image("tiny")
 

@@ -98,8 +98,13 @@ def closed_form_count(n, steps, decoder_blocks, n_vels=5):
 )
 def test_param_count_tgv2d(steps, expected, docs):
     feats, ptype = make_inputs(jax.random.PRNGKey(0), dim=2, n=8, e=16)
-    model = SEGNN(node_irreps=node_irreps(2, 5, False, False, True), scalar_units=64, num_mp_steps=steps,
-                  homogeneous_particles=True, particle_dimension=2)
+    model = SEGNN(
+        node_irreps=node_irreps(2, 5, False, False, True),
+        scalar_units=64,
+        num_mp_steps=steps,
+        homogeneous_particles=True,
+        particle_dimension=2,
+    )
     n_params = count_params(jax.eval_shape(model.init, jax.random.PRNGKey(0), feats, ptype))
     print(f"SEGNN-{steps}-64 tgv2d: {n_params} parameters (docs {docs // 1000}K, ratio {n_params / docs:.4f})")
     assert n_params == expected == closed_form_count(32, steps, decoder_blocks=2)
@@ -130,8 +135,7 @@ def test_tensor_product_matches_e3nn_linear_and_init():
     full = e3nn.tensor_product(x, y)  # 14x0e+14x1o+6x1e+6x2e
     assert set(params["params"]) == set(ref.init(jax.random.PRNGKey(0), full)["params"])
     # perturb the (zero-initialised) biases so they are exercised too
-    p2 = jax.tree_util.tree_map_with_path(
-        lambda path, v: v + 0.3 if "b[" in jax.tree_util.keystr(path) else v, params)
+    p2 = jax.tree_util.tree_map_with_path(lambda path, v: v + 0.3 if "b[" in jax.tree_util.keystr(path) else v, params)
     np.testing.assert_allclose(tp.apply(p2, x, y).array, ref.apply(p2, full).array, rtol=1e-5, atol=1e-6)
 
     fan_in = 14  # regrouped x = 8x0e+6x1o; 0e out <- 8 (0e x 0e) + 6 (1o x 1o), 1o out <- 8 + 6
@@ -226,8 +230,12 @@ def test_shapes_and_finite(case, dim, bound, force, homogeneous, bound_axes):
     if bound_axes is not None:
         feats["bound"] = feats["bound"][:, : 2 * len(bound_axes)]
     ptype = ptype.at[-2:].set(-1)  # padding particles
-    expected_irreps = {"tgv2d": "5x1o", "ldc2d": "5x1o+2x1o+9x0e", "dam2d": "5x1o+2x1o+1x1o+9x0e",
-                       "ldc3d": "5x1o+2x1o+9x0e"}[case]
+    expected_irreps = {
+        "tgv2d": "5x1o",
+        "ldc2d": "5x1o+2x1o+9x0e",
+        "dam2d": "5x1o+2x1o+1x1o+9x0e",
+        "ldc3d": "5x1o+2x1o+9x0e",
+    }[case]
     assert node_irreps(dim, 5, bound, force, homogeneous) == expected_irreps
     model = tiny_model(dim, feats, homogeneous, bound_axes=bound_axes)
     params = model.init(jax.random.PRNGKey(0), feats, ptype)

@@ -151,7 +151,9 @@ def test_neighbour_skin_gives_the_same_trajectory():
 
     results = []
     for skin in (0.0, 0.5):
-        solver = SPHSolver(production_config(scene, "tiny", neighbor_skin=skin), tags, prescribed_wall_velocity(scene, tags))
+        solver = SPHSolver(
+            production_config(scene, "tiny", neighbor_skin=skin), tags, prescribed_wall_velocity(scene, tags)
+        )
         state, nbrs = solver.initial_state(r)
         state, _ = solver.advance(state, nbrs, 400)
         results.append(np.asarray(state.r))
@@ -175,11 +177,13 @@ def test_very_low_viscosity_stays_finite_and_bounded():
 
 @pytest.mark.parametrize(
     "name,stage,backend",
-    [("dam2d", "production", "auto"),  # walls, gravity in the wall pressure, artificial viscosity
-     ("ldc2d", "production", "cells"),  # a moving lid
-     ("rpf2d", "production", "jaxmd"),  # an external force, background pressure
-     ("tgv2d", "relaxation", "auto")],  # the transport-velocity terms
-)  # fmt: skip
+    [
+        ("dam2d", "production", "auto"),  # walls, gravity in the wall pressure, artificial viscosity
+        ("ldc2d", "production", "cells"),  # a moving lid
+        ("rpf2d", "production", "jaxmd"),  # an external force, background pressure
+        ("tgv2d", "relaxation", "auto"),
+    ],  # the transport-velocity terms
+)
 def test_half_pair_list_gives_the_full_lists_physics(name, stage, backend):
     from bench.scene_setup import prescribed_wall_velocity, relaxation_config
 
@@ -195,7 +199,11 @@ def test_half_pair_list_gives_the_full_lists_physics(name, stage, backend):
     make_config = production_config if stage == "production" else relaxation_config
     states, capacity = {}, {}
     for half in (False, True):
-        solver = SPHSolver(make_config(scene, "tiny", neighbor_backend=backend, half_pairs=half), tags, prescribed_wall_velocity(scene, tags))
+        solver = SPHSolver(
+            make_config(scene, "tiny", neighbor_backend=backend, half_pairs=half),
+            tags,
+            prescribed_wall_velocity(scene, tags),
+        )
         state, nbrs = solver.initial_state(r, u)
         later, nbrs = solver.advance(state, nbrs, 20)
         states[half], capacity[half] = (state, later), nbrs.idx.shape[1]

@@ -57,18 +57,40 @@ def test_free_running_past_the_truth_needs_resting_walls():
 def test_stability_report_flags_limitations_and_missing_tuning(tmp_path):
     from bench.stability.report import figure, markdown
 
-    scene = {"scene": "tgv2d", "n_steps": 10, "tuned": None, "baseline_diverged_at": 7,
-             "alpha_limits": [{"loops": n, "alpha_max": None, "label": "< 0.001", "margin": None} for n in (1, 3, 5, 10)],
-             "long": {"baseline": {"n_steps": 30, "n_true": 10, "diverged_at": 12, "reason": "rho-MAE > 0.1"},
-                      "relaxed": {"n_steps": 30, "n_true": 10, "diverged_at": None, "reason": "stable"},
-                      "relaxed_with": {"loops": 3, "alpha": 0.01, "beta": 0.0}},
-             # no gap at the last step: the rollout diverged before it (stored as null)
-             "precision": {"gap_dx_at": {0: 1e-6, 9: None}, "metric_rel_diff": {"mse": 1e-5}, "relax_only_gap_dx": None}}  # fmt: skip
-    stiff = [{"c0_over_u_ref": 10.0, "viscosity": 0.01, "dt": 1e-3, "dt_limit": 1e-3, "binding": "convective", "steps": 5,
-              "above_limit_refused": True, "max_density_deviation": 0.03, "mean_density_deviation": 0.01, "in_band": False,
-              "energy_rel_error_end": -0.2, "wall_s": 1.0}]  # fmt: skip
-    checks = [{"case": "a", "expected": "x", "observed": "y", "passed": False, "limitation": "why"},
-              {"case": "b", "expected": "x", "observed": "y", "passed": False, "limitation": ""}]
+    scene = {
+        "scene": "tgv2d",
+        "n_steps": 10,
+        "tuned": None,
+        "baseline_diverged_at": 7,
+        "alpha_limits": [{"loops": n, "alpha_max": None, "label": "< 0.001", "margin": None} for n in (1, 3, 5, 10)],
+        "long": {
+            "baseline": {"n_steps": 30, "n_true": 10, "diverged_at": 12, "reason": "rho-MAE > 0.1"},
+            "relaxed": {"n_steps": 30, "n_true": 10, "diverged_at": None, "reason": "stable"},
+            "relaxed_with": {"loops": 3, "alpha": 0.01, "beta": 0.0},
+        },
+        # no gap at the last step: the rollout diverged before it (stored as null)
+        "precision": {"gap_dx_at": {0: 1e-6, 9: None}, "metric_rel_diff": {"mse": 1e-5}, "relax_only_gap_dx": None},
+    }
+    stiff = [
+        {
+            "c0_over_u_ref": 10.0,
+            "viscosity": 0.01,
+            "dt": 1e-3,
+            "dt_limit": 1e-3,
+            "binding": "convective",
+            "steps": 5,
+            "above_limit_refused": True,
+            "max_density_deviation": 0.03,
+            "mean_density_deviation": 0.01,
+            "in_band": False,
+            "energy_rel_error_end": -0.2,
+            "wall_s": 1.0,
+        }
+    ]
+    checks = [
+        {"case": "a", "expected": "x", "observed": "y", "passed": False, "limitation": "why"},
+        {"case": "b", "expected": "x", "observed": "y", "passed": False, "limitation": ""},
+    ]
     md = markdown({"preset": "tiny", "wall_s": 60.0, "scenes": [scene], "stiff": stiff, "extreme": checks})
     assert "| tgv2d | 10 | 7 | < 0.001" in md and "no tuning results yet" in md
     assert "12 (rho-MAE > 0.1)" in md and "| stable |" in md

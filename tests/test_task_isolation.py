@@ -15,8 +15,18 @@ from bench.data.metadata import load_metadata
 from bench.harness.tasks import execute_task, make_task
 from bench.train.config import TrainConfig
 
-CONFIG = TrainConfig(latent_size=8, num_mp_steps=1, step_max=4, eval_every=0, log_every=0, checkpoint_every=0,
-                     input_seq_length=2, pushforward_steps=(-1,), pushforward_unrolls=(0,), pushforward_probs=(1,))  # fmt: skip
+CONFIG = TrainConfig(
+    latent_size=8,
+    num_mp_steps=1,
+    step_max=4,
+    eval_every=0,
+    log_every=0,
+    checkpoint_every=0,
+    input_seq_length=2,
+    pushforward_steps=(-1,),
+    pushforward_unrolls=(0,),
+    pushforward_probs=(1,),
+)
 
 
 def _train(dataset, runs_dir) -> tuple[dict, dict]:
@@ -51,7 +61,9 @@ def test_a_training_after_other_work_in_the_process_is_bit_identical_to_one_alon
             earlier = cap
             break
     if earlier is None:
-        pytest.fail(f"no squeezed frame gives a larger list below twice the fresh one ({fresh}): the test sets nothing up")
+        pytest.fail(
+            f"no squeezed frame gives a larger list below twice the fresh one ({fresh}): the test sets nothing up"
+        )
 
     after, after_info = _train(folder, tmp_path / "after")
     assert after_info["neighbor_capacity"] == alone_info["neighbor_capacity"] != earlier

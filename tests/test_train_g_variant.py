@@ -50,9 +50,18 @@ def free_fall(tmp_path_factory):
 
 def zero_model(folder, variant):
     """(validation MSE, training loss) of a model whose output is 0: it predicts acc_mean."""
-    config = TrainConfig(variant=variant, latent_size=8, num_mp_steps=1, noise_std=0.0, step_max=0,
-                         pushforward_steps=(-1,), pushforward_unrolls=(0,), pushforward_probs=(1,),
-                         eval_n_trajs=-1, eval_rollout_steps=10)  # fmt: skip
+    config = TrainConfig(
+        variant=variant,
+        latent_size=8,
+        num_mp_steps=1,
+        noise_std=0.0,
+        step_max=0,
+        pushforward_steps=(-1,),
+        pushforward_unrolls=(0,),
+        pushforward_probs=(1,),
+        eval_n_trajs=-1,
+        eval_rollout_steps=10,
+    )
     trainer = Trainer(config, folder)
     state = trainer.init_state()
     state.params = jax.tree_util.tree_map(jnp.zeros_like, state.params)

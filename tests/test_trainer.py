@@ -46,8 +46,9 @@ def dataset(tmp_path_factory):
 
 # ---- (a) overfitting one batch ---------------------------------------------------------------
 def test_overfits_one_fixed_batch(dataset):
-    cfg = TrainConfig(**TINY, lr_start=3e-3, noise_std=0.0, pushforward_steps=(-1,), pushforward_unrolls=(0,),
-                      pushforward_probs=(1,))  # fmt: skip
+    cfg = TrainConfig(
+        **TINY, lr_start=3e-3, noise_std=0.0, pushforward_steps=(-1,), pushforward_unrolls=(0,), pushforward_probs=(1,)
+    )
     trainer = Trainer(cfg, dataset)
     batch = trainer.batch(0)
     state = trainer.init_state(batch)
@@ -61,16 +62,30 @@ def test_overfits_one_fixed_batch(dataset):
 def test_resume_is_bit_identical(dataset, tmp_path):
     k = 6
     # batch 2 over 10 windows: 5 steps per epoch, so 2k steps cross two epochs; u=1 from step 4 on
-    base = dict(**TINY, batch_size=2, noise_std=3e-4, seed=3, eval_every=4, checkpoint_every=0,
-                pushforward_steps=(-1, 3), pushforward_unrolls=(0, 1), pushforward_probs=(1, 1))  # fmt: skip
+    base = dict(
+        **TINY,
+        batch_size=2,
+        noise_std=3e-4,
+        seed=3,
+        eval_every=4,
+        checkpoint_every=0,
+        pushforward_steps=(-1, 3),
+        pushforward_unrolls=(0, 1),
+        pushforward_probs=(1, 1),
+    )
     full = train(TrainConfig(**base, step_max=2 * k), dataset, tmp_path / "full", progress=False)
     first = train(TrainConfig(**base, step_max=k), dataset, tmp_path / "split", progress=False)
     assert first.step == k and (tmp_path / "split" / "latest" / "checkpoint.msgpack").is_file()
     ckpt = load_checkpoint(tmp_path / "split" / "latest")
     assert ckpt.step == k and ckpt.extra["neighbor_capacity"]["pair"] > 0
     assert json.loads((tmp_path / "split" / "latest" / "config.json").read_text())["step_max"] == k
-    second = train(TrainConfig(**base, step_max=2 * k), dataset, tmp_path / "split",
-                   resume_from=tmp_path / "split" / "latest", progress=False)  # fmt: skip
+    second = train(
+        TrainConfig(**base, step_max=2 * k),
+        dataset,
+        tmp_path / "split",
+        resume_from=tmp_path / "split" / "latest",
+        progress=False,
+    )
     assert second.start_step == k and second.step == 2 * k
     assert full.train_losses == first.train_losses + second.train_losses
 
@@ -93,7 +108,10 @@ def test_resume_is_bit_identical(dataset, tmp_path):
     assert [e["step"] for e in second.eval_history] == [4, 8, 12]
     assert [e["val_loss"] for e in second.eval_history] == [e["val_loss"] for e in full.eval_history]
     assert second.eval_history[0]["wall_s"] == first.eval_history[0]["wall_s"]
-    assert all(a["wall_s"] < b["wall_s"] and a["eval_s"] < b["eval_s"] for a, b in zip(second.eval_history, second.eval_history[1:]))
+    assert all(
+        a["wall_s"] < b["wall_s"] and a["eval_s"] < b["eval_s"]
+        for a, b in zip(second.eval_history, second.eval_history[1:])
+    )
     assert second.wall_s > first.wall_s and second.best_step == full.best_step
 
 
@@ -104,8 +122,18 @@ def test_the_kept_checkpoint_prefers_rollouts_that_hold_the_horizon(dataset, tmp
 
     scripted = iter([[HorizonOutcome(None, 0.1, 1.0)], [HorizonOutcome(2, 0.1, 1.0)], [HorizonOutcome(1, 0.1, 1.0)]])
     monkeypatch.setattr(Trainer, "horizon_outcomes", lambda self, params: next(scripted))
-    cfg = TrainConfig(**TINY, lr_start=3e-3, noise_std=0.0, eval_every=2, step_max=6, checkpoint_every=0,
-                      select_rollout_steps=4, pushforward_steps=(-1,), pushforward_unrolls=(0,), pushforward_probs=(1,))  # fmt: skip
+    cfg = TrainConfig(
+        **TINY,
+        lr_start=3e-3,
+        noise_std=0.0,
+        eval_every=2,
+        step_max=6,
+        checkpoint_every=0,
+        select_rollout_steps=4,
+        pushforward_steps=(-1,),
+        pushforward_unrolls=(0,),
+        pushforward_probs=(1,),
+    )
     res = train(cfg, dataset, tmp_path / "run", progress=False)
     assert [e["diverged_at"] for e in res.eval_history] == [[None], [2], [1]]
     assert all(e["horizon"] == 4 and e["still_mse"] == [1.0] for e in res.eval_history)
@@ -135,7 +163,7 @@ def test_a_validation_rollout_that_clusters_scores_diverged_not_grown_toward_n_s
 
     trainer = Trainer(TrainConfig(**TINY), dataset)
     params = trainer.init_state().params
-    (traj, _), = trainer.valid_samples()
+    ((traj, _),) = trainer.valid_samples()
     first = nb.capacity(nb.allocate(trainer.graph, traj[:, trainer.config.input_seq_length - 1]))
     calls = []
 
@@ -144,6 +172,7 @@ def test_a_validation_rollout_that_clusters_scores_diverged_not_grown_toward_n_s
             calls.append(nb.capacity(nbrs)["pair"])
             short = nb.capacity(nbrs)["pair"] < demand * first["pair"]
             return jnp.full((3,), 0.5), jnp.int32(PAIR_SHORT if short else 0)
+
         return rollout
 
     trainer.fns["validation_rollout"] = rollout_needing(3)  # a model that packs 3x: grown, and scored
@@ -215,7 +244,6 @@ def test_loss_ignores_kinematic_particles():
     assert float(masked_mse(pred.at[0].add(1.0), target, ptype)) != float(loss)
 
 
-
 def test_the_wall_loss_weight_counts_fluid_that_sees_a_wall_more():
     from bench.case import graph as nb
     from bench.train.objective import near_wall_weight
@@ -234,7 +262,9 @@ def test_the_wall_loss_weight_counts_fluid_that_sees_a_wall_more():
     np.testing.assert_allclose(float(masked_mse(pred, target, ptype, w)), expected, rtol=1e-6)
     # weight 1 everywhere is the plain mean; a NaN wall prediction stays out of it
     ones = jnp.ones(5)
-    np.testing.assert_allclose(float(masked_mse(pred, target, ptype, ones)), float(masked_mse(pred, target, ptype)), rtol=1e-6)
+    np.testing.assert_allclose(
+        float(masked_mse(pred, target, ptype, ones)), float(masked_mse(pred, target, ptype)), rtol=1e-6
+    )
     nan_wall = pred.at[0].set(jnp.nan)
     assert np.isfinite(float(masked_mse(nan_wall, target, ptype, w)))
 

@@ -70,8 +70,15 @@ def test_missing_metadata_key(make_dataset, capsys):
 def test_wrong_dim(make_dataset, capsys):
     folder, _, _ = make_dataset("tgv2d")
     m = json.loads((folder / "metadata.json").read_text())
-    m.update(dim=3, bounds=[[0, 1]] * 3, periodic_boundary_conditions=[True] * 3,
-             vel_mean=[0.0] * 3, vel_std=[1.0] * 3, acc_mean=[0.0] * 3, acc_std=[1.0] * 3)  # fmt: skip
+    m.update(
+        dim=3,
+        bounds=[[0, 1]] * 3,
+        periodic_boundary_conditions=[True] * 3,
+        vel_mean=[0.0] * 3,
+        vel_std=[1.0] * 3,
+        acc_mean=[0.0] * 3,
+        acc_std=[1.0] * 3,
+    )
     (folder / "metadata.json").write_text(json.dumps(m))
     rc, out = run_verify(capsys, folder)
     errors = error_lines(out)
@@ -141,6 +148,8 @@ def test_lagrangebench_style_all_true_pbc_is_a_note(make_dataset, capsys):
 def test_console_script_exit_code(make_dataset):
     folder, _, _ = make_dataset()
     (folder / "metadata.json").write_text("{broken")
-    proc = subprocess.run([sys.executable, "-m", "bench.cli", "datasets", "verify", str(folder)], capture_output=True, text=True)
+    proc = subprocess.run(
+        [sys.executable, "-m", "bench.cli", "datasets", "verify", str(folder)], capture_output=True, text=True
+    )
     assert proc.returncode == 1
     assert "metadata.json: not valid JSON" in proc.stdout

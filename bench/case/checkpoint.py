@@ -103,18 +103,24 @@ def load_checkpoint(folder: str | Path, params_template=None, opt_state_template
     try:
         raw = serialization.msgpack_restore(path.read_bytes())
     except Exception as e:  # msgpack raises ValueError, TypeError, its own FormatError/StackError, ...
-        raise ValueError(f"{path}: not a readable checkpoint ({type(e).__name__}: {' '.join(str(e).split())}); "
-                         "the file is truncated or corrupt: train again or restore it from a copy") from None  # fmt: skip
+        raise ValueError(
+            f"{path}: not a readable checkpoint ({type(e).__name__}: {' '.join(str(e).split())}); "
+            "the file is truncated or corrupt: train again or restore it from a copy"
+        ) from None
     if not isinstance(raw, dict) or not REQUIRED <= set(raw):
-        raise ValueError(f"{path}: not a bench checkpoint (needs the entries {', '.join(sorted(REQUIRED))}); "
-                         "pass a folder written by `bench train`")  # fmt: skip
+        raise ValueError(
+            f"{path}: not a bench checkpoint (needs the entries {', '.join(sorted(REQUIRED))}); "
+            "pass a folder written by `bench train`"
+        )
     if raw.get("format") != FORMAT:
         raise ValueError(f"{path}: checkpoint format {raw.get('format')!r}, this code reads {FORMAT}")
     params, opt_state = raw["params"], raw["opt_state"]
     if params_template is not None:
         params = _as_template_dtypes(params_template, serialization.from_state_dict(params_template, params))
     if opt_state_template is not None:
-        opt_state = _as_template_dtypes(opt_state_template, serialization.from_state_dict(opt_state_template, opt_state))
+        opt_state = _as_template_dtypes(
+            opt_state_template, serialization.from_state_dict(opt_state_template, opt_state)
+        )
     return Checkpoint(
         params=params,
         opt_state=opt_state,

@@ -18,15 +18,24 @@ MODELS = ("gns", "segnn")
 MODEL_VARIANTS = ("baseline", "g")
 
 # the lowest value of the numeric fields that have one
-_MINIMUM = {"latent_size": 1, "num_mp_steps": 1, "blocks_per_step": 1, "noise_std": 0, "wall_distance_reach": 1,
-            "input_seq_length": 2, "capacity_multiplier": 1}  # fmt: skip
+_MINIMUM = {
+    "latent_size": 1,
+    "num_mp_steps": 1,
+    "blocks_per_step": 1,
+    "noise_std": 0,
+    "wall_distance_reach": 1,
+    "input_seq_length": 2,
+    "capacity_multiplier": 1,
+}
 
 
 def check_field(owner: str, name: str, annotation: str, v: Any) -> None:
     """A config value of the annotated type (int, float, bool, str, optional, tuple of numbers)."""
 
     def number(x, integer: bool) -> bool:
-        if isinstance(x, bool) or not isinstance(x, (int, np.integer) if integer else (int, float, np.integer, np.floating)):
+        if isinstance(x, bool) or not isinstance(
+            x, (int, np.integer) if integer else (int, float, np.integer, np.floating)
+        ):
             return False
         try:
             return integer or math.isfinite(x)
@@ -39,11 +48,13 @@ def check_field(owner: str, name: str, annotation: str, v: Any) -> None:
     if v is None and "None" in str(annotation):
         return
     check, what = {
-        "int": (lambda: number(v, True), "an integer"), "float": (lambda: number(v, False), "a finite number"),
-        "bool": (lambda: isinstance(v, (bool, np.bool_)), "true or false"), "str": (lambda: isinstance(v, str), "a string"),
+        "int": (lambda: number(v, True), "an integer"),
+        "float": (lambda: number(v, False), "a finite number"),
+        "bool": (lambda: isinstance(v, (bool, np.bool_)), "true or false"),
+        "str": (lambda: isinstance(v, str), "a string"),
         "tuple[int, ...]": (lambda: numbers(v, True), "a list of integers"),
         "tuple[float, ...]": (lambda: numbers(v, False), "a list of finite numbers"),
-    }.get(str(annotation).replace(" | None", ""), (lambda: True, ""))  # fmt: skip
+    }.get(str(annotation).replace(" | None", ""), (lambda: True, ""))
     if not check():
         raise ValueError(f"{owner} {name} must be {what}, got {v!r}; fix {name} in experiments/train.yaml")
 
@@ -105,7 +116,9 @@ class CaseConfig:
         if self.wall_distance not in WALL_DISTANCES:
             raise ValueError(f"wall_distance must be one of {', '.join(WALL_DISTANCES)}, got {self.wall_distance!r}")
         if self.feature_periodicity not in FEATURE_PERIODICITY:
-            raise ValueError(f"feature_periodicity must be one of {', '.join(FEATURE_PERIODICITY)}, got {self.feature_periodicity!r}")
+            raise ValueError(
+                f"feature_periodicity must be one of {', '.join(FEATURE_PERIODICITY)}, got {self.feature_periodicity!r}"
+            )
         check_minimum(owner, self, _MINIMUM)
 
     def to_dict(self) -> dict[str, Any]:

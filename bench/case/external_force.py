@@ -345,7 +345,12 @@ def resolve_force_treatment(
         else:
             kernel_h = kernel_h_for_sigma(sig, dim)
             smoothed = kernel_smoothed_force(
-                raw, kernel_h, dim, tuple(box_size(metadata)[:dim]), scene.periodic, n_quadrature,
+                raw,
+                kernel_h,
+                dim,
+                tuple(box_size(metadata)[:dim]),
+                scene.periodic,
+                n_quadrature,
                 origin=tuple(np.asarray(metadata["bounds"], dtype=np.float64)[:dim, 0]),
-            )  # fmt: skip
+            )
     return ForceTreatment("g", name, force_scale(metadata), smoothing, sig, kernel_h, raw, smoothed, input_feature)

@@ -42,7 +42,9 @@ class NormalizationStats(NamedTuple):
     vel_std: jax.Array
 
 
-def normalization_stats(metadata: dict[str, Any], noise_std: float = 0.0, isotropic: bool = False) -> NormalizationStats:
+def normalization_stats(
+    metadata: dict[str, Any], noise_std: float = 0.0, isotropic: bool = False
+) -> NormalizationStats:
     """`get_dataset_stats`: std' = sqrt(std² + noise_std²), means unchanged.
 
     isotropic (SEGNN/EGNN/PaiNN): mean over dims, std = sqrt(mean over dims of std²), broadcast to

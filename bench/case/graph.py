@@ -47,8 +47,9 @@ class GraphSpec:
         return box_space(self.box, self.periodic)  # one function object per box (box_space caches)
 
 
-def graph_spec(metadata: dict[str, Any], capacity_multiplier: float | None = None,
-               periodic: tuple[bool, ...] | None = None) -> GraphSpec:  # fmt: skip
+def graph_spec(
+    metadata: dict[str, Any], capacity_multiplier: float | None = None, periodic: tuple[bool, ...] | None = None
+) -> GraphSpec:
     """Resolve the graph from metadata; multiplier 2.0 when an axis is walled (not periodic), else 1.25.
     `periodic` overrides the scene's axes (bench.data.metadata.model_periodicity)."""
     dim = metadata["dim"]
@@ -66,8 +67,14 @@ def graph_spec(metadata: dict[str, Any], capacity_multiplier: float | None = Non
 @functools.lru_cache(maxsize=None)
 def graph_list_fns(spec: GraphSpec) -> CellListFns:
     displacement, _ = spec.space()
-    return CellListFns(displacement, spec.box, spec.periodic, cutoff=spec.cutoff, skin=0.0,
-                       capacity_multiplier=spec.capacity_multiplier)  # fmt: skip
+    return CellListFns(
+        displacement,
+        spec.box,
+        spec.periodic,
+        cutoff=spec.cutoff,
+        skin=0.0,
+        capacity_multiplier=spec.capacity_multiplier,
+    )
 
 
 def capacity(nbrs: CellNeighborList) -> dict[str, int]:
@@ -97,7 +104,9 @@ def _resized(nbrs: CellNeighborList, r, capacity: dict[str, int]) -> CellNeighbo
     return dataclasses.replace(nbrs, grid=grid, idx=idx, overflow=jnp.zeros((), jnp.int32)).update(jnp.asarray(r))
 
 
-def grow(spec: GraphSpec, old: CellNeighborList, r, growth: float = GROWTH, short: int | None = None) -> CellNeighborList:
+def grow(
+    spec: GraphSpec, old: CellNeighborList, r, growth: float = GROWTH, short: int | None = None
+) -> CellNeighborList:
     """Re-allocate after an overflow from positions r, never smaller than `old` and at least what r
     needs. The buffer that overflowed (`short`, the list's `overflow` bits; both when None) grows to
     at least `growth` times its size (a cell: sqrt(growth), and one slot more), so repeated
@@ -114,7 +123,10 @@ def grow(spec: GraphSpec, old: CellNeighborList, r, growth: float = GROWTH, shor
         cell = max(cell + 1, math.ceil(cell * math.sqrt(growth)))
     if short & PAIR_SHORT:
         pair = math.ceil(pair * growth)
-    cap = {"cell": bucket_cell_slots(max(fresh.grid.cell_capacity, cell)), "pair": bucket(max(fresh.grid.pair_capacity, pair))}
+    cap = {
+        "cell": bucket_cell_slots(max(fresh.grid.cell_capacity, cell)),
+        "pair": bucket(max(fresh.grid.pair_capacity, pair)),
+    }
     return _resized(fresh, r, cap)  # from the list just built: a second allocation would count r's pairs again
 
 

@@ -39,7 +39,9 @@ class LearnedCase:
     model: Any  # GNS or SEGNN
 
     @classmethod
-    def resolve(cls, config: CaseConfig, dataset_dir: str | Path, particle_types: list[np.ndarray] | None = None) -> "LearnedCase":
+    def resolve(
+        cls, config: CaseConfig, dataset_dir: str | Path, particle_types: list[np.ndarray] | None = None
+    ) -> "LearnedCase":
         """`particle_types`: the training split's tags, if the caller has read them already."""
         dataset_dir = Path(dataset_dir)
         metadata = load_metadata(dataset_dir)
@@ -47,9 +49,16 @@ class LearnedCase:
         isl = config.input_seq_length
         force = resolve_force_treatment(scene, metadata, config.variant, noise_std=config.noise_std)
         periodic = model_periodicity(metadata, config.feature_periodicity)
-        fcfg = feature_config(metadata, scene, config.magnitude_features, force_fn=force.input_feature_fn,
-                              input_seq_length=isl, periodic=periodic, wall_distance=config.wall_distance,
-                              wall_distance_reach=config.wall_distance_reach)  # fmt: skip
+        fcfg = feature_config(
+            metadata,
+            scene,
+            config.magnitude_features,
+            force_fn=force.input_feature_fn,
+            input_seq_length=isl,
+            periodic=periodic,
+            wall_distance=config.wall_distance,
+            wall_distance_reach=config.wall_distance_reach,
+        )
         # SEGNN uses isotropic statistics (one mean/std for all axes), as LagrangeBench
         stats = normalization_stats(metadata, config.noise_std, isotropic=config.model == "segnn")
         graph = nb.graph_spec(metadata, config.capacity_multiplier, periodic=periodic)
@@ -80,24 +89,43 @@ class LearnedCase:
         return jax.eval_shape(init, window, particle_type, nbrs, self.stats)
 
 
-def build_model(config: CaseConfig, dim: int, *, bound_axes: tuple[int, ...] | None = None, has_force: bool = False,
-                homogeneous_particles: bool = True, receivers_sorted: bool = False):  # fmt: skip
+def build_model(
+    config: CaseConfig,
+    dim: int,
+    *,
+    bound_axes: tuple[int, ...] | None = None,
+    has_force: bool = False,
+    homogeneous_particles: bool = True,
+    receivers_sorted: bool = False,
+):
     """GNS or SEGNN as `config` says, for inputs with a `bound` feature on `bound_axes` (None: no
     walled axis), a `force` feature when `has_force`, and particle types unless all are one kind.
     `receivers_sorted`: the graph's receivers come ascending (bench's cell list), which the GNS's
     segment sums may assume."""
     if config.model == "gns":
-        return GNS(particle_dimension=dim, latent_size=config.latent_size, blocks_per_step=config.blocks_per_step,
-                   num_mp_steps=config.num_mp_steps, receivers_sorted=receivers_sorted)  # fmt: skip
+        return GNS(
+            particle_dimension=dim,
+            latent_size=config.latent_size,
+            blocks_per_step=config.blocks_per_step,
+            num_mp_steps=config.num_mp_steps,
+            receivers_sorted=receivers_sorted,
+        )
     return segnn_for(
-        dim, has_bound=bool(bound_axes), has_force=has_force,
-        homogeneous_particles=homogeneous_particles, has_magnitudes=config.magnitude_features,
-        n_vels=config.input_seq_length - 1, scalar_units=config.latent_size,
-        num_mp_steps=config.num_mp_steps, blocks_per_step=config.blocks_per_step,
-        lmax_attributes=config.segnn_lmax_attributes, lmax_hidden=config.segnn_lmax_hidden,
-        velocity_aggregate=config.segnn_velocity_aggregate, decoder_blocks=config.segnn_decoder_blocks,
+        dim,
+        has_bound=bool(bound_axes),
+        has_force=has_force,
+        homogeneous_particles=homogeneous_particles,
+        has_magnitudes=config.magnitude_features,
+        n_vels=config.input_seq_length - 1,
+        scalar_units=config.latent_size,
+        num_mp_steps=config.num_mp_steps,
+        blocks_per_step=config.blocks_per_step,
+        lmax_attributes=config.segnn_lmax_attributes,
+        lmax_hidden=config.segnn_lmax_hidden,
+        velocity_aggregate=config.segnn_velocity_aggregate,
+        decoder_blocks=config.segnn_decoder_blocks,
         bound_axes=bound_axes or None,
-    )  # fmt: skip
+    )
 
 
 def model_for(config: CaseConfig, dim: int, fcfg: FeatureConfig, particle_types: list[np.ndarray] | None):
@@ -107,5 +135,11 @@ def model_for(config: CaseConfig, dim: int, fcfg: FeatureConfig, particle_types:
         types = np.unique(np.concatenate([np.unique(t) for t in particle_types]))
         homogeneous = len(types) == 1
     # the training graph's receivers are ascending (bench/sph/cell_list.py)
-    return build_model(config, dim, bound_axes=tuple(fcfg.non_periodic_axes) or None,
-                       has_force=fcfg.force_fn is not None, homogeneous_particles=homogeneous, receivers_sorted=True)  # fmt: skip
+    return build_model(
+        config,
+        dim,
+        bound_axes=tuple(fcfg.non_periodic_axes) or None,
+        has_force=fcfg.force_fn is not None,
+        homogeneous_particles=homogeneous,
+        receivers_sorted=True,
+    )

@@ -68,7 +68,9 @@ _RELAXATIONS: collections.OrderedDict = collections.OrderedDict()
 _RELAXATIONS_KEPT = 4
 
 
-def compiled_relaxation(metadata: dict[str, Any], scene, ptype: np.ndarray, viscous: bool) -> tuple[Relaxation, Callable]:
+def compiled_relaxation(
+    metadata: dict[str, Any], scene, ptype: np.ndarray, viscous: bool
+) -> tuple[Relaxation, Callable]:
     """The relaxation of a dataset's particle set and its jitted `relax`, shared by every simulator
     of that dataset (a model and its `_g` variant relax alike), the last few kept."""
     ptype = np.asarray(ptype, np.int32)
@@ -113,7 +115,9 @@ class Simulator:
 
     @classmethod
     def from_case(cls, case: LearnedCase, params) -> "Simulator":
-        return cls(case.model, params, case.stats, case.fcfg, case.graph, case.force, case.metadata, case.scene, case.isl)
+        return cls(
+            case.model, params, case.stats, case.fcfg, case.graph, case.force, case.metadata, case.scene, case.isl
+        )
 
     def relaxation(self, ptype: np.ndarray, viscous: bool) -> tuple[Relaxation, Callable]:
         return compiled_relaxation(self.metadata, self.scene, ptype, viscous)
@@ -167,7 +171,9 @@ class Simulator:
                 nxt.block_until_ready()
                 if not bool(new_nbrs.did_buffer_overflow):
                     break
-                nbrs = nb.grow(self.graph, nbrs, np.asarray(window[:, isl - 1]), growth=1.5, short=int(new_nbrs.overflow))
+                nbrs = nb.grow(
+                    self.graph, nbrs, np.asarray(window[:, isl - 1]), growth=1.5, short=int(new_nbrs.overflow)
+                )
                 reallocs += 1
                 if nb.outgrows(nbrs, graph0, COLLAPSE_FACTOR):
                     break
@@ -175,8 +181,12 @@ class Simulator:
                 raise StillOverflowing("graph")
             if nb.outgrows(nbrs, graph0, COLLAPSE_FACTOR):
                 diverged = t  # the model clustered the last frame's particles
-                log.warning("rollout diverged at step %d: the model clustered particles (graph neighbour list "
-                            "> %dx its first frame's)", t, COLLAPSE_FACTOR)  # fmt: skip
+                log.warning(
+                    "rollout diverged at step %d: the model clustered particles (graph neighbour list "
+                    "> %dx its first frame's)",
+                    t,
+                    COLLAPSE_FACTOR,
+                )
                 break
             nbrs = new_nbrs
             model_s[t] = time.perf_counter() - t0
@@ -215,15 +225,23 @@ class Simulator:
                     nxt = jnp.where(kin_j, gt, nxt)
             if collapsed:
                 diverged = t
-                log.warning("rollout diverged at step %d: the relaxation collapsed particles into clusters "
-                            "(3 dx neighbour buffer > %dx its initial size, or no size holds the state)", t, COLLAPSE_FACTOR)  # fmt: skip
+                log.warning(
+                    "rollout diverged at step %d: the relaxation collapsed particles into clusters "
+                    "(3 dx neighbour buffer > %dx its initial size, or no size holds the state)",
+                    t,
+                    COLLAPSE_FACTOR,
+                )
                 break
             frame = np.asarray(nxt)
             out[t] = frame
             if not np.isfinite(frame).all() or outside_walls(frame, lower, upper, periodic, dx, fluid):
                 diverged = t
                 out[t:] = np.nan
-                log.warning("rollout diverged at step %d (%s)", t, "non-finite" if not np.isfinite(frame).all() else "left the domain")
+                log.warning(
+                    "rollout diverged at step %d (%s)",
+                    t,
+                    "non-finite" if not np.isfinite(frame).all() else "left the domain",
+                )
                 break
             window = shift_window(window, nxt)
             if progress is not None:
@@ -273,7 +291,11 @@ def load_simulator(checkpoint: str | Path, dataset_dir: str | Path | None = None
 
     checkpoint = Path(checkpoint)
     if not (checkpoint / "checkpoint.msgpack").is_file():
-        hint = " (pass the run's best/ or latest/ folder)" if (checkpoint / "best").is_dir() or (checkpoint / "latest").is_dir() else ""
+        hint = (
+            " (pass the run's best/ or latest/ folder)"
+            if (checkpoint / "best").is_dir() or (checkpoint / "latest").is_dir()
+            else ""
+        )
         raise ValueError(f"{checkpoint}: no checkpoint.msgpack here{hint}")
     raw = load_checkpoint(checkpoint)
     config = CaseConfig.from_record(raw.config)
@@ -286,16 +308,22 @@ def load_simulator(checkpoint: str | Path, dataset_dir: str | Path | None = None
     scene = scene_from_metadata(meta)
     want_scene, want_dim = raw.extra.get("scene"), raw.extra.get("dim")
     if want_dim is not None and int(meta["dim"]) != int(want_dim):
-        raise ValueError(f"checkpoint {checkpoint} is a {want_dim}D model; dataset {dataset_dir} is {meta['dim']}D: "
-                         f"use a {want_dim}D dataset of scene {want_scene}")  # fmt: skip
+        raise ValueError(
+            f"checkpoint {checkpoint} is a {want_dim}D model; dataset {dataset_dir} is {meta['dim']}D: "
+            f"use a {want_dim}D dataset of scene {want_scene}"
+        )
     if want_scene is not None and scene is not None and scene.name != want_scene:
-        raise ValueError(f"checkpoint {checkpoint} was trained on {want_scene}; dataset {dataset_dir} is {scene.name}: "
-                         f"evaluate it on a {want_scene} dataset")  # fmt: skip
+        raise ValueError(
+            f"checkpoint {checkpoint} was trained on {want_scene}; dataset {dataset_dir} is {scene.name}: "
+            f"evaluate it on a {want_scene} dataset"
+        )
     case = LearnedCase.resolve(config, dataset_dir)
     sample = first_frames(dataset_dir, "valid", case.isl)
     window = np.swapaxes(sample.position, 0, 1)
     try:
-        params = load_checkpoint(checkpoint, case.parameter_shapes(window, np.asarray(sample.particle_type, np.int32))).params
+        params = load_checkpoint(
+            checkpoint, case.parameter_shapes(window, np.asarray(sample.particle_type, np.int32))
+        ).params
     except (ValueError, KeyError, TypeError) as e:
         raise ValueError(
             f"checkpoint {checkpoint} does not fit dataset {dataset_dir} ({config.model}, "

@@ -54,13 +54,15 @@ def assemble_dataset(
     if long_run:
         (traj,) = runs
         splits = {
-            s: [Trajectory(traj[a:b].astype(np.float32), particle_type)] for s, (a, b) in frame_ranges(len(traj)).items()
+            s: [Trajectory(traj[a:b].astype(np.float32), particle_type)]
+            for s, (a, b) in frame_ranges(len(traj)).items()
         }
         seq_train, seq_test = sequence_lengths(len(traj), len(traj), long_run=True)
         t_end = (p.skip_first_n_frames + len(traj) - 1) * scene.frame_dt
     else:
         splits = {
-            s: [Trajectory(r.astype(np.float32), particle_type) for r in runs[a:b]] for s, (a, b) in run_ranges(len(runs)).items()
+            s: [Trajectory(r.astype(np.float32), particle_type) for r in runs[a:b]]
+            for s, (a, b) in run_ranges(len(runs)).items()
         }
         seq_train, seq_test = sequence_lengths(len(runs), runs[0].shape[0], long_run=False)
         t_end = (runs[0].shape[0] - 1) * scene.frame_dt

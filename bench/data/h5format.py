@@ -102,7 +102,9 @@ def _read_arrays(f: h5py.File, key: str, path: str) -> tuple[np.ndarray, np.ndar
         raise DatasetError(path, "is not a trajectory group", "a split file holds one group per trajectory")
     for name in ("position", "particle_type"):
         if not isinstance(group.get(name), h5py.Dataset):
-            raise DatasetError(path, f"has no '{name}' dataset", "every trajectory group needs position and particle_type")
+            raise DatasetError(
+                path, f"has no '{name}' dataset", "every trajectory group needs position and particle_type"
+            )
     return np.asarray(group["position"][()]), np.asarray(group["particle_type"][()])
 
 
@@ -115,13 +117,21 @@ def read_trajectory(f: h5py.File, key: str) -> Trajectory:
     except (OSError, KeyError, TypeError, ValueError, RuntimeError) as e:  # h5py on a damaged file
         raise DatasetError(path, f"cannot be read ({' '.join(str(e).split())})", REGENERATE) from None
     if not np.issubdtype(position.dtype, np.floating) or position.ndim != 3:
-        raise DatasetError(path, f"position must be floating point (T, N, dim), got {position.dtype} {position.shape}", REGENERATE)
+        raise DatasetError(
+            path, f"position must be floating point (T, N, dim), got {position.dtype} {position.shape}", REGENERATE
+        )
     if not np.issubdtype(particle_type.dtype, np.integer) or particle_type.shape != (position.shape[1],):
-        raise DatasetError(path, f"particle_type {particle_type.dtype} {particle_type.shape} does not match position "
-                           f"{position.shape} (one integer tag per particle)", REGENERATE)  # fmt: skip
+        raise DatasetError(
+            path,
+            f"particle_type {particle_type.dtype} {particle_type.shape} does not match position "
+            f"{position.shape} (one integer tag per particle)",
+            REGENERATE,
+        )
     unknown = sorted(set(np.unique(particle_type).tolist()) - set(PARTICLE_TYPES))
     if unknown:
-        raise DatasetError(path, f"particle_type holds unknown tags {unknown[:5]}; allowed {list(PARTICLE_TYPES)}", REGENERATE)
+        raise DatasetError(
+            path, f"particle_type holds unknown tags {unknown[:5]}; allowed {list(PARTICLE_TYPES)}", REGENERATE
+        )
     bad = ~np.isfinite(position[:, particle_type != -1])  # padding (-1) may hold anything
     if bad.any():
         t, i, _ = np.argwhere(bad)[0]
@@ -134,7 +144,9 @@ def iter_split(folder: str | Path, split: str) -> Iterator[Trajectory]:
         try:
             keys = trajectory_keys(f)
         except (OSError, KeyError, RuntimeError) as e:
-            raise DatasetError(f.filename, f"cannot list its trajectories ({' '.join(str(e).split())})", REGENERATE) from None
+            raise DatasetError(
+                f.filename, f"cannot list its trajectories ({' '.join(str(e).split())})", REGENERATE
+            ) from None
         for key in keys:
             yield read_trajectory(f, key)
 
@@ -151,14 +163,20 @@ def first_frames(folder: str | Path, split: str, n_frames: int) -> Trajectory:
         if not keys:
             raise DatasetError(f.filename, "holds no trajectory", REGENERATE)
         group = f.get(keys[0])
-        if not isinstance(group, h5py.Group) or not all(isinstance(group.get(k), h5py.Dataset) for k in ("position", "particle_type")):
-            raise DatasetError(f"{f.filename}[{keys[0]}]", "is not a trajectory group with position and particle_type",
-                               REGENERATE)  # fmt: skip
+        if not isinstance(group, h5py.Group) or not all(
+            isinstance(group.get(k), h5py.Dataset) for k in ("position", "particle_type")
+        ):
+            raise DatasetError(
+                f"{f.filename}[{keys[0]}]", "is not a trajectory group with position and particle_type", REGENERATE
+            )
         position = np.asarray(group["position"][:n_frames])
         particle_type = np.asarray(group["particle_type"][()])
     if position.ndim != 3 or particle_type.shape != (position.shape[1],) or len(position) < n_frames:
-        raise DatasetError(f"{folder}/{split}.h5[{keys[0]}]", f"position {position.shape} / particle_type "
-                           f"{particle_type.shape}: need (>= {n_frames}, N, dim) and (N,)", REGENERATE)  # fmt: skip
+        raise DatasetError(
+            f"{folder}/{split}.h5[{keys[0]}]",
+            f"position {position.shape} / particle_type {particle_type.shape}: need (>= {n_frames}, N, dim) and (N,)",
+            REGENERATE,
+        )
     if not np.isfinite(position[:, particle_type != -1]).all():
         raise DatasetError(f"{folder}/{split}.h5[{keys[0]}]", "position has NaN/inf values", REGENERATE)
     return Trajectory(position=position, particle_type=particle_type)
@@ -171,7 +189,10 @@ def split_particle_types(folder: str | Path, split: str) -> list[np.ndarray]:
         for key in trajectory_keys(f):
             group = f.get(key)
             if not isinstance(group, h5py.Group) or not isinstance(group.get("particle_type"), h5py.Dataset):
-                raise DatasetError(f"{f.filename}[{key}]", "has no 'particle_type' dataset",
-                                   "every trajectory group needs position and particle_type")  # fmt: skip
+                raise DatasetError(
+                    f"{f.filename}[{key}]",
+                    "has no 'particle_type' dataset",
+                    "every trajectory group needs position and particle_type",
+                )
             out.append(np.asarray(group["particle_type"][()]))
         return out

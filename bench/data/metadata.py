@@ -14,18 +14,49 @@ from bench.scenes import Scene, scene_from_metadata
 
 # Every key LagrangeBench's gen_dataset.py writes, in its order.
 LAGRANGEBENCH_KEYS = (
-    "case", "solver", "density_evolution", "dim", "dx", "dt", "t_end", "viscosity", "p_bg_factor",
-    "g_ext_magnitude", "artificial_alpha", "free_slip", "write_every", "is_bc_trick",
-    "sequence_length_train", "num_trajs_train", "sequence_length_test", "num_trajs_test",
-    "num_particles_max", "periodic_boundary_conditions", "bounds", "default_connectivity_radius",
-    "vel_mean", "vel_std", "acc_mean", "acc_std",
-)  # fmt: skip
+    "case",
+    "solver",
+    "density_evolution",
+    "dim",
+    "dx",
+    "dt",
+    "t_end",
+    "viscosity",
+    "p_bg_factor",
+    "g_ext_magnitude",
+    "artificial_alpha",
+    "free_slip",
+    "write_every",
+    "is_bc_trick",
+    "sequence_length_train",
+    "num_trajs_train",
+    "sequence_length_test",
+    "num_trajs_test",
+    "num_particles_max",
+    "periodic_boundary_conditions",
+    "bounds",
+    "default_connectivity_radius",
+    "vel_mean",
+    "vel_std",
+    "acc_mean",
+    "acc_std",
+)
 
 # The keys LagrangeBench's loader and case setup actually read; a dataset without them is unusable.
 REQUIRED_KEYS = (
-    "dim", "dx", "dt", "write_every", "num_particles_max", "periodic_boundary_conditions", "bounds",
-    "default_connectivity_radius", "vel_mean", "vel_std", "acc_mean", "acc_std",
-)  # fmt: skip
+    "dim",
+    "dx",
+    "dt",
+    "write_every",
+    "num_particles_max",
+    "periodic_boundary_conditions",
+    "bounds",
+    "default_connectivity_radius",
+    "vel_mean",
+    "vel_std",
+    "acc_mean",
+    "acc_std",
+)
 
 STAT_KEYS = ("vel_mean", "vel_std", "acc_mean", "acc_std")
 
@@ -34,9 +65,13 @@ def load_metadata(folder: str | Path) -> dict[str, Any]:
     """Read and validate `<folder>/metadata.json`; raise DatasetError naming the problem."""
     path = Path(folder) / "metadata.json"
     if not Path(folder).is_dir():
-        raise DatasetError(folder, "dataset folder does not exist", "pass a folder holding metadata.json and {train,valid,test}.h5")
+        raise DatasetError(
+            folder, "dataset folder does not exist", "pass a folder holding metadata.json and {train,valid,test}.h5"
+        )
     if not path.is_file():
-        raise DatasetError(path, "missing", "a LagrangeBench dataset folder needs metadata.json; regenerate or re-download it")
+        raise DatasetError(
+            path, "missing", "a LagrangeBench dataset folder needs metadata.json; regenerate or re-download it"
+        )
     try:
         metadata = json.loads(path.read_text())
     except (json.JSONDecodeError, UnicodeDecodeError) as e:
@@ -53,14 +88,18 @@ def validate_metadata(metadata: dict[str, Any], path: str | Path = "metadata.jso
         _validate_metadata(metadata, path)
     except DatasetError as e:
         if e.fix is None:
-            raise DatasetError(e.path, e.problem, "correct metadata.json, or regenerate or re-download the dataset") from None
+            raise DatasetError(
+                e.path, e.problem, "correct metadata.json, or regenerate or re-download the dataset"
+            ) from None
         raise
 
 
 def _validate_metadata(metadata: dict[str, Any], path: str | Path) -> None:
     missing = [k for k in REQUIRED_KEYS if k not in metadata]
     if missing:
-        raise DatasetError(path, f"missing key(s) {', '.join(missing)}", "regenerate the dataset with `bench datasets generate`")
+        raise DatasetError(
+            path, f"missing key(s) {', '.join(missing)}", "regenerate the dataset with `bench datasets generate`"
+        )
     dim = metadata["dim"]
     if dim not in (2, 3) or isinstance(dim, bool):
         raise DatasetError(path, f"dim must be 2 or 3, got {dim!r}")

@@ -53,13 +53,16 @@ def verify_dataset(folder: str | Path, check_statistics: bool = False) -> Verify
     meta_path = folder / "metadata.json"
     absent = [k for k in LAGRANGEBENCH_KEYS if k not in metadata]
     if absent:
-        report.notes.append(f"metadata lacks informational key(s) {', '.join(absent)} (LagrangeBench does not read them)")
+        report.notes.append(
+            f"metadata lacks informational key(s) {', '.join(absent)} (LagrangeBench does not read them)"
+        )
     scene = scene_from_metadata(metadata)
     periodic = np.array(periodic_axes(metadata))
     pbc_meta = metadata["periodic_boundary_conditions"][:dim]
     if scene is not None and tuple(pbc_meta) != scene.periodic:
         report.notes.append(
-            f"metadata periodic_boundary_conditions {pbc_meta} differ from the {scene.name} scene's {list(scene.periodic)} "
+            f"metadata periodic_boundary_conditions {pbc_meta} differ from the {scene.name} scene's "
+            f"{list(scene.periodic)} "
             "(jax-sph writes all True); the scene's are used"
         )
     lo = np.asarray(metadata["bounds"], dtype=np.float64)[:, 0]
@@ -100,11 +103,11 @@ def verify_dataset(folder: str | Path, check_statistics: bool = False) -> Verify
                     t = read_trajectory(f, key)
                     stats_input.append((t.position, t.particle_type))
             if len(lengths) > 1:
-                report.problem(path, f"trajectories have different lengths {sorted(lengths)}; LagrangeBench reads T from the first")
+                report.problem(
+                    path, f"trajectories have different lengths {sorted(lengths)}; LagrangeBench reads T from the first"
+                )
             counts[split] = len(keys)
-            report.summary.append(
-                f"{split}: {len(keys)} trajectories, T {sorted(lengths)}, N {sorted(n_particles)}"
-            )
+            report.summary.append(f"{split}: {len(keys)} trajectories, T {sorted(lengths)}, N {sorted(n_particles)}")
 
     for split, key in (("train", "num_trajs_train"), ("test", "num_trajs_test"), ("valid", "num_trajs_test")):
         if key in metadata and split in counts and metadata[key] != counts[split]:
@@ -116,7 +119,9 @@ def verify_dataset(folder: str | Path, check_statistics: bool = False) -> Verify
         for k, v in recomputed.items():
             if not np.allclose(v, metadata[k], rtol=1e-3, atol=1e-9):
                 report.problem(meta_path, f"{k} {metadata[k]} differs from the recomputed {v}")
-        report.summary.append("statistics: recomputed vel/acc mean and std match metadata" if report.ok else "statistics: mismatch")
+        report.summary.append(
+            "statistics: recomputed vel/acc mean and std match metadata" if report.ok else "statistics: mismatch"
+        )
     return report
 
 
@@ -156,7 +161,9 @@ def _check_trajectory(f, key, where, metadata, lo, box, tol, periodic, report) -
         try:
             chunk = pos[start : start + FRAME_CHUNK][:, real]
         except OSError as e:
-            raise DatasetError(where, f"position cannot be read ({e})", "the file is truncated or corrupt; regenerate it") from None
+            raise DatasetError(
+                where, f"position cannot be read ({e})", "the file is truncated or corrupt; regenerate it"
+            ) from None
         finite = np.isfinite(chunk)
         if not finite.all():
             t, i, _ = np.argwhere(~finite)[0]
@@ -166,8 +173,9 @@ def _check_trajectory(f, key, where, metadata, lo, box, tol, periodic, report) -
         if outside.any():
             t, i, d = np.argwhere(outside)[0]
             report.problem(
-                where, f"particle {i} at frame {start + t} is outside the bounds on axis {d} "
-                f"({chunk[t, i, d]:.6g} not in [{lo[d]:.6g}, {lo[d] + box[d]:.6g}])"
+                where,
+                f"particle {i} at frame {start + t} is outside the bounds on axis {d} "
+                f"({chunk[t, i, d]:.6g} not in [{lo[d]:.6g}, {lo[d] + box[d]:.6g}])",
             )
             return pos.shape[0], pos.shape[1]
     return pos.shape[0], pos.shape[1]
@@ -177,8 +185,9 @@ def _check_force_file(folder: Path, metadata: dict, scene, report: VerifyReport)
     path = folder / "force.py"
     if scene is not None and scene.has_external_force and not path.is_file():
         report.problem(
-            path, f"missing; {scene.name} has an external force and LagrangeBench needs force_fn; "
-            f"regenerate with `bench datasets generate {scene.name}`"
+            path,
+            f"missing; {scene.name} has an external force and LagrangeBench needs force_fn; "
+            f"regenerate with `bench datasets generate {scene.name}`",
         )
         return
     if path.is_file():

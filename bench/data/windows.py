@@ -39,7 +39,8 @@ def eval_chunks(lengths: list[int], input_seq_length: int = 6, n_rollout_steps: 
         n_split = t // chunk
         if n_split == 0:
             raise ValueError(
-                f"an evaluation chunk needs {chunk} frames (input {input_seq_length} + {n_rollout_steps} rollout steps), "
+                f"an evaluation chunk needs {chunk} frames (input {input_seq_length} + {n_rollout_steps} rollout "
+                "steps), "
                 f"but trajectory {i} has {t}; lower n_rollout_steps to at most {t - input_seq_length}"
             )
         if n_split == 1:

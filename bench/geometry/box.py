@@ -41,8 +41,14 @@ class Geometry:
         )
 
     def in_dx(self) -> "DxGeometry":
-        return DxGeometry(dim=self.dim, dx=self.dx, lower=self.lower, box=tuple(b / self.dx for b in self.box),
-                          periodic=self.periodic, frame_time=self.frame_time)  # fmt: skip
+        return DxGeometry(
+            dim=self.dim,
+            dx=self.dx,
+            lower=self.lower,
+            box=tuple(b / self.dx for b in self.box),
+            periodic=self.periodic,
+            frame_time=self.frame_time,
+        )
 
 
 @dataclass(frozen=True)

@@ -15,7 +15,9 @@ DEFAULT_SKIN = 0.5  # in dx
 
 
 @functools.lru_cache(maxsize=64)
-def relaxation_list_fns(geometry: DxGeometry, skin: float = DEFAULT_SKIN, capacity_multiplier: float = 1.25) -> CellListFns:
+def relaxation_list_fns(
+    geometry: DxGeometry, skin: float = DEFAULT_SKIN, capacity_multiplier: float = 1.25
+) -> CellListFns:
     """The relaxation's 3 dx list: a half list (each pair once, bench/sph/pairs.py) from
     bench/sph/cell_list.py, which also handles particles that left a walled box (they are clipped
     into the border cells, not wrapped, so no pair is lost). One object per geometry: the list's

@@ -76,8 +76,17 @@ def eval_chunk_count(scene: str, preset: str, split: str, n_steps: int, input_se
         return 1
 
 
-def evaluate_s(scene: str, preset: str, model: str, config: dict, loops: int, n_trajs: int, n_steps: int, stride: int,
-               split: str = "test") -> float:
+def evaluate_s(
+    scene: str,
+    preset: str,
+    model: str,
+    config: dict,
+    loops: int,
+    n_trajs: int,
+    n_steps: int,
+    stride: int,
+    split: str = "test",
+) -> float:
     """One evaluation: n_trajs chunks of the split (-1: every chunk it holds), n_steps each."""
     n = n_particles(scene, preset)
     t_model = train_step_s(scene, preset, model, config["latent_size"], config["num_mp_steps"]) / 3

@@ -72,7 +72,9 @@ class DaskExecutor:
         from distributed import as_completed
 
         # pure=False: a task is identified by its key in our store, not by dask's hashing
-        futures = [self.client.submit(execute_task, t, runs_dir, key=f"{t['kind']}-{t['key']}", pure=False) for t in tasks]
+        futures = [
+            self.client.submit(execute_task, t, runs_dir, key=f"{t['kind']}-{t['key']}", pure=False) for t in tasks
+        ]
         for f in as_completed(futures):
             yield f.result()
 

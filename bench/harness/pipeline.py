@@ -33,8 +33,13 @@ Print = Callable[[str], None]
 IMPORT_COST_S = 10.0  # a LagrangeBench checkpoint imported instead of trained (plan estimate)
 
 
-def stage_eta_s(spent_s: float, finished: list[str], left: set[str] | list[str], parallelism: int,
-                est_s: dict[str, float] | None = None) -> float:  # fmt: skip
+def stage_eta_s(
+    spent_s: float,
+    finished: list[str],
+    left: set[str] | list[str],
+    parallelism: int,
+    est_s: dict[str, float] | None = None,
+) -> float:
     """Seconds left in a stage: the runs `left`, at the pace of the `finished` ones (their measured
     `spent_s` in all), shared by `parallelism` workers. With estimates for every run, the runs left
     are weighted by their estimates, scaled by measured / estimated of the finished runs; without,
@@ -64,8 +69,15 @@ class ChainChoice:
 
 
 class Pipeline:
-    def __init__(self, spec: Spec, runs_dir: str | Path = "runs", data_dir: str | Path = "datasets",
-                 reports_dir: str | Path = "reports", executor=None, echo: Print = print):  # fmt: skip
+    def __init__(
+        self,
+        spec: Spec,
+        runs_dir: str | Path = "runs",
+        data_dir: str | Path = "datasets",
+        reports_dir: str | Path = "reports",
+        executor=None,
+        echo: Print = print,
+    ):
         self.spec = spec
         self.runs_dir = Path(runs_dir)
         self.data_dir = Path(data_dir)
@@ -95,15 +107,40 @@ class Pipeline:
         ds = self.dataset(scene)
         source = self.pretrained.get((scene, model)) if variant == "baseline" else None
         if source is not None:
-            task = make_task("import", {"scene": scene, "model": model, "variant": variant, "preset": self.spec.preset,
-                                        "source": str(Path(source).resolve()), "source_fingerprint": checkpoint_fingerprint(source),
-                                        "dataset": dataset_fingerprint(ds)}, dataset=ds, source=source)  # fmt: skip
-            task["checkpoints"] = str(self.runs_dir / "imported" / self.spec.preset / f"{scene}_{model}-{task['key'][:8]}")
+            task = make_task(
+                "import",
+                {
+                    "scene": scene,
+                    "model": model,
+                    "variant": variant,
+                    "preset": self.spec.preset,
+                    "source": str(Path(source).resolve()),
+                    "source_fingerprint": checkpoint_fingerprint(source),
+                    "dataset": dataset_fingerprint(ds),
+                },
+                dataset=ds,
+                source=source,
+            )
+            task["checkpoints"] = str(
+                self.runs_dir / "imported" / self.spec.preset / f"{scene}_{model}-{task['key'][:8]}"
+            )
             return task
         config = train_config(self.spec.preset, model, scene, variant=variant).to_dict()
-        task = make_task("train", {"scene": scene, "model": model, "variant": variant, "preset": self.spec.preset,
-                                   "train_config": config, "dataset": dataset_fingerprint(ds)}, dataset=ds)  # fmt: skip
-        task["checkpoints"] = str(self.runs_dir / "train" / self.spec.preset / f"{scene}_{model}_{variant}-{task['key'][:8]}")
+        task = make_task(
+            "train",
+            {
+                "scene": scene,
+                "model": model,
+                "variant": variant,
+                "preset": self.spec.preset,
+                "train_config": config,
+                "dataset": dataset_fingerprint(ds),
+            },
+            dataset=ds,
+        )
+        task["checkpoints"] = str(
+            self.runs_dir / "train" / self.spec.preset / f"{scene}_{model}_{variant}-{task['key'][:8]}"
+        )
         return task
 
     def train_cost_s(self, scene: str, model: str, variant: str) -> float:
@@ -111,26 +148,49 @@ class Pipeline:
 
         if variant == "baseline" and (scene, model) in self.pretrained:
             return IMPORT_COST_S
-        return cost.train_s(scene, self.spec.preset, model, train_config(self.spec.preset, model, scene, variant=variant).to_dict())
+        return cost.train_s(
+            scene, self.spec.preset, model, train_config(self.spec.preset, model, scene, variant=variant).to_dict()
+        )
 
-    def eval_task(self, scene: str, model: str, variant: str, split: str, relax: RelaxParams, purpose: str,
-                  n_trajs: int | None = None, keep_positions: bool = False) -> dict[str, Any]:  # fmt: skip
+    def eval_task(
+        self,
+        scene: str,
+        model: str,
+        variant: str,
+        split: str,
+        relax: RelaxParams,
+        purpose: str,
+        n_trajs: int | None = None,
+        keep_positions: bool = False,
+    ) -> dict[str, Any]:
         train = self.train_task(scene, model, variant)
         rec = self.store.get(train["key"])
         checkpoint = rec.result.get("checkpoint") if rec is not None and rec.status == "done" else None
         if n_trajs is None:
             n_trajs = self.spec.valid_trajs if split == "valid" else self.spec.test_trajs
-        config = {"train_key": train["key"], "scene": scene, "model": model, "variant": variant, "split": split,
-                  "relax": asdict(relax), "n_steps": self.spec.n_steps(scene), "n_trajs": n_trajs,
-                  "stride": self.spec.metric_stride, "walls_first": True, "keep_positions": keep_positions,
-                  "metrics": METRICS_VERSION, "dataset": dataset_fingerprint(self.dataset(scene))}  # fmt: skip
+        config = {
+            "train_key": train["key"],
+            "scene": scene,
+            "model": model,
+            "variant": variant,
+            "split": split,
+            "relax": asdict(relax),
+            "n_steps": self.spec.n_steps(scene),
+            "n_trajs": n_trajs,
+            "stride": self.spec.metric_stride,
+            "walls_first": True,
+            "keep_positions": keep_positions,
+            "metrics": METRICS_VERSION,
+            "dataset": dataset_fingerprint(self.dataset(scene)),
+        }
         task = make_task("evaluate", config, dataset=self.dataset(scene), checkpoint=checkpoint)
         task["purpose"] = purpose
         return task
 
     # ---- running a stage -------------------------------------------------------------------------
-    def run_stage(self, name: str, tasks: list[dict[str, Any]], executor=None,
-                  est_s: dict[str, float] | None = None) -> dict[str, dict[str, Any]]:  # fmt: skip
+    def run_stage(
+        self, name: str, tasks: list[dict[str, Any]], executor=None, est_s: dict[str, float] | None = None
+    ) -> dict[str, dict[str, Any]]:
         """Run the tasks (on `executor`, default the pipeline's); {key: outcome}. With `est_s`
         ({key: estimated seconds}), the ETA scales the estimates of the runs left by how the
         finished runs compared with theirs (a stage runs longest first, so a mean over the first
@@ -159,8 +219,10 @@ class Pipeline:
             t = by_key.get(outcome["key"], {})
             what = _describe(t)
             status = outcome["status"] + (f" ({outcome['error'].splitlines()[0]})" if outcome.get("error") else "")
-            self.echo(f"[{name}] run {done_before + len(finished)}/{n} {what}: {status}, {outcome.get('wall_s') or 0:.0f} s"
-                      f"; ETA {eta / 60:.1f} min")  # fmt: skip
+            self.echo(
+                f"[{name}] run {done_before + len(finished)}/{n} {what}: {status}, {outcome.get('wall_s') or 0:.0f} s"
+                f"; ETA {eta / 60:.1f} min"
+            )
             if outcome["status"] != "done":
                 self.failures.append({"stage": name, "run": what, "key": outcome["key"], "error": outcome.get("error")})
         self.stage_times[name] = self.stage_times.get(name, 0.0) + time.perf_counter() - t0
@@ -173,12 +235,16 @@ class Pipeline:
         # longest first: a pool of workers then ends a stage together, not waiting on a late long task
         scenes = sorted(spec.scenes, key=lambda s: -cost.generate_s(s, spec.preset))
         gen_tasks = [self.generate_task(s) for s in scenes]
-        gen = self.run_stage("datasets", gen_tasks, est_s={t["key"]: cost.generate_s(s, spec.preset) for s, t in zip(scenes, gen_tasks)})
+        gen = self.run_stage(
+            "datasets", gen_tasks, est_s={t["key"]: cost.generate_s(s, spec.preset) for s, t in zip(scenes, gen_tasks)}
+        )
         if any(o["status"] != "done" for o in gen.values()):
             raise StageFailed("dataset generation failed; see `bench runs --status failed`")
         trainings = sorted(spec.trainings(), key=lambda t: -self.train_cost_s(*t))
         train_tasks = [self.train_task(*t) for t in trainings]
-        self.run_stage("train", train_tasks, est_s={task["key"]: self.train_cost_s(*t) for t, task in zip(trainings, train_tasks)})
+        self.run_stage(
+            "train", train_tasks, est_s={task["key"]: self.train_cost_s(*t) for t, task in zip(trainings, train_tasks)}
+        )
         choices = self.tune()
         results = self.evaluate_test_rows(choices)
         results["trainings"] = self.training_summaries()
@@ -201,17 +267,31 @@ class Pipeline:
             valid = (self.baseline_valid or {}).get(t) or {}
             div = valid.get("diverged") or {}
             imported = " (LagrangeBench)" if r.get("imported_from") else ""
-            out.append({"scene": t[0], "model": t[1], "variant": t[2], "status": rec.status if rec else "missing",
-                        "architecture": f"{t[1].upper()}-{config['num_mp_steps']}-{config['latent_size']}{imported}",
-                        "imported_from": r.get("imported_from"),
-                        "steps": r.get("steps"), "train_wall_s": r.get("train_wall_s"),
-                        "best_val_loss": r.get("best_val_loss"), "best_step": r.get("best_step"),
-                        "eval_rollout_steps": config["eval_rollout_steps"], "eval_history": r.get("eval_history") or [],
-                        "valid_horizon": self.spec.n_steps(t[0]), "valid_trajectories": div.get("n_trajectories"),
-                        "valid_diverged": div.get("count"), "valid_first_diverged": div.get("first_step")})  # fmt: skip
+            out.append(
+                {
+                    "scene": t[0],
+                    "model": t[1],
+                    "variant": t[2],
+                    "status": rec.status if rec else "missing",
+                    "architecture": f"{t[1].upper()}-{config['num_mp_steps']}-{config['latent_size']}{imported}",
+                    "imported_from": r.get("imported_from"),
+                    "steps": r.get("steps"),
+                    "train_wall_s": r.get("train_wall_s"),
+                    "best_val_loss": r.get("best_val_loss"),
+                    "best_step": r.get("best_step"),
+                    "eval_rollout_steps": config["eval_rollout_steps"],
+                    "eval_history": r.get("eval_history") or [],
+                    "valid_horizon": self.spec.n_steps(t[0]),
+                    "valid_trajectories": div.get("n_trajectories"),
+                    "valid_diverged": div.get("count"),
+                    "valid_first_diverged": div.get("first_step"),
+                }
+            )
         return out
 
-    def _summaries(self, outcomes: dict[str, dict[str, Any]], tasks: list[dict[str, Any]]) -> list[tuple[RelaxParams, dict, dict]]:
+    def _summaries(
+        self, outcomes: dict[str, dict[str, Any]], tasks: list[dict[str, Any]]
+    ) -> list[tuple[RelaxParams, dict, dict]]:
         """(relaxation, metrics summary, timing) per task; a failed task counts as diverged."""
         out = []
         for t in tasks:
@@ -223,7 +303,9 @@ class Pipeline:
             out.append((RelaxParams(**t["config"]["relax"]), metrics, timing))
         return out
 
-    def _run_wave(self, name: str, candidates: dict[tuple, list[RelaxParams]]) -> dict[tuple, list[tuple[RelaxParams, dict, dict]]]:
+    def _run_wave(
+        self, name: str, candidates: dict[tuple, list[RelaxParams]]
+    ) -> dict[tuple, list[tuple[RelaxParams, dict, dict]]]:
         tasks = {c: [self.eval_task(*c, "valid", p, f"tune:{name}") for p in ps] for c, ps in candidates.items()}
         outcomes = self.run_stage(f"tune {name}", [t for ts in tasks.values() for t in ts])
         return {c: self._summaries(outcomes, ts) for c, ts in tasks.items()}
@@ -257,7 +339,9 @@ class Pipeline:
             ch.trace += [_trace("baseline", *e) for e in base[c]] + traced("alpha", step1[c], alphas)
             ch.p, ch.p_score, ch.margin = tuning.best_with_margin([(p, mt) for p, mt, _ in step1[c]], alphas, m)
             limit, found = tuning.largest_surviving_alpha([(p, mt) for p, mt, _ in step1[c]], 1)
-            ch.alpha_limit = "none survives" if limit is None else f"{limit:g}" + ("" if found else " (none tried diverged)")
+            ch.alpha_limit = (
+                "none survives" if limit is None else f"{limit:g}" + ("" if found else " (none tried diverged)")
+            )
         loops = {c: tuning.loops_candidates(choices[c].p.alpha, spec.loops_grid) for c in chains}
         step2 = wave("loops", {c: tuning.with_probes(loops[c], m, [p for p, _, _ in step1[c]]) for c in chains})
         if step2 is None:
@@ -278,8 +362,11 @@ class Pipeline:
                 nu, nu_score = tuning.best([(p, m) for p, m, _ in step3[c]])
                 ch.nu, ch.nu_reason = tuning.viscous_decision(ch.p_score, nu, nu_score, spec.viscous_min_gain)
         for c, ch in choices.items():
-            self.echo(f"[tune] {c[0]} {c[1]} {c[2]}: loops={ch.p.loops} alpha={ch.p.alpha:g}"
-                      + (f" beta={ch.nu.beta:g}" if ch.nu else "") + f" ({ch.nu_reason})")  # fmt: skip
+            self.echo(
+                f"[tune] {c[0]} {c[1]} {c[2]}: loops={ch.p.loops} alpha={ch.p.alpha:g}"
+                + (f" beta={ch.nu.beta:g}" if ch.nu else "")
+                + f" ({ch.nu_reason})"
+            )
         return choices
 
     def relax_for(self, row: Row, choices: dict) -> RelaxParams | None:
@@ -301,7 +388,9 @@ class Pipeline:
                     relax = self.relax_for(row, choices)
                     if relax is None:
                         continue  # a _nu row where tuning kept no viscous term
-                    t = self.eval_task(scene, model, row.variant, "test", relax, f"test:{row.label}", keep_positions=True)
+                    t = self.eval_task(
+                        scene, model, row.variant, "test", relax, f"test:{row.label}", keep_positions=True
+                    )
                     tasks.append(t)
                     rows.append((row, relax, t["key"]))
         timing, timing_tasks = [], []
@@ -317,15 +406,29 @@ class Pipeline:
         # Table 4's times per step and the solver's: one run at a time in this process, never
         # beside another worker
         outcomes.update(self.run_stage("timing", timing_tasks + list(solver_tasks.values()), InProcessExecutor()))
-        solver = {s: outcomes[t["key"]]["result"]["ms_per_frame"] for s, t in solver_tasks.items()
-                  if outcomes.get(t["key"], {}).get("status") == "done"}  # fmt: skip
+        solver = {
+            s: outcomes[t["key"]]["result"]["ms_per_frame"]
+            for s, t in solver_tasks.items()
+            if outcomes.get(t["key"], {}).get("status") == "done"
+        }
         out_rows = []
         for row, relax, key in rows:
             o = outcomes.get(key, {})
             summary = o.get("result") if o.get("status") == "done" else None
-            out_rows.append({"scene": row.scene, "model": row.model, "variant": row.variant, "relax_kind": row.relax,
-                             "label": row.label, "relax": asdict(relax), "key": key, "dataset": str(self.dataset(row.scene)),
-                             "status": o.get("status", "missing"), "summary": summary})  # fmt: skip
+            out_rows.append(
+                {
+                    "scene": row.scene,
+                    "model": row.model,
+                    "variant": row.variant,
+                    "relax_kind": row.relax,
+                    "label": row.label,
+                    "relax": asdict(relax),
+                    "key": key,
+                    "dataset": str(self.dataset(row.scene)),
+                    "status": o.get("status", "missing"),
+                    "summary": summary,
+                }
+            )
         out_timing = []
         for scene, model, loops, key in timing:
             o = outcomes.get(key, {})
@@ -333,19 +436,45 @@ class Pipeline:
             out_timing.append({"scene": scene, "model": model, "loops": loops, "key": key, "timing": t})
         tuned = []
         for (scene, model, variant), ch in choices.items():
-            tuned.append({"scene": scene, "model": model, "variant": variant, "p": asdict(ch.p) if ch.p else None,
-                          "nu": asdict(ch.nu) if ch.nu else None, "nu_reason": ch.nu_reason, "margin": ch.margin,
-                          "alpha_limit": ch.alpha_limit, "trace": ch.trace})  # fmt: skip
-        return {"preset": spec.preset, "runs_dir": str(self.runs_dir.resolve()), "scenes": list(spec.scenes), "models": list(spec.models),
-                "tune_models": list(spec.tune_models), "alpha_margin": spec.alpha_margin,
-                "n_steps": {s: spec.n_steps(s) for s in spec.scenes}, "rows": out_rows, "tuning": tuned,
-                "timing": out_timing, "solver_ms_per_frame": solver}  # fmt: skip
+            tuned.append(
+                {
+                    "scene": scene,
+                    "model": model,
+                    "variant": variant,
+                    "p": asdict(ch.p) if ch.p else None,
+                    "nu": asdict(ch.nu) if ch.nu else None,
+                    "nu_reason": ch.nu_reason,
+                    "margin": ch.margin,
+                    "alpha_limit": ch.alpha_limit,
+                    "trace": ch.trace,
+                }
+            )
+        return {
+            "preset": spec.preset,
+            "runs_dir": str(self.runs_dir.resolve()),
+            "scenes": list(spec.scenes),
+            "models": list(spec.models),
+            "tune_models": list(spec.tune_models),
+            "alpha_margin": spec.alpha_margin,
+            "n_steps": {s: spec.n_steps(s) for s in spec.scenes},
+            "rows": out_rows,
+            "tuning": tuned,
+            "timing": out_timing,
+            "solver_ms_per_frame": solver,
+        }
 
     def solver_timing_task(self, scene: str) -> dict[str, Any]:
         """The ground-truth SPH time for one stored frame (write_every solver steps) of a timing
         scene, as a run of its own (bench.harness.solver_timing)."""
-        task = make_task("solver_timing", {"scene": scene, "preset": self.spec.preset, "frames": SOLVER_TIMING_FRAMES,
-                                           "repeats": SOLVER_TIMING_REPEATS})  # fmt: skip
+        task = make_task(
+            "solver_timing",
+            {
+                "scene": scene,
+                "preset": self.spec.preset,
+                "frames": SOLVER_TIMING_FRAMES,
+                "repeats": SOLVER_TIMING_REPEATS,
+            },
+        )
         task["purpose"] = "timing:solver"
         return task
 
@@ -357,11 +486,18 @@ def train_config_dict(preset: str, scene: str, model: str, variant: str) -> dict
 
 
 def _trace(step: str, p: RelaxParams, metrics: dict[str, Any], timing: dict[str, Any]) -> dict[str, Any]:
-    return {"step": step, "relax": asdict(p), "score": tuning.score(metrics), "step_s": timing.get("step_s_median"),
-            "mse": (metrics.get("mse") or {}).get("mean"), "sinkhorn": (metrics.get("sinkhorn") or {}).get("mean"),
-            "ekin": (metrics.get("ekin") or {}).get("mean"), "rho_mae": (metrics.get("rho_mae") or {}).get("mean"),
-            "dirichlet": (metrics.get("dirichlet") or {}).get("mean"),
-            "diverged": (metrics.get("diverged") or {}).get("count", 0)}  # fmt: skip
+    return {
+        "step": step,
+        "relax": asdict(p),
+        "score": tuning.score(metrics),
+        "step_s": timing.get("step_s_median"),
+        "mse": (metrics.get("mse") or {}).get("mean"),
+        "sinkhorn": (metrics.get("sinkhorn") or {}).get("mean"),
+        "ekin": (metrics.get("ekin") or {}).get("mean"),
+        "rho_mae": (metrics.get("rho_mae") or {}).get("mean"),
+        "dirichlet": (metrics.get("dirichlet") or {}).get("mean"),
+        "diverged": (metrics.get("diverged") or {}).get("count", 0),
+    }
 
 
 def _describe(task: dict[str, Any]) -> str:
@@ -375,7 +511,10 @@ def _describe(task: dict[str, Any]) -> str:
         return f"timing SPH solver {c.get('scene')}"
     if kind == "evaluate":
         r = RelaxParams(**c["relax"]) if "relax" in c else RelaxParams()
-        return f"{task.get('purpose', 'evaluate')} {c.get('scene')} {c.get('model')} {c.get('variant')} {c.get('split')} {r.label()}"
+        return (
+            f"{task.get('purpose', 'evaluate')} {c.get('scene')} {c.get('model')} {c.get('variant')} "
+            f"{c.get('split')} {r.label()}"
+        )
     return kind
 
 
@@ -399,19 +538,41 @@ def plan(spec: Spec, runs_dir="runs", data_dir="datasets") -> list[dict[str, Any
 
     for s in spec.scenes:
         t = pipe.generate_task(s)
-        entries.append({"stage": "datasets", "run": f"generate {s}", "key": t["key"], "status": status(t["key"]),
-                        "est_s": cost.generate_s(s, spec.preset)})  # fmt: skip
+        entries.append(
+            {
+                "stage": "datasets",
+                "run": f"generate {s}",
+                "key": t["key"],
+                "status": status(t["key"]),
+                "est_s": cost.generate_s(s, spec.preset),
+            }
+        )
     for s, m, v in spec.trainings():
         t = pipe.train_task(s, m, v)
         if t["kind"] == "import":
-            entries.append({"stage": "train", "run": f"import {s} {m.upper()} {v} from {t['source']} (LagrangeBench)",
-                            "key": t["key"], "status": status(t["key"]), "est_s": IMPORT_COST_S})  # fmt: skip
+            entries.append(
+                {
+                    "stage": "train",
+                    "run": f"import {s} {m.upper()} {v} from {t['source']} (LagrangeBench)",
+                    "key": t["key"],
+                    "status": status(t["key"]),
+                    "est_s": IMPORT_COST_S,
+                }
+            )
             continue
         c = train_config(spec.preset, m, s, variant=v).to_dict()
         note = "; LagrangeBench publishes no _g models: trained" if spec.pretrained and v == "g" else ""
-        entries.append({"stage": "train", "run": f"train {s} {m.upper()}-{c['num_mp_steps']}-{c['latent_size']} {v} "
-                        f"({c['step_max']} steps){note}", "key": t["key"], "status": status(t["key"]),
-                        "est_s": cost.train_s(s, spec.preset, m, c)})  # fmt: skip
+        entries.append(
+            {
+                "stage": "train",
+                "run": f"train {s} {m.upper()}-{c['num_mp_steps']}-{c['latent_size']} {v} "
+                f"({c['step_max']} steps){note}",
+                "key": t["key"],
+                "status": status(t["key"]),
+                "est_s": cost.train_s(s, spec.preset, m, c),
+            }
+        )
+
     def eval_cost(s: str, m: str, v: str, loops: int, n_trajs: int, split: str = "valid") -> float:
         c = train_config(spec.preset, m, s, variant=v).to_dict()
         return cost.evaluate_s(s, spec.preset, m, c, loops, n_trajs, spec.n_steps(s), spec.metric_stride, split)
@@ -426,9 +587,15 @@ def plan(spec: Spec, runs_dir="runs", data_dir="datasets") -> list[dict[str, Any
             tasks[ch] = [pipe.eval_task(*ch, "valid", p, f"tune:{name}") for p in ps]
             for p, t in zip(ps, tasks[ch]):
                 rec = store.get(t["key"])
-                entries.append({"stage": f"tune {step}", "run": f"{ch[0]} {ch[1]} {ch[2]} valid {p.label()}", "key": t["key"],
-                                "status": rec.status if rec is not None else "pending",
-                                "est_s": eval_cost(*ch, p.loops, spec.valid_trajs)})  # fmt: skip
+                entries.append(
+                    {
+                        "stage": f"tune {step}",
+                        "run": f"{ch[0]} {ch[1]} {ch[2]} valid {p.label()}",
+                        "key": t["key"],
+                        "status": rec.status if rec is not None else "pending",
+                        "est_s": eval_cost(*ch, p.loops, spec.valid_trajs),
+                    }
+                )
                 if rec is not None and rec.status == "done":
                     outcomes[t["key"]] = {"status": "done", "result": rec.result}
         if any(t["key"] not in outcomes for ts in tasks.values() for t in ts):
@@ -440,33 +607,77 @@ def plan(spec: Spec, runs_dir="runs", data_dir="datasets") -> list[dict[str, Any
     loops_max = max(spec.loops_grid or (1,))
     for s, m, v in spec.chains() if choices is None else ():
         if stopped_at[0] in ("baseline", "alpha"):
-            entries.append({"stage": "tune loops, beta", "run": f"{s} {m} {v} valid: loops {list(spec.loops_grid)} at the best "
-                            f"alpha, then beta {list(spec.beta_grid)}", "key": None, "status": "after alpha",
-                            "est_s": ((2 if spec.alpha_margin > 1 else 1) * len(spec.loops_grid) + len(spec.beta_grid))
-                                     * eval_cost(s, m, v, loops_max, spec.valid_trajs)})  # fmt: skip
+            entries.append(
+                {
+                    "stage": "tune loops, beta",
+                    "run": f"{s} {m} {v} valid: loops {list(spec.loops_grid)} at the best "
+                    f"alpha, then beta {list(spec.beta_grid)}",
+                    "key": None,
+                    "status": "after alpha",
+                    "est_s": ((2 if spec.alpha_margin > 1 else 1) * len(spec.loops_grid) + len(spec.beta_grid))
+                    * eval_cost(s, m, v, loops_max, spec.valid_trajs),
+                }
+            )
         elif stopped_at[0] == "loops" and spec.beta_grid:
-            entries.append({"stage": "tune beta", "run": f"{s} {m} {v} valid: beta {list(spec.beta_grid)} at the best loops",
-                            "key": None, "status": "after loops",
-                            "est_s": len(spec.beta_grid) * eval_cost(s, m, v, loops_max, spec.valid_trajs)})  # fmt: skip
+            entries.append(
+                {
+                    "stage": "tune beta",
+                    "run": f"{s} {m} {v} valid: beta {list(spec.beta_grid)} at the best loops",
+                    "key": None,
+                    "status": "after loops",
+                    "est_s": len(spec.beta_grid) * eval_cost(s, m, v, loops_max, spec.valid_trajs),
+                }
+            )
     for s in spec.scenes:
         for m in spec.models:
             for row in spec.rows(s, m):
-                relax = RelaxParams() if row.relax == "none" else (pipe.relax_for(row, choices) if choices is not None else None)
+                relax = (
+                    RelaxParams()
+                    if row.relax == "none"
+                    else (pipe.relax_for(row, choices) if choices is not None else None)
+                )
                 if choices is not None and relax is None:
                     continue  # a _nu row where tuning kept no viscous term (as `bench run all` skips it)
-                key = pipe.eval_task(s, m, row.variant, "test", relax, "", keep_positions=True)["key"] if relax is not None else None
-                entries.append({"stage": "evaluate", "run": f"test {s} {row.label}" + (f" {relax.label()}" if relax is not None and row.relax != "none" else ""),
-                                "key": key, "status": status(key) if key else "after tuning",
-                                "est_s": eval_cost(s, m, row.variant, relax.loops if relax is not None else 3, spec.test_trajs, "test")})  # fmt: skip
+                key = (
+                    pipe.eval_task(s, m, row.variant, "test", relax, "", keep_positions=True)["key"]
+                    if relax is not None
+                    else None
+                )
+                entries.append(
+                    {
+                        "stage": "evaluate",
+                        "run": f"test {s} {row.label}"
+                        + (f" {relax.label()}" if relax is not None and row.relax != "none" else ""),
+                        "key": key,
+                        "status": status(key) if key else "after tuning",
+                        "est_s": eval_cost(
+                            s, m, row.variant, relax.loops if relax is not None else 3, spec.test_trajs, "test"
+                        ),
+                    }
+                )
     for s in spec.timing_scenes():
         for m in spec.models:
             c = train_config(spec.preset, m, s).to_dict()
             for loops in spec.timing_loops:
                 relax = RelaxParams(loops, TIMING_ALPHA) if loops else RelaxParams()
                 key = pipe.eval_task(s, m, "baseline", "test", relax, "timing", n_trajs=1)["key"]
-                entries.append({"stage": "timing", "run": f"timing {s} {m} loops={loops}", "key": key, "status": status(key),
-                                "est_s": cost.evaluate_s(s, spec.preset, m, c, loops, 1, spec.n_steps(s), spec.metric_stride)})  # fmt: skip
+                entries.append(
+                    {
+                        "stage": "timing",
+                        "run": f"timing {s} {m} loops={loops}",
+                        "key": key,
+                        "status": status(key),
+                        "est_s": cost.evaluate_s(s, spec.preset, m, c, loops, 1, spec.n_steps(s), spec.metric_stride),
+                    }
+                )
         key = pipe.solver_timing_task(s)["key"]
-        entries.append({"stage": "timing", "run": f"timing SPH solver {s}", "key": key, "status": status(key),
-                        "est_s": cost.solver_timing_s(s, spec.preset, SOLVER_TIMING_FRAMES * (SOLVER_TIMING_REPEATS + 1))})  # fmt: skip
+        entries.append(
+            {
+                "stage": "timing",
+                "run": f"timing SPH solver {s}",
+                "key": key,
+                "status": status(key),
+                "est_s": cost.solver_timing_s(s, spec.preset, SOLVER_TIMING_FRAMES * (SOLVER_TIMING_REPEATS + 1)),
+            }
+        )
     return entries

@@ -50,11 +50,15 @@ def find_lagrangebench_checkpoints(root: str | Path) -> dict[tuple[str, str], Pa
         model = str((ckpt.config.get("model") or {}).get("name", "")).lower()
         scene = scene_of_run(ckpt.config)
         if scene not in SCENES:
-            raise ValueError(f"{folder}: cannot tell its scene from the run config's dataset "
-                             f"({(ckpt.config.get('dataset') or {}).get('src')!r}); move it out of --pretrained")  # fmt: skip
+            raise ValueError(
+                f"{folder}: cannot tell its scene from the run config's dataset "
+                f"({(ckpt.config.get('dataset') or {}).get('src')!r}); move it out of --pretrained"
+            )
         key = (scene, model)
         if key in found:
-            raise ValueError(f"--pretrained {root}: two {model} checkpoints of {scene} ({found[key]} and {folder}); keep one")
+            raise ValueError(
+                f"--pretrained {root}: two {model} checkpoints of {scene} ({found[key]} and {folder}); keep one"
+            )
         found[key] = folder
     return found
 

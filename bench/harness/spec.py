@@ -18,8 +18,22 @@ from bench.case.config import MODELS
 from bench.scenes import PRESETS, SCENES, Scene
 
 DEFAULT_SPEC = Path(__file__).resolve().parents[2] / "experiments" / "benchmark.yaml"
-KEYS = {"models", "tune_models", "alpha_grid", "loops_grid", "beta_grid", "viscous_min_gain", "alpha_margin", "valid_trajs",
-        "test_trajs", "metric_stride", "timing_loops", "scenes", "workers", "pretrained"}  # fmt: skip
+KEYS = {
+    "models",
+    "tune_models",
+    "alpha_grid",
+    "loops_grid",
+    "beta_grid",
+    "viscous_min_gain",
+    "alpha_margin",
+    "valid_trajs",
+    "test_trajs",
+    "metric_stride",
+    "timing_loops",
+    "scenes",
+    "workers",
+    "pretrained",
+}
 MODEL_LABEL = {"gns": "GNS", "segnn": "SEGNN"}
 TIMING_SCENES = ("rpf2d", "rpf3d")  # the paper's Table 4
 TIMING_ALPHA = 0.001  # as the authors' timing runs
@@ -36,8 +50,11 @@ class Row:
 
     @property
     def label(self) -> str:
-        subs = (["g"] if self.variant == "g" else []) + (["p"] if self.relax in ("p", "p_nu") else []) + (
-            ["ν"] if self.relax == "p_nu" else [])  # fmt: skip
+        subs = (
+            (["g"] if self.variant == "g" else [])
+            + (["p"] if self.relax in ("p", "p_nu") else [])
+            + (["ν"] if self.relax == "p_nu" else [])
+        )
         return MODEL_LABEL[self.model] + ("_" + ",".join(subs) if subs else "")
 
 
@@ -99,8 +116,9 @@ class Spec:
         return tuple(s for s in TIMING_SCENES if s in self.scenes)
 
 
-def load_benchmark_spec(preset: str, path: str | Path | None = None, scenes: list[str] | None = None,
-              pretrained: str | Path | None = None) -> Spec:  # fmt: skip
+def load_benchmark_spec(
+    preset: str, path: str | Path | None = None, scenes: list[str] | None = None, pretrained: str | Path | None = None
+) -> Spec:
     """The spec of one preset from `path` (default experiments/benchmark.yaml); a bad file, key or
     value raises ValueError naming the file, the key and what is allowed."""
     if preset not in PRESETS:
@@ -109,14 +127,20 @@ def load_benchmark_spec(preset: str, path: str | Path | None = None, scenes: lis
     try:
         raw = yaml.safe_load(path.read_text()) or {}
     except (OSError, UnicodeDecodeError, yaml.YAMLError) as e:
-        raise ValueError(f"{path}: cannot read the experiment spec ({_one_line(e)}); pass a YAML file like experiments/benchmark.yaml") from None
+        raise ValueError(
+            f"{path}: cannot read the experiment spec ({_one_line(e)}); pass a YAML file like "
+            "experiments/benchmark.yaml"
+        ) from None
     presets = raw.get("presets") if isinstance(raw, dict) else None
     block = presets.get(preset) if isinstance(presets, dict) else None
     if not isinstance(block, dict):
         raise ValueError(f"{path}: no block presets.{preset} (a mapping of {', '.join(sorted(KEYS))})")
     unknown = set(block) - KEYS
     if unknown:
-        raise ValueError(f"{path}: unknown key(s) {sorted(unknown, key=str)} in preset {preset!r}; allowed: {', '.join(sorted(KEYS))}")
+        raise ValueError(
+            f"{path}: unknown key(s) {sorted(unknown, key=str)} in preset {preset!r}; allowed: "
+            f"{', '.join(sorted(KEYS))}"
+        )
     where = f"{path} (preset {preset})"
     names = tuple(scenes or _seq(block, "scenes", str, where) or SCENES)
     bad = [s for s in names if s not in SCENES]
@@ -126,15 +150,24 @@ def load_benchmark_spec(preset: str, path: str | Path | None = None, scenes: lis
     models = _seq(block, "models", str, where, MODELS)
     tune = _seq(block, "tune_models", str, where, models[:1])
     if any(m not in MODELS for m in models) or not set(tune) <= set(models) or not tune:
-        raise ValueError(f"{where}: models {models} / tune_models {tune} must be among {MODELS}, tune_models non-empty and within models")
+        raise ValueError(
+            f"{where}: models {models} / tune_models {tune} must be among {MODELS}, tune_models non-empty and "
+            "within models"
+        )
     alpha = _seq(block, "alpha_grid", float, where, minimum=0, strict=True, required=True)
     loops = _seq(block, "loops_grid", int, where, minimum=1, required=True)
     beta = _seq(block, "beta_grid", float, where, minimum=0, strict=True, required=True)
     if not alpha:
         raise ValueError(f"{where}: alpha_grid is empty; give at least one alpha > 0")
     return Spec(
-        preset=preset, scenes=names, models=models, tune_models=tune, alpha_grid=alpha, loops_grid=loops,
-        beta_grid=beta, viscous_min_gain=_number(block, "viscous_min_gain", float, where, 0.01, minimum=0),
+        preset=preset,
+        scenes=names,
+        models=models,
+        tune_models=tune,
+        alpha_grid=alpha,
+        loops_grid=loops,
+        beta_grid=beta,
+        viscous_min_gain=_number(block, "viscous_min_gain", float, where, 0.01, minimum=0),
         alpha_margin=_number(block, "alpha_margin", float, where, 1.0, minimum=1),
         valid_trajs=_number(block, "valid_trajs", int, where, -1, minimum=-1),
         test_trajs=_number(block, "test_trajs", int, where, -1, minimum=-1),
@@ -142,7 +175,7 @@ def load_benchmark_spec(preset: str, path: str | Path | None = None, scenes: lis
         timing_loops=_seq(block, "timing_loops", int, where, (0, 1, 3, 5), minimum=0),
         workers=_number(block, "workers", int, where, 1, minimum=1),
         pretrained=str(pretrained) if pretrained is not None else _pretrained(block, where),
-    )  # fmt: skip
+    )
 
 
 def _pretrained(block: dict, where: str) -> str | None:

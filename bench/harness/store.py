@@ -56,8 +56,12 @@ def dataset_fingerprint(folder: str | Path) -> str:
 def environment() -> dict[str, Any]:
     import bench
 
-    env = {"bench": bench.__version__, "python": platform.python_version(), "platform": platform.platform(),
-           "host": socket.gethostname()}  # fmt: skip
+    env = {
+        "bench": bench.__version__,
+        "python": platform.python_version(),
+        "platform": platform.platform(),
+        "host": socket.gethostname(),
+    }
     try:
         import jax
 
@@ -104,8 +108,17 @@ class RunStore:
                 d = json.loads(f.read_text())
             except json.JSONDecodeError as e:  # cannot happen with atomic writes; say so if it does
                 raise RuntimeError(f"{f}: corrupt run record ({e}); delete the folder to recompute the run") from None
-            return Record(d["key"], d["kind"], d["config"], d["status"], d.get("result", {}), d.get("error"),
-                          d.get("started"), d.get("finished"), self.folder(key))  # fmt: skip
+            return Record(
+                d["key"],
+                d["kind"],
+                d["config"],
+                d["status"],
+                d.get("result", {}),
+                d.get("error"),
+                d.get("started"),
+                d.get("finished"),
+                self.folder(key),
+            )
         marker = self.running_dir / key
         if marker.is_file():
             info = json.loads(marker.read_text() or "{}")
@@ -118,7 +131,13 @@ class RunStore:
 
     def mark_running(self, key: str, kind: str, config: dict[str, Any]) -> None:
         self.running_dir.mkdir(parents=True, exist_ok=True)
-        info = {"kind": kind, "config": config, "started": time.time(), "pid": os.getpid(), "host": socket.gethostname()}
+        info = {
+            "kind": kind,
+            "config": config,
+            "started": time.time(),
+            "pid": os.getpid(),
+            "host": socket.gethostname(),
+        }
         tmp = self.running_dir / f".{key}.tmp"
         tmp.write_text(canonical_json(info))
         os.replace(tmp, self.running_dir / key)
@@ -129,16 +148,34 @@ class RunStore:
         except FileNotFoundError:
             pass
 
-    def write(self, key: str, kind: str, config: dict[str, Any], status: str, result: dict[str, Any],
-              error: str | None, started: float, files: dict[str, Path] | None = None,
-              writer=None) -> Record:  # fmt: skip
+    def write(
+        self,
+        key: str,
+        kind: str,
+        config: dict[str, Any],
+        status: str,
+        result: dict[str, Any],
+        error: str | None,
+        started: float,
+        files: dict[str, Path] | None = None,
+        writer=None,
+    ) -> Record:
         """Write the record atomically; `writer(tmp_folder)` may add the run's own files."""
         finished = time.time()
         with atomic_folder(self.folder(key)) as tmp:
             if writer is not None:
                 writer(tmp)
-            record = {"key": key, "kind": kind, "config": config, "status": status, "result": result,
-                      "error": error, "started": started, "finished": finished, "env": environment()}  # fmt: skip
+            record = {
+                "key": key,
+                "kind": kind,
+                "config": config,
+                "status": status,
+                "result": result,
+                "error": error,
+                "started": started,
+                "finished": finished,
+                "env": environment(),
+            }
             (tmp / "record.json").write_text(json.dumps(record, indent=2, default=str) + "\n")
         self.clear_running(key)
         return Record(key, kind, config, status, result, error, started, finished, self.folder(key))

@@ -61,8 +61,12 @@ def release_compiled_if_crowded(limit: float = MAP_PRESSURE_LIMIT) -> bool:
     clear_compiled_relaxations()
     jax.clear_caches()
     gc.collect()
-    log.warning("memory mappings at %.0f%% of vm.max_map_count: dropped cached simulators and compiled "
-                "executables (now %.0f%%)", 100 * before, 100 * map_pressure())  # fmt: skip
+    log.warning(
+        "memory mappings at %.0f%% of vm.max_map_count: dropped cached simulators and compiled "
+        "executables (now %.0f%%)",
+        100 * before,
+        100 * map_pressure(),
+    )
     return True
 
 
@@ -84,7 +88,9 @@ def _generate(task: dict[str, Any]) -> dict[str, Any]:
 
     release_compiled_if_crowded()
     c = task["config"]
-    folder = generate_scene(get_scene(c["scene"]), GenerateOptions(preset=c["preset"], out=Path(task["data_dir"]), progress=False))
+    folder = generate_scene(
+        get_scene(c["scene"]), GenerateOptions(preset=c["preset"], out=Path(task["data_dir"]), progress=False)
+    )
     return {"dataset": str(folder), "fingerprint": dataset_fingerprint(folder)}
 
 
@@ -108,10 +114,15 @@ def _train(task: dict[str, Any]) -> dict[str, Any]:
     result = train(config, task["dataset"], out, resume_from=resume, progress=False, on_eval=relieve_mappings)
     best = out / "best"
     checkpoint = best if (best / "checkpoint.msgpack").is_file() else latest
-    return {"checkpoint": str(checkpoint), "steps": result.step, "best_step": result.best_step,
-            "best_val_loss": result.best_val_loss if result.best_step >= 0 else None,
-            "eval_history": result.eval_history, "train_wall_s": result.wall_s,
-            "final_train_loss": result.train_losses[-1] if result.train_losses else None}  # fmt: skip
+    return {
+        "checkpoint": str(checkpoint),
+        "steps": result.step,
+        "best_step": result.best_step,
+        "best_val_loss": result.best_val_loss if result.best_step >= 0 else None,
+        "eval_history": result.eval_history,
+        "train_wall_s": result.wall_s,
+        "final_train_loss": result.train_losses[-1] if result.train_losses else None,
+    }
 
 
 def _import(task: dict[str, Any]) -> dict[str, Any]:
@@ -122,9 +133,16 @@ def _import(task: dict[str, Any]) -> dict[str, Any]:
     c = task["config"]
     best = import_checkpoint(task["source"], task["dataset"], task["checkpoints"], c["variant"])
     raw = load_checkpoint(best)
-    return {"checkpoint": str(best), "steps": raw.step, "best_step": raw.step,
-            "best_val_loss": raw.extra.get("lagrangebench_val_loss"), "eval_history": [], "train_wall_s": None,
-            "imported_from": task["source"], "train_config": raw.config}  # fmt: skip
+    return {
+        "checkpoint": str(best),
+        "steps": raw.step,
+        "best_step": raw.step,
+        "best_val_loss": raw.extra.get("lagrangebench_val_loss"),
+        "eval_history": [],
+        "train_wall_s": None,
+        "imported_from": task["source"],
+        "train_config": raw.config,
+    }
 
 
 def _evaluate(task: dict[str, Any], tmp_folder_holder: dict) -> dict[str, Any]:
@@ -142,8 +160,17 @@ def _evaluate(task: dict[str, Any], tmp_folder_holder: dict) -> dict[str, Any]:
         _SIMULATORS[cache_key] = load_simulator(task["checkpoint"], task["dataset"])
     sim, _ = _SIMULATORS[cache_key]
     relax = RelaxParams(**c["relax"])
-    ev = evaluate_split(sim, task["dataset"], c["split"], relax, c["n_steps"], c["n_trajs"], MetricConfig(stride=c["stride"]),
-                  walls_first=c.get("walls_first", True), keep_positions=c.get("keep_positions", False))  # fmt: skip
+    ev = evaluate_split(
+        sim,
+        task["dataset"],
+        c["split"],
+        relax,
+        c["n_steps"],
+        c["n_trajs"],
+        MetricConfig(stride=c["stride"]),
+        walls_first=c.get("walls_first", True),
+        keep_positions=c.get("keep_positions", False),
+    )
     ev.info["checkpoint"] = str(task["checkpoint"])
     tmp_folder_holder["evaluation"] = ev
     return ev.summary()
@@ -205,5 +232,12 @@ def execute_task(task: dict[str, Any], runs_dir: str) -> dict[str, Any]:
             write_evaluation_files(holder["evaluation"], tmp)
 
     record = store.write(key, kind, task["config"], status, result, error, started, writer=writer)
-    return {"key": key, "kind": kind, "status": record.status, "result": result, "error": error, "cached": False,
-            "wall_s": record.wall_s}  # fmt: skip
+    return {
+        "key": key,
+        "kind": kind,
+        "status": record.status,
+        "result": result,
+        "error": error,
+        "cached": False,
+        "wall_s": record.wall_s,
+    }

@@ -61,7 +61,9 @@ def probe(p: RelaxParams, margin: float) -> RelaxParams:
     return RelaxParams(p.loops, float(f"{margin * p.alpha:.12g}"), p.beta)
 
 
-def with_probes(candidates: Sequence[RelaxParams], margin: float, already: Sequence[RelaxParams] = ()) -> list[RelaxParams]:
+def with_probes(
+    candidates: Sequence[RelaxParams], margin: float, already: Sequence[RelaxParams] = ()
+) -> list[RelaxParams]:
     """The candidates, then the margin probes neither among them nor `already` run (none for margin <= 1)."""
     out = list(candidates)
     if margin > 1:
@@ -79,8 +81,9 @@ def survived(metrics: dict[str, Any]) -> bool:
     return math.isfinite(score(metrics))
 
 
-def best_with_margin(results: Sequence[tuple[RelaxParams, dict[str, Any]]], candidates: Sequence[RelaxParams],
-                     margin: float) -> tuple[RelaxParams, float, str]:  # fmt: skip
+def best_with_margin(
+    results: Sequence[tuple[RelaxParams, dict[str, Any]]], candidates: Sequence[RelaxParams], margin: float
+) -> tuple[RelaxParams, float, str]:
     """(choice, its score, what Table 3 says of the margin) among `candidates`, using the results
     of the candidates and their probes. Without a margin (m <= 1) this is `best`."""
     by = {relax_key(p): m for p, m in results}
@@ -100,7 +103,9 @@ def best_with_margin(results: Sequence[tuple[RelaxParams, dict[str, Any]]], cand
     return p, s, f"not met: {margin:g}x alpha diverges for every surviving configuration"
 
 
-def largest_surviving_alpha(results: Sequence[tuple[RelaxParams, dict[str, Any]]], loops: int) -> tuple[float | None, bool]:
+def largest_surviving_alpha(
+    results: Sequence[tuple[RelaxParams, dict[str, Any]]], loops: int
+) -> tuple[float | None, bool]:
     """(the largest alpha at `loops` below which every tried alpha survived, whether a larger one
     was tried and diverged): the stability limit as the validation split shows it."""
     tried = sorted((p.alpha, survived(m)) for p, m in results if p.loops == loops and p.beta == 0 and p.alpha > 0)
@@ -124,7 +129,9 @@ def beta_candidates(p: RelaxParams, beta_grid: Sequence[float]) -> list[RelaxPar
     return [RelaxParams(p.loops, p.alpha, b) for b in beta_grid]
 
 
-def viscous_decision(p_score: float, nu: RelaxParams | None, nu_score: float, min_gain: float) -> tuple[RelaxParams | None, str]:
+def viscous_decision(
+    p_score: float, nu: RelaxParams | None, nu_score: float, min_gain: float
+) -> tuple[RelaxParams | None, str]:
     """(kept beta config or None, why). Gain = relative reduction of the geometric-mean score."""
     if nu is None or not math.isfinite(nu_score):
         return None, "no viscous configuration without divergence"
@@ -132,5 +139,13 @@ def viscous_decision(p_score: float, nu: RelaxParams | None, nu_score: float, mi
         return nu, "the pressure-only configuration diverged; the viscous one did not"
     gain = 1.0 - 10 ** (nu_score - p_score)
     if gain > min_gain:
-        return nu, f"beta={nu.beta:g} lowers the geometric mean of MSE, Sinkhorn, MSE_Ekin by {100 * gain:.1f}% (> {100 * min_gain:.0f}%)"
-    return None, f"best beta={nu.beta:g} changes the geometric mean by {-100 * gain:+.1f}% (needs a gain > {100 * min_gain:.0f}%): no viscous term"
+        return (
+            nu,
+            f"beta={nu.beta:g} lowers the geometric mean of MSE, Sinkhorn, MSE_Ekin by {100 * gain:.1f}% (> "
+            f"{100 * min_gain:.0f}%)",
+        )
+    return (
+        None,
+        f"best beta={nu.beta:g} changes the geometric mean by {-100 * gain:+.1f}% (needs a gain > "
+        f"{100 * min_gain:.0f}%): no viscous term",
+    )

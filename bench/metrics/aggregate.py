@@ -26,9 +26,13 @@ def summarize(trajs: Sequence[TrajectoryMetrics]) -> dict[str, dict[str, float]]
         if values.size == 0:
             out[name] = {"mean": float("nan"), "std": float("nan"), "q25": float("nan"), "q75": float("nan"), "n": 0}
             continue
-        out[name] = {"mean": float(values.mean()), "std": float(values.std()),
-                     "q25": float(np.quantile(values, 0.25)), "q75": float(np.quantile(values, 0.75)),
-                     "n": int(values.size)}  # fmt: skip
+        out[name] = {
+            "mean": float(values.mean()),
+            "std": float(values.std()),
+            "q25": float(np.quantile(values, 0.25)),
+            "q75": float(np.quantile(values, 0.75)),
+            "n": int(values.size),
+        }
     steps = [t.diverged_at for t in trajs if t.diverged_at is not None]
     out["diverged"] = {"count": len(steps), "first_step": min(steps) if steps else None, "n_trajectories": len(trajs)}
     return out

@@ -51,9 +51,17 @@ def outside_walls(frames: np.ndarray, lower, upper, periodic, dx: float, fluid: 
     return per_particle.any(axis=-1)
 
 
-def first_diverged_step(pred: np.ndarray, lower, upper, periodic, dx: float, e_pred: np.ndarray | None = None,
-                        e_target: np.ndarray | None = None, energy_stride: int = 1,
-                        fluid: np.ndarray | None = None) -> int | None:  # fmt: skip
+def first_diverged_step(
+    pred: np.ndarray,
+    lower,
+    upper,
+    periodic,
+    dx: float,
+    e_pred: np.ndarray | None = None,
+    e_target: np.ndarray | None = None,
+    energy_stride: int = 1,
+    fluid: np.ndarray | None = None,
+) -> int | None:
     """Index of the first diverged predicted frame of pred (T, N, dim), or None.
 
     e_pred/e_target: kinetic energies on the frame pairs (k, k+1), k = 0, s, 2s, ...; energy

@@ -21,8 +21,9 @@ def kinetic_energy(traj: jax.Array, displacement: Callable, frame_time: float, d
     return dx**dim * jnp.sum(v**2, axis=(-1, -2))
 
 
-def kinetic_energy_sq_error(pred: jax.Array, target: jax.Array, displacement: Callable, frame_time: float, dx: float,
-                            stride: int = 1) -> tuple[jax.Array, jax.Array, jax.Array]:  # fmt: skip
+def kinetic_energy_sq_error(
+    pred: jax.Array, target: jax.Array, displacement: Callable, frame_time: float, dx: float, stride: int = 1
+) -> tuple[jax.Array, jax.Array, jax.Array]:
     """(E_pred, E_target, (E_pred - E_target)^2) on the strided frame pairs; MSE_Ekin is the mean of the last."""
     e_p = kinetic_energy(pred, displacement, frame_time, dx, stride)
     e_t = kinetic_energy(target, displacement, frame_time, dx, stride)

@@ -13,7 +13,9 @@ import jax
 import jax.numpy as jnp
 
 
-def position_mse(pred: jax.Array, target: jax.Array, displacement: Callable, mask: jax.Array | None = None) -> jax.Array:
+def position_mse(
+    pred: jax.Array, target: jax.Array, displacement: Callable, mask: jax.Array | None = None
+) -> jax.Array:
     """(T, N, dim) x 2 -> (T,). With `mask` (N,) bool, the mean over the masked particles only."""
     err = jnp.sum(displacement(pred, target) ** 2, axis=-1)  # (T, N)
     dim = pred.shape[-1]

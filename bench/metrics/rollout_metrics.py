@@ -130,8 +130,11 @@ class MetricComputer:
             errors = np.asarray(info.errors)
             if not np.all(errors <= self.config.sinkhorn_threshold):
                 # a value is still reported: say how far from converged it is rather than hide it
-                _log.warning("Sinkhorn stopped at its iteration cap with marginal errors %s (threshold %g)",
-                             errors, self.config.sinkhorn_threshold)  # fmt: skip
+                _log.warning(
+                    "Sinkhorn stopped at its iteration cap with marginal errors %s (threshold %g)",
+                    errors,
+                    self.config.sinkhorn_threshold,
+                )
             out.append(float(info.divergence))
         return np.array(out)
 
@@ -139,8 +142,9 @@ class MetricComputer:
         return np.array([chamfer_distance(p, t, self.lower, self.box, self.periodic) for p, t in zip(pred, target)])
 
     # -- everything for one rollout
-    def trajectory(self, pred: np.ndarray, target: np.ndarray, ptype: np.ndarray,
-                   diverged_at: int | None = None) -> TrajectoryMetrics:  # fmt: skip
+    def trajectory(
+        self, pred: np.ndarray, target: np.ndarray, ptype: np.ndarray, diverged_at: int | None = None
+    ) -> TrajectoryMetrics:
         """pred, target (T, N, dim) predicted and true frames (frame 0 = first prediction)."""
         pred, target = np.asarray(pred, np.float64), np.asarray(target, np.float64)
         if pred.shape != target.shape:
@@ -150,10 +154,15 @@ class MetricComputer:
         s, m = self.config.stride, self.config.metrics
         out = TrajectoryMetrics()
         # energy first: it can mark a divergence the rollout did not see (e.g. wrapped in a periodic box)
-        e_p, e_t, e_err = (np.asarray(a) for a in kinetic_energy_sq_error(
-            jnp.asarray(pred), jnp.asarray(target), self.displacement, self.frame_time, self.dx, s))  # fmt: skip
-        k = first_diverged_step(pred, self.lower, self.upper, self.periodic, self.dx, e_p, e_t, s,
-                                fluid=np.asarray(ptype) == FLUID)
+        e_p, e_t, e_err = (
+            np.asarray(a)
+            for a in kinetic_energy_sq_error(
+                jnp.asarray(pred), jnp.asarray(target), self.displacement, self.frame_time, self.dx, s
+            )
+        )
+        k = first_diverged_step(
+            pred, self.lower, self.upper, self.periodic, self.dx, e_p, e_t, s, fluid=np.asarray(ptype) == FLUID
+        )
         if diverged_at is not None:
             k = diverged_at if k is None else min(k, diverged_at)
         out.diverged_at = k
@@ -165,7 +174,10 @@ class MetricComputer:
             out.series["mse"] = (steps, np.asarray(position_mse(jnp.asarray(p), jnp.asarray(g), self.displacement)))
         if "mse_fluid" in m:
             fluid = jnp.asarray(np.asarray(ptype) == FLUID)
-            out.series["mse_fluid"] = (steps, np.asarray(position_mse(jnp.asarray(p), jnp.asarray(g), self.displacement, fluid)))
+            out.series["mse_fluid"] = (
+                steps,
+                np.asarray(position_mse(jnp.asarray(p), jnp.asarray(g), self.displacement, fluid)),
+            )
         if "ekin" in m:
             pairs = np.arange(len(e_err)) * s
             keep = pairs + 1 < t_end

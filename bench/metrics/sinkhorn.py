@@ -220,10 +220,20 @@ def _cross_anderson(eps, x, y, g0, geom, threshold, max_iter, memory):
     return jnp.mean(f) + jnp.mean(g), it, err
 
 
-def sinkhorn_divergence_info(x: jax.Array, y: jax.Array, box, periodic, *, epsilon_scale: float = EPSILON_SCALE,
-                             threshold: float = THRESHOLD, max_iterations: int = MAX_ITERATIONS,
-                             block: int = BLOCK, kernel_dtype=None, momentum: float = MOMENTUM,
-                             anderson: int = ANDERSON) -> SinkhornInfo:  # fmt: skip
+def sinkhorn_divergence_info(
+    x: jax.Array,
+    y: jax.Array,
+    box,
+    periodic,
+    *,
+    epsilon_scale: float = EPSILON_SCALE,
+    threshold: float = THRESHOLD,
+    max_iterations: int = MAX_ITERATIONS,
+    block: int = BLOCK,
+    kernel_dtype=None,
+    momentum: float = MOMENTUM,
+    anderson: int = ANDERSON,
+) -> SinkhornInfo:
     """Sinkhorn divergence of clouds x (N, dim) and y (M, dim) with its diagnostics. Jittable;
     `periodic` must be static (a sequence of bools).
 
@@ -243,9 +253,16 @@ def sinkhorn_divergence_info(x: jax.Array, y: jax.Array, box, periodic, *, epsil
     if kernel_dtype is None:
         kernel_dtype = jnp.float32 if epsilon_scale >= 0.01 else acc
     block = int(min(block, max(x.shape[0], y.shape[0])))
-    static = dict(epsilon_scale=float(epsilon_scale), threshold=float(threshold), max_iterations=int(max_iterations),
-                  block=block, kernel_dtype=jnp.dtype(kernel_dtype), momentum=float(momentum), anderson=int(anderson),
-                  periodic=periodic)  # fmt: skip
+    static = dict(
+        epsilon_scale=float(epsilon_scale),
+        threshold=float(threshold),
+        max_iterations=int(max_iterations),
+        block=block,
+        kernel_dtype=jnp.dtype(kernel_dtype),
+        momentum=float(momentum),
+        anderson=int(anderson),
+        periodic=periodic,
+    )
     try:
         box = tuple(float(b) for b in box)  # concrete: compile once per shape and settings
     except (TypeError, jax.errors.ConcretizationTypeError):
@@ -253,7 +270,9 @@ def sinkhorn_divergence_info(x: jax.Array, y: jax.Array, box, periodic, *, epsil
     return _solve_jit(x, y, box, **static)
 
 
-def _solve(x, y, box, *, epsilon_scale, threshold, max_iterations, block, kernel_dtype, momentum, anderson, periodic) -> SinkhornInfo:
+def _solve(
+    x, y, box, *, epsilon_scale, threshold, max_iterations, block, kernel_dtype, momentum, anderson, periodic
+) -> SinkhornInfo:
     acc = jnp.promote_types(x.dtype, jnp.float64)
     geom = _Geometry(jnp.asarray(box, acc), periodic, block, kernel_dtype)
     xt, yt = jnp.asarray(x, acc).T, jnp.asarray(y, acc).T
@@ -270,8 +289,20 @@ def _solve(x, y, box, *, epsilon_scale, threshold, max_iterations, block, kernel
     return SinkhornInfo(div, eps, jnp.stack([it_xy, it_xx, it_yy]), jnp.stack([e_xy, e_xx, e_yy]))
 
 
-_solve_jit = jax.jit(_solve, static_argnums=2, static_argnames=("epsilon_scale", "threshold", "max_iterations", "block",
-                                                                "kernel_dtype", "momentum", "anderson", "periodic"))  # fmt: skip
+_solve_jit = jax.jit(
+    _solve,
+    static_argnums=2,
+    static_argnames=(
+        "epsilon_scale",
+        "threshold",
+        "max_iterations",
+        "block",
+        "kernel_dtype",
+        "momentum",
+        "anderson",
+        "periodic",
+    ),
+)
 
 
 def sinkhorn_divergence(x: jax.Array, y: jax.Array, box, periodic, **kwargs) -> jax.Array:

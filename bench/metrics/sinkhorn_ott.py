@@ -60,8 +60,16 @@ class PeriodicSqEuclidean(costs.CostFn):
         return cls(*children)
 
 
-def sinkhorn_divergence_ott(x: jax.Array, y: jax.Array, box, periodic, *, epsilon_scale: float = EPSILON_SCALE,
-                        threshold: float = THRESHOLD, batch_size: int | None = DEFAULT_BATCH) -> jax.Array:  # fmt: skip
+def sinkhorn_divergence_ott(
+    x: jax.Array,
+    y: jax.Array,
+    box,
+    periodic,
+    *,
+    epsilon_scale: float = EPSILON_SCALE,
+    threshold: float = THRESHOLD,
+    batch_size: int | None = DEFAULT_BATCH,
+) -> jax.Array:
     """Sinkhorn divergence of two clouds (N, dim), (M, dim). Jittable; `batch_size=None` is dense."""
     cost = PeriodicSqEuclidean(jnp.asarray(box, x.dtype), jnp.asarray(periodic, x.dtype))
     n = max(x.shape[0], y.shape[0])
@@ -70,8 +78,16 @@ def sinkhorn_divergence_ott(x: jax.Array, y: jax.Array, box, periodic, *, epsilo
     a = jnp.full(x.shape[0], 1.0 / x.shape[0], x.dtype)
     b = jnp.full(y.shape[0], 1.0 / y.shape[0], x.dtype)
     div, _ = ott_divergence.sinkhorn_divergence(
-        pointcloud.PointCloud, x, y, a=a, b=b, cost_fn=cost, batch_size=batch,
-        epsilon=epsilon_scale, relative_epsilon="mean", share_epsilon=True,
+        pointcloud.PointCloud,
+        x,
+        y,
+        a=a,
+        b=b,
+        cost_fn=cost,
+        batch_size=batch,
+        epsilon=epsilon_scale,
+        relative_epsilon="mean",
+        share_epsilon=True,
         solve_kwargs={"threshold": threshold},
-    )  # fmt: skip
+    )
     return div

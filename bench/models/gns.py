@@ -76,7 +76,9 @@ class EdgeMLP(nn.Module):
     def __call__(self, h, e, senders, receivers):
         width = h.shape[-1]
         kernel = self.param("kernel", haiku_linear_init, (2 * width + e.shape[-1], self.sizes[0]))
-        bias = self.param("bias", nn.initializers.zeros, (self.sizes[0],), jnp.float32)  # not float_ (float64 under x64)
+        bias = self.param(
+            "bias", nn.initializers.zeros, (self.sizes[0],), jnp.float32
+        )  # not float_ (float64 under x64)
         proj_s = h @ kernel[:width]
         proj_r = h @ kernel[width : 2 * width]
         x = jnp.take(proj_s, senders, axis=0, mode="clip") + jnp.take(proj_r, receivers, axis=0, mode="clip")

@@ -65,9 +65,18 @@ BENCH_CHECKPOINT_FILE = "checkpoint.msgpack"  # bench.case.checkpoint.CHECKPOINT
 
 # lagrangebench.defaults (0.2.0) for the keys model_settings reads; config.yaml is the merged
 # config, so these only fill in for a hand-written or older one, as LagrangeBench's own merge would.
-LB_MODEL_DEFAULTS = {"input_seq_length": 6, "num_mp_steps": 10, "num_mlp_layers": 2, "latent_dim": 128,
-                     "magnitude_features": False, "isotropic_norm": False, "lmax_attributes": 1,
-                     "lmax_hidden": 1, "segnn_norm": "none", "velocity_aggregate": "avg"}  # fmt: skip
+LB_MODEL_DEFAULTS = {
+    "input_seq_length": 6,
+    "num_mp_steps": 10,
+    "num_mlp_layers": 2,
+    "latent_dim": 128,
+    "magnitude_features": False,
+    "isotropic_norm": False,
+    "lmax_attributes": 1,
+    "lmax_hidden": 1,
+    "segnn_norm": "none",
+    "velocity_aggregate": "avg",
+}
 LB_NOISE_STD = 3.0e-4
 NOT_PORTED = {"egnn": "EGNN", "painn": "PaiNN", "linear": "the linear baseline"}
 
@@ -107,15 +116,23 @@ def _read_tree(path: Path) -> dict:
         with open(path, "rb") as f:
             tree = _BuiltinsUnpickler(f).load()
     except pickle.UnpicklingError as e:
-        raise _fail(path, f"holds more than builtin dicts and numbers ({e})",
-                    "LagrangeBench writes plain dicts of 0 placeholders; this file is not one (not unpickled)") from None
+        raise _fail(
+            path,
+            f"holds more than builtin dicts and numbers ({e})",
+            "LagrangeBench writes plain dicts of 0 placeholders; this file is not one (not unpickled)",
+        ) from None
     except Exception as e:  # truncated or not a pickle at all
-        raise _fail(path, f"not a readable pickle ({type(e).__name__}: {e})", "copy the checkpoint folder again") from None
+        raise _fail(
+            path, f"not a readable pickle ({type(e).__name__}: {e})", "copy the checkpoint folder again"
+        ) from None
 
     def check(node, where):
         if not isinstance(node, dict):
-            raise _fail(path, f"{where or 'the top level'} is a {type(node).__name__}, not a dict",
-                        "LagrangeBench writes nested dicts of 0 placeholders")  # fmt: skip
+            raise _fail(
+                path,
+                f"{where or 'the top level'} is a {type(node).__name__}, not a dict",
+                "LagrangeBench writes nested dicts of 0 placeholders",
+            )
         for k, v in node.items():
             if not isinstance(k, str):
                 raise _fail(path, f"key {k!r} under {where or 'the top level'} is not a string", "not a haiku tree")
@@ -141,23 +158,37 @@ def _read_pytree(folder: Path, tree_file: str, array_file: str) -> dict:
             try:
                 a = np.load(f, allow_pickle=False)
             except Exception as e:  # EOF, a damaged header, a pickled record
-                raise _fail(path, f"array {i + 1} of the {len(leaves)} that {tree_file} names is unreadable "
-                            f"({type(e).__name__}: {e})", "the file is truncated or damaged: copy the checkpoint again") from None  # fmt: skip
+                raise _fail(
+                    path,
+                    f"array {i + 1} of the {len(leaves)} that {tree_file} names is unreadable "
+                    f"({type(e).__name__}: {e})",
+                    "the file is truncated or damaged: copy the checkpoint again",
+                ) from None
             if not isinstance(a, np.ndarray) or a.dtype.kind not in "fiu":
                 raise _fail(path, f"array {i + 1} has dtype {getattr(a, 'dtype', type(a))}", "not a parameter array")
             arrays.append(a)
         if f.read(1):
-            raise _fail(path, f"holds more arrays than the {len(leaves)} leaves of {tree_file}",
-                        "the two files come from different checkpoints: copy the folder again")  # fmt: skip
+            raise _fail(
+                path,
+                f"holds more arrays than the {len(leaves)} leaves of {tree_file}",
+                "the two files come from different checkpoints: copy the folder again",
+            )
     return jax.tree_util.tree_unflatten(treedef, arrays)
 
 
 def _not_a_checkpoint(folder: Path) -> ValueError:
     if (folder / BENCH_CHECKPOINT_FILE).is_file():
-        return _fail(folder, f"a bench checkpoint ({BENCH_CHECKPOINT_FILE}), not a LagrangeBench one",
-                     "load it with bench.case.checkpoint.load_checkpoint")  # fmt: skip
+        return _fail(
+            folder,
+            f"a bench checkpoint ({BENCH_CHECKPOINT_FILE}), not a LagrangeBench one",
+            "load it with bench.case.checkpoint.load_checkpoint",
+        )
     inner = sorted(str(p.parent) for p in folder.glob("*/" + PARAMS_TREE)) if folder.is_dir() else []
-    hint = f"checkpoints below it: {', '.join(inner)}" if inner else "pass a run folder or its best/ as LagrangeBench's save_haiku writes them"
+    hint = (
+        f"checkpoints below it: {', '.join(inner)}"
+        if inner
+        else "pass a run folder or its best/ as LagrangeBench's save_haiku writes them"
+    )
     what = "not a folder" if not folder.is_dir() else f"not a LagrangeBench checkpoint (no {PARAMS_TREE})"
     return _fail(folder, what, hint)
 
@@ -178,14 +209,19 @@ def read_checkpoint(folder: str | Path) -> LagrangeBenchCheckpoint:
     except FileNotFoundError:
         raise _fail(meta_path, "missing", "save_haiku writes it with every checkpoint: copy the whole folder") from None
     except (ValueError, KeyError, TypeError) as e:
-        raise _fail(meta_path, f"not {{'step': int, 'loss': float}} ({type(e).__name__}: {e})", "copy the checkpoint again") from None
+        raise _fail(
+            meta_path, f"not {{'step': int, 'loss': float}} ({type(e).__name__}: {e})", "copy the checkpoint again"
+        ) from None
 
     for cfg_path in (folder / LAGRANGEBENCH_CONFIG_FILE, folder.parent / LAGRANGEBENCH_CONFIG_FILE):
         if cfg_path.is_file():
             break
     else:
-        raise _fail(folder, f"no {LAGRANGEBENCH_CONFIG_FILE} here or in {folder.parent}",
-                    "LagrangeBench's runner writes it into the run folder and best/: copy it along")  # fmt: skip
+        raise _fail(
+            folder,
+            f"no {LAGRANGEBENCH_CONFIG_FILE} here or in {folder.parent}",
+            "LagrangeBench's runner writes it into the run folder and best/: copy it along",
+        )
     try:
         config = yaml.safe_load(cfg_path.read_text())
     except yaml.YAMLError as e:
@@ -213,9 +249,13 @@ def model_settings(config: dict[str, Any], haiku_params: dict | None = None) -> 
     model = {**LB_MODEL_DEFAULTS, **(config.get("model") or {})}
     name = str(model.get("name")).lower()
     if name in NOT_PORTED:
-        raise ValueError(f"model.name {name!r}: bench has no port of {NOT_PORTED[name]}; it imports gns and segnn checkpoints")
+        raise ValueError(
+            f"model.name {name!r}: bench has no port of {NOT_PORTED[name]}; it imports gns and segnn checkpoints"
+        )
     if name not in ("gns", "segnn"):
-        raise ValueError(f"model.name {model.get('name')!r} is not a LagrangeBench 0.2.0 model bench imports (gns, segnn)")
+        raise ValueError(
+            f"model.name {model.get('name')!r} is not a LagrangeBench 0.2.0 model bench imports (gns, segnn)"
+        )
     settings = {
         "model": name,
         "latent_size": int(model["latent_dim"]),
@@ -233,25 +273,39 @@ def model_settings(config: dict[str, Any], haiku_params: dict | None = None) -> 
     if norm not in (None, "none"):
         raise ValueError(f"model.segnn_norm {norm!r}: bench's SEGNN has no normalisation layers (only 'none')")
     if model["velocity_aggregate"] not in ("avg", "last"):
-        raise ValueError(f"model.velocity_aggregate {model['velocity_aggregate']!r}: bench's SEGNN takes 'avg' or 'last'")
+        raise ValueError(
+            f"model.velocity_aggregate {model['velocity_aggregate']!r}: bench's SEGNN takes 'avg' or 'last'"
+        )
     decoder_blocks = settings["blocks_per_step"]
     if haiku_params is not None:
         found = sorted(int(m.group(1)) for m in map(_READOUT.match, haiku_params) if m)
         if found != list(range(len(found))):
             raise ValueError(f"SEGNN readout modules {found} are not readout_0..readout_{len(found) - 1}")
         decoder_blocks = len(found)
-    settings.update(lmax_attributes=int(model["lmax_attributes"]), lmax_hidden=int(model["lmax_hidden"]),
-                    velocity_aggregate=str(model["velocity_aggregate"]), decoder_blocks=decoder_blocks)  # fmt: skip
+    settings.update(
+        lmax_attributes=int(model["lmax_attributes"]),
+        lmax_hidden=int(model["lmax_hidden"]),
+        velocity_aggregate=str(model["velocity_aggregate"]),
+        decoder_blocks=decoder_blocks,
+    )
     return settings
 
 
 # model_settings keys -> the fields of bench's model config (bench.case.config.CaseConfig)
-CASE_CONFIG_FIELDS = {"model": "model", "latent_size": "latent_size", "num_mp_steps": "num_mp_steps",
-                      "blocks_per_step": "blocks_per_step", "input_seq_length": "input_seq_length",
-                      "magnitude_features": "magnitude_features", "noise_std": "noise_std",
-                      "feature_periodicity": "feature_periodicity", "lmax_attributes": "segnn_lmax_attributes",
-                      "lmax_hidden": "segnn_lmax_hidden", "velocity_aggregate": "segnn_velocity_aggregate",
-                      "decoder_blocks": "segnn_decoder_blocks"}  # fmt: skip
+CASE_CONFIG_FIELDS = {
+    "model": "model",
+    "latent_size": "latent_size",
+    "num_mp_steps": "num_mp_steps",
+    "blocks_per_step": "blocks_per_step",
+    "input_seq_length": "input_seq_length",
+    "magnitude_features": "magnitude_features",
+    "noise_std": "noise_std",
+    "feature_periodicity": "feature_periodicity",
+    "lmax_attributes": "segnn_lmax_attributes",
+    "lmax_hidden": "segnn_lmax_hidden",
+    "velocity_aggregate": "segnn_velocity_aggregate",
+    "decoder_blocks": "segnn_decoder_blocks",
+}
 
 
 def case_config_fields(settings: dict[str, Any]) -> dict[str, Any]:
@@ -374,24 +428,32 @@ def to_flax_params(model_kind: str, haiku_params: dict, template: dict) -> dict:
     for path, like in flat_template.items():
         flax_name = "/".join(path)
         if path not in names:
-            raise ValueError(f"flax parameter {flax_name}: no LagrangeBench {model_kind.upper()} parameter corresponds to it")
+            raise ValueError(
+                f"flax parameter {flax_name}: no LagrangeBench {model_kind.upper()} parameter corresponds to it"
+            )
         hk_key = names[path]
         hk_name = "/".join(hk_key)
         if hk_key not in flat_haiku:
-            raise ValueError(f"LagrangeBench parameter {hk_name} (for flax {flax_name}) is missing from the checkpoint; "
-                             "it was trained with other model settings than the template's")  # fmt: skip
+            raise ValueError(
+                f"LagrangeBench parameter {hk_name} (for flax {flax_name}) is missing from the checkpoint; "
+                "it was trained with other model settings than the template's"
+            )
         if hk_key in used:
             raise ValueError(f"LagrangeBench parameter {hk_name} would fill both {used[hk_key]} and {flax_name}")
         value = np.asarray(flat_haiku[hk_key])
         if value.shape != tuple(like.shape):
-            raise ValueError(f"LagrangeBench parameter {hk_name} has shape {value.shape}, flax {flax_name} "
-                             f"{tuple(like.shape)}: the checkpoint's model settings or features differ from the template's")  # fmt: skip
+            raise ValueError(
+                f"LagrangeBench parameter {hk_name} has shape {value.shape}, flax {flax_name} "
+                f"{tuple(like.shape)}: the checkpoint's model settings or features differ from the template's"
+            )
         used[hk_key] = flax_name
         out[path] = value.astype(np.float32)
     unused = sorted("/".join(k) for k in flat_haiku if k not in used)
     if unused:
-        raise ValueError(f"LagrangeBench parameter(s) {', '.join(unused)} have no place in bench's "
-                         f"{model_kind.upper()}: the checkpoint's model has parts bench's does not build")  # fmt: skip
+        raise ValueError(
+            f"LagrangeBench parameter(s) {', '.join(unused)} have no place in bench's "
+            f"{model_kind.upper()}: the checkpoint's model has parts bench's does not build"
+        )
     params = _unflat(out)
     return {"params": params} if wrapped else params
 
@@ -435,29 +497,41 @@ def _lagrangebench_e3nn_names(model, flat: dict[tuple, Any]) -> dict[tuple, str]
     return names
 
 
-def write_checkpoint(folder: str | Path, model, params: dict, config: dict[str, Any], *, step: int = 0,
-                     loss: float | None = None) -> Path:  # fmt: skip
+def write_checkpoint(
+    folder: str | Path, model, params: dict, config: dict[str, Any], *, step: int = 0, loss: float | None = None
+) -> Path:
     """Write bench flax ``params`` of ``model`` (a bench GNS or SEGNN) as a LagrangeBench checkpoint
     folder that ``lagrangebench.utils.load_haiku`` reads, with ``config`` as its config.yaml.
 
     ``config`` must describe the same model (checked against ``model``: kind, width, steps, blocks;
-    for SEGNN also decoder blocks, input length, lmax and velocity aggregation); opt_state.pkl holds a pickled None (LagrangeBench's Trainer then starts a fresh
-    optimiser state when resuming). Written atomically."""
+    for SEGNN also decoder blocks, input length, lmax and velocity aggregation); opt_state.pkl
+    holds a pickled None (LagrangeBench's Trainer then starts a fresh optimiser state when
+    resuming). Written atomically."""
     from bench.models.gns import GNS
 
     kind = "gns" if isinstance(model, GNS) else "segnn"
     settings = model_settings(config)
     width = model.latent_size if kind == "gns" else model.scalar_units
-    checks = [("model", kind), ("latent_size", width), ("num_mp_steps", model.num_mp_steps),
-              ("blocks_per_step", model.blocks_per_step)]  # fmt: skip
+    checks = [
+        ("model", kind),
+        ("latent_size", width),
+        ("num_mp_steps", model.num_mp_steps),
+        ("blocks_per_step", model.blocks_per_step),
+    ]
     if kind == "segnn":  # LagrangeBench 0.2.0 builds num_mlp_layers readout blocks
-        checks += [("decoder_blocks", model.decoder_blocks or model.blocks_per_step),
-                   ("input_seq_length", model.n_vels + 1), ("lmax_attributes", model.lmax_attributes),
-                   ("lmax_hidden", model.lmax_hidden), ("velocity_aggregate", model.velocity_aggregate)]  # fmt: skip
+        checks += [
+            ("decoder_blocks", model.decoder_blocks or model.blocks_per_step),
+            ("input_seq_length", model.n_vels + 1),
+            ("lmax_attributes", model.lmax_attributes),
+            ("lmax_hidden", model.lmax_hidden),
+            ("velocity_aggregate", model.velocity_aggregate),
+        ]
     for key, value in checks:
         if settings[key] != value:
-            raise ValueError(f"config gives {key} = {settings[key]!r}, the model has {value!r}: "
-                             "pass the config of the run these parameters come from")  # fmt: skip
+            raise ValueError(
+                f"config gives {key} = {settings[key]!r}, the model has {value!r}: "
+                "pass the config of the run these parameters come from"
+            )
     flat = _flat(dict(params["params"] if set(params) == {"params"} else params))
     if kind == "gns":
         names = _gns_names(flat)

@@ -291,7 +291,9 @@ class EdgeConcat:
         return ((self.sender, self.senders), (self.receiver, self.receivers), (self.edge, None))
 
     def materialize(self) -> IrrepsArray:
-        return e3nn.concatenate([_take(self.sender, self.senders), _take(self.receiver, self.receivers), self.edge], axis=-1)
+        return e3nn.concatenate(
+            [_take(self.sender, self.senders), _take(self.receiver, self.receivers), self.edge], axis=-1
+        )
 
 
 def _fused_edge_concat_tp_linear(x: EdgeConcat, y: IrrepsArray, lin, ws) -> IrrepsArray:
@@ -415,7 +417,9 @@ class SEGNNLayer(nn.Module):
         x = e3nn.concatenate([h, agg], axis=-1)
         for i in range(self.blocks - 1):
             x = O3TensorProductGate(self.hidden_irreps, param_dtype=pd, fused=fu, name=f"update_{i}")(x, node_attr)
-        x = O3TensorProduct(self.hidden_irreps, param_dtype=pd, fused=fu, name=f"update_{self.blocks - 1}")(x, node_attr)
+        x = O3TensorProduct(self.hidden_irreps, param_dtype=pd, fused=fu, name=f"update_{self.blocks - 1}")(
+            x, node_attr
+        )
         return h + x
 
 
@@ -538,10 +542,14 @@ class SEGNN(nn.Module, kw_only=True):
         pd, fu = self.param_dtype, self.fused_tensor_products
         h = O3TensorProduct(hidden, param_dtype=pd, fused=fu, name="embedding")(nodes, node_attr)
         for i in range(self.num_mp_steps):
-            h = SEGNNLayer(hidden, self.blocks_per_step, param_dtype=pd, fused=fu,
-                           node_level_messages=self.node_level_messages, name=f"layer_{i}")(
-                h, node_attr, edge_attr, edge_extra, senders, receivers_seg, edge_mask
-            )
+            h = SEGNNLayer(
+                hidden,
+                self.blocks_per_step,
+                param_dtype=pd,
+                fused=fu,
+                node_level_messages=self.node_level_messages,
+                name=f"layer_{i}",
+            )(h, node_attr, edge_attr, edge_extra, senders, receivers_seg, edge_mask)
         n_dec = self.blocks_per_step if self.decoder_blocks is None else self.decoder_blocks
         for i in range(n_dec):
             h = O3TensorProductGate(hidden, param_dtype=pd, fused=fu, name=f"readout_{i}")(h, node_attr)

@@ -22,8 +22,9 @@ def write_chain_reports(pipe: Pipeline, results: dict[str, Any], animations: boo
     t0 = time.perf_counter()
     written = write_all_tables(results, pipe.reports_dir)
     written += write_all_plots(results, pipe.store, pipe.reports_dir)
-    written += write_report(results, pipe.store, pipe.reports_dir, progress=lambda m: pipe.echo(f"[report] {m}"),
-                            animations=animations)  # fmt: skip
+    written += write_report(
+        results, pipe.store, pipe.reports_dir, progress=lambda m: pipe.echo(f"[report] {m}"), animations=animations
+    )
     pipe.stage_times["report"] = time.perf_counter() - t0
     results["stage_s"] = dict(pipe.stage_times)
     results["total_s"] = time.perf_counter() - pipe.t_start
@@ -32,9 +33,18 @@ def write_chain_reports(pipe: Pipeline, results: dict[str, Any], animations: boo
     return written
 
 
-def run_all(preset: str, runs_dir="runs", data_dir="datasets", reports_dir="reports", executor=None,
-            scenes: list[str] | None = None, spec_path=None, echo: Callable[[str], None] = print, pretrained=None,
-            animations: bool = True) -> dict[str, Any]:  # fmt: skip
+def run_all(
+    preset: str,
+    runs_dir="runs",
+    data_dir="datasets",
+    reports_dir="reports",
+    executor=None,
+    scenes: list[str] | None = None,
+    spec_path=None,
+    echo: Callable[[str], None] = print,
+    pretrained=None,
+    animations: bool = True,
+) -> dict[str, Any]:
     """The whole chain on a preset, then its reports; the results (as results.json holds them, plus
     `written`: the report files)."""
     spec = load_benchmark_spec(preset, spec_path, scenes, pretrained=pretrained)

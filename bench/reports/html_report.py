@@ -26,7 +26,8 @@ from bench.reports.tables import SCENE_LABEL, Table, all_tables
 STYLE = """
 body { font-family: system-ui, -apple-system, "Segoe UI", sans-serif; margin: 0 auto; max-width: 1280px;
        padding: 0 1.2rem 3rem; color: #1b1b1b; line-height: 1.45; }
-h1 { font-size: 1.5rem; margin-top: 1.2rem; } h2 { font-size: 1.2rem; margin-top: 2.2rem; border-bottom: 1px solid #ddd; }
+h1 { font-size: 1.5rem; margin-top: 1.2rem; }
+h2 { font-size: 1.2rem; margin-top: 2.2rem; border-bottom: 1px solid #ddd; }
 nav ul { columns: 3; font-size: 0.9rem; } .meta { color: #555; font-size: 0.9rem; }
 .scroll { overflow-x: auto; }
 table.sortable { border-collapse: collapse; font-size: 0.85rem; margin: 0.6rem 0; }
@@ -87,16 +88,26 @@ TABLE_SECTIONS = (
 )
 
 
-METRIC_NAMES = {"mse": "MSE (all particles)", "mse_fluid": "MSE (fluid)", "sinkhorn": "Sinkhorn divergence",
-                "ekin": "MSE_Ekin (kinetic energy error)", "ekin_pred": "E_kin, model", "ekin_true": "E_kin, ground truth",
-                "rho_mae": "ρ-MAE", "dirichlet": "Dirichlet energy", "chamfer": "Chamfer distance"}  # fmt: skip
+METRIC_NAMES = {
+    "mse": "MSE (all particles)",
+    "mse_fluid": "MSE (fluid)",
+    "sinkhorn": "Sinkhorn divergence",
+    "ekin": "MSE_Ekin (kinetic energy error)",
+    "ekin_pred": "E_kin, model",
+    "ekin_true": "E_kin, ground truth",
+    "rho_mae": "ρ-MAE",
+    "dirichlet": "Dirichlet energy",
+    "chamfer": "Chamfer distance",
+}
 
 
 def page(title: str, body: str) -> str:
-    return (f'<!DOCTYPE html>\n<html lang="en"><head><meta charset="utf-8">'
-            f'<meta name="viewport" content="width=device-width, initial-scale=1">'
-            f'<link rel="icon" href="data:,"><title>{html.escape(title)}</title><style>{STYLE}</style></head>'
-            f"<body>{body}<script>{SORT_SCRIPT}</script></body></html>\n")  # fmt: skip
+    return (
+        f'<!DOCTYPE html>\n<html lang="en"><head><meta charset="utf-8">'
+        f'<meta name="viewport" content="width=device-width, initial-scale=1">'
+        f'<link rel="icon" href="data:,"><title>{html.escape(title)}</title><style>{STYLE}</style></head>'
+        f"<body>{body}<script>{SORT_SCRIPT}</script></body></html>\n"
+    )
 
 
 def figure(src: str, caption: str, alt: str | None = None) -> str:
@@ -142,31 +153,55 @@ def _figures(folder: Path, results: dict[str, Any]) -> dict[str, list[str]]:
     fig = folder / "figures"
     out: dict[str, list[tuple[str, str]]] = {"training": [], "table3": [], "error_vs_time": [], "scenes": []}
     if (fig / "learning_curves.png").is_file():
-        out["training"].append(("figures/learning_curves.png", "Learning curves: the validation MSE over the trainer's "
-                                "validation rollouts against training wall time, per scene; the legend gives the steps "
-                                "and how many validation rollouts hold the test horizon."))  # fmt: skip
+        out["training"].append(
+            (
+                "figures/learning_curves.png",
+                "Learning curves: the validation MSE over the trainer's "
+                "validation rollouts against training wall time, per scene; the legend gives the steps "
+                "and how many validation rollouts hold the test horizon.",
+            )
+        )
     for t in results.get("tuning", []):
         f = f"tuning_{t['scene']}_{t['model']}_{t['variant']}.png"
         if (fig / f).is_file():
-            out["table3"].append((f"figures/{f}", f"Tuning trace, {SCENE_LABEL[t['scene']]} {MODEL_LABEL[t['model']]}"
-                                  f"{'_g' if t['variant'] == 'g' else ''}: the selection score (log10 of the geometric "
-                                  "mean of MSE, Sinkhorn and E_kin error, validation split) of every configuration "
-                                  "tried, step by step (labels loops/α/β); lower is better."))  # fmt: skip
+            out["table3"].append(
+                (
+                    f"figures/{f}",
+                    f"Tuning trace, {SCENE_LABEL[t['scene']]} {MODEL_LABEL[t['model']]}"
+                    f"{'_g' if t['variant'] == 'g' else ''}: the selection score (log10 of the geometric "
+                    "mean of MSE, Sinkhorn and E_kin error, validation split) of every configuration "
+                    "tried, step by step (labels loops/α/β); lower is better.",
+                )
+            )
     for scene in results["scenes"]:
         f = f"error_vs_time_{scene}.png"
         if (fig / f).is_file():
-            out["error_vs_time"].append((f"figures/{f}", f"{SCENE_LABEL[scene]}: error against time per rollout step "
-                                         "for every tuning configuration (validation split), the Pareto front as a line."))  # fmt: skip
+            out["error_vs_time"].append(
+                (
+                    f"figures/{f}",
+                    f"{SCENE_LABEL[scene]}: error against time per rollout step "
+                    "for every tuning configuration (validation split), the Pareto front as a line.",
+                )
+            )
         for model in results["models"]:
             name = f"{SCENE_LABEL[scene]} {MODEL_LABEL[model]}"
             for prefix, caption in (
-                ("curves", f"{name}: per-step test metrics (MSE, Sinkhorn, E_kin error, ρ-MAE), mean over the test "
-                           "trajectories with the 0.25-0.75 quantile band, one line per variant."),
-                ("velocity", f"{name}: velocity magnitudes at the last rollout step, ground truth against each variant "
-                             "(the paper's Fig. 4)."),
-                ("density", f"{name}: ρ/ρ_ref at the last rollout step of test trajectory 0, ground truth and each "
-                            "variant; the grey band on the colour bar is 0.98-1.02 (the paper's Figs. 1, 5)."),
-            ):  # fmt: skip
+                (
+                    "curves",
+                    f"{name}: per-step test metrics (MSE, Sinkhorn, E_kin error, ρ-MAE), mean over the test "
+                    "trajectories with the 0.25-0.75 quantile band, one line per variant.",
+                ),
+                (
+                    "velocity",
+                    f"{name}: velocity magnitudes at the last rollout step, ground truth against each variant "
+                    "(the paper's Fig. 4).",
+                ),
+                (
+                    "density",
+                    f"{name}: ρ/ρ_ref at the last rollout step of test trajectory 0, ground truth and each "
+                    "variant; the grey band on the colour bar is 0.98-1.02 (the paper's Figs. 1, 5).",
+                ),
+            ):
                 f = f"{prefix}_{scene}_{model}.png"
                 if (fig / f).is_file():
                     out["scenes"].append((f"figures/{f}", caption))
@@ -180,14 +215,21 @@ def _header(results: dict[str, Any]) -> str:
     total = results.get("total_s")
     failures = results.get("failures") or []
     when = datetime.datetime.now().strftime("%Y-%m-%d %H:%M")
-    return (f"<h1>Neural SPH benchmark: preset <code>{html.escape(results['preset'])}</code></h1>"
-            f'<p class="meta">bench {html.escape(bench.__version__)}; report written {when}; scenes '
-            + ", ".join(SCENE_LABEL[s] for s in results["scenes"]) + "; models "
-            + ", ".join(MODEL_LABEL[m] for m in results["models"])
-            + (f"; time per stage: {html.escape(stage_text)}" if stage_text else "")
-            + (f"; total {total / 60:.1f} min up to this report" if total else "")
-            + (f"; <strong>{len(failures)} failed runs</strong> (see <code>bench runs --status failed</code>)" if failures else "")
-            + "</p>")  # fmt: skip
+    return (
+        f"<h1>Neural SPH benchmark: preset <code>{html.escape(results['preset'])}</code></h1>"
+        f'<p class="meta">bench {html.escape(bench.__version__)}; report written {when}; scenes '
+        + ", ".join(SCENE_LABEL[s] for s in results["scenes"])
+        + "; models "
+        + ", ".join(MODEL_LABEL[m] for m in results["models"])
+        + (f"; time per stage: {html.escape(stage_text)}" if stage_text else "")
+        + (f"; total {total / 60:.1f} min up to this report" if total else "")
+        + (
+            f"; <strong>{len(failures)} failed runs</strong> (see <code>bench runs --status failed</code>)"
+            if failures
+            else ""
+        )
+        + "</p>"
+    )
 
 
 def write_index(results: dict[str, Any], folder: str | Path, run_pages: dict[str, str]) -> Path:
@@ -205,8 +247,11 @@ def write_index(results: dict[str, Any], folder: str | Path, run_pages: dict[str
         sections.append(f'<section id="s-{name}"><h2>{html.escape(heading)}</h2>{block}{extra}</section>')
         nav.append(f'<li><a href="#s-{name}">{html.escape(heading)}</a></li>')
     if figs["scenes"]:
-        sections.append('<section id="s-figures"><h2>Per-step curves, velocities and densities</h2>'
-                        + "".join(figure(src, cap) for src, cap in figs["scenes"]) + "</section>")  # fmt: skip
+        sections.append(
+            '<section id="s-figures"><h2>Per-step curves, velocities and densities</h2>'
+            + "".join(figure(src, cap) for src, cap in figs["scenes"])
+            + "</section>"
+        )
         nav.append('<li><a href="#s-figures">Per-step curves, velocities and densities</a></li>')
     runs = [f'<li><a href="{html.escape(href)}">{html.escape(text)}</a></li>' for href, text in run_pages.items()]
     if runs:
@@ -227,8 +272,13 @@ def run_label(r: dict[str, Any]) -> str:
     return f"{SCENE_LABEL[r['scene']]} {r['label']}"
 
 
-def write_run_page(r: dict[str, Any], results: dict[str, Any], store: RunStore, folder: Path,
-                   assets: Callable[[dict[str, Any], Path], list[tuple[str, str]]]) -> Path:  # fmt: skip
+def write_run_page(
+    r: dict[str, Any],
+    results: dict[str, Any],
+    store: RunStore,
+    folder: Path,
+    assets: Callable[[dict[str, Any], Path], list[tuple[str, str]]],
+) -> Path:
     """runs/<key>.html: the run's configuration, its table values, and its figures (from `assets`:
     (file relative to runs/, caption) pairs it writes under runs/<key>/)."""
     runs = folder / "runs"
@@ -238,32 +288,55 @@ def write_run_page(r: dict[str, Any], results: dict[str, Any], store: RunStore, 
     metrics = s.get("metrics", {})
     div = metrics.get("diverged", {})
     relax = r.get("relax") or {}
-    rows = "".join(f"<tr><td>{html.escape(METRIC_NAMES.get(m, m))}</td><td data-sort=\"{v['mean']:.17g}\">{v['mean']:.3e}</td>"
-                   f"<td>{v.get('q25', float('nan')):.3e}</td><td>{v.get('q75', float('nan')):.3e}</td><td>{v.get('n', '')}</td></tr>"
-                   for m, v in metrics.items() if m != "diverged" and v.get("mean") is not None)  # fmt: skip
-    table = (f'<table class="sortable" id="metrics"><caption>Time means over the {s.get("n_steps", "?")} rollout steps, '
-             "over the test trajectories</caption><thead><tr><th>metric</th><th>mean</th><th>q25</th><th>q75</th>"
-             f"<th>trajectories</th></tr></thead><tbody>{rows}</tbody></table>")  # fmt: skip
-    div_text = (f"<strong>{div['count']} of {div['n_trajectories']} trajectories diverged</strong> (first at step "
-                f"{div['first_step']}); their means cover the steps before." if div.get("count")
-                else f"No trajectory diverged ({div.get('n_trajectories', '?')} rolled out).")  # fmt: skip
-    relax_text = "none" if not relax.get("loops") else (
-        f"{relax['loops']} loops, α = {relax['alpha']:g}" + (f", β = {relax['beta']:g}" if relax.get("beta") else ""))
+    rows = "".join(
+        f'<tr><td>{html.escape(METRIC_NAMES.get(m, m))}</td><td data-sort="{v["mean"]:.17g}">{v["mean"]:.3e}</td>'
+        f"<td>{v.get('q25', float('nan')):.3e}</td><td>{v.get('q75', float('nan')):.3e}</td>"
+        f"<td>{v.get('n', '')}</td></tr>"
+        for m, v in metrics.items()
+        if m != "diverged" and v.get("mean") is not None
+    )
+    table = (
+        f'<table class="sortable" id="metrics"><caption>Time means over the {s.get("n_steps", "?")} rollout steps, '
+        "over the test trajectories</caption><thead><tr><th>metric</th><th>mean</th><th>q25</th><th>q75</th>"
+        f"<th>trajectories</th></tr></thead><tbody>{rows}</tbody></table>"
+    )
+    div_text = (
+        f"<strong>{div['count']} of {div['n_trajectories']} trajectories diverged</strong> (first at step "
+        f"{div['first_step']}); their means cover the steps before."
+        if div.get("count")
+        else f"No trajectory diverged ({div.get('n_trajectories', '?')} rolled out)."
+    )
+    relax_text = (
+        "none"
+        if not relax.get("loops")
+        else (
+            f"{relax['loops']} loops, α = {relax['alpha']:g}"
+            + (f", β = {relax['beta']:g}" if relax.get("beta") else "")
+        )
+    )
     figs = "".join(figure(src, cap) for src, cap in assets(r, run_folder))
     t = s.get("timing") or {}
-    timing = (f"; median time per step {1e3 * t['step_s_median']:.2f} ms" if t.get("step_s_median") else "")
-    body = (f'<p><a href="../index.html">&larr; report</a></p><h1>{html.escape(run_label(r))}</h1>'
-            f'<p class="meta">{html.escape(MODEL_LABEL[r["model"]])}, variant {html.escape(r["variant"])}, relaxation '
-            f"{html.escape(relax_text)}, split {html.escape(s.get('split', 'test'))}, run key <code>{html.escape(r['key'])}</code>"
-            f"{timing}</p><p>{div_text}</p><div class=\"scroll\">{table}</div>{figs}")  # fmt: skip
+    timing = f"; median time per step {1e3 * t['step_s_median']:.2f} ms" if t.get("step_s_median") else ""
+    body = (
+        f'<p><a href="../index.html">&larr; report</a></p><h1>{html.escape(run_label(r))}</h1>'
+        f'<p class="meta">{html.escape(MODEL_LABEL[r["model"]])}, variant {html.escape(r["variant"])}, relaxation '
+        f"{html.escape(relax_text)}, split {html.escape(s.get('split', 'test'))}, run key "
+        f"<code>{html.escape(r['key'])}</code>"
+        f'{timing}</p><p>{div_text}</p><div class="scroll">{table}</div>{figs}'
+    )
     out = runs / f"{r['key']}.html"
     _write_text(out, page(f"{run_label(r)} ({results['preset']})", body))
     return out
 
 
-def write_report(results: dict[str, Any], store: RunStore, folder: str | Path,
-                 assets: Callable[[dict[str, Any], Path], list[tuple[str, str]]] | None = None,
-                 progress: Callable[[str], None] | None = None, animations: bool = True) -> list[Path]:  # fmt: skip
+def write_report(
+    results: dict[str, Any],
+    store: RunStore,
+    folder: str | Path,
+    assets: Callable[[dict[str, Any], Path], list[tuple[str, str]]] | None = None,
+    progress: Callable[[str], None] | None = None,
+    animations: bool = True,
+) -> list[Path]:
     """index.html and the run pages; `assets(row, run_folder)` draws a run's figures (default:
     bench.reports.run_figures.run_assets, with an animation of each relaxed run beside its
     unrelaxed one unless `animations` is False)."""

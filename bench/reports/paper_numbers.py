@@ -57,12 +57,23 @@ SEGNN = {
     ("ldc3d", "SEGNN_p"): (3.3e-2, 2.0e-6, 1.8e-7),
 }
 
-TABLE3 = {"tgv2d": (5, 0.02, None), "rpf2d": (3, 0.02, 0.2), "ldc2d": (5, 0.03, None), "dam2d": (3, 0.03, None),
-          "tgv3d": (1, 0.01, None), "rpf3d": (1, 0.005, None), "ldc3d": (1, 0.02, None)}  # fmt: skip
+TABLE3 = {
+    "tgv2d": (5, 0.02, None),
+    "rpf2d": (3, 0.02, 0.2),
+    "ldc2d": (5, 0.03, None),
+    "dam2d": (3, 0.03, None),
+    "tgv3d": (1, 0.01, None),
+    "rpf3d": (1, 0.005, None),
+    "ldc3d": (1, 0.02, None),
+}
 
 # Table 4 (GPU): t_gt [ms] for 100 SPH steps, then GNS-10-128 / SEGNN-10-64 at l = 0, 1, 3, 5
-TABLE4 = {("rpf2d", "gns"): (43.0, (10.7, 11.0, 13.3, 14.4)), ("rpf2d", "segnn"): (43.0, (24.9, 25.9, 28.4, 30.4)),
-          ("rpf3d", "gns"): (424.0, (23.8, 32.5, 50.4, 68.0)), ("rpf3d", "segnn"): (424.0, (97.9, 106.0, 124.0, 141.0))}  # fmt: skip
+TABLE4 = {
+    ("rpf2d", "gns"): (43.0, (10.7, 11.0, 13.3, 14.4)),
+    ("rpf2d", "segnn"): (43.0, (24.9, 25.9, 28.4, 30.4)),
+    ("rpf3d", "gns"): (424.0, (23.8, 32.5, 50.4, 68.0)),
+    ("rpf3d", "segnn"): (424.0, (97.9, 106.0, 124.0, 141.0)),
+}
 
 
 def paper_values(model: str) -> dict[tuple[str, str], tuple[float, float, float]]:

@@ -36,7 +36,10 @@ def load_trajectory_metrics(folder: Path) -> list[TrajectoryMetrics]:
             s, v = series.setdefault(k, {}).setdefault(row["metric"], ([], []))
             s.append(int(row["step"]))
             v.append(float(row["value"]))
-    return [TrajectoryMetrics({m: (np.asarray(s), np.asarray(v)) for m, (s, v) in series[k].items()}) for k in sorted(series)]
+    return [
+        TrajectoryMetrics({m: (np.asarray(s), np.asarray(v)) for m, (s, v) in series[k].items()})
+        for k in sorted(series)
+    ]
 
 
 def _save(fig, path: Path) -> Path:
@@ -110,13 +113,21 @@ def tuning_traces(results: dict[str, Any], folder: Path) -> list[Path]:
             ax.plot(xs, ys, "o-", label=step)
             for xi, e in zip(xs, es):
                 r = e["relax"]
-                ax.annotate("none" if not r["loops"] else f"{r['loops']}/{r['alpha']:g}" + (f"/{r['beta']:g}" if r["beta"] else ""),
-                            (xi, ys[xs.index(xi)]), fontsize=6, rotation=45)  # fmt: skip
+                ax.annotate(
+                    "none"
+                    if not r["loops"]
+                    else f"{r['loops']}/{r['alpha']:g}" + (f"/{r['beta']:g}" if r["beta"] else ""),
+                    (xi, ys[xs.index(xi)]),
+                    fontsize=6,
+                    rotation=45,
+                )
             x += len(es)
         ax.set_ylabel("log10 geo-mean(MSE, Sinkhorn, E_kin)")
         ax.set_xticks([])
         _legend(ax, fontsize=7)
-        ax.set_title(f"tuning {SCENE_LABEL[t['scene']]} {t['model'].upper()} {t['variant']} (labels loops/α/β)", fontsize=9)
+        ax.set_title(
+            f"tuning {SCENE_LABEL[t['scene']]} {t['model'].upper()} {t['variant']} (labels loops/α/β)", fontsize=9
+        )
         out.append(_save(fig, folder / f"tuning_{t['scene']}_{t['model']}_{t['variant']}.png"))
     return out
 
@@ -128,8 +139,11 @@ def error_vs_time(results: dict[str, Any], folder: Path) -> list[Path]:
     for scene in scenes:
         fig, ax = plt.subplots(figsize=(5, 3.5))
         for t in [t for t in results["tuning"] if t["scene"] == scene]:
-            pts = [(e["step_s"] * 1e3, 10 ** e["score"]) for e in t["trace"]
-                   if e.get("step_s") and e.get("score") is not None and math.isfinite(e["score"])]  # fmt: skip
+            pts = [
+                (e["step_s"] * 1e3, 10 ** e["score"])
+                for e in t["trace"]
+                if e.get("step_s") and e.get("score") is not None and math.isfinite(e["score"])
+            ]
             if not pts:
                 continue
             xs, ys = zip(*pts)
@@ -187,8 +201,15 @@ def velocity_and_density(results: dict[str, Any], store: RunStore, folder: Path)
         _legend(ax, fontsize=7)
         ax.set_title(f"{SCENE_LABEL[scene]} {model.upper()}: velocity magnitudes, step {n_steps}", fontsize=9)
         out.append(_save(fig, folder / f"velocity_{scene}_{model}.png"))
-        out.append(render_density(frames, titles, meta, folder / f"density_{scene}_{model}.png",
-                                  suptitle=f"{SCENE_LABEL[scene]} {model.upper()}, test trajectory 0, step {n_steps}"))  # fmt: skip
+        out.append(
+            render_density(
+                frames,
+                titles,
+                meta,
+                folder / f"density_{scene}_{model}.png",
+                suptitle=f"{SCENE_LABEL[scene]} {model.upper()}, test trajectory 0, step {n_steps}",
+            )
+        )
     return out
 
 
@@ -204,29 +225,52 @@ def learning_curves(results: dict[str, Any], folder: Path) -> list[Path]:
     fig, axes = plt.subplots(rows, cols, figsize=(3.6 * cols, 2.9 * rows), squeeze=False)
     for ax, scene in zip(axes.flat, scenes):
         for t in [t for t in trainings if t["scene"] == scene]:
-            es = [e for e in t["eval_history"] if isinstance(e, dict) and e.get("val_loss") is not None
-                  and math.isfinite(e["val_loss"])]  # fmt: skip
+            es = [
+                e
+                for e in t["eval_history"]
+                if isinstance(e, dict) and e.get("val_loss") is not None and math.isfinite(e["val_loss"])
+            ]
             if not es:
                 continue
-            alive = "" if t.get("valid_diverged") is None else (
-                f", {t['valid_trajectories'] - t['valid_diverged']}/{t['valid_trajectories']} hold {t['valid_horizon']}")
-            ax.plot([e["wall_s"] for e in es], [e["val_loss"] for e in es], "o-", ms=3,
-                    label=f"{t['architecture']}{'_g' if t['variant'] == 'g' else ''} ({t.get('steps') or es[-1]['step']} steps{alive})")  # fmt: skip
+            alive = (
+                ""
+                if t.get("valid_diverged") is None
+                else (
+                    f", {t['valid_trajectories'] - t['valid_diverged']}/{t['valid_trajectories']} hold "
+                    f"{t['valid_horizon']}"
+                )
+            )
+            ax.plot(
+                [e["wall_s"] for e in es],
+                [e["val_loss"] for e in es],
+                "o-",
+                ms=3,
+                label=f"{t['architecture']}{'_g' if t['variant'] == 'g' else ''} "
+                f"({t.get('steps') or es[-1]['step']} steps{alive})",
+            )
         ax.set_yscale("log")
         ax.set_xlabel("training wall time [s]", fontsize=8)
         ax.set_title(SCENE_LABEL[scene], fontsize=9)
         _legend(ax, fontsize=6)
-    for ax in list(axes.flat)[len(scenes):]:
+    for ax in list(axes.flat)[len(scenes) :]:
         ax.axis("off")
     k = trainings[0].get("eval_rollout_steps", 20)
     axes[0][0].set_ylabel(f"validation MSE_{k}", fontsize=8)
-    fig.suptitle(f"Learning curves, preset `{results['preset']}`: validation MSE over {k}-step rollouts; the legend "
-                 "gives the steps and how many validation rollouts hold the test horizon", fontsize=9)  # fmt: skip
+    fig.suptitle(
+        f"Learning curves, preset `{results['preset']}`: validation MSE over {k}-step rollouts; the legend "
+        "gives the steps and how many validation rollouts hold the test horizon",
+        fontsize=9,
+    )
     return [_save(fig, folder / "learning_curves.png")]
 
 
 def write_all_plots(results: dict[str, Any], store: RunStore, folder: str | Path) -> list[Path]:
     folder = Path(folder) / "figures"
     folder.mkdir(parents=True, exist_ok=True)
-    return curves(results, store, folder) + tuning_traces(results, folder) + error_vs_time(results, folder) + \
-        velocity_and_density(results, store, folder) + learning_curves(results, folder)  # fmt: skip
+    return (
+        curves(results, store, folder)
+        + tuning_traces(results, folder)
+        + error_vs_time(results, folder)
+        + velocity_and_density(results, store, folder)
+        + learning_curves(results, folder)
+    )

@@ -35,7 +35,9 @@ def run_curves(r: dict[str, Any], store: RunStore, out: Path) -> Path | None:
         ax.fill_between(c["step"] + 1, c["q25"], c["q75"], color=line.get_color(), alpha=0.25)
         if (c["mean"] > 0).all():
             ax.set_yscale("log")
-    fig.suptitle(f"{SCENE_LABEL[r['scene']]} {r['label']}: mean and 0.25-0.75 quantiles over the test trajectories", fontsize=9)
+    fig.suptitle(
+        f"{SCENE_LABEL[r['scene']]} {r['label']}: mean and 0.25-0.75 quantiles over the test trajectories", fontsize=9
+    )
     return _save(fig, out)
 
 
@@ -54,8 +56,9 @@ def run_density(r: dict[str, Any], store: RunStore, out: Path) -> Path | None:
     steps = sorted({0, last_ok // 2, last_ok})
     frames = [truth[last]] + [pred[k] for k in steps]
     titles = [f"ground truth, step {last + 1}"] + [f"{r['label']}, step {k + 1}" for k in steps]
-    return render_density(frames, titles, folder.metadata, out,
-                          suptitle=f"{SCENE_LABEL[r['scene']]} {r['label']}, test trajectory 0")  # fmt: skip
+    return render_density(
+        frames, titles, folder.metadata, out, suptitle=f"{SCENE_LABEL[r['scene']]} {r['label']}, test trajectory 0"
+    )
 
 
 ANIMATION_FRAMES = 40  # at most, per animation (every k-th rollout step): a few seconds to draw
@@ -70,8 +73,11 @@ def animation_pairs(results: dict[str, Any], store: RunStore) -> dict[str, tuple
     row of the same scene, model and variant."""
     rows = [r for r in results["rows"] if _with_positions(store, r)]
     plain = {(r["scene"], r["model"], r["variant"]): r["key"] for r in rows if r.get("relax_kind") == "none"}
-    return {r["key"]: (plain[(r["scene"], r["model"], r["variant"])], r["key"]) for r in rows
-            if r.get("relax_kind") != "none" and (r["scene"], r["model"], r["variant"]) in plain}  # fmt: skip
+    return {
+        r["key"]: (plain[(r["scene"], r["model"], r["variant"])], r["key"])
+        for r in rows
+        if r.get("relax_kind") != "none" and (r["scene"], r["model"], r["variant"]) in plain
+    }
 
 
 def run_animation(store: RunStore, keys: tuple[str, ...], out: Path) -> Path | None:
@@ -105,19 +111,34 @@ def run_assets(results: dict[str, Any], store: RunStore, animations: bool = True
                 continue
             video = run_animation(store, pair, run_folder.parent / relaxed / "animation.mp4")
             if video is not None:
-                out.append((f"{relaxed}/{video.name}", f"Test trajectory 0: ground truth | {label[pair[0]]} | "
-                            f"{label[pair[1]]}, particles coloured by ρ/ρ_ref (0.98-1.02 band marked), walls grey; "
-                            f"at most {ANIMATION_FRAMES} frames (every k-th rollout step), 10 frames per second."))  # fmt: skip
+                out.append(
+                    (
+                        f"{relaxed}/{video.name}",
+                        f"Test trajectory 0: ground truth | {label[pair[0]]} | "
+                        f"{label[pair[1]]}, particles coloured by ρ/ρ_ref (0.98-1.02 band marked), walls grey; "
+                        f"at most {ANIMATION_FRAMES} frames (every k-th rollout step), 10 frames per second.",
+                    )
+                )
         p = run_curves(r, store, run_folder / "curves.png")
         if p is not None:
-            out.append((f"{key}/curves.png", "Per-step test metrics of this run: MSE, Sinkhorn, E_kin error and ρ-MAE, "
-                        "the mean over the test trajectories with the 0.25-0.75 quantile band (a diverged trajectory "
-                        "leaves the band at its divergence)."))  # fmt: skip
+            out.append(
+                (
+                    f"{key}/curves.png",
+                    "Per-step test metrics of this run: MSE, Sinkhorn, E_kin error and ρ-MAE, "
+                    "the mean over the test trajectories with the 0.25-0.75 quantile band (a diverged trajectory "
+                    "leaves the band at its divergence).",
+                )
+            )
         p = run_density(r, store, run_folder / "density.png")
         if p is not None:
-            out.append((f"{key}/density.png", "ρ/ρ_ref of test trajectory 0: the ground truth at the last step, then "
-                        "this run at its first, middle and last finite steps; the grey band on the colour bar is "
-                        "0.98-1.02. 3D scenes: the slab |z - z_mid| < dx."))  # fmt: skip
+            out.append(
+                (
+                    f"{key}/density.png",
+                    "ρ/ρ_ref of test trajectory 0: the ground truth at the last step, then "
+                    "this run at its first, middle and last finite steps; the grey band on the colour bar is "
+                    "0.98-1.02. 3D scenes: the slab |z - z_mid| < dx.",
+                )
+            )
         return out
 
     return assets

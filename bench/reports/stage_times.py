@@ -17,7 +17,9 @@ def stage_times_text(results: dict[str, Any]) -> str:
         text = f"{name} {seconds / 60:.1f} min"
         r = reuse.get(name) or {}
         if r.get("reused"):
-            text += (f" ({int(r['reused'])} of {int(r['runs'])} runs reused, "
-                     f"{r.get('reused_wall_s', 0.0) / 60:.1f} worker-min when computed)")  # fmt: skip
+            text += (
+                f" ({int(r['reused'])} of {int(r['runs'])} runs reused, "
+                f"{r.get('reused_wall_s', 0.0) / 60:.1f} worker-min when computed)"
+            )
         parts.append(text)
     return ", ".join(parts)

@@ -26,9 +26,21 @@ from bench.results import summary
 # MSE_n: the time mean of the per-step MSE over the n steps the preset rolls out (the paper's
 # MSE_400 at paper scale; n is the scene's horizon, given in each row)
 TABLE_METRICS = (("mse", "MSE_n"), ("sinkhorn", "Sinkhorn"), ("ekin", "MSE_Ekin"))
-EXTENDED_METRICS = (("mse_fluid", "MSE_n (fluid)"), ("rho_mae", "ρ-MAE"), ("dirichlet", "Dirichlet"), ("chamfer", "Chamfer"))
-SCENE_LABEL = {"tgv2d": "2D TGV", "rpf2d": "2D RPF", "ldc2d": "2D LDC", "dam2d": "2D DAM", "tgv3d": "3D TGV",
-               "rpf3d": "3D RPF", "ldc3d": "3D LDC"}  # fmt: skip
+EXTENDED_METRICS = (
+    ("mse_fluid", "MSE_n (fluid)"),
+    ("rho_mae", "ρ-MAE"),
+    ("dirichlet", "Dirichlet"),
+    ("chamfer", "Chamfer"),
+)
+SCENE_LABEL = {
+    "tgv2d": "2D TGV",
+    "rpf2d": "2D RPF",
+    "ldc2d": "2D LDC",
+    "dam2d": "2D DAM",
+    "tgv3d": "3D TGV",
+    "rpf3d": "3D RPF",
+    "ldc3d": "3D LDC",
+}
 LATEX_SYMBOLS = {"ρ": r"$\rho$", "ν": r"$\nu$", "α": r"$\alpha$", "β": r"$\beta$", "—": "--"}
 
 
@@ -49,8 +61,11 @@ class Table:
         return self.display.astype(object).values.tolist()
 
     def markdown(self) -> str:
-        body = self.display.to_markdown(index=False, tablefmt="github", disable_numparse=True) if len(self.display) else \
-            "| " + " | ".join(self.header) + " |\n|" + "---|" * len(self.header)  # fmt: skip
+        body = (
+            self.display.to_markdown(index=False, tablefmt="github", disable_numparse=True)
+            if len(self.display)
+            else "| " + " | ".join(self.header) + " |\n|" + "---|" * len(self.header)
+        )
         text = f"## {self.title}\n\n{body}\n"
         return text + (f"\n{self.notes}\n" if self.notes else "")
 
@@ -73,8 +88,13 @@ class Table:
         classes = classes.mask(text.apply(lambda c: c.str.contains(r"diverged@|^diverged", regex=True)), "diverged")
         classes = classes.mask(text.isin(["failed", "missing"]), "failed")
         uid = table_id or self.name
-        styler = (text.style.hide(axis="index").format(escape="html").set_td_classes(classes)
-                  .set_table_attributes('class="sortable"').set_caption(html.escape(self.title)))  # fmt: skip
+        styler = (
+            text.style.hide(axis="index")
+            .format(escape="html")
+            .set_td_classes(classes)
+            .set_table_attributes('class="sortable"')
+            .set_caption(html.escape(self.title))
+        )
         # Styler names the table T_<uuid>; the report links and scripts address it by its name
         return styler.to_html(table_uuid=uid).replace(f'<table id="T_{uid}"', f'<table id="{html.escape(uid)}"', 1)
 
@@ -88,8 +108,11 @@ class Table:
         return out
 
 
-def frames(records: list[tuple[dict[str, Any], dict[str, Any]]], data_columns: Sequence[str] = (),
-           display_columns: Sequence[str] = ()) -> tuple[pd.DataFrame, pd.DataFrame]:  # fmt: skip
+def frames(
+    records: list[tuple[dict[str, Any], dict[str, Any]]],
+    data_columns: Sequence[str] = (),
+    display_columns: Sequence[str] = (),
+) -> tuple[pd.DataFrame, pd.DataFrame]:
     """(data, display) frames from (data row, display row) pairs (columns kept when there are no rows)."""
     data = pd.DataFrame([d for d, _ in records], columns=list(data_columns) or None)
     display = pd.DataFrame([v for _, v in records], columns=list(display_columns) or None, dtype=object)
@@ -148,25 +171,36 @@ def model_table(results: dict[str, Any], model: str, metrics=TABLE_METRICS, name
         skill = None if _flag(first) else mse_over_still(rows.get((scene, label)))
         data[STILL_HEAD] = skill if skill is not None and done else float("nan")
         shown[STILL_HEAD] = f"{skill:.2f}" if skill is not None and done else "—"
-        data.update({"status": first["status"], "diverged": _int_or_none(first["n_diverged"]),
-                     "trajectories": _int_or_none(first["n_trajectories"]),
-                     "first diverged step": _int_or_none(first["first_diverged"])})  # fmt: skip
+        data.update(
+            {
+                "status": first["status"],
+                "diverged": _int_or_none(first["n_diverged"]),
+                "trajectories": _int_or_none(first["n_trajectories"]),
+                "first diverged step": _int_or_none(first["first_diverged"]),
+            }
+        )
         records.append((data, shown))
     heads = ["Scene", "Model", "n", *[h for _, h in metrics], STILL_HEAD]
     data, display = frames(records, [*heads, "status", "diverged", "trajectories", "first diverged step"], heads)
     n = {"gns": 1, "segnn": 2}[model]
-    return Table(name or f"table{n}", title or f"Table {n}: {MODEL_LABEL[model]} at preset `{results['preset']}`",
-                 data, display,
-                 "Means over the test trajectories of the time means over the n rollout steps of the preset "
-                 "(MSE_n; the paper's MSE_400 at paper scale); MSE over all particles and dimensions, E_kin "
-                 "without the 1/2 (as the paper). " + STILL_NOTE)  # fmt: skip
+    return Table(
+        name or f"table{n}",
+        title or f"Table {n}: {MODEL_LABEL[model]} at preset `{results['preset']}`",
+        data,
+        display,
+        "Means over the test trajectories of the time means over the n rollout steps of the preset "
+        "(MSE_n; the paper's MSE_400 at paper scale); MSE over all particles and dimensions, E_kin "
+        "without the 1/2 (as the paper). " + STILL_NOTE,
+    )
 
 
 STILL_HEAD = "MSE_n / still"
-STILL_NOTE = ("MSE_n / still: the MSE_n over that of leaving every particle at its last input position on the "
-              "same test chunks (not in the paper): near 1, the model has not learnt the flow and its ratios to "
-              "other variants say little; '—' where a trajectory diverged (its MSE_n covers fewer steps), the run did "
-              "not finish, or the run store predates the reference.")
+STILL_NOTE = (
+    "MSE_n / still: the MSE_n over that of leaving every particle at its last input position on the "
+    "same test chunks (not in the paper): near 1, the model has not learnt the flow and its ratios to "
+    "other variants say little; '—' where a trajectory diverged (its MSE_n covers fewer steps), the run did "
+    "not finish, or the run store predates the reference."
+)
 
 
 def mse_over_still(row: dict[str, Any] | None) -> float | None:
@@ -219,35 +253,79 @@ def table3(results: dict[str, Any]) -> Table:
         paper_s = f"{paper[0]} / {paper[1]} / {paper[2] if paper[2] else '—'}" if paper else ""
         tuned_on = MODEL_LABEL[t["model"]] + ("_g" if t["variant"] == "g" else "")
         edges = grid_edges(t.get("trace", []), p)
-        data = {"Scene": SCENE_LABEL[t["scene"]], "Tuned on": tuned_on, "loops": p["loops"] if p else None,
-                "α": p["alpha"] if p else None, "β": nu["beta"] if nu else None,
-                "paper loops": paper[0] if paper else None, "paper α": paper[1] if paper else None,
-                "paper β": paper[2] if paper else None, "stability margin": t.get("margin") or "",
-                "largest surviving α (1 loop)": _alpha_limit_value(t.get("alpha_limit")),
-                "largest surviving α, note": t.get("alpha_limit") or "", "viscous step": t["nu_reason"],
-                "grid edge": "" if edges == "—" else edges}  # fmt: skip
-        shown = {"Scene": SCENE_LABEL[t["scene"]], "Tuned on": tuned_on, "loops": p["loops"] if p else "—",
-                 "α": f"{p['alpha']:g}" if p else "—", "β": f"{nu['beta']:g}" if nu else "—",
-                 "paper (loops / α / β)": paper_s, "stability margin": t.get("margin") or "—",
-                 "largest surviving α (1 loop)": t.get("alpha_limit") or "—", "viscous step": t["nu_reason"],
-                 "grid edge": edges}  # fmt: skip
+        data = {
+            "Scene": SCENE_LABEL[t["scene"]],
+            "Tuned on": tuned_on,
+            "loops": p["loops"] if p else None,
+            "α": p["alpha"] if p else None,
+            "β": nu["beta"] if nu else None,
+            "paper loops": paper[0] if paper else None,
+            "paper α": paper[1] if paper else None,
+            "paper β": paper[2] if paper else None,
+            "stability margin": t.get("margin") or "",
+            "largest surviving α (1 loop)": _alpha_limit_value(t.get("alpha_limit")),
+            "largest surviving α, note": t.get("alpha_limit") or "",
+            "viscous step": t["nu_reason"],
+            "grid edge": "" if edges == "—" else edges,
+        }
+        shown = {
+            "Scene": SCENE_LABEL[t["scene"]],
+            "Tuned on": tuned_on,
+            "loops": p["loops"] if p else "—",
+            "α": f"{p['alpha']:g}" if p else "—",
+            "β": f"{nu['beta']:g}" if nu else "—",
+            "paper (loops / α / β)": paper_s,
+            "stability margin": t.get("margin") or "—",
+            "largest surviving α (1 loop)": t.get("alpha_limit") or "—",
+            "viscous step": t["nu_reason"],
+            "grid edge": edges,
+        }
         records.append((data, shown))
-    data, display = frames(records,
-                           ["Scene", "Tuned on", "loops", "α", "β", "paper loops", "paper α", "paper β", "stability margin",
-                            "largest surviving α (1 loop)", "largest surviving α, note", "viscous step", "grid edge"],
-                           ["Scene", "Tuned on", "loops", "α", "β", "paper (loops / α / β)", "stability margin",
-                            "largest surviving α (1 loop)", "viscous step", "grid edge"])  # fmt: skip
+    data, display = frames(
+        records,
+        [
+            "Scene",
+            "Tuned on",
+            "loops",
+            "α",
+            "β",
+            "paper loops",
+            "paper α",
+            "paper β",
+            "stability margin",
+            "largest surviving α (1 loop)",
+            "largest surviving α, note",
+            "viscous step",
+            "grid edge",
+        ],
+        [
+            "Scene",
+            "Tuned on",
+            "loops",
+            "α",
+            "β",
+            "paper (loops / α / β)",
+            "stability margin",
+            "largest surviving α (1 loop)",
+            "viscous step",
+            "grid edge",
+        ],
+    )
     models = ", ".join(MODEL_LABEL[m] for m in results["tune_models"])
-    return Table("table3", f"Table 3: relaxation parameters chosen by the three-step recipe (tuned on {models})",
-                 data, display,
-                 "Selection on the validation split by the mean of log10(MSE, Sinkhorn, MSE_Ekin); "
-                 "diverged configurations excluded. Models not tuned reuse these values, as the paper. "
-                 f"Stability margin: the choice's loops at {margin:g}x its α kept every validation rollout alive "
-                 "too (probes beyond the grid are run for this, never chosen); 'not met' where no surviving "
-                 "configuration has that margin. Largest surviving α: every α up to it, at 1 loop, kept the "
-                 "validation rollouts alive, the stability limit as the validation split shows it. "
-                 "Grid edge: the choice is the largest (or smallest) value tried, so one beyond the grid "
-                 "may score better; widen the preset's grid in experiments/benchmark.yaml to find out.")  # fmt: skip
+    return Table(
+        "table3",
+        f"Table 3: relaxation parameters chosen by the three-step recipe (tuned on {models})",
+        data,
+        display,
+        "Selection on the validation split by the mean of log10(MSE, Sinkhorn, MSE_Ekin); "
+        "diverged configurations excluded. Models not tuned reuse these values, as the paper. "
+        f"Stability margin: the choice's loops at {margin:g}x its α kept every validation rollout alive "
+        "too (probes beyond the grid are run for this, never chosen); 'not met' where no surviving "
+        "configuration has that margin. Largest surviving α: every α up to it, at 1 loop, kept the "
+        "validation rollouts alive, the stability limit as the validation split shows it. "
+        "Grid edge: the choice is the largest (or smallest) value tried, so one beyond the grid "
+        "may score better; widen the preset's grid in experiments/benchmark.yaml to find out.",
+    )
 
 
 def table4(results: dict[str, Any]) -> Table:
@@ -264,14 +342,18 @@ def table4(results: dict[str, Any]) -> Table:
             times.append(tm["step_s_median"] * 1e3 if tm and tm.get("step_s_median") else None)
         t0 = times[0] if loops and loops[0] == 0 else None
         factors = [f"{t / t0:.2f}x" if t and t0 else "n/a" for t in times]
-        shares = [per[n]["relax_share"] if per.get(n) and per[n].get("relax_share") is not None else None for n in loops]
+        shares = [
+            per[n]["relax_share"] if per.get(n) and per[n].get("relax_share") is not None else None for n in loops
+        ]
         paper = TABLE4.get((scene, model))
         data = {"Scene": SCENE_LABEL[scene], "Model": MODEL_LABEL[model], "t_gt [ms]": gt}
         shown = {"Scene": SCENE_LABEL[scene], "Model": MODEL_LABEL[model], "t_gt [ms]": f"{gt:.1f}" if gt else "n/a"}
         for n, t, f, sh in zip(loops, times, factors, shares):
             data[f"t_l={n} [ms]"] = t
             data[f"relaxation share l={n}"] = sh
-            shown[f"t_l={n} [ms]"] = f"{t:.2f} ({f}, relax {100 * sh:.0f}%)" if t and sh is not None else (f"{t:.2f} ({f})" if t else "n/a")
+            shown[f"t_l={n} [ms]"] = (
+                f"{t:.2f} ({f}, relax {100 * sh:.0f}%)" if t and sh is not None else (f"{t:.2f} ({f})" if t else "n/a")
+            )
         data["speed-up t_gt/t_l=0"] = gt / t0 if gt and t0 else None
         shown["speed-up t_gt/t_l=0"] = f"{gt / t0:.1f}x" if gt and t0 else "n/a"
         data["paper GPU t_gt [ms]"] = paper[0] if paper else None
@@ -279,14 +361,25 @@ def table4(results: dict[str, Any]) -> Table:
             data[f"paper GPU t_l={n} [ms]"] = v
         shown["paper GPU: t_gt / t_l"] = f"{paper[0]:g} / " + ", ".join(f"{v:g}" for v in paper[1]) if paper else ""
         records.append((data, shown))
-    heads = ["Scene", "Model", "t_gt [ms]", *[f"t_l={n} [ms]" for n in loops], "speed-up t_gt/t_l=0", "paper GPU: t_gt / t_l"]
+    heads = [
+        "Scene",
+        "Model",
+        "t_gt [ms]",
+        *[f"t_l={n} [ms]" for n in loops],
+        "speed-up t_gt/t_l=0",
+        "paper GPU: t_gt / t_l",
+    ]
     data, display = frames(records, display_columns=heads)
-    return Table("table4", f"Table 4: time per rollout step on this machine (preset `{results['preset']}`)",
-                 data, display,
-                 "t_gt: the ground-truth SPH solver for one stored frame (write_every steps, float64; the median of "
-                 f"{solver_timing.REPEATS} timings of {solver_timing.FRAMES} frames). t_l: median "
-                 "wall time of one learned step (model + integration + l relaxation loops, alpha=0.001) after compilation; "
-                 "in brackets the factor over l=0 and the relaxation's share.")  # fmt: skip
+    return Table(
+        "table4",
+        f"Table 4: time per rollout step on this machine (preset `{results['preset']}`)",
+        data,
+        display,
+        "t_gt: the ground-truth SPH solver for one stored frame (write_every steps, float64; the median of "
+        f"{solver_timing.REPEATS} timings of {solver_timing.FRAMES} frames). t_l: median "
+        "wall time of one learned step (model + integration + l relaxation loops, alpha=0.001) after compilation; "
+        "in brackets the factor over l=0 and the relaxation's share.",
+    )
 
 
 BASE_STILL_HEAD = "baseline MSE_n / still"
@@ -315,31 +408,69 @@ def ratio_table(results: dict[str, Any]) -> Table:
                 variant_flag = divergence_flag(ov.get("summary")) if ov else ""
                 base_flag = divergence_flag(ob.get("summary")) if ob else ""
                 flag = variant_flag + (f" (baseline{base_flag})" if base_flag else "")
-                verdict = finding_verdict(p_ratio, o_ratio, bool(flag)) if o_ratio is not None else ("not run" if ov is None else "n/a")
-                category = "paper: no change" if verdict.startswith("paper: no change") else verdict.split(":")[0].split(" (")[0]
+                verdict = (
+                    finding_verdict(p_ratio, o_ratio, bool(flag))
+                    if o_ratio is not None
+                    else ("not run" if ov is None else "n/a")
+                )
+                category = (
+                    "paper: no change"
+                    if verdict.startswith("paper: no change")
+                    else verdict.split(":")[0].split(" (")[0]
+                )
                 counts[category] = counts.get(category, 0) + 1
                 skill = None if base_flag else mse_over_still(ob)
-                data = {"Scene": SCENE_LABEL[scene], "Ratio": f"{label} / {base_label}", "Metric": head, "paper": p_ratio,
-                        "ours": o_ratio, "verdict": category, "variant diverged": bool(variant_flag),
-                        "baseline diverged": bool(base_flag),
-                        BASE_STILL_HEAD: skill if skill is not None else float("nan")}  # fmt: skip
-                shown = {"Scene": SCENE_LABEL[scene], "Ratio": f"{label} / {base_label}", "Metric": head,
-                         "paper": f"{p_ratio:.2f}", "ours": f"{o_ratio:.2f}" if o_ratio is not None else "n/a",
-                         "verdict": verdict + flag, BASE_STILL_HEAD: f"{skill:.2f}" if skill is not None else "—"}  # fmt: skip
+                data = {
+                    "Scene": SCENE_LABEL[scene],
+                    "Ratio": f"{label} / {base_label}",
+                    "Metric": head,
+                    "paper": p_ratio,
+                    "ours": o_ratio,
+                    "verdict": category,
+                    "variant diverged": bool(variant_flag),
+                    "baseline diverged": bool(base_flag),
+                    BASE_STILL_HEAD: skill if skill is not None else float("nan"),
+                }
+                shown = {
+                    "Scene": SCENE_LABEL[scene],
+                    "Ratio": f"{label} / {base_label}",
+                    "Metric": head,
+                    "paper": f"{p_ratio:.2f}",
+                    "ours": f"{o_ratio:.2f}" if o_ratio is not None else "n/a",
+                    "verdict": verdict + flag,
+                    BASE_STILL_HEAD: f"{skill:.2f}" if skill is not None else "—",
+                }
                 records.append((data, shown))
-    data, display = frames(records, ["Scene", "Ratio", "Metric", "paper", "ours", "verdict", BASE_STILL_HEAD,
-                                     "variant diverged", "baseline diverged"],
-                           ["Scene", "Ratio", "Metric", "paper", "ours", "verdict", BASE_STILL_HEAD])  # fmt: skip
-    return Table("paper_vs_ours", "The paper's findings at this scale: ratio variant / baseline per metric",
-                 data, display,
-                 "Below 1: the variant improves on the baseline. A change of less than 10% counts as no change. "
-                 "'reproduced': the paper's direction with at least half its size in log scale; 'weaker': the "
-                 "paper's direction, less than half its size; 'NOT reproduced': no change or the other way; "
-                 "'diverged': a rollout of the variant or the baseline diverged, so the means cover different "
-                 "steps and are not compared. baseline MSE_n / still: the baseline's MSE_n over that of "
-                 "leaving every particle at its last input position; near 1, the baseline has not learnt the "
-                 "flow, and no ratio to it can test the paper. Counts: "
-                 + (", ".join(f"{k} {v}" for k, v in sorted(counts.items())) or "none") + ".")  # fmt: skip
+    data, display = frames(
+        records,
+        [
+            "Scene",
+            "Ratio",
+            "Metric",
+            "paper",
+            "ours",
+            "verdict",
+            BASE_STILL_HEAD,
+            "variant diverged",
+            "baseline diverged",
+        ],
+        ["Scene", "Ratio", "Metric", "paper", "ours", "verdict", BASE_STILL_HEAD],
+    )
+    return Table(
+        "paper_vs_ours",
+        "The paper's findings at this scale: ratio variant / baseline per metric",
+        data,
+        display,
+        "Below 1: the variant improves on the baseline. A change of less than 10% counts as no change. "
+        "'reproduced': the paper's direction with at least half its size in log scale; 'weaker': the "
+        "paper's direction, less than half its size; 'NOT reproduced': no change or the other way; "
+        "'diverged': a rollout of the variant or the baseline diverged, so the means cover different "
+        "steps and are not compared. baseline MSE_n / still: the baseline's MSE_n over that of "
+        "leaving every particle at its last input position; near 1, the baseline has not learnt the "
+        "flow, and no ratio to it can test the paper. Counts: "
+        + (", ".join(f"{k} {v}" for k, v in sorted(counts.items())) or "none")
+        + ".",
+    )
 
 
 NO_CHANGE = math.log10(1.1)
@@ -362,25 +493,63 @@ def pareto_table(results: dict[str, Any]) -> Table:
     Pareto front (no other configuration both faster and better) marked."""
     records = []
     for t in results["tuning"]:
-        pts = [(e["step_s"], e["score"], e) for e in t["trace"]
-               if e.get("step_s") is not None and e.get("score") is not None and math.isfinite(e["score"])]  # fmt: skip
+        pts = [
+            (e["step_s"], e["score"], e)
+            for e in t["trace"]
+            if e.get("step_s") is not None and e.get("score") is not None and math.isfinite(e["score"])
+        ]
         front = pareto_front([(a, b) for a, b, _ in pts])
         model = MODEL_LABEL[t["model"]] + ("_g" if t["variant"] == "g" else "")
         for k, (time_s, score, e) in enumerate(pts):
             r = e["relax"]
-            label = "none" if not r["loops"] else f"l={r['loops']} α={r['alpha']:g}" + (f" β={r['beta']:g}" if r["beta"] else "")
-            data = {"Scene": SCENE_LABEL[t["scene"]], "Model": model, "tuning step": e["step"], "loops": r["loops"],
-                    "α": r["alpha"], "β": r["beta"], "ms / step": time_s * 1e3,
-                    "geo-mean(MSE, Sinkhorn, MSE_Ekin)": 10**score, "Pareto": k in front}  # fmt: skip
-            shown = {"Scene": SCENE_LABEL[t["scene"]], "Model": model, "tuning step": e["step"], "relaxation": label,
-                     "ms / step": f"{time_s * 1e3:.2f}", "geo-mean(MSE, Sinkhorn, MSE_Ekin)": f"{10**score:.2e}",
-                     "Pareto": "yes" if k in front else ""}  # fmt: skip
+            label = (
+                "none"
+                if not r["loops"]
+                else f"l={r['loops']} α={r['alpha']:g}" + (f" β={r['beta']:g}" if r["beta"] else "")
+            )
+            data = {
+                "Scene": SCENE_LABEL[t["scene"]],
+                "Model": model,
+                "tuning step": e["step"],
+                "loops": r["loops"],
+                "α": r["alpha"],
+                "β": r["beta"],
+                "ms / step": time_s * 1e3,
+                "geo-mean(MSE, Sinkhorn, MSE_Ekin)": 10**score,
+                "Pareto": k in front,
+            }
+            shown = {
+                "Scene": SCENE_LABEL[t["scene"]],
+                "Model": model,
+                "tuning step": e["step"],
+                "relaxation": label,
+                "ms / step": f"{time_s * 1e3:.2f}",
+                "geo-mean(MSE, Sinkhorn, MSE_Ekin)": f"{10**score:.2e}",
+                "Pareto": "yes" if k in front else "",
+            }
             records.append((data, shown))
-    data, display = frames(records, ["Scene", "Model", "tuning step", "loops", "α", "β", "ms / step",
-                                     "geo-mean(MSE, Sinkhorn, MSE_Ekin)", "Pareto"],
-                           ["Scene", "Model", "tuning step", "relaxation", "ms / step", "geo-mean(MSE, Sinkhorn, MSE_Ekin)", "Pareto"])  # fmt: skip
-    return Table("error_vs_time", "Error against run time (validation split, every tuning configuration)", data, display,
-                 "Pareto: no other configuration of the same chain is both faster and more accurate.")
+    data, display = frames(
+        records,
+        [
+            "Scene",
+            "Model",
+            "tuning step",
+            "loops",
+            "α",
+            "β",
+            "ms / step",
+            "geo-mean(MSE, Sinkhorn, MSE_Ekin)",
+            "Pareto",
+        ],
+        ["Scene", "Model", "tuning step", "relaxation", "ms / step", "geo-mean(MSE, Sinkhorn, MSE_Ekin)", "Pareto"],
+    )
+    return Table(
+        "error_vs_time",
+        "Error against run time (validation split, every tuning configuration)",
+        data,
+        display,
+        "Pareto: no other configuration of the same chain is both faster and more accurate.",
+    )
 
 
 def pareto_front(points: Sequence[tuple[float, float]]) -> set[int]:
@@ -399,32 +568,74 @@ def training_table(results: dict[str, Any]) -> Table:
     records = []
     for t in results.get("trainings", []):
         n, d = t.get("valid_trajectories"), t.get("valid_diverged")
-        alive = "n/a" if n is None or d is None else f"{n - d}/{n}" + (f" (first diverged@{t['valid_first_diverged']})" if d else "")
+        alive = (
+            "n/a"
+            if n is None or d is None
+            else f"{n - d}/{n}" + (f" (first diverged@{t['valid_first_diverged']})" if d else "")
+        )
         best = "n/a" if t.get("best_val_loss") is None else f"{fmt(t['best_val_loss'])} @ {t['best_step']}"
         model = t["architecture"] + ("_g" if t["variant"] == "g" else "")
         wall = t.get("train_wall_s")
-        data = {"Scene": SCENE_LABEL[t["scene"]], "Model": model, "status": t.get("status"), "steps": t.get("steps"),
-                "wall [s]": wall, "best validation MSE": t.get("best_val_loss"),
-                "best step": t.get("best_step") if t.get("best_val_loss") is not None else None,
-                "validation rollouts alive": None if n is None or d is None else n - d, "validation rollouts": n,
-                "first diverged step": t.get("valid_first_diverged"), "horizon": t.get("valid_horizon")}  # fmt: skip
-        shown = {"Scene": SCENE_LABEL[t["scene"]], "Model": model,
-                 "steps": t.get("steps") if t.get("steps") is not None else t.get("status", "n/a"),
-                 "wall [s]": f"{wall:.0f}" if wall is not None else "n/a", "best": best,
-                 "alive": f"{alive} over {t['valid_horizon']}"}  # fmt: skip
+        data = {
+            "Scene": SCENE_LABEL[t["scene"]],
+            "Model": model,
+            "status": t.get("status"),
+            "steps": t.get("steps"),
+            "wall [s]": wall,
+            "best validation MSE": t.get("best_val_loss"),
+            "best step": t.get("best_step") if t.get("best_val_loss") is not None else None,
+            "validation rollouts alive": None if n is None or d is None else n - d,
+            "validation rollouts": n,
+            "first diverged step": t.get("valid_first_diverged"),
+            "horizon": t.get("valid_horizon"),
+        }
+        shown = {
+            "Scene": SCENE_LABEL[t["scene"]],
+            "Model": model,
+            "steps": t.get("steps") if t.get("steps") is not None else t.get("status", "n/a"),
+            "wall [s]": f"{wall:.0f}" if wall is not None else "n/a",
+            "best": best,
+            "alive": f"{alive} over {t['valid_horizon']}",
+        }
         records.append((data, shown))
     k = next((t.get("eval_rollout_steps") for t in results.get("trainings", [])), 20)
-    heads = ["Scene", "Model", "steps", "wall [s]", f"best validation MSE_{k} @ step", "validation rollouts alive over the horizon"]
-    data, display = frames(records, ["Scene", "Model", "status", "steps", "wall [s]", "best validation MSE", "best step",
-                                     "validation rollouts alive", "validation rollouts", "first diverged step", "horizon"],
-                           ["Scene", "Model", "steps", "wall [s]", "best", "alive"])  # fmt: skip
+    heads = [
+        "Scene",
+        "Model",
+        "steps",
+        "wall [s]",
+        f"best validation MSE_{k} @ step",
+        "validation rollouts alive over the horizon",
+    ]
+    data, display = frames(
+        records,
+        [
+            "Scene",
+            "Model",
+            "status",
+            "steps",
+            "wall [s]",
+            "best validation MSE",
+            "best step",
+            "validation rollouts alive",
+            "validation rollouts",
+            "first diverged step",
+            "horizon",
+        ],
+        ["Scene", "Model", "steps", "wall [s]", "best", "alive"],
+    )
     display.columns = heads
     data = data.rename(columns={"best validation MSE": f"best validation MSE_{k}"})
-    return Table("training", f"Trainings at preset `{results['preset']}`", data, display,
-                 f"Best validation MSE_{k}: the trainer's validation, the mean position MSE over {k}-step rollouts of its "
-                 "validation chunks, at the step of the kept checkpoint. Alive: the kept model rolled out without "
-                 "relaxation on the validation split over the test horizon; diverged = non-finite, fluid beyond the "
-                 "walls, or 100x the true kinetic energy. Wall time on this machine, validation included.")  # fmt: skip
+    return Table(
+        "training",
+        f"Trainings at preset `{results['preset']}`",
+        data,
+        display,
+        f"Best validation MSE_{k}: the trainer's validation, the mean position MSE over {k}-step rollouts of its "
+        "validation chunks, at the step of the kept checkpoint. Alive: the kept model rolled out without "
+        "relaxation on the validation split over the test horizon; diverged = non-finite, fluid beyond the "
+        "walls, or 100x the true kinetic energy. Wall time on this machine, validation included.",
+    )
 
 
 def all_tables(results: dict[str, Any]) -> list[Table]:
@@ -432,8 +643,15 @@ def all_tables(results: dict[str, Any]) -> list[Table]:
     for model in results["models"]:
         n = {"gns": 1, "segnn": 2}[model]
         tables.append(model_table(results, model))
-        tables.append(model_table(results, model, EXTENDED_METRICS, name=f"table{n}_extended",
-                                  title=f"Table {n} (extended): {MODEL_LABEL[model]}, further metrics"))  # fmt: skip
+        tables.append(
+            model_table(
+                results,
+                model,
+                EXTENDED_METRICS,
+                name=f"table{n}_extended",
+                title=f"Table {n} (extended): {MODEL_LABEL[model]}, further metrics",
+            )
+        )
     tables += [table3(results), table4(results), ratio_table(results), pareto_table(results)]
     return tables
 
@@ -441,7 +659,12 @@ def all_tables(results: dict[str, Any]) -> list[Table]:
 def write_all_tables(results: dict[str, Any], folder: str | Path, which: str = "all") -> list[Path]:
     folder = Path(folder)
     tables = all_tables(results)
-    wanted = {"1": ("table1", "table1_extended"), "2": ("table2", "table2_extended"), "3": ("table3",), "4": ("table4",)}
+    wanted = {
+        "1": ("table1", "table1_extended"),
+        "2": ("table2", "table2_extended"),
+        "3": ("table3",),
+        "4": ("table4",),
+    }
     if which != "all":
         tables = [t for t in tables if t.name in wanted[which]]
     written = []

@@ -99,14 +99,26 @@ def bucket_cell_slots(n: int) -> int:
     return 4 * -(-n // 4) if n < 32 else bucket(n)
 
 
-def make_grid(box, periodic, cutoff: float, skin: float, cell_capacity: int, pair_capacity: int, half: bool = False) -> CellGrid:
+def make_grid(
+    box, periodic, cutoff: float, skin: float, cell_capacity: int, pair_capacity: int, half: bool = False
+) -> CellGrid:
     box = np.asarray(box, dtype=float)
     reach = cutoff + skin
     n = tuple(max(1, int(np.floor(b / reach))) for b in box)
     size = tuple(float(b / k) for b, k in zip(box, n))
     offsets = tuple(itertools.product(*(_axis_offsets(k, p) for k, p in zip(n, periodic))))
-    return CellGrid(n, size, offsets, tuple(bool(p) for p in periodic), reach, skin, cell_capacity, pair_capacity, half,
-                    tuple(float(b) for b in box))  # fmt: skip
+    return CellGrid(
+        n,
+        size,
+        offsets,
+        tuple(bool(p) for p in periodic),
+        reach,
+        skin,
+        cell_capacity,
+        pair_capacity,
+        half,
+        tuple(float(b) for b in box),
+    )
 
 
 def _cells(r, grid: CellGrid):
@@ -214,8 +226,16 @@ class CellListFns:
     not on what ran before it in the process.
     """
 
-    def __init__(self, displacement, box, periodic, cutoff: float, skin: float, capacity_multiplier: float = 1.25,
-                 half: bool = False):  # fmt: skip
+    def __init__(
+        self,
+        displacement,
+        box,
+        periodic,
+        cutoff: float,
+        skin: float,
+        capacity_multiplier: float = 1.25,
+        half: bool = False,
+    ):
         self.displacement = displacement
         self.half = half
         self.box = np.asarray(box, dtype=float)
@@ -239,7 +259,11 @@ class CellListFns:
         cell_need = int(np.ceil(occupancy.max() * self.capacity_multiplier)) + 1
         last = self._last_grid.get(n)
         reuse_cells = last is not None and cell_need <= last.cell_capacity < 2 * cell_need
-        grid = last if reuse_cells else make_grid(self.box, self.periodic, self.cutoff, self.skin, bucket_cell_slots(cell_need), 1, self.half)
+        grid = (
+            last
+            if reuse_cells
+            else make_grid(self.box, self.periodic, self.cutoff, self.skin, bucket_cell_slots(cell_need), 1, self.half)
+        )
         n_pairs = int(_count_pairs(jnp.asarray(r), dataclasses.replace(grid, pair_capacity=1)))
         pair_need = int(n_pairs * self.capacity_multiplier) + n * extra_capacity
         if not (reuse_cells and pair_need <= last.pair_capacity < 2 * pair_need):

@@ -21,9 +21,15 @@ def pair_coefficient(rho: jax.Array, dw_ij: jax.Array, pairs: Pairs, mass: float
 
 
 def pressure_viscous_acceleration(
-    rho: jax.Array, p: jax.Array, u: jax.Array, c_ij: jax.Array, pairs: Pairs, eta: float, n: int,
+    rho: jax.Array,
+    p: jax.Array,
+    u: jax.Array,
+    c_ij: jax.Array,
+    pairs: Pairs,
+    eta: float,
+    n: int,
     stress: jax.Array | None = None,
-) -> jax.Array:  # fmt: skip
+) -> jax.Array:
     """Σ_j c_ij [ -p~_ij r_ij + ½(A_i + A_j) r_ij + eta (u_i - u_j) ], p~ density-weighted (eq. 7-8, 10)."""
     i, j = jnp.minimum(pairs.i, n - 1), pairs.j
     p_tilde = (rho[j] * p[i] + rho[i] * p[j]) / (rho[i] + rho[j])
@@ -46,9 +52,16 @@ def background_pressure_acceleration(c_ij: jax.Array, pairs: Pairs, p_b: float, 
 
 
 def artificial_viscosity_acceleration(
-    rho: jax.Array, u: jax.Array, dw_ij: jax.Array, pairs: Pairs, fluid: jax.Array, mass: float,
-    alpha: float, h: float, n: int,
-) -> jax.Array:  # fmt: skip
+    rho: jax.Array,
+    u: jax.Array,
+    dw_ij: jax.Array,
+    pairs: Pairs,
+    fluid: jax.Array,
+    mass: float,
+    alpha: float,
+    h: float,
+    n: int,
+) -> jax.Array:
     """Monaghan's artificial viscosity on fluid-fluid pairs, both signs of u_ij·r_ij (as jax-sph)."""
     i, j = jnp.minimum(pairs.i, n - 1), pairs.j
     both_fluid = fluid[i] & fluid[j]

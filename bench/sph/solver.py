@@ -62,7 +62,9 @@ class SPHConfig:
     neighbor_skin: float = 0.0  # Verlet skin in units of dx; 0 rebuilds every step as jax-sph
     capacity_multiplier: float = 1.25
     neighbor_backend: str = "auto"  # bench/sph/cell_list.py ("cells"); "jaxmd": jax-md's neighbour list, the same pairs
-    half_pairs: bool = True  # each pair once, its terms scattered to both particles (bench/sph/pairs.py); False: every directed pair
+    half_pairs: bool = (
+        True  # each pair once, its terms scattered to both particles (bench/sph/pairs.py); False: every directed pair
+    )
 
     @property
     def mass(self) -> float:
@@ -100,7 +102,9 @@ class SPHSolver:
         if backend == "auto":
             backend = "cells"  # faster than jax-md's on a CPU (benchmarks/sph_throughput.py --backends compares them)
         if backend == "cells":
-            self.neighbor_fn = CellListFns(self.displacement, c.box, c.periodic, self.kernel.cutoff, skin, c.capacity_multiplier, half=c.half_pairs)
+            self.neighbor_fn = CellListFns(
+                self.displacement, c.box, c.periodic, self.kernel.cutoff, skin, c.capacity_multiplier, half=c.half_pairs
+            )
         elif backend == "jaxmd":
             self.neighbor_fn = partition.neighbor_list(
                 self.displacement,

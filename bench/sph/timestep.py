@@ -17,7 +17,12 @@ class TimeStepLimits:
         return min(self.convective, self.viscous, self.body_force)
 
     def binding(self) -> str:
-        return min(("convective", self.convective), ("viscous", self.viscous), ("body force", self.body_force), key=lambda x: x[1])[0]
+        return min(
+            ("convective", self.convective),
+            ("viscous", self.viscous),
+            ("body force", self.body_force),
+            key=lambda x: x[1],
+        )[0]
 
 
 def time_step_limits(h: float, c0: float, u_max: float, viscosity: float, g: float) -> TimeStepLimits:

@@ -47,8 +47,14 @@ def _geometry(periodic: tuple[bool, bool]) -> DxGeometry:
 
 def _metadata(periodic: tuple[bool, bool]) -> dict:
     g = _geometry(periodic)
-    return {"dim": 2, "dx": 1.0, "dt": 1.0, "write_every": 1, "periodic_boundary_conditions": list(periodic) + [False],
-            "bounds": [[g.lower[k], g.lower[k] + g.box[k]] for k in range(2)]}  # fmt: skip
+    return {
+        "dim": 2,
+        "dx": 1.0,
+        "dt": 1.0,
+        "write_every": 1,
+        "periodic_boundary_conditions": list(periodic) + [False],
+        "bounds": [[g.lower[k], g.lower[k] + g.box[k]] for k in range(2)],
+    }
 
 
 def _walled(fluid: np.ndarray, layers: int = 3) -> tuple[np.ndarray, np.ndarray]:
@@ -92,12 +98,16 @@ def coincident_particles() -> list[Check]:
     step = np.max(np.linalg.norm(out - r, axis=1))
     ok, shown = _metrics_finite(out, lattice(), tags, (True, True))
     return [
-        Check("coincident pair: relaxation", "finite; no step above 1 dx (the pair has no direction: 0/0 is "
-              "defined as no pair force, where the authors' code gives NaN)",
-              f"finite {bool(np.isfinite(out).all())}, largest step {step:.3g} dx, pair gap {np.linalg.norm(out[a] - out[b]):.3g} dx",
-              bool(np.isfinite(out).all()) and step < 1.0),
+        Check(
+            "coincident pair: relaxation",
+            "finite; no step above 1 dx (the pair has no direction: 0/0 is "
+            "defined as no pair force, where the authors' code gives NaN)",
+            f"finite {bool(np.isfinite(out).all())}, largest step {step:.3g} dx, pair gap "
+            f"{np.linalg.norm(out[a] - out[b]):.3g} dx",
+            bool(np.isfinite(out).all()) and step < 1.0,
+        ),
         Check("coincident pair: metrics", "all six metrics finite", shown, ok),
-    ]  # fmt: skip
+    ]
 
 
 def dense_cluster(seed: int = 0) -> list[Check]:
@@ -122,11 +132,14 @@ def dense_cluster(seed: int = 0) -> list[Check]:
     after = spread(out)
     ok, shown = _metrics_finite(out, r_all, tags, (True, True))
     return [
-        Check("dense cluster (10 within 0.1 dx): relaxation", "finite; the cluster disperses (RMS radius grows 5x "
-              "over 50 loops at alpha 0.03)", f"RMS radius {before:.3g} -> {after:.3g} dx",
-              bool(np.isfinite(out).all()) and after > 5 * before),
+        Check(
+            "dense cluster (10 within 0.1 dx): relaxation",
+            "finite; the cluster disperses (RMS radius grows 5x over 50 loops at alpha 0.03)",
+            f"RMS radius {before:.3g} -> {after:.3g} dx",
+            bool(np.isfinite(out).all()) and after > 5 * before,
+        ),
         Check("dense cluster: metrics", "all six metrics finite", shown, ok),
-    ]  # fmt: skip
+    ]
 
 
 def isolated_particle() -> list[Check]:
@@ -136,10 +149,14 @@ def isolated_particle() -> list[Check]:
     out = relax_until_done(rlx, r)
     ok, shown = _metrics_finite(out, r + 0.1, tags, (True, True))
     return [
-        Check("isolated particle: relaxation", "does not move (rho < 0.98 is a free surface: no suction)",
-              f"moved {np.abs(out - r).max():.3g} dx", bool(np.all(out == r))),
+        Check(
+            "isolated particle: relaxation",
+            "does not move (rho < 0.98 is a free surface: no suction)",
+            f"moved {np.abs(out - r).max():.3g} dx",
+            bool(np.all(out == r)),
+        ),
         Check("isolated particle: metrics", "all six metrics finite", shown, ok),
-    ]  # fmt: skip
+    ]
 
 
 def particle_on_the_wall() -> list[Check]:
@@ -153,21 +170,38 @@ def particle_on_the_wall() -> list[Check]:
     walls_fixed = bool(np.all(out[~f] == r[~f]))
     ok, shown = _metrics_finite(out, r, tags, (True, False))
     return [
-        Check("particle on the wall: relaxation", "finite; walls do not move; no fluid particle ends further "
-              "inside the wall than it started (y >= -0.5)", f"lowest fluid y {lowest:.3g}, walls unmoved {walls_fixed}",
-              bool(np.isfinite(out).all()) and walls_fixed and lowest >= -0.5),
+        Check(
+            "particle on the wall: relaxation",
+            "finite; walls do not move; no fluid particle ends further inside the wall than it started (y >= -0.5)",
+            f"lowest fluid y {lowest:.3g}, walls unmoved {walls_fixed}",
+            bool(np.isfinite(out).all()) and walls_fixed and lowest >= -0.5,
+        ),
         Check("particle on the wall: metrics", "all six metrics finite", shown, ok),
-    ]  # fmt: skip
+    ]
 
 
 def empty_fluid_set() -> list[Check]:
     r, tags = _walled(np.zeros((0, 2)))
     rlx = Relaxation(_geometry((True, False)), tags, has_walls=True)
     out = relax_until_done(rlx, r)
-    checks = [Check("no fluid (walls only): relaxation", "the identity (nothing to relax)",
-                    f"max change {np.abs(out - r).max():.3g}", bool(np.all(out == r)))]  # fmt: skip
-    for what, call in (("no particles at all: relaxation", lambda: Relaxation(_geometry((True, True)), np.zeros(0, int), has_walls=False)),
-                       ("no particles at all: metrics", lambda: _metrics_finite(np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0, int), (True, True)))):  # fmt: skip
+    checks = [
+        Check(
+            "no fluid (walls only): relaxation",
+            "the identity (nothing to relax)",
+            f"max change {np.abs(out - r).max():.3g}",
+            bool(np.all(out == r)),
+        )
+    ]
+    for what, call in (
+        (
+            "no particles at all: relaxation",
+            lambda: Relaxation(_geometry((True, True)), np.zeros(0, int), has_walls=False),
+        ),
+        (
+            "no particles at all: metrics",
+            lambda: _metrics_finite(np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0, int), (True, True)),
+        ),
+    ):
         checks.append(_expect_error(what, call))
     return checks
 
@@ -205,19 +239,30 @@ def fully_packed_box() -> list[Check]:
     depth4 = _between_walls(out4, t4)
     ok, shown = _metrics_finite(out4, r4, t4, (True, False))
     return [
-        Check("fully packed periodic box (4x density)", "uniform clipped density: nothing moves (to 1e-9 dx)",
-              f"largest step {periodic_still:.3g} dx", periodic_still < 1e-9),
-        Check("compressed walled box (1.23x density)", "finite; walls unmoved; the fluid stays off the walls",
-              f"deepest fluid particle {depth:.3g} dx past a wall surface, walls unmoved {walls_fixed}",
-              bool(np.isfinite(outw).all()) and walls_fixed and depth < 0),
-        Check("fully packed walled box (4x density)", "the fluid stays between the walls",
-              f"deepest fluid particle {depth4:.3g} dx past a wall surface after {LOOPS} loops at alpha {ALPHA}",
-              depth4 < 0, limitation="the free-surface clip saturates rho at 1.02, so the pressure is uniform and "
-              "acts as a repulsion from every neighbour; one row of walls per dx repels less than the 4x denser "
-              "fluid, which then creeps into the wall (1.56x density: reaches the surface after 50 loops; 1.23x: "
-              "stays 0.28 dx off it). A trained model is far from such packing; no clamp is applied"),
+        Check(
+            "fully packed periodic box (4x density)",
+            "uniform clipped density: nothing moves (to 1e-9 dx)",
+            f"largest step {periodic_still:.3g} dx",
+            periodic_still < 1e-9,
+        ),
+        Check(
+            "compressed walled box (1.23x density)",
+            "finite; walls unmoved; the fluid stays off the walls",
+            f"deepest fluid particle {depth:.3g} dx past a wall surface, walls unmoved {walls_fixed}",
+            bool(np.isfinite(outw).all()) and walls_fixed and depth < 0,
+        ),
+        Check(
+            "fully packed walled box (4x density)",
+            "the fluid stays between the walls",
+            f"deepest fluid particle {depth4:.3g} dx past a wall surface after {LOOPS} loops at alpha {ALPHA}",
+            depth4 < 0,
+            limitation="the free-surface clip saturates rho at 1.02, so the pressure is uniform and "
+            "acts as a repulsion from every neighbour; one row of walls per dx repels less than the 4x denser "
+            "fluid, which then creeps into the wall (1.56x density: reaches the surface after 50 loops; 1.23x: "
+            "stays 0.28 dx off it). A trained model is far from such packing; no clamp is applied",
+        ),
         Check("fully packed walled box: metrics", "all six metrics finite", shown, ok),
-    ]  # fmt: skip
+    ]
 
 
 CASES: dict[str, Callable[[], list[Check]]] = {

@@ -89,8 +89,10 @@ def extend_with_static_walls(traj: np.ndarray, ptype: np.ndarray, n_frames: int)
         return traj[:, :n_frames]
     kin = np.asarray(kinematic_mask(jnp.asarray(ptype)))
     if kin.any() and np.abs(traj[kin, -1] - traj[kin, -2]).max() > 0:
-        raise ValueError("the kinematic particles move at the end of the trajectory: a free-running rollout "
-                         "past the ground truth would need their prescribed motion; shorten the horizon")  # fmt: skip
+        raise ValueError(
+            "the kinematic particles move at the end of the trajectory: a free-running rollout "
+            "past the ground truth would need their prescribed motion; shorten the horizon"
+        )
     pad = np.repeat(traj[:, -1:], n_frames - traj.shape[1], axis=1)
     return np.concatenate([traj, pad], axis=1)
 
@@ -106,7 +108,11 @@ def long_horizon(sim: Simulator, traj, ptype, n_steps: int, relax: RelaxParams) 
     pred = jnp.asarray(res.positions[:stop])
     true = jnp.asarray(np.transpose(traj[:, sim.isl : sim.isl + min(n_true, n_steps)], (1, 0, 2)))
     e_true = np.asarray(kinetic_energy_sq_error(true, true, mc.displacement, mc.frame_time, mc.dx, 1)[0])
-    e_pred = np.asarray(kinetic_energy_sq_error(pred, pred, mc.displacement, mc.frame_time, mc.dx, 1)[0]) if stop > 1 else np.zeros(0)
+    e_pred = (
+        np.asarray(kinetic_energy_sq_error(pred, pred, mc.displacement, mc.frame_time, mc.dx, 1)[0])
+        if stop > 1
+        else np.zeros(0)
+    )
     e_cap = ENERGY_FACTOR * float(np.max(e_true)) if len(e_true) else math.inf
     reason, step = ("rollout: " + ("diverged" if res.diverged_at is not None else "stable"), res.diverged_at)
     hot = np.nonzero(e_pred > e_cap)[0]
@@ -115,7 +121,12 @@ def long_horizon(sim: Simulator, traj, ptype, n_steps: int, relax: RelaxParams) 
     rho_step = _first_dense_step(mc, res.positions[:stop], step)
     if rho_step is not None:
         reason, step = f"rho-MAE > {RHO_MAE_LIMIT}", rho_step
-    return {"n_steps": n_steps, "n_true": n_true, "diverged_at": step, "reason": reason if step is not None else "stable"}
+    return {
+        "n_steps": n_steps,
+        "n_true": n_true,
+        "diverged_at": step,
+        "reason": reason if step is not None else "stable",
+    }
 
 
 def _first_dense_step(mc: MetricComputer, frames: np.ndarray, before: int | None, stride: int = 10) -> int | None:
@@ -139,15 +150,23 @@ def precision_gap(sim: Simulator, traj, ptype, n_steps: int, relax: RelaxParams)
         out[name] = res
     a, b = out["float32"].positions.astype(np.float64), out["float64"].positions
     disp = _metric_computer(sim).displacement
-    gap = np.sqrt(np.sum(np.asarray(disp(jnp.asarray(a), jnp.asarray(b))) ** 2, axis=-1)).max(axis=1) / float(sim.metadata["dx"])
+    gap = np.sqrt(np.sum(np.asarray(disp(jnp.asarray(a), jnp.asarray(b))) ** 2, axis=-1)).max(axis=1) / float(
+        sim.metadata["dx"]
+    )
     mc = MetricComputer(sim.metadata, MetricConfig())
     target = np.transpose(traj[:, sim.isl : sim.isl + n_steps], (1, 0, 2))
     m = {k: mc.trajectory(v.positions, target, ptype) for k, v in out.items()}
     names = [n for n in m["float64"].series if n in ("mse", "sinkhorn", "ekin", "rho_mae", "dirichlet", "chamfer")]
-    rel = {n: abs(m["float32"].time_mean(n) - m["float64"].time_mean(n)) / max(abs(m["float64"].time_mean(n)), 1e-300) for n in names}
-    return {"gap_dx_at": {int(k): float(gap[k]) for k in (0, 9, 99, n_steps - 1) if k < len(gap)},
-            "metric_rel_diff": rel, "diverged": {k: v.diverged_at for k, v in out.items()},
-            "relax_only_gap_dx": _relax_only_gap(sim, out["float64"].positions, traj, ptype, relax)}  # fmt: skip
+    rel = {
+        n: abs(m["float32"].time_mean(n) - m["float64"].time_mean(n)) / max(abs(m["float64"].time_mean(n)), 1e-300)
+        for n in names
+    }
+    return {
+        "gap_dx_at": {int(k): float(gap[k]) for k in (0, 9, 99, n_steps - 1) if k < len(gap)},
+        "metric_rel_diff": rel,
+        "diverged": {k: v.diverged_at for k, v in out.items()},
+        "relax_only_gap_dx": _relax_only_gap(sim, out["float64"].positions, traj, ptype, relax),
+    }
 
 
 def _relax_only_gap(sim: Simulator, frames: np.ndarray, traj: np.ndarray, ptype, relax: RelaxParams) -> float | None:

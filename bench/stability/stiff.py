@@ -57,12 +57,22 @@ def stiff_run(preset: str, c_factor: float, nu_factor: float, t_end: float = 0.4
     wall = time.perf_counter() - t0
     t = scene.frame_dt * np.arange(1, frames + 1)
     exact = 0.25 * np.exp(-16 * math.pi**2 * scene.viscosity * t)
-    return {"c0_over_u_ref": c_factor, "viscosity": scene.viscosity, "dt": dt, "dt_limit": limits.dt,
-            "binding": limits.binding(), "steps": frames * substeps, "above_limit_refused": refused,
-            "max_density_deviation": worst_rho, "mean_density_deviation": mean_rho,
-            "energy_rel_error_end": float(energy[-1] / exact[-1] - 1.0),
-            "finite": bool(np.isfinite(np.asarray(state.r)).all()), "wall_s": wall,
-            "in_band": worst_rho < BAND, "ok": refused and dt <= limits.dt and bool(np.isfinite(energy).all())}  # fmt: skip
+    return {
+        "c0_over_u_ref": c_factor,
+        "viscosity": scene.viscosity,
+        "dt": dt,
+        "dt_limit": limits.dt,
+        "binding": limits.binding(),
+        "steps": frames * substeps,
+        "above_limit_refused": refused,
+        "max_density_deviation": worst_rho,
+        "mean_density_deviation": mean_rho,
+        "energy_rel_error_end": float(energy[-1] / exact[-1] - 1.0),
+        "finite": bool(np.isfinite(np.asarray(state.r)).all()),
+        "wall_s": wall,
+        "in_band": worst_rho < BAND,
+        "ok": refused and dt <= limits.dt and bool(np.isfinite(energy).all()),
+    }
 
 
 def stiff_cases(preset: str) -> list[dict]:

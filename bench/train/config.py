@@ -10,9 +10,23 @@ from bench.case.config import CaseConfig, check_minimum
 from bench.train.pushforward import DEFAULT_PROBS, DEFAULT_STEPS, DEFAULT_UNROLLS, validate_pushforward
 
 # the lowest value of the numeric training fields that have one (0 disables the *_every ones)
-_MINIMUM = {"lr_start": 0, "lr_decay_steps": 1, "lr_warmup_steps": 0, "lr_decay_rate": 0, "lr_end": 0, "weight_decay": 0,
-            "wall_loss_weight": 1, "batch_size": 1, "step_max": 0, "eval_every": 0, "eval_n_trajs": -1,
-            "eval_rollout_steps": 1, "select_rollout_steps": -1, "log_every": 0, "checkpoint_every": 0}  # fmt: skip
+_MINIMUM = {
+    "lr_start": 0,
+    "lr_decay_steps": 1,
+    "lr_warmup_steps": 0,
+    "lr_decay_rate": 0,
+    "lr_end": 0,
+    "weight_decay": 0,
+    "wall_loss_weight": 1,
+    "batch_size": 1,
+    "step_max": 0,
+    "eval_every": 0,
+    "eval_n_trajs": -1,
+    "eval_rollout_steps": 1,
+    "select_rollout_steps": -1,
+    "log_every": 0,
+    "checkpoint_every": 0,
+}
 
 
 @dataclass(frozen=True)

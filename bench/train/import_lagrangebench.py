@@ -27,9 +27,13 @@ def imported_train_config(settings: dict[str, Any], step: int, variant: str = "b
 
     isotropic = settings.get("isotropic_norm")
     if isotropic is not None and bool(isotropic) != (settings["model"] == "segnn"):
-        raise ValueError(f"model.isotropic_norm {isotropic} with model {settings['model']}: bench normalises SEGNN "
-                         "isotropically and GNS per axis, as LagrangeBench's configs do; this checkpoint does otherwise")  # fmt: skip
-    return TrainConfig(**case_config_fields(settings), variant=variant, step_max=int(step), eval_every=0, checkpoint_every=0)
+        raise ValueError(
+            f"model.isotropic_norm {isotropic} with model {settings['model']}: bench normalises SEGNN "
+            "isotropically and GNS per axis, as LagrangeBench's configs do; this checkpoint does otherwise"
+        )
+    return TrainConfig(
+        **case_config_fields(settings), variant=variant, step_max=int(step), eval_every=0, checkpoint_every=0
+    )
 
 
 def import_checkpoint(folder: str | Path, dataset_dir: str | Path, out: str | Path, variant: str = "baseline") -> Path:
@@ -46,13 +50,23 @@ def import_checkpoint(folder: str | Path, dataset_dir: str | Path, out: str | Pa
     try:
         state.params = to_flax_params(settings["model"], ckpt.params, state.params)
     except ValueError as e:
-        raise ValueError(f"{folder}: {e} (bench built the model for {dataset_dir} with LagrangeBench's features)") from None
+        raise ValueError(
+            f"{folder}: {e} (bench built the model for {dataset_dir} with LagrangeBench's features)"
+        ) from None
     state.step = ckpt.step
     loss = ckpt.loss if ckpt.loss is not None and math.isfinite(ckpt.loss) else None
     out = Path(out)
     best = out / "best"
-    trainer.save(state, best, {"imported_from": str(Path(folder).resolve()), "imported_format": "lagrangebench-0.2.0",
-                               "lagrangebench_step": ckpt.step, "lagrangebench_val_loss": loss})  # fmt: skip
+    trainer.save(
+        state,
+        best,
+        {
+            "imported_from": str(Path(folder).resolve()),
+            "imported_format": "lagrangebench-0.2.0",
+            "lagrangebench_step": ckpt.step,
+            "lagrangebench_val_loss": loss,
+        },
+    )
     return best
 
 

@@ -83,8 +83,14 @@ def train(
         raise
 
 
-def _train_loop(trainer: Trainer, state: TrainState, config: TrainConfig, out_dir: Path, progress: bool,
-                on_eval: Callable[[Trainer, int, Any], dict[str, Any]] | None = None) -> TrainResult:  # fmt: skip
+def _train_loop(
+    trainer: Trainer,
+    state: TrainState,
+    config: TrainConfig,
+    out_dir: Path,
+    progress: bool,
+    on_eval: Callable[[Trainer, int, Any], dict[str, Any]] | None = None,
+) -> TrainResult:
     result = TrainResult(state.params, state.step, state.step, [], out_dir=out_dir)
     result.eval_history = state.eval_history  # the same list: validations of earlier calls first
     before_s = state.wall_s  # training time of the calls before this one
@@ -119,8 +125,12 @@ def _train_loop(trainer: Trainer, state: TrainState, config: TrainConfig, out_di
                 if trainer.selection_horizon():
                     outcomes = trainer.horizon_outcomes(state.params)
                     held = sum(o.held for o in outcomes)
-                    entry.update(horizon=trainer.selection_horizon(), diverged_at=[o.diverged_at for o in outcomes],
-                                 horizon_mse=[o.mse for o in outcomes], still_mse=[o.still_mse for o in outcomes])  # fmt: skip
+                    entry.update(
+                        horizon=trainer.selection_horizon(),
+                        diverged_at=[o.diverged_at for o in outcomes],
+                        horizon_mse=[o.mse for o in outcomes],
+                        still_mse=[o.still_mse for o in outcomes],
+                    )
                 eval_s += time.perf_counter() - t_eval
                 entry["wall_s"] = elapsed()
                 entry["eval_s"] = eval_s
@@ -148,4 +158,3 @@ def _train_loop(trainer: Trainer, state: TrainState, config: TrainConfig, out_di
     result.n_reallocations = trainer.n_reallocations
     result.wall_s = elapsed()
     return result
-

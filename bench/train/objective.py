@@ -14,11 +14,19 @@ from bench.train.config import TrainConfig
 
 def optimizer_settings(config: TrainConfig) -> tuple:
     """The optimiser's hashable settings (part of the jitted step's static key)."""
-    return (config.lr_start, config.lr_decay_steps, config.lr_decay_rate, config.lr_end, config.lr_warmup_steps,
-            config.weight_decay)  # fmt: skip
+    return (
+        config.lr_start,
+        config.lr_decay_steps,
+        config.lr_decay_rate,
+        config.lr_end,
+        config.lr_warmup_steps,
+        config.weight_decay,
+    )
 
 
-def learning_rate_schedule(lr_start: float, decay_steps: int, rate: float, end: float, warmup: int = 0) -> optax.Schedule:
+def learning_rate_schedule(
+    lr_start: float, decay_steps: int, rate: float, end: float, warmup: int = 0
+) -> optax.Schedule:
     """Exponential decay from lr_start (LagrangeBench), after a linear warm-up from 0 when warmup > 0."""
     decay = optax.exponential_decay(init_value=lr_start, transition_steps=decay_steps, decay_rate=rate, end_value=end)
     if warmup <= 0:
@@ -32,7 +40,9 @@ def make_optimizer(settings: tuple) -> optax.GradientTransformation:
     return optax.adamw(learning_rate_schedule(lr_start, decay_steps, rate, end, warmup), weight_decay=wd)
 
 
-def masked_mse(pred: jax.Array, target: jax.Array, particle_type: jax.Array, weight: jax.Array | None = None) -> jax.Array:
+def masked_mse(
+    pred: jax.Array, target: jax.Array, particle_type: jax.Array, weight: jax.Array | None = None
+) -> jax.Array:
     """LagrangeBench `_mse` for one sample: Σ_dim (pred - target)², zero on kinematic particles
     (types -1, 1, 2), summed and divided by the number of non-kinematic particles. With `weight`
     (N,), the weighted mean over the non-kinematic particles."""
@@ -52,4 +62,3 @@ def near_wall_weight(nbrs, particle_type: jax.Array, factor: float) -> jax.Array
     kin = jnp.concatenate([kinematic_mask(particle_type), jnp.zeros((1,), bool)])  # padding index n
     sees_wall = jnp.zeros((n + 1,), bool).at[receivers].max(kin[senders])[:n]
     return jnp.where(sees_wall & ~kin[:n], factor, 1.0)
-

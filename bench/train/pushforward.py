@@ -23,16 +23,26 @@ _STREAM = 1  # numpy seed [seed, _STREAM], apart from the data order's [seed, 0,
 def validate_pushforward(steps: Sequence[int], unrolls: Sequence[int], probs: Sequence[float]) -> None:
     if not (len(steps) == len(unrolls) == len(probs)) or not steps:
         lengths = f"{len(steps)}/{len(unrolls)}/{len(probs)}"
-        raise ValueError(f"pushforward_steps/pushforward_unrolls/pushforward_probs need the same non-zero length, got {lengths}; {FIX}")
+        raise ValueError(
+            "pushforward_steps/pushforward_unrolls/pushforward_probs need the same non-zero length, got "
+            f"{lengths}; {FIX}"
+        )
     if list(steps) != sorted(steps) or steps[0] >= 0:
         raise ValueError(f"pushforward_steps must be ascending and start below 0 (e.g. -1), got {list(steps)}; {FIX}")
     if any(u < 0 for u in unrolls) or any(p <= 0 for p in probs):
-        raise ValueError(f"pushforward_unrolls must be >= 0 and pushforward_probs > 0, got {list(unrolls)} / {list(probs)}; {FIX}")
+        raise ValueError(
+            f"pushforward_unrolls must be >= 0 and pushforward_probs > 0, got {list(unrolls)} / {list(probs)}; {FIX}"
+        )
 
 
 class PushforwardSampler:
-    def __init__(self, steps: Sequence[int] = DEFAULT_STEPS, unrolls: Sequence[int] = DEFAULT_UNROLLS,
-                 probs: Sequence[float] = DEFAULT_PROBS, seed: int = 0):  # fmt: skip
+    def __init__(
+        self,
+        steps: Sequence[int] = DEFAULT_STEPS,
+        unrolls: Sequence[int] = DEFAULT_UNROLLS,
+        probs: Sequence[float] = DEFAULT_PROBS,
+        seed: int = 0,
+    ):
         validate_pushforward(steps, unrolls, probs)
         self.steps = np.asarray(steps)
         self.unrolls = np.asarray(unrolls, dtype=int)

@@ -47,8 +47,9 @@ def _rescale_schedule(values: dict[str, Any], factor: float) -> dict[str, Any]:
     return out
 
 
-def train_config(preset: str, model: str, scene: str, spec: dict[str, Any] | None = None, *,
-                 steps: int | None = None, **overrides) -> TrainConfig:  # fmt: skip
+def train_config(
+    preset: str, model: str, scene: str, spec: dict[str, Any] | None = None, *, steps: int | None = None, **overrides
+) -> TrainConfig:
     """The TrainConfig for (preset, model, scene); unknown keys name the file and the fix.
 
     steps: train that many steps instead of the scene's step_max, with the schedule (learning-rate
@@ -74,8 +75,10 @@ def train_config(preset: str, model: str, scene: str, spec: dict[str, Any] | Non
         variant_blocks = {v: scene_model.pop(v) for v in MODEL_VARIANTS if v in scene_model}
         for v, b in variant_blocks.items():
             if not isinstance(b, dict):
-                raise ConfigError(f"experiments/train.yaml ({preset}/{scene}/{model}): '{v}' must be a "
-                                  f"mapping of the {v} variant's own keys, got {b!r}")
+                raise ConfigError(
+                    f"experiments/train.yaml ({preset}/{scene}/{model}): '{v}' must be a "
+                    f"mapping of the {v} variant's own keys, got {b!r}"
+                )
         values.update(scene_block)
         values.update(scene_model)
         values.update(variant_blocks.get(variant, {}))

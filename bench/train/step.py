@@ -43,7 +43,6 @@ class TrainStatic:
     force: ForceTreatment
 
 
-
 @functools.lru_cache(maxsize=16)
 def compiled_training(st: TrainStatic) -> dict[str, Any]:
     """{optimizer, loss_and_grad, train_step, init_features, validation_rollout} for `st`."""
@@ -68,7 +67,9 @@ def compiled_training(st: TrainStatic) -> dict[str, Any]:
 
         def body(_, carry):
             window, feats, nbrs_s = carry
-            window = case_step.shift_window(window, case_step.predict_next(step_static, params, stats, feats, window, ptype))
+            window = case_step.shift_window(
+                window, case_step.predict_next(step_static, params, stats, feats, window, ptype)
+            )
             feats, nbrs_s = graph_features(window, ptype, nbrs_s, stats)
             return window, feats, nbrs_s
 
@@ -121,6 +122,10 @@ def compiled_training(st: TrainStatic) -> dict[str, Any]:
         (_, nbrs_s), mse = jax.lax.scan(step, (traj[:, :isl], nbrs), truth)
         return mse, nbrs_s.overflow
 
-    return dict(optimizer=optimizer, loss_and_grad=loss_and_grad, train_step=train_step,
-                init_features=init_features, validation_rollout=validation_rollout)  # fmt: skip
-
+    return dict(
+        optimizer=optimizer,
+        loss_and_grad=loss_and_grad,
+        train_step=train_step,
+        init_features=init_features,
+        validation_rollout=validation_rollout,
+    )

@@ -70,8 +70,16 @@ class Trainer:
         self.metadata, self.scene, self.force = case.metadata, case.scene, case.force
         self.fcfg, self.stats, self.graph, self.model = case.fcfg, case.stats, case.graph, case.model
         isl = config.input_seq_length
-        static = TrainStatic(self.model, self.fcfg, self.graph, float(config.noise_std), float(config.wall_loss_weight), isl,
-                         optimizer_settings(config), self.force)  # fmt: skip
+        static = TrainStatic(
+            self.model,
+            self.fcfg,
+            self.graph,
+            float(config.noise_std),
+            float(config.wall_loss_weight),
+            isl,
+            optimizer_settings(config),
+            self.force,
+        )
         self.fns = compiled_training(static)
         self.optimizer = self.fns["optimizer"]
 
@@ -114,8 +122,12 @@ class Trainer:
         feats = self.fns["init_features"](self.stats, nbrs, batch.positions[0], batch.particle_type[0])
         params = self.model.init(init_key, feats, batch.particle_type[0])
         opt_state = self.optimizer.init(params)
-        sampler = PushforwardSampler(self.config.pushforward_steps, self.config.pushforward_unrolls,
-                                     self.config.pushforward_probs, self.config.seed)  # fmt: skip
+        sampler = PushforwardSampler(
+            self.config.pushforward_steps,
+            self.config.pushforward_unrolls,
+            self.config.pushforward_probs,
+            self.config.seed,
+        )
         return TrainState(params, opt_state, 0, key, sampler, nbrs)
 
     def parameter_shapes(self) -> tuple[Any, Any]:
@@ -139,8 +151,13 @@ class Trainer:
         self._train_reallocations += 1
         old = nb.capacity(state.nbrs)
         state.nbrs = nb.grow(self.graph, state.nbrs, self._last_input(batch), short=short)
-        logger.warning("neighbour list overflow (%s, step %d): re-allocated %s -> %s, redoing the step",
-                       what, state.step, old, nb.capacity(state.nbrs))  # fmt: skip
+        logger.warning(
+            "neighbour list overflow (%s, step %d): re-allocated %s -> %s, redoing the step",
+            what,
+            state.step,
+            old,
+            nb.capacity(state.nbrs),
+        )
 
     def loss_and_grad(self, state: TrainState, batch: Batch, unroll: int = 0, keys=None):
         """(mean loss, gradient averaged over the batch) at state.params, re-allocating on overflow."""
@@ -161,16 +178,21 @@ class Trainer:
         keys = self.step_keys(state.key, state.step, len(batch.positions))
         for _ in range(MAX_REALLOCATIONS):
             params, opt_state, loss, overflow = self.fns["train_step"](
-                state.params, state.opt_state, self.stats, state.nbrs, batch.positions, batch.particle_type,
-                keys, jnp.int32(unroll),
-            )  # fmt: skip
+                state.params,
+                state.opt_state,
+                self.stats,
+                state.nbrs,
+                batch.positions,
+                batch.particle_type,
+                keys,
+                jnp.int32(unroll),
+            )
             if not bool(overflow):
                 state.params, state.opt_state = params, opt_state
                 state.step += 1
                 return float(loss)
             self._grow(state, batch, f"train, unroll {unroll}", int(overflow))
         raise StillOverflowing("training graph")
-
 
     @property
     def n_reallocations(self) -> int:
@@ -191,30 +213,53 @@ class Trainer:
 
     # -- checkpoints
     def save(self, state: TrainState, folder: str | Path, extra: dict | None = None) -> Path:
-        info = {"neighbor_capacity": nb.capacity(state.nbrs) if state.nbrs is not None else None,
-                "best_val_loss": state.best_val_loss if math.isfinite(state.best_val_loss) else None,
-                "best_step": state.best_step, "best_held": state.best_held, "dataset_dir": str(self.dataset_dir.resolve()),
-                "scene": self.scene.name, "dim": int(self.metadata["dim"]), "eval_history": state.eval_history,
-                "wall_s": state.wall_s, **(extra or {})}  # fmt: skip
-        return save_checkpoint(folder, params=state.params, opt_state=state.opt_state, step=state.step,
-                               jax_key=state.key, numpy_rng=state.sampler.state, config=self.config.to_dict(),
-                               extra=info)  # fmt: skip
+        info = {
+            "neighbor_capacity": nb.capacity(state.nbrs) if state.nbrs is not None else None,
+            "best_val_loss": state.best_val_loss if math.isfinite(state.best_val_loss) else None,
+            "best_step": state.best_step,
+            "best_held": state.best_held,
+            "dataset_dir": str(self.dataset_dir.resolve()),
+            "scene": self.scene.name,
+            "dim": int(self.metadata["dim"]),
+            "eval_history": state.eval_history,
+            "wall_s": state.wall_s,
+            **(extra or {}),
+        }
+        return save_checkpoint(
+            folder,
+            params=state.params,
+            opt_state=state.opt_state,
+            step=state.step,
+            jax_key=state.key,
+            numpy_rng=state.sampler.state,
+            config=self.config.to_dict(),
+            extra=info,
+        )
 
     def restore(self, folder: str | Path, batch: Batch | None = None) -> TrainState:
         """A state from a checkpoint, onto this trainer's pytree structure; the neighbour list gets
         the saved capacity exactly (built on the batch of the step it resumes at)."""
         raw = load_checkpoint(folder)
         theirs = (raw.config.get("model"), raw.config.get("variant"), raw.extra.get("scene"), raw.extra.get("dim"))
-        ours = (self.config.model, self.config.variant, self.scene.name if self.scene else None, int(self.metadata["dim"]))
+        ours = (
+            self.config.model,
+            self.config.variant,
+            self.scene.name if self.scene else None,
+            int(self.metadata["dim"]),
+        )
         if any(t is not None and o is not None and t != o for t, o in zip(theirs, ours)):
-            raise ValueError(f"{folder}: a checkpoint of {_run_label(*theirs)}, this training is {_run_label(*ours)}; "
-                             "move that checkpoint away or pass another --out")  # fmt: skip
+            raise ValueError(
+                f"{folder}: a checkpoint of {_run_label(*theirs)}, this training is {_run_label(*ours)}; "
+                "move that checkpoint away or pass another --out"
+            )
         template = self.init_state()
         try:
             ckpt = load_checkpoint(folder, template.params, template.opt_state)
         except (ValueError, KeyError, TypeError) as e:
-            raise ValueError(f"{folder}: the checkpoint does not fit this training's model ({' '.join(str(e).split())}); "
-                             "move it away or pass another --out") from None  # fmt: skip
+            raise ValueError(
+                f"{folder}: the checkpoint does not fit this training's model ({' '.join(str(e).split())}); "
+                "move it away or pass another --out"
+            ) from None
         saved = TrainConfig.from_dict(ckpt.config)
         now = self.config.to_dict()
         diff = {k for k, v in saved.to_dict().items() if k != "step_max" and now[k] != v}
@@ -237,4 +282,3 @@ class Trainer:
 
 def _run_label(model, variant, scene, dim) -> str:
     return f"{model} {variant} on {scene} ({dim}D)"
-

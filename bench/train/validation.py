@@ -44,8 +44,12 @@ class Validation:
             shortest = min(t.position.shape[0] for t in trajs)
             if isl + n > shortest and shortest > isl:
                 # a short validation split (e.g. the tiny 3D channel): validate on what it holds
-                logger.warning("validation trajectories hold %d frames: validating on %d rollout steps instead of %d",
-                               shortest, shortest - isl, n)  # fmt: skip
+                logger.warning(
+                    "validation trajectories hold %d frames: validating on %d rollout steps instead of %d",
+                    shortest,
+                    shortest - isl,
+                    n,
+                )
                 n = shortest - isl
             self._samples = chunks_of(trajs, isl, n, self.config.eval_n_trajs)
         return self._samples
@@ -72,8 +76,12 @@ class Validation:
                 # a clustering model overflows again soon: grow 2x (each new capacity recompiles the rollout)
                 nbrs = nb.grow(self.graph, nbrs, traj[:, isl - 1], growth=2.0, short=int(overflow))
                 if nb.outgrows(nbrs, self._first[i]):
-                    logger.warning("validation rollout %d clustered its particles (neighbour list > %gx its first "
-                                   "frame's): scored as diverged", i, nb.COLLAPSE_FACTOR)  # fmt: skip
+                    logger.warning(
+                        "validation rollout %d clustered its particles (neighbour list > %gx its first "
+                        "frame's): scored as diverged",
+                        i,
+                        nb.COLLAPSE_FACTOR,
+                    )
                     losses.append(math.inf)
                     break
                 logger.warning("neighbour list overflow in validation: re-allocated, redoing the rollout")
@@ -88,8 +96,10 @@ class Validation:
             return n
         preset = (self.metadata.get("bench") or {}).get("preset")
         if self.scene is None or preset is None:
-            raise ValueError(f"{self.dataset_dir}: select_rollout_steps -1 needs the scene's test horizon, but the "
-                             "metadata names no bench scene/preset; set select_rollout_steps to a step count")  # fmt: skip
+            raise ValueError(
+                f"{self.dataset_dir}: select_rollout_steps -1 needs the scene's test horizon, but the "
+                "metadata names no bench scene/preset; set select_rollout_steps to a step count"
+            )
         return self.scene.preset(preset).n_rollout_steps
 
     def horizon_outcomes(self, sim: Simulator) -> list[HorizonOutcome]:
