@@ -439,7 +439,7 @@ def cmd_stability(args: argparse.Namespace) -> int:
 
 
 def cmd_plan(args: argparse.Namespace) -> int:
-    from bench.harness.pipeline import plan
+    from bench.harness.plan import plan
     from bench.harness.spec import load_benchmark_spec
 
     spec = load_benchmark_spec(

@@ -13,7 +13,7 @@ import argparse
 import json
 from collections import defaultdict
 
-from bench.harness.pipeline import plan
+from bench.harness.plan import plan
 from bench.harness.spec import load_benchmark_spec
 from bench.harness.store import RunStore
 

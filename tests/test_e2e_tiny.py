@@ -147,7 +147,7 @@ def test_tiny_chain_writes_every_table_with_the_right_rows(tiny):
 def test_plan_after_the_chain_lists_every_run_it_did_as_done(tiny):
     """`bench plan` replays the tuning recipe on the store: after a finished chain no step is left
     as a placeholder ("after alpha", "after tuning") and every listed run is one the chain did."""
-    from bench.harness.pipeline import plan
+    from bench.harness.plan import plan
     from bench.harness.spec import load_benchmark_spec
 
     root, _ = tiny

@@ -7,7 +7,8 @@ import math
 import pytest
 
 from bench.harness import tuning
-from bench.harness.pipeline import plan, stage_eta_s
+from bench.harness.pipeline import stage_eta_s
+from bench.harness.plan import plan
 from bench.harness.spec import load_benchmark_spec
 from bench.harness.store import RunStore, run_key
 from bench.relax import RelaxParams

@@ -13,7 +13,7 @@ import logging
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import jax
 import jax.numpy as jnp
@@ -159,25 +159,40 @@ class Trainer:
             nb.capacity(state.nbrs),
         )
 
+    def _until_it_fits(self, state: TrainState, batch: Batch, what: str, run: Callable[[], tuple]) -> tuple:
+        """`run()` (whose last output is the overflow bits) until no buffer ran short, the list
+        grown after each overflow; the same batch, noise and unroll each time."""
+        self._ensure_nbrs(state, batch)
+        for _ in range(MAX_REALLOCATIONS):
+            *out, overflow = run()
+            if not bool(overflow):
+                return tuple(out)
+            self._grow(state, batch, what, int(overflow))
+        raise StillOverflowing("training graph")
+
     def loss_and_grad(self, state: TrainState, batch: Batch, unroll: int = 0, keys=None):
         """(mean loss, gradient averaged over the batch) at state.params, re-allocating on overflow."""
-        self._ensure_nbrs(state, batch)
         keys = self.step_keys(state.key, state.step, len(batch.positions)) if keys is None else keys
-        for _ in range(MAX_REALLOCATIONS):
-            loss, grads, overflow = self.fns["loss_and_grad"](
+        fn = self.fns["loss_and_grad"]
+        loss, grads = self._until_it_fits(
+            state,
+            batch,
+            "loss",
+            lambda: fn(
                 state.params, self.stats, state.nbrs, batch.positions, batch.particle_type, keys, jnp.int32(unroll)
-            )
-            if not bool(overflow):
-                return float(loss), grads
-            self._grow(state, batch, "loss", int(overflow))
-        raise StillOverflowing("training graph")
+            ),
+        )
+        return float(loss), grads
 
     def update(self, state: TrainState, batch: Batch, unroll: int) -> float:
         """One optimiser step in place (state.step += 1); on overflow re-allocate and redo it."""
-        self._ensure_nbrs(state, batch)
         keys = self.step_keys(state.key, state.step, len(batch.positions))
-        for _ in range(MAX_REALLOCATIONS):
-            params, opt_state, loss, overflow = self.fns["train_step"](
+        fn = self.fns["train_step"]
+        params, opt_state, loss = self._until_it_fits(
+            state,
+            batch,
+            f"train, unroll {unroll}",
+            lambda: fn(
                 state.params,
                 state.opt_state,
                 self.stats,
@@ -186,13 +201,11 @@ class Trainer:
                 batch.particle_type,
                 keys,
                 jnp.int32(unroll),
-            )
-            if not bool(overflow):
-                state.params, state.opt_state = params, opt_state
-                state.step += 1
-                return float(loss)
-            self._grow(state, batch, f"train, unroll {unroll}", int(overflow))
-        raise StillOverflowing("training graph")
+            ),
+        )
+        state.params, state.opt_state = params, opt_state
+        state.step += 1
+        return float(loss)
 
     @property
     def n_reallocations(self) -> int:
