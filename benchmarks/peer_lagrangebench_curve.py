@@ -34,7 +34,7 @@ Validation: the ``valid`` split chunked by ``H5Dataset`` into pieces of
 size 2, starting from the training neighbour list as ``Trainer.train`` does).
 Two numbers per evaluation, from the same rollout:
 
-* ``val_mse20``: our trainer's definition (``bench.train.trainer.Trainer.evaluate``):
+* ``val_mse20``: our trainer's definition (``bench.train.validation.Validation.loss``):
   per rollout step the mean over particles and dimensions of the squared
   position error (``case.displacement``, minimum image on periodic axes;
   kinematic particles are set to the ground truth, so they count with zero

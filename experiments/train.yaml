@@ -1,5 +1,5 @@
 # Training configurations: one block per preset and model, then per-scene overrides.
-# Every key is a field of bench.train.trainer.TrainConfig; an unknown key is an error.
+# Every key is a field of bench.train.config.TrainConfig; an unknown key is an error.
 # Inside a scene's model block, a block named after a variant (`g: {...}`) applies to it alone.
 # paper = the LagrangeBench configs exactly (lagrangebench.md §5): GNS-10-128 / SEGNN-10-64, lr 5e-4
 # (SEGNN 1e-3 on RPF), noise 3e-4 (1e-3 for LDC2D and DAM2D), 500k steps, batch 1, pushforward

@@ -17,11 +17,11 @@ The format, as ``lagrangebench.utils.save_haiku`` writes it and ``load_haiku`` r
 numbers, so a foreign file cannot run code.
 
 ``model_settings`` turns the config into the settings of bench's model. Keys that are
-``bench.train.trainer.TrainConfig`` fields: ``model``, ``latent_size``, ``num_mp_steps``,
+``bench.case.config.CaseConfig`` fields: ``model``, ``latent_size``, ``num_mp_steps``,
 ``blocks_per_step``, ``input_seq_length``, ``magnitude_features``, ``noise_std``,
-``feature_periodicity``. Keys that TrainConfig lacks: ``isotropic_norm`` (the trainer ties it to
-the model: SEGNN isotropic, GNS not), and for SEGNN ``lmax_attributes``, ``lmax_hidden``,
-``velocity_aggregate`` and ``decoder_blocks``.
+``feature_periodicity``; for SEGNN ``lmax_attributes``, ``lmax_hidden``, ``velocity_aggregate``
+and ``decoder_blocks`` are its ``segnn_*`` fields (``CASE_CONFIG_FIELDS``). ``isotropic_norm`` is
+not a field: bench ties it to the model (SEGNN isotropic, GNS not).
 
 Parameter names (haiku module path / name -> flax path under ``params``):
 
