@@ -4,8 +4,8 @@ A `bench run all` compiles the same executables again and again: every tuning an
 a scene builds a fresh Simulator (or a pool worker has never seen it), and a rollout whose
 neighbour list grows recompiles its step for each new capacity, the same capacities in every run
 of that model (`bucket` rounds them). In-memory caches do not survive a new process, a dropped
-simulator (`release_compiled_if_crowded`) or a resumed run. On disk they do: the second dam2d
-GNS_g validation rollout took 55 s instead of 98 s (45 s of its 98 were compilation).
+simulator (`release_compiled_if_crowded`) or a resumed run. On disk they do, and a rollout whose
+compilation is most of its time (a small scene's) then takes a fraction of it.
 
 jax reads the directory when it first compiles with one set; an explicit JAX_COMPILATION_CACHE_DIR
 in the environment wins, so a user can share one cache between run stores or turn it off
