@@ -364,24 +364,33 @@ def test_tables_read_each_mse_against_standing_still():
     assert [r[-1] for r in t1.rows] == ["0.25", "—"]  # the relaxed row's summary has no reference: '—', not nan
     assert t1.data["MSE_n / still"].iloc[0] == pytest.approx(0.25)
     ratio = tables["paper_vs_ours"]
-    assert ratio.header[6] == "baseline MSE_n / still"
-    assert {r[6] for r in ratio.rows} == {"0.25"}  # every GNS_p / GNS comparison is read against GNS's reference
+    assert ratio.header[8] == "baseline MSE_n / still"
+    assert {r[8] for r in ratio.rows} == {"0.25"}  # every GNS_p / GNS comparison is read against GNS's reference
     res["rows"][0]["summary"]["still_mse"] = 1.1e-3
-    assert {r[6] for r in {t.name: t for t in all_tables(res)}["paper_vs_ours"].rows} == {"0.91"}
+    again = {t.name: t for t in all_tables(res)}["paper_vs_ours"]
+    assert {r[8] for r in again.rows} == {"0.91"}
+    # a baseline at 0.91 of standing still has not learnt the flow: no ratio to it is judged (the
+    # paper's effects under 2x are below resolution whatever the baseline)
+    assert {r[6] for r in again.rows} - {"below resolution"} == {"inconclusive (baseline not learnt)"}
     # a diverged baseline's MSE_n covers fewer steps than the reference: no ratio
     res["rows"][0]["summary"]["metrics"]["diverged"] = {"count": 1, "first_step": 7, "n_trajectories": 4}
     tables = {t.name: t for t in all_tables(res)}
-    assert tables["table1"].rows[0][-1] == "—" and {r[6] for r in tables["paper_vs_ours"].rows} == {"—"}
+    assert tables["table1"].rows[0][-1] == "—" and {r[8] for r in tables["paper_vs_ours"].rows} == {"—"}
 
 
-def test_ratio_table_does_not_compare_a_diverged_baseline():
+def test_ratio_table_reads_a_diverged_baseline_as_the_stability_claim():
     res = _results()
     res["rows"][0]["summary"] = json.loads(json.dumps(res["rows"][0]["summary"]))
     res["rows"][0]["summary"]["metrics"]["diverged"] = {"count": 1, "first_step": 7, "n_trajectories": 4}
     tables = {t.name: t for t in all_tables(res)}
     row = {(r[1], r[2]): r for r in tables["paper_vs_ours"].rows}[("GNS_p / GNS", "Sinkhorn")]
-    assert row[5].startswith("diverged") and "baseline diverged@7" in row[5]
-    assert "diverged 3" in tables["paper_vs_ours"].notes
+    # the relaxed variant held where the baseline left at step 7: counted, with both step counts
+    assert row[6] == "reproduced (stability) (variant held, baseline 7)"
+    # the single-run rule beside it left the pair out
+    assert row[7].startswith("diverged") and "baseline diverged@7" in row[7]
+    notes = tables["paper_vs_ours"].notes
+    assert "reproduced (stability) 3" in notes and "diverged 3" in notes
+    assert "the relaxation keeps rollouts alive: 1 of 1 pairs" in notes
 
 
 def test_tables_from_results_json_round_trip(tmp_path):

@@ -17,14 +17,18 @@ from bench.metrics.rollout_metrics import TrajectoryMetrics
 
 
 def summarize(trajs: Sequence[TrajectoryMetrics]) -> dict[str, dict[str, float]]:
-    """metric -> {mean, std, q25, q75, n}; plus "diverged" -> {count, first_step}."""
+    """metric -> {mean, std, q25, q75, n, values (per trajectory)}; plus "diverged" -> {count, first_step}."""
     out: dict[str, dict[str, float]] = {}
     names = sorted({k for t in trajs for k in t.series})
     for name in names:
-        values = np.array([t.time_mean(name) for t in trajs if name in t.series])
-        values = values[np.isfinite(values)]
+        # per trajectory, in trajectory order (None: not scored or not finite), so two runs on the
+        # same test chunks can be compared trajectory by trajectory
+        per_traj = [float(t.time_mean(name)) if name in t.series else float("nan") for t in trajs]
+        kept = [None if not np.isfinite(v) else v for v in per_traj]
+        values = np.array([v for v in per_traj if np.isfinite(v)])
         if values.size == 0:
             out[name] = {"mean": float("nan"), "std": float("nan"), "q25": float("nan"), "q75": float("nan"), "n": 0}
+            out[name]["values"] = kept
             continue
         out[name] = {
             "mean": float(values.mean()),
@@ -32,6 +36,7 @@ def summarize(trajs: Sequence[TrajectoryMetrics]) -> dict[str, dict[str, float]]
             "q25": float(np.quantile(values, 0.25)),
             "q75": float(np.quantile(values, 0.75)),
             "n": int(values.size),
+            "values": kept,
         }
     steps = [t.diverged_at for t in trajs if t.diverged_at is not None]
     out["diverged"] = {"count": len(steps), "first_step": min(steps) if steps else None, "n_trajectories": len(trajs)}

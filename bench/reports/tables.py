@@ -20,6 +20,7 @@ import pandas as pd
 
 from bench.harness import solver_timing
 from bench.harness.spec import MODEL_LABEL
+from bench.reports import verdict as verdict_rule
 from bench.reports.paper_numbers import TABLE3, TABLE4, paper_values
 from bench.results import summary
 
@@ -385,9 +386,59 @@ def table4(results: dict[str, Any]) -> Table:
 BASE_STILL_HEAD = "baseline MSE_n / still"
 
 
+def _first_diverged(row: dict[str, Any] | None) -> int | None:
+    d = (((row or {}).get("summary") or {}).get("metrics") or {}).get("diverged") or {}
+    return d.get("first_step") if d.get("count") else None
+
+
+def _per_trajectory(row: dict[str, Any] | None, metric: str) -> list[float | None]:
+    return list(((((row or {}).get("summary") or {}).get("metrics") or {}).get(metric) or {}).get("values") or [])
+
+
+# the paper's findings, each a set of (variant label suffix, metric, scenes) cells of paper_vs_ours
+FINDINGS = (
+    (
+        "the relaxation lowers the Sinkhorn divergence",
+        lambda label, metric, scene: "p" in _suffix(label) and metric == "sinkhorn",
+    ),
+    ("the relaxation lowers the E_kin error", lambda label, metric, scene: "p" in _suffix(label) and metric == "ekin"),
+    (
+        "`_g` lowers the E_kin error on the forced scenes",
+        lambda label, metric, scene: _suffix(label) == ["g"] and metric == "ekin",
+    ),
+)
+
+
+def _suffix(label: str) -> list[str]:
+    """'GNS_g,p,ν' -> ['g', 'p', 'ν']."""
+    return label.split("_", 1)[1].split(",") if "_" in label else []
+
+
+def finding_summary(cells: list[dict[str, Any]]) -> list[str]:
+    """One line per finding: how many of its judged cells reproduce the paper, with the cells."""
+    lines = []
+    for name, member in FINDINGS:
+        mine = [c for c in cells if member(c["label"], c["metric"], c["scene"])]
+        judged = [c for c in mine if verdict_rule.is_judged(c["verdict"])]
+        hits = [c for c in judged if verdict_rule.is_reproduced(c["verdict"])]
+        listed = "; ".join(f"{SCENE_LABEL[c['scene']]} {c['ratio']}: {c['verdict']}" for c in judged)
+        lines.append(f"{name}: {len(hits)} of {len(judged)} reproduced" + (f" ({listed})" if listed else ""))
+    alive = {}
+    for c in cells:
+        if "p" in _suffix(c["label"]) and "stability" in c["verdict"]:
+            alive[(c["scene"], c["ratio"])] = c["verdict"]
+    kept = sum(v == "reproduced (stability)" for v in alive.values())
+    lines.append(
+        f"the relaxation keeps rollouts alive: {kept} of {len(alive)} pairs with a divergence"
+        + (" (" + "; ".join(f"{SCENE_LABEL[s]} {r}: {v}" for (s, r), v in alive.items()) + ")" if alive else "")
+    )
+    return lines
+
+
 def ratio_table(results: dict[str, Any]) -> Table:
-    """variant / baseline per metric, the paper's next to ours, and whether the direction agrees."""
-    records, counts = [], {}
+    """variant / baseline per metric, the paper's next to ours, and the verdict of docs/verdict.md
+    (with the single-run rule of earlier releases beside it)."""
+    records, counts, old_counts, cells = [], {}, {}, []
     for model in results["models"]:
         paper = paper_values(model)
         ours = {(r["scene"], r["label"]): r for r in _rows_of(results, model)}
@@ -397,6 +448,7 @@ def ratio_table(results: dict[str, Any]) -> Table:
                 continue
             pb = paper.get((scene, base_label))
             ob, ov = ours.get((scene, base_label)), ours.get((scene, label))
+            g_row = ours.get((scene, f"{base_label}_g")) if "g" in _suffix(label) else None
             for (metric, head), pv, pbv in zip(TABLE_METRICS, values, pb):
                 p_ratio = pv / pbv
                 o_ratio = None
@@ -408,25 +460,54 @@ def ratio_table(results: dict[str, Any]) -> Table:
                 variant_flag = divergence_flag(ov.get("summary")) if ov else ""
                 base_flag = divergence_flag(ob.get("summary")) if ob else ""
                 flag = variant_flag + (f" (baseline{base_flag})" if base_flag else "")
-                verdict = (
+                old = (
                     finding_verdict(p_ratio, o_ratio, bool(flag))
                     if o_ratio is not None
                     else ("not run" if ov is None else "n/a")
                 )
-                category = (
-                    "paper: no change"
-                    if verdict.startswith("paper: no change")
-                    else verdict.split(":")[0].split(" (")[0]
+                old_category = (
+                    "paper: no change" if old.startswith("paper: no change") else old.split(":")[0].split(" (")[0]
                 )
-                counts[category] = counts.get(category, 0) + 1
+                old_counts[old_category] = old_counts.get(old_category, 0) + 1
                 skill = None if base_flag else mse_over_still(ob)
+                g_skill = mse_over_still(g_row) if g_row is not None else None
+                replicates = verdict_rule.paired_log_ratios(_per_trajectory(ov, metric), _per_trajectory(ob, metric))
+                comparison = verdict_rule.Comparison(
+                    paper_ratio=p_ratio,
+                    log_ratios=replicates,
+                    variant_diverged_at=_first_diverged(ov),
+                    baseline_diverged_at=_first_diverged(ob),
+                    baseline_skill=skill,
+                    g_skill_ratio=g_skill / skill if g_skill is not None and skill else None,
+                )
+                if ov is None or not (ov.get("summary") and ob and ob.get("summary")):
+                    verdict = "not run"
+                else:
+                    verdict = verdict_rule.judge(comparison)
+                counts[verdict] = counts.get(verdict, 0) + 1
+                steps = ""
+                if "stability" in verdict or "both diverged" in verdict:
+                    steps = f" (variant {_first_diverged(ov) or 'held'}, baseline {_first_diverged(ob) or 'held'})"
+                cells.append(
+                    {
+                        "scene": scene,
+                        "label": label,
+                        "metric": metric,
+                        "ratio": f"{label} / {base_label}",
+                        "verdict": verdict,
+                    }
+                )
+                spread = comparison.spread
                 data = {
                     "Scene": SCENE_LABEL[scene],
                     "Ratio": f"{label} / {base_label}",
                     "Metric": head,
                     "paper": p_ratio,
                     "ours": o_ratio,
-                    "verdict": category,
+                    "spread (log10)": spread if spread is not None else float("nan"),
+                    "replicates": len(replicates),
+                    "verdict": verdict,
+                    "single-run rule": old_category,
                     "variant diverged": bool(variant_flag),
                     "baseline diverged": bool(base_flag),
                     BASE_STILL_HEAD: skill if skill is not None else float("nan"),
@@ -437,7 +518,11 @@ def ratio_table(results: dict[str, Any]) -> Table:
                     "Metric": head,
                     "paper": f"{p_ratio:.2f}",
                     "ours": f"{o_ratio:.2f}" if o_ratio is not None else "n/a",
-                    "verdict": verdict + flag,
+                    "spread (log10)": f"{spread:.2f} ({len(replicates)})"
+                    if spread is not None
+                    else f"— ({len(replicates)})",
+                    "verdict": verdict + steps,
+                    "single-run rule": old + flag,
                     BASE_STILL_HEAD: f"{skill:.2f}" if skill is not None else "—",
                 }
                 records.append((data, shown))
@@ -449,27 +534,37 @@ def ratio_table(results: dict[str, Any]) -> Table:
             "Metric",
             "paper",
             "ours",
+            "spread (log10)",
+            "replicates",
             "verdict",
+            "single-run rule",
             BASE_STILL_HEAD,
             "variant diverged",
             "baseline diverged",
         ],
-        ["Scene", "Ratio", "Metric", "paper", "ours", "verdict", BASE_STILL_HEAD],
+        ["Scene", "Ratio", "Metric", "paper", "ours", "spread (log10)", "verdict", "single-run rule", BASE_STILL_HEAD],
     )
+    findings = finding_summary(cells)
     return Table(
         "paper_vs_ours",
         "The paper's findings at this scale: ratio variant / baseline per metric",
         data,
         display,
-        "Below 1: the variant improves on the baseline. A change of less than 10% counts as no change. "
-        "'reproduced': the paper's direction with at least half its size in log scale; 'weaker': the "
-        "paper's direction, less than half its size; 'NOT reproduced': no change or the other way; "
-        "'diverged': a rollout of the variant or the baseline diverged, so the means cover different "
-        "steps and are not compared. baseline MSE_n / still: the baseline's MSE_n over that of "
-        "leaving every particle at its last input position; near 1, the baseline has not learnt the "
-        "flow, and no ratio to it can test the paper. Counts: "
+        "Per finding: "
+        + " | ".join(findings)
+        + ". Below 1: the variant improves on the baseline. The verdict follows docs/verdict.md: paper "
+        "effects of at least 2x are judged for direction and size, the paper's no-change cells (within "
+        "10%) with the same 2x band, effects between 1.1x and 2x are 'below resolution'; our ratio's "
+        "replicates are the training seeds, else the test trajectories paired with the baseline's "
+        "(spread: their standard deviation in log10, and how many); a baseline that diverges where the "
+        "variant holds reproduces the stability claim; 'inconclusive' where the baseline has not learnt "
+        "the flow (MSE_n / still > 0.5), a _g training is 1.5x weaker than its baseline, or there is one "
+        "replicate. Counts: "
         + (", ".join(f"{k} {v}" for k, v in sorted(counts.items())) or "none")
-        + ".",
+        + ". Single-run rule (earlier releases: one run, any size of effect, diverged pairs left out): "
+        + (", ".join(f"{k} {v}" for k, v in sorted(old_counts.items())) or "none")
+        + ". baseline MSE_n / still: the baseline's MSE_n over that of leaving every particle at its "
+        "last input position.",
     )
 
 
