@@ -555,7 +555,7 @@ def ratio_table(results: dict[str, Any]) -> Table:
         + ". Below 1: the variant improves on the baseline. The verdict follows docs/verdict.md: paper "
         "effects of at least 2x are judged for direction and size, the paper's no-change cells (within "
         "10%) with the same 2x band, effects between 1.1x and 2x are 'below resolution'; our ratio's "
-        "replicates are the training seeds, else the test trajectories paired with the baseline's "
+        "replicates are the test trajectories paired with the baseline's (one training seed per model) "
         "(spread: their standard deviation in log10, and how many); a baseline that diverges where the "
         "variant holds reproduces the stability claim; 'inconclusive' where the baseline has not learnt "
         "the flow (MSE_n / still > 0.5), a _g training is 1.5x weaker than its baseline, or there is one "

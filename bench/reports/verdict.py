@@ -37,7 +37,7 @@ class Comparison:
     """One cell of paper_vs_ours: the paper's ratio and ours, with what the rule needs."""
 
     paper_ratio: float
-    # our log10 ratios, one per replicate (seeds, else paired test trajectories); empty: not run
+    # our log10 ratios, one per replicate (paired test trajectories); empty: none scored
     log_ratios: Sequence[float] = field(default_factory=tuple)
     variant_diverged_at: int | None = None  # first diverged step of the variant's rollouts
     baseline_diverged_at: int | None = None
