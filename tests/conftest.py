@@ -1,8 +1,32 @@
+import os
+import shutil
+import tempfile
+
 import numpy as np
 import pytest
 
 from bench.data.assemble import assemble_dataset
 from bench.scenes import get_scene
+
+_CREATED_CACHE = []
+
+
+def pytest_configure(config):
+    """One persistent XLA cache for the whole test session, its workers and every `bench` process
+    the tests start (the tiny chains, rollouts, trainings): the same small executables compile
+    once per session instead of once per test. JAX_COMPILATION_CACHE_DIR, when set, is kept."""
+    if "JAX_COMPILATION_CACHE_DIR" not in os.environ:
+        folder = tempfile.mkdtemp(prefix="bench-tests-xla-")
+        os.environ["JAX_COMPILATION_CACHE_DIR"] = folder
+        _CREATED_CACHE.append(folder)
+    from bench.compile_cache import enable_compilation_cache
+
+    enable_compilation_cache(os.environ["JAX_COMPILATION_CACHE_DIR"])
+
+
+def pytest_unconfigure(config):
+    for folder in _CREATED_CACHE:
+        shutil.rmtree(folder, ignore_errors=True)
 
 
 def synthetic_runs(scene_name: str, n_runs: int, n_frames: int, seed: int = 0, step: float = 0.01):
