@@ -19,6 +19,17 @@ class CommandError(Exception):
     """A user-facing error: printed as one line, exit status 1."""
 
 
+# the most relaxation loops per step `bench rollout` takes: the paper uses at most 5; a count far
+# beyond that is a typo, and each loop costs one SPH step of the whole particle set
+MAX_LOOPS = 1000
+
+
+def _at_least(value, lowest, flag: str, what: str = "") -> None:
+    """Refuse a numeric flag below `lowest` where the command starts, before any work."""
+    if value is not None and not value >= lowest:  # `not >=`: NaN is refused too
+        raise CommandError(f"{flag} {value}: give {flag} >= {lowest:g}{what}")
+
+
 def _check_writable(path: str | Path, flag: str = "--out") -> None:
     """Refuse an output location that cannot be written, before any work (creates nothing)."""
     from bench.atomic import first_missing
@@ -110,6 +121,7 @@ def cmd_datasets_verify(args: argparse.Namespace) -> int:
 
 
 def cmd_datasets_generate(args: argparse.Namespace) -> int:
+    _at_least(args.skin, 0.0, "--skin", " (in dx; 0 rebuilds the neighbour list every step)")
     import logging
 
     from bench.generate import GenerateOptions, generate_scene
@@ -156,6 +168,7 @@ def cmd_datasets_validate(args: argparse.Namespace) -> int:
 
 # ---- bench train ----------------------------------------------------------------------------
 def cmd_train(args: argparse.Namespace) -> int:
+    _at_least(args.steps, 1, "--steps", " (training steps)")
     import logging
 
     from bench.data.assemble import dataset_path
@@ -199,6 +212,25 @@ def cmd_train(args: argparse.Namespace) -> int:
 
 
 # ---- bench rollout / render -------------------------------------------------------------------
+def rollout_folder_name(checkpoint: Path, dataset: Path, args: argparse.Namespace, relax, n_steps: int) -> str:
+    """`best_test_l3_a0.03_100steps-1a2b3c4d`: readable, and unique for everything that changes the
+    rollout (the checkpoint's and the dataset's paths, trajectories, stride, wall order, positions
+    kept), so two rollouts never write one folder."""
+    import hashlib
+    import json
+
+    identity = {
+        "checkpoint": str(Path(checkpoint).resolve()),
+        "dataset": str(Path(dataset).resolve()),
+        "n_trajs": args.n_trajs,
+        "stride": args.stride,
+        "walls_first": not args.reference_order,
+        "positions": not args.no_positions,
+    }
+    tag = hashlib.sha256(json.dumps(identity, sort_keys=True).encode()).hexdigest()[:8]
+    return f"{Path(checkpoint).name}_{args.split}_{relax.label()}_{n_steps}steps-{tag}"
+
+
 def cmd_rollout(args: argparse.Namespace) -> int:
     import logging
 
@@ -208,24 +240,29 @@ def cmd_rollout(args: argparse.Namespace) -> int:
     from bench.relax import RelaxParams
 
     logging.basicConfig(level=logging.WARNING)
+    _at_least(args.steps, 1, "--steps", " (rollout steps)")
+    _at_least(args.n_trajs, 1, "--n-trajs", " (evaluation chunks; leave it out for all)")
+    _at_least(args.stride, 1, "--stride")
+    if args.loops > MAX_LOOPS:
+        raise CommandError(f"--loops {args.loops}: give at most {MAX_LOOPS} loops per step (the paper uses 1-5)")
     relax = RelaxParams(loops=args.loops, alpha=args.alpha, beta=args.beta)
     _check_writable(args.out)
-    sim, trainer = load_simulator(args.checkpoint, args.dataset)
+    sim, case = load_simulator(args.checkpoint, args.dataset)
     n_steps = args.steps
     if n_steps is None:  # the dataset's preset horizon (a foreign dataset: 20, LagrangeBench's validation)
-        preset = trainer.metadata.get("bench", {}).get("preset")
-        n_steps = trainer.scene.preset(preset).n_rollout_steps if trainer.scene and preset else 20
+        preset = case.metadata.get("bench", {}).get("preset")
+        n_steps = case.scene.preset(preset).n_rollout_steps if case.scene and preset else 20
     checkpoint = Path(args.checkpoint).resolve()
     run_name = checkpoint.parent.name
-    out = Path(args.out) / f"{run_name}" / f"{args.split}_{relax.label()}_{n_steps}steps"
+    out = Path(args.out) / run_name / rollout_folder_name(checkpoint, case.dataset_dir, args, relax, n_steps)
     show = (lambda msg: print(f"  {msg}", flush=True)) if not args.no_progress else None
     ev = evaluate_split(
         sim,
-        trainer.dataset_dir,
+        case.dataset_dir,
         args.split,
         relax,
         n_steps,
-        args.n_trajs,
+        -1 if args.n_trajs is None else args.n_trajs,
         MetricConfig(stride=args.stride),
         walls_first=not args.reference_order,
         keep_positions=not args.no_positions,
@@ -234,9 +271,9 @@ def cmd_rollout(args: argparse.Namespace) -> int:
     ev.info.update(
         {
             "checkpoint": str(checkpoint),
-            "dataset": str(trainer.dataset_dir),
-            "model": trainer.config.model,
-            "variant": trainer.config.variant,
+            "dataset": str(case.dataset_dir),
+            "model": case.config.model,
+            "variant": case.config.variant,
             "walls_first": not args.reference_order,
         }
     )
@@ -671,7 +708,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--alpha", type=float, default=0.0, help="relaxation step size alpha (in dx units)")
     p.add_argument("--beta", type=float, default=0.0, help="viscous weight beta (0: pressure only)")
     p.add_argument("--steps", type=int, help="rollout steps (default: the preset's horizon, e.g. 400 at paper scale)")
-    p.add_argument("--n-trajs", type=int, default=-1, help="number of evaluation chunks (default all)")
+    p.add_argument("--n-trajs", type=int, help="number of evaluation chunks, >= 1 (default all)")
     p.add_argument("--stride", type=int, default=10, help="stride of Sinkhorn, E_kin, rho-MAE, Dirichlet (default 10)")
     p.add_argument(
         "--reference-order", action="store_true", help="set walls to the truth after relaxing (the authors' order)"

@@ -319,15 +319,55 @@ def test_rollout_with_bad_relaxation_parameters(world, capsys, tmp_path, argv, n
     nothing_written(out)
 
 
-def test_training_with_negative_steps(world, capsys, tmp_path):
+@pytest.mark.parametrize("steps", ["-3", "0"])
+def test_training_with_no_steps_to_run(world, capsys, tmp_path, steps):
+    # 0 steps used to exit 0 and write an untrained latest/
     out = tmp_path / "out"
-    fails(
-        capsys,
-        train(world["ds"]["tgv2d"], out)[:-3] + ["--steps", "-3", "--no-progress"],
-        ["step_max", "-3"],
-        "pass --steps N >= 0",
-    )
+    fails(capsys, train(world["ds"]["tgv2d"], out, "--steps", steps), ["--steps", steps], "give --steps >= 1")
     nothing_written(out)
+
+
+@pytest.mark.parametrize(
+    "argv,names,fix",
+    [
+        (["--n-trajs", "0"], ["--n-trajs", "0"], "give --n-trajs >= 1"),  # a TypeError traceback before
+        (["--n-trajs", "-1"], ["--n-trajs", "-1"], "leave it out for all"),  # silently all before
+        (["--steps", "0"], ["--steps", "0"], "give --steps >= 1"),
+        (["--stride", "0"], ["--stride", "0"], "give --stride >= 1"),
+        (["--loops", "1000000", "--alpha", "0.01"], ["--loops", "1000000"], "at most 1000"),  # ran ~2 h before
+    ],
+)
+def test_rollout_with_counts_out_of_range(world, capsys, tmp_path, argv, names, fix):
+    out = tmp_path / "out"
+    fails(capsys, rollout(world, out, *argv), names, fix)
+    nothing_written(out)
+
+
+def test_generate_with_a_negative_skin(capsys, tmp_path):
+    # a negative Verlet skin silently changed the ground truth (the same folder name) before
+    out = tmp_path / "data"
+    argv = ["datasets", "generate", "tgv2d", "--preset", "tiny", "--skin", "-1", "--out", out, "--no-progress"]
+    fails(capsys, argv, ["--skin", "-1"], "give --skin >= 0")
+    nothing_written(out)
+
+
+def test_rollouts_of_best_and_latest_write_their_own_folders(world, capsys, tmp_path):
+    # both were written to <run>/test_none_2steps before: the second overwrote the first
+    from bench.cli import main
+
+    run = tmp_path / "tgv2d_gns_baseline"  # the module's run, with a best/ beside its latest/
+    ckpt, best = run / "latest", run / "best"
+    shutil.copytree(world["ckpt"], ckpt)
+    shutil.copytree(world["ckpt"], best)
+    out = tmp_path / "out"
+    assert main([str(a) for a in rollout(world, out, ckpt=ckpt)]) == 0
+    assert main([str(a) for a in rollout(world, out, ckpt=best)]) == 0
+    assert main([str(a) for a in rollout(world, out, "--stride", "2", ckpt=ckpt)]) == 0
+    capsys.readouterr()
+    folders = sorted(p.name for p in (out / run.name).iterdir())
+    assert len(folders) == 3, folders
+    assert sum(f.startswith("latest_test_none_2steps-") for f in folders) == 2
+    assert sum(f.startswith("best_test_none_2steps-") for f in folders) == 1
 
 
 # ---- outputs that cannot be written --------------------------------------------------------------

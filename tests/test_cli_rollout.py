@@ -70,7 +70,7 @@ def test_rollout_writes_metrics_and_render_draws_them(trained, capsys):
     assert rc == 0
     out = capsys.readouterr().out
     assert "mse" in out and "sinkhorn" in out
-    result = root / "ro" / "ldc2d_gns_baseline" / "test_l1_a0.01_8steps"
+    (result,) = (root / "ro" / "ldc2d_gns_baseline").glob("latest_test_l1_a0.01_8steps-*")
     summary = json.loads((result / "summary.json").read_text())
     assert summary["relax"] == {"loops": 1, "alpha": 0.01, "beta": 0.0}
     for name in ("mse", "mse_fluid", "ekin", "sinkhorn", "rho_mae", "dirichlet", "chamfer"):
