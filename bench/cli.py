@@ -187,6 +187,15 @@ def cmd_train(args: argparse.Namespace) -> int:
         raise CommandError(
             f"{folder}: no dataset; generate it with `bench datasets generate {scene.name} --preset {args.preset}`"
         )
+    from bench.data.metadata import load_metadata
+    from bench.scenes import scene_from_metadata
+
+    found = scene_from_metadata(load_metadata(folder))
+    if found is not None and found.name != scene.name:
+        raise CommandError(
+            f"{folder}: a {found.name} dataset, not {scene.name}; train `bench train {found.name}` on it, or pass "
+            f"--path a {scene.name} dataset"
+        )
     overrides = {"variant": args.variant, "steps": args.steps}
     config = train_config(args.preset, args.model, scene.name, **overrides)
     out = Path(args.out) / args.preset / f"{scene.name}_{args.model}_{args.variant}"

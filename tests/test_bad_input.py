@@ -343,6 +343,15 @@ def test_rollout_with_counts_out_of_range(world, capsys, tmp_path, argv, names, 
     nothing_written(out)
 
 
+def test_training_on_a_dataset_of_another_scene(world, capsys, tmp_path):
+    # exited 0 and wrote an rpf2d checkpoint trained on TGV data before
+    out = tmp_path / "out"
+    fails(
+        capsys, train(world["ds"]["tgv2d"], out, scene="rpf2d"), [world["ds"]["tgv2d"], "tgv2d", "rpf2d"], "not rpf2d"
+    )
+    nothing_written(out)
+
+
 def test_generate_with_a_negative_skin(capsys, tmp_path):
     # a negative Verlet skin silently changed the ground truth (the same folder name) before
     out = tmp_path / "data"
