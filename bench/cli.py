@@ -586,7 +586,14 @@ def _results(args: argparse.Namespace) -> dict:
 def cmd_table(args: argparse.Namespace) -> int:
     from bench.reports.tables import write_all_tables
 
-    written = write_all_tables(_results(args), Path(args.reports) / args.preset, args.which)
+    results = _results(args)
+    written = write_all_tables(results, Path(args.reports) / args.preset, args.which)
+    if not written:
+        have = ", ".join(results.get("models") or []) or "none"
+        raise CommandError(
+            f"{Path(args.reports) / args.preset / 'results.json'}: no Table {args.which} in these results (models: "
+            f"{have}); Table 2 needs SEGNN in `models:` of experiments/benchmark.yaml and a `bench run all` with it"
+        )
     for p in written:
         if p.suffix == ".md" and p.name != "tables.md":
             print(p.read_text())
@@ -782,14 +789,18 @@ def build_parser() -> argparse.ArgumentParser:
     )
     q.set_defaults(func=cmd_models_import)
 
-    def harness_options(p, executor: bool = False):
+    def harness_options(p, executor: bool = False, data: bool = True, runs: bool = True, scenes: bool = True):
+        """The location flags a command reads, and only those (a flag offered is a flag read)."""
         p.add_argument("--preset", choices=PRESETS, default=DEFAULT_PRESET, help=f"scale (default: {DEFAULT_PRESET})")
-        p.add_argument("--data-dir", default=str(DEFAULT_DATA_DIR), help="where datasets live (default: datasets/)")
-        p.add_argument("--runs-dir", default="runs", help="the run store and checkpoints (default: runs/)")
+        if data:
+            p.add_argument("--data-dir", default=str(DEFAULT_DATA_DIR), help="where datasets live (default: datasets/)")
+        if runs:
+            p.add_argument("--runs-dir", default="runs", help="the run store and checkpoints (default: runs/)")
         p.add_argument(
             "--reports", default="reports", help="tables and figures go to REPORTS/PRESET/ (default: reports/)"
         )
-        p.add_argument("--scenes", help="comma-separated subset of the scenes (default: all seven)")
+        if scenes:
+            p.add_argument("--scenes", help="comma-separated subset of the scenes (default: all seven)")
         if executor:
             p.add_argument(
                 "--executor", choices=["local", "dask"], default="local", help="local (default) or a Dask cluster"
@@ -819,7 +830,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="stability report: relaxation alpha limits, long horizons, stiff SPH, extreme inputs, float32 vs float64",
     )
     p.add_argument("scene", nargs="?", default="all", help="a scene, a comma-separated list, or all (default)")
-    harness_options(p)
+    harness_options(p, scenes=False)
     p.set_defaults(func=cmd_stability)
 
     p = sub.add_parser("plan", help="list every run of `bench run all`, its status and an estimated cost")
@@ -841,7 +852,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("table", help="regenerate Tables 1-4 (Markdown, CSV, LaTeX) from the last `bench run all`")
     p.add_argument("which", choices=["1", "2", "3", "4", "all"], help="which table")
-    harness_options(p)
+    harness_options(p, data=False, runs=False, scenes=False)
     p.set_defaults(func=cmd_table)
 
     p = sub.add_parser(
@@ -857,7 +868,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_report)
 
     p = sub.add_parser("plot", help="regenerate the figures (per-step curves, tuning traces, error vs time, ...)")
-    harness_options(p)
+    harness_options(p, data=False, scenes=False)
     p.set_defaults(func=cmd_plot)
     return parser
 

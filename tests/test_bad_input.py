@@ -452,6 +452,37 @@ def test_results_json_missing_or_corrupt(capsys, tmp_path, case, command):
     assert tree(tmp_path) == before  # no table, figure or page written
 
 
+def test_table_2_without_segnn_results(capsys, tmp_path):
+    # printed "wrote " and exited 0 before
+    from bench.results import write_results
+
+    reports = tmp_path / "reports"
+    results = {"preset": "tiny", "rows": [], "models": ["gns"], "scenes": ["tgv2d"], "tuning": [], "timing": []}
+    results.update(solver_ms_per_frame={}, trainings=[], n_steps={"tgv2d": 10}, tune_models=["gns"], alpha_margin=2)
+    results.update(stage_s={}, stage_runs={}, total_s=0.0, failures=[])
+    write_results(results, reports / "tiny" / "results.json")
+    line = fails(capsys, ["table", "2", "--preset", "tiny", "--reports", reports], ["Table 2", "gns"], "needs SEGNN")
+    assert "results.json" in line
+
+
+@pytest.mark.parametrize(
+    "command,flag",
+    [
+        (["table", "all"], "--scenes"),
+        (["table", "all"], "--data-dir"),
+        (["table", "1"], "--runs-dir"),
+        (["plot"], "--scenes"),
+        (["plot"], "--data-dir"),
+        (["stability"], "--scenes"),
+    ],
+)
+def test_commands_offer_only_the_flags_they_read(capsys, command, flag):
+    # table and plot took --scenes, --data-dir and --runs-dir and never read them before
+    with pytest.raises(SystemExit) as e:
+        main([*command, flag, "x"])
+    assert e.value.code == 2 and f"unrecognized arguments: {flag}" in capsys.readouterr().err
+
+
 def test_report_without_its_run_store(capsys, tmp_path):
     from bench.results import write_results
 
