@@ -56,15 +56,35 @@ def _save_atomic(path: Path, **arrays) -> None:
     os.replace(tmp, path)
 
 
+def check_made_as_asked(folder: Path, scene: Scene, options: GenerateOptions) -> None:
+    """An existing dataset is reused only if its metadata records the seeds and float width asked
+    for; otherwise the request is refused, naming the difference (reusing it would hand back
+    another ground truth under the asked-for settings)."""
+    import json
+
+    try:
+        made = json.loads((folder / "metadata.json").read_text()).get("bench") or {}
+    except (OSError, ValueError):
+        return  # not a bench dataset folder: `bench datasets verify` says what is wrong with it
+    asked = {"seeds": run_seeds(scene, options), "float64": options.float64}
+    differ = {k: (made[k], v) for k, v in asked.items() if k in made and made[k] != v}
+    if differ:
+        what = ", ".join(f"{k} {old} (asked: {new})" for k, (old, new) in differ.items())
+        raise ValueError(
+            f"{folder}: exists, made with {what}; remove it to regenerate, or pass --out another folder to keep both"
+        )
+
+
 def generate_scene(scene: Scene, options: GenerateOptions) -> Path:
     """Generate (or finish generating) one scene's dataset; return its folder."""
     import jax
 
-    jax.config.update("jax_enable_x64", options.float64)
     folder = dataset_path(options.out, scene, options.preset)
     if folder.exists():
+        check_made_as_asked(folder, scene, options)
         log.info("%s exists; nothing to do", folder)
         return folder
+    jax.config.update("jax_enable_x64", options.float64)
     work = work_folder(folder)
     work.mkdir(parents=True, exist_ok=True)
     seeds = run_seeds(scene, options)

@@ -84,3 +84,22 @@ def test_bad_scene_name_is_one_line_error(capsys):
     assert main(["datasets", "generate", "tgv9d", "--preset", "tiny"]) == 1
     err = capsys.readouterr().err
     assert "unknown scene 'tgv9d'" in err and "Traceback" not in err
+
+
+def test_an_existing_dataset_made_otherwise_is_refused_not_returned(tmp_path):
+    # `--seed 7` returned the seed-0 folder "(0.0 s)" with exit 0 before
+    import json
+
+    from bench.data.assemble import dataset_path
+
+    scene = get_scene("tgv2d")
+    made = GenerateOptions(preset="tiny", out=tmp_path, progress=False)
+    folder = dataset_path(tmp_path, scene, "tiny")
+    folder.mkdir(parents=True)
+    seeds = generate.run_seeds(scene, made)
+    (folder / "metadata.json").write_text(json.dumps({"bench": {"scene": "tgv2d", "seeds": seeds, "float64": True}}))
+    assert generate_scene(scene, made) == folder  # asked as made: reused
+    with pytest.raises(ValueError, match=r"made with seeds \[0, 1, 2, 3\] \(asked: \[7, 8, 9, 10\]\).*remove it"):
+        generate_scene(scene, dataclasses.replace(made, seed=7))
+    with pytest.raises(ValueError, match=r"float64 True \(asked: False\)"):
+        generate_scene(scene, dataclasses.replace(made, float64=False))
