@@ -17,7 +17,8 @@ import yaml
 from bench.case.config import MODELS
 from bench.scenes import PRESETS, SCENES, Scene
 
-DEFAULT_SPEC = Path(__file__).resolve().parents[2] / "experiments" / "benchmark.yaml"
+# shipped in the package (a clone also reaches it as experiments/, a link to bench/experiments/)
+DEFAULT_SPEC = Path(__file__).resolve().parents[1] / "experiments" / "benchmark.yaml"
 KEYS = {
     "models",
     "tune_models",

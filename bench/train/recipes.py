@@ -11,7 +11,8 @@ import yaml
 from bench.case.config import MODEL_VARIANTS, MODELS
 from bench.train.config import TrainConfig
 
-DEFAULT_SPEC = Path(__file__).resolve().parents[2] / "experiments" / "train.yaml"
+# shipped in the package (a clone also reaches it as experiments/, a link to bench/experiments/)
+DEFAULT_SPEC = Path(__file__).resolve().parents[1] / "experiments" / "train.yaml"
 
 
 class ConfigError(ValueError):
@@ -21,7 +22,7 @@ class ConfigError(ValueError):
 def load_training_spec(path: str | Path = DEFAULT_SPEC) -> dict[str, Any]:
     path = Path(path)
     if not path.is_file():
-        raise ConfigError(f"{path}: training spec missing; it ships with the repository under experiments/")
+        raise ConfigError(f"{path}: training spec missing; it ships in the package (bench/experiments/): reinstall bench")
     try:
         spec = yaml.safe_load(path.read_text())
     except yaml.YAMLError as e:
