@@ -22,7 +22,9 @@ class ConfigError(ValueError):
 def load_training_spec(path: str | Path = DEFAULT_SPEC) -> dict[str, Any]:
     path = Path(path)
     if not path.is_file():
-        raise ConfigError(f"{path}: training spec missing; it ships in the package (bench/experiments/): reinstall bench")
+        raise ConfigError(
+            f"{path}: training spec missing; it ships in the package (bench/experiments/): reinstall bench"
+        )
     try:
         spec = yaml.safe_load(path.read_text())
     except yaml.YAMLError as e:
