@@ -201,6 +201,16 @@ def cmd_train(args: argparse.Namespace) -> int:
     out = Path(args.out) / args.preset / f"{scene.name}_{args.model}_{args.variant}"
     _check_writable(out)
     latest = out / "latest"
+    if args.restart and out.is_dir():
+        import shutil
+
+        stray = [p.name for p in out.iterdir() if p.name not in ("latest", "best", "config.json")]
+        if stray:
+            raise CommandError(
+                f"{out}: holds {', '.join(sorted(stray))} besides a run's checkpoints; remove it by hand"
+            )
+        shutil.rmtree(out)
+        print(f"restarting: removed {out}")
     resume = latest if (latest / "checkpoint.msgpack").is_file() else None
     logging.basicConfig(level=logging.WARNING)
     if resume is not None:
@@ -711,6 +721,11 @@ def build_parser() -> argparse.ArgumentParser:
         "--out", default="runs/train", help="checkpoints go to OUT/PRESET/SCENE_MODEL_VARIANT (default: runs/train)"
     )
     p.add_argument("--steps", type=int, help="override the preset's number of training steps")
+    p.add_argument(
+        "--restart",
+        action="store_true",
+        help="start from step 0: remove this run's checkpoints (latest/, best/) instead of resuming from them",
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_train)
 

@@ -246,6 +246,19 @@ def test_corrupt_checkpoint(world, capsys, tmp_path, damage):
     nothing_written(out)
 
 
+def test_a_corrupt_latest_checkpoint_and_restart(world, capsys, tmp_path):
+    # the error said "train again", which failed the same way: only deleting it by hand helped
+    from bench.cli import main
+
+    run = tmp_path / "out" / "tiny" / "tgv2d_gns_baseline"
+    shutil.copytree(world["ckpt"], run / "latest")
+    truncate(run / "latest" / "checkpoint.msgpack")
+    fails(capsys, train(world["ds"]["tgv2d"], tmp_path / "out"), [run / "latest" / "checkpoint.msgpack"], "--restart")
+    assert main([str(a) for a in train(world["ds"]["tgv2d"], tmp_path / "out", "--restart")]) == 0
+    assert "restarting: removed" in capsys.readouterr().out
+    assert (run / "latest" / "checkpoint.msgpack").is_file()
+
+
 # ---- configs: unknown keys and out-of-range values -----------------------------------------------
 GRID = "presets:\n  tiny:\n    alpha_grid: {a}\n    loops_grid: {l}\n    beta_grid: {b}\n"
 

@@ -283,3 +283,25 @@ def test_gradient_is_averaged_over_batch(dataset):
     for a, b in zip(jax.tree_util.tree_leaves(g1), jax.tree_util.tree_leaves(g2)):
         np.testing.assert_allclose(np.asarray(b), np.asarray(a), rtol=1e-5, atol=1e-7)
     assert max(float(jnp.max(jnp.abs(a))) for a in jax.tree_util.tree_leaves(g1)) > 0
+
+
+def test_an_interrupt_keeps_a_recent_checkpoint(dataset, tmp_path, monkeypatch):
+    """latest/ is saved on wall time too: an interrupt before the first checkpoint_every step
+    keeps the steps done (the run folder was removed, with all its steps, before)."""
+    import bench.train.loop as loop
+    from bench.case.checkpoint import load_checkpoint
+    from bench.train.trainer import Trainer
+
+    monkeypatch.setattr(loop, "CHECKPOINT_WALL_S", 0.0)  # every step boundary is past the wall time
+    real = Trainer.update
+
+    def update(self, state, batch, unroll):
+        if state.step == 3:
+            raise KeyboardInterrupt
+        return real(self, state, batch, unroll)
+
+    monkeypatch.setattr(Trainer, "update", update)
+    cfg = TrainConfig(**TINY, step_max=10, eval_every=0, checkpoint_every=0)
+    with pytest.raises(KeyboardInterrupt):
+        train(cfg, dataset, tmp_path / "run", progress=False)
+    assert load_checkpoint(tmp_path / "run" / "latest").step == 3

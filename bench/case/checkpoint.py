@@ -105,7 +105,8 @@ def load_checkpoint(folder: str | Path, params_template=None, opt_state_template
     except Exception as e:  # msgpack raises ValueError, TypeError, its own FormatError/StackError, ...
         raise ValueError(
             f"{path}: not a readable checkpoint ({type(e).__name__}: {' '.join(str(e).split())}); "
-            "the file is truncated or corrupt: train again or restore it from a copy"
+            "the file is truncated or corrupt: restore it from a copy, or start the training over "
+            "(`bench train ... --restart`)"
         ) from None
     if not isinstance(raw, dict) or not REQUIRED <= set(raw):
         raise ValueError(

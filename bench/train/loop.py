@@ -24,6 +24,9 @@ from bench.train.config import TrainConfig
 from bench.train.trainer import Trainer, TrainState
 
 logger = logging.getLogger(__name__)
+# latest/ is also saved at the first step boundary after this much wall time since the last save,
+# whatever checkpoint_every says: an interrupt never loses more (a checkpoint changes no result)
+CHECKPOINT_WALL_S = 300.0
 
 
 def better_checkpoint(held: int, val: float, best_held: int, best_val: float) -> bool:
@@ -60,8 +63,9 @@ def train(
     progress: bool = True,
     on_eval: Callable[[Trainer, int, Any], dict[str, Any]] | None = None,
 ) -> TrainResult:
-    """Train a GNS up to config.step_max steps; checkpoints in out_dir/latest/ (every
-    checkpoint_every steps and at the end) and out_dir/best/ (best validation loss).
+    """Train a GNS or SEGNN up to config.step_max steps; checkpoints in out_dir/latest/ (every
+    checkpoint_every steps, at least every CHECKPOINT_WALL_S of wall time, and at the end) and
+    out_dir/best/ (the kept validation).
 
     on_eval(trainer, step, params), called after each validation, adds its dict to that step's entry of
     the eval history (a learning-curve benchmark rolls the model out there); its time is not
@@ -103,7 +107,7 @@ def _train_loop(
     eval_s = state.eval_history[-1]["eval_s"] if state.eval_history else 0.0  # time in validation (part of wall_s)
     t_log, s_log = t0, state.step
     bar = tqdm(total=config.step_max, initial=state.step, disable=not progress, desc="train", dynamic_ncols=True)
-    saved_at = -1
+    saved_at, saved_t = -1, time.perf_counter()
     try:
         while state.step < config.step_max:
             s = state.step
@@ -144,10 +148,11 @@ def _train_loop(
                 if better_checkpoint(held, val, state.best_held, state.best_val_loss):
                     state.best_val_loss, state.best_step, state.best_held = val, state.step, held
                     trainer.save(state, out_dir / "best", {"val_loss": val})
-            if config.checkpoint_every and state.step % config.checkpoint_every == 0:
+            due = config.checkpoint_every and state.step % config.checkpoint_every == 0
+            if due or time.perf_counter() - saved_t >= CHECKPOINT_WALL_S:
                 state.wall_s = elapsed()
                 trainer.save(state, out_dir / "latest")
-                saved_at = state.step
+                saved_at, saved_t = state.step, time.perf_counter()
         if saved_at != state.step:
             state.wall_s = elapsed()
             trainer.save(state, out_dir / "latest")
