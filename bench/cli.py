@@ -552,7 +552,9 @@ def cmd_runs(args: argparse.Namespace) -> int:
         if not args.key:
             raise CommandError("bench runs show needs a KEY (see `bench runs`)")
         matches = [r for r in store.records() if r.key.startswith(args.key)]
-        if len(matches) != 1:
+        if not matches:
+            raise CommandError(f"no run key starts with {args.key!r} in {store.store}; `bench runs` lists the keys")
+        if len(matches) > 1:
             raise CommandError(f"{len(matches)} runs match {args.key!r} in {store.store}; give more of the key")
         r = matches[0]
         print(
@@ -670,14 +672,14 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("scenes", help="list the seven scenes, what each needs, and their presets")
     p.add_argument("--preset", choices=PRESETS, help="show only this preset")
-    p.set_defaults(func=cmd_scenes)
+    p.set_defaults(func=cmd_scenes, computes=False)
 
-    p = sub.add_parser("datasets", help="list, verify (and generate) LagrangeBench-format datasets")
+    p = sub.add_parser("datasets", help="list, verify, generate and validate LagrangeBench-format datasets")
     dsub = p.add_subparsers(dest="datasets_command", metavar="ACTION")
     dsub.required = True
     q = dsub.add_parser("list", help="list dataset folders under --data-dir")
     q.add_argument("--data-dir", default=str(DEFAULT_DATA_DIR), help="where datasets live (default: datasets/)")
-    q.set_defaults(func=cmd_datasets_list)
+    q.set_defaults(func=cmd_datasets_list, computes=False)
     q = dsub.add_parser("verify", help="check dataset folders: layout, dtypes, metadata, finite values, bounds")
     q.add_argument("paths", nargs="+", help="dataset folder(s) holding metadata.json and {train,valid,test}.h5")
     q.add_argument("--stats", action="store_true", help="also recompute vel/acc statistics and compare with metadata")
@@ -863,7 +865,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("key", nargs="?", help="a run key (a unique prefix is enough)")
     p.add_argument("--status", choices=["done", "failed", "running"], help="only runs with this status")
     p.add_argument("--runs-dir", default="runs", help="the run store (default: runs/)")
-    p.set_defaults(func=cmd_runs)
+    p.set_defaults(func=cmd_runs, computes=False)
 
     p = sub.add_parser("table", help="regenerate Tables 1-4 (Markdown, CSV, LaTeX) from the last `bench run all`")
     p.add_argument("which", choices=["1", "2", "3", "4", "all"], help="which table")
@@ -888,18 +890,23 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _numerics_of_a_task() -> None:
+    """Every command that computes runs with the numerics of a `bench run all` task
+    (bench/harness/tasks.py): float64 enabled, models float32, so `bench rollout` and `bench train`
+    give the harness's numbers for the same checkpoint (in float32 the Sinkhorn potentials and the
+    statistics came out otherwise). Set before anything is built: jitted and cached functions keep
+    the dtypes of their first call. Commands that compute nothing skip it, and jax's import."""
+    import jax
+
+    jax.config.update("jax_enable_x64", True)
+
+
 def main(argv: list[str] | None = None) -> int:
     from bench.data.errors import DatasetError
 
     args = build_parser().parse_args(argv)
-    import jax
-
-    # every command with the numerics of a `bench run all` task (bench/harness/tasks.py): float64
-    # enabled, models float32. Without it `bench rollout` computed the Sinkhorn potentials and
-    # `bench train` the statistics in float32 (jax warned about each truncated float64 array), so
-    # their numbers differed from the harness's for the same checkpoint. Set before anything is
-    # built: jitted and cached functions keep the dtypes of their first call.
-    jax.config.update("jax_enable_x64", True)
+    if getattr(args, "computes", True):
+        _numerics_of_a_task()
     try:
         return args.func(args)
     except (CommandError, DatasetError, ValueError) as e:

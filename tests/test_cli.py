@@ -146,3 +146,12 @@ def test_a_variant_block_overrides_that_variant_only():
     bad = {"presets": {"tiny": {"segnn": {"latent_size": 8}, "scenes": {"dam2d": {"segnn": {"g": 400}}}}}}
     with pytest.raises(ConfigError, match="'g' must be a mapping"):
         train_config("tiny", "segnn", "dam2d", spec=bad, variant="g")
+
+
+@pytest.mark.parametrize("argv", [["runs"], ["scenes"], ["datasets", "list"]])
+def test_commands_that_compute_nothing_do_not_import_jax(tmp_path, argv):
+    # every command imported jax first (1.7 s before `bench runs` printed a line)
+    extra = {"runs": ["--runs-dir", str(tmp_path)], "datasets": ["--data-dir", str(tmp_path)]}.get(argv[0], [])
+    probe = f"import sys; from bench.cli import main; rc = main({argv + extra!r}); print(rc, 'jax' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=120)
+    assert out.stdout.split()[-2:] == ["0", "False"], out.stdout[-500:] + out.stderr[-2000:]
