@@ -305,3 +305,14 @@ def test_an_interrupt_keeps_a_recent_checkpoint(dataset, tmp_path, monkeypatch):
     with pytest.raises(KeyboardInterrupt):
         train(cfg, dataset, tmp_path / "run", progress=False)
     assert load_checkpoint(tmp_path / "run" / "latest").step == 3
+
+
+def test_training_writes_a_log_a_person_can_read(dataset, tmp_path):
+    """train_log.jsonl beside the checkpoints: a line per logged step and per validation (the
+    history was only a JSON string inside the checkpoint before)."""
+    cfg = TrainConfig(**{**TINY, "log_every": 1}, step_max=4, eval_every=2, checkpoint_every=0)
+    train(cfg, dataset, tmp_path / "run", progress=False)
+    lines = [json.loads(line) for line in (tmp_path / "run" / "train_log.jsonl").read_text().splitlines()]
+    assert [e["step"] for e in lines if "loss" in e] == [1, 2, 3, 4]
+    validations = [e for e in lines if "val_loss" in e]
+    assert [e["step"] for e in validations] == [2, 4] and all(e["val_loss"] > 0 for e in validations)

@@ -27,6 +27,14 @@ logger = logging.getLogger(__name__)
 # latest/ is also saved at the first step boundary after this much wall time since the last save,
 # whatever checkpoint_every says: an interrupt never loses more (a checkpoint changes no result)
 CHECKPOINT_WALL_S = 300.0
+# one JSON object per line beside the checkpoints: the training losses (every log_every steps) and
+# each validation, as they happen
+TRAIN_LOG = "train_log.jsonl"
+
+
+def _log(out_dir: Path, entry: dict[str, Any]) -> None:
+    with open(out_dir / TRAIN_LOG, "a") as f:
+        f.write(json.dumps(entry, default=float) + "\n")
 
 
 def better_checkpoint(held: int, val: float, best_held: int, best_val: float) -> bool:
@@ -121,6 +129,7 @@ def _train_loop(
                 t_log, s_log = now, state.step
                 bar.set_postfix(loss=f"{loss:.4g}", steps_s=f"{rate:.1f}")
                 logger.info("step %d loss %.6g (%.1f steps/s)", state.step, loss, rate)
+                _log(out_dir, {"step": state.step, "loss": loss, "steps_per_s": rate})
             if config.eval_every and state.step % config.eval_every == 0:
                 t_eval = time.perf_counter()
                 val = trainer.validation_loss(state.params)
@@ -143,6 +152,7 @@ def _train_loop(
                     entry.update(on_eval(trainer, state.step, state.params))
                     outside_s += time.perf_counter() - t_cb
                 result.eval_history.append(entry)
+                _log(out_dir, entry)
                 state.wall_s = elapsed()
                 logger.info("step %d val/loss %.6g", state.step, val)
                 if better_checkpoint(held, val, state.best_held, state.best_val_loss):
