@@ -204,7 +204,9 @@ def cmd_train(args: argparse.Namespace) -> int:
     if args.restart and out.is_dir():
         import shutil
 
-        stray = [p.name for p in out.iterdir() if p.name not in ("latest", "best", "config.json")]
+        from bench.train.loop import TRAIN_LOG
+
+        stray = [p.name for p in out.iterdir() if p.name not in ("latest", "best", "config.json", TRAIN_LOG)]
         if stray:
             raise CommandError(
                 f"{out}: holds {', '.join(sorted(stray))} besides a run's checkpoints; remove it by hand"

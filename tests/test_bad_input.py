@@ -252,6 +252,7 @@ def test_a_corrupt_latest_checkpoint_and_restart(world, capsys, tmp_path):
 
     run = tmp_path / "out" / "tiny" / "tgv2d_gns_baseline"
     shutil.copytree(world["ckpt"], run / "latest")
+    (run / "train_log.jsonl").write_text('{"step": 1, "loss": 0.5}\n')  # what a training leaves beside latest/
     truncate(run / "latest" / "checkpoint.msgpack")
     fails(capsys, train(world["ds"]["tgv2d"], tmp_path / "out"), [run / "latest" / "checkpoint.msgpack"], "--restart")
     assert main([str(a) for a in train(world["ds"]["tgv2d"], tmp_path / "out", "--restart")]) == 0

@@ -181,6 +181,7 @@ def test_kill_during_training_then_resume_recomputes_nothing_finished(tiny, tmp_
         str(runs),
         "--reports",
         str(tmp_path / "reports"),
+        "--no-animations",  # the tiny fixture's report checks the animations
     ]
     proc = subprocess.Popen(BENCH + args, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     running = runs / "store" / ".running"
@@ -250,6 +251,7 @@ def test_dask_local_cluster_gives_the_same_tables(tiny, tmp_path):
                 executor,
                 scenes=["tgv2d"],
                 echo=lambda _: None,
+                animations=False,
             )
         finally:
             executor.client.close()
@@ -448,7 +450,9 @@ def test_pretrained_lagrangebench_models_replace_their_trainings(tiny, tmp_path)
     planned = run_bench(["plan", *where, "--pretrained", str(pre)])
     assert planned.returncode == 0, planned.stderr[-2000:]
     assert "import tgv2d GNS baseline from" in planned.stdout and "train tgv2d" not in planned.stdout
-    out = run_bench(["run", "all", *where, "--reports", str(tmp_path / "reports"), "--pretrained", str(pre)])
+    out = run_bench(
+        ["run", "all", *where, "--reports", str(tmp_path / "reports"), "--pretrained", str(pre), "--no-animations"]
+    )
     assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-3000:]
     kinds = [r.kind for r in RunStore(tmp_path / "runs").records()]
     assert kinds.count("import") == 1 and "train" not in kinds
