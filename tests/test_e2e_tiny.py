@@ -37,27 +37,8 @@ def run_bench(args, timeout=1500):
 
 @pytest.fixture(scope="module")
 def tiny(tmp_path_factory):
-    if os.environ.get("BENCH_TINY_ROOT"):  # reuse a finished tiny chain (a developer's shortcut)
-        root = Path(os.environ["BENCH_TINY_ROOT"])
-        out = run_bench(
-            [
-                "run",
-                "all",
-                "--preset",
-                "tiny",
-                "--scenes",
-                SCENES,
-                "--data-dir",
-                str(root / "datasets"),
-                "--runs-dir",
-                str(root / "runs"),
-                "--reports",
-                str(root / "reports"),
-            ]
-        )
-        assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-3000:]
-        return root, out.stdout
-    root = tmp_path_factory.mktemp("tiny")
+    reuse = os.environ.get("BENCH_TINY_ROOT")  # reuse a finished tiny chain (a developer's shortcut)
+    root = Path(reuse) if reuse else tmp_path_factory.mktemp("tiny")
     t0 = time.time()
     out = run_bench(
         [
@@ -77,7 +58,8 @@ def tiny(tmp_path_factory):
     )
     wall = time.time() - t0
     assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-3000:]
-    print(f"bench run all --preset tiny: {wall:.0f} s\n" + out.stdout[-1500:])
+    if not reuse:
+        print(f"bench run all --preset tiny: {wall:.0f} s\n" + out.stdout[-1500:])
     return root, out.stdout
 
 

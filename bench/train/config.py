@@ -4,7 +4,6 @@ and what training adds, the optimiser, the data, the pushforward, validation and
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
 
 from bench.case.config import CaseConfig, check_minimum
 from bench.train.pushforward import DEFAULT_PROBS, DEFAULT_STEPS, DEFAULT_UNROLLS, validate_pushforward
@@ -81,7 +80,3 @@ class TrainConfig(CaseConfig):
     @property
     def window_length(self) -> int:
         return self.input_seq_length + 1 + self.max_unroll
-
-    @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> "TrainConfig":
-        return super().from_dict(d)  # type: ignore[return-value]
