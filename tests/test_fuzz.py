@@ -18,7 +18,7 @@ import h5py
 import numpy as np
 import pytest
 import yaml
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
@@ -301,6 +301,7 @@ NAMES = st.sampled_from(FIELDS) | st.text(min_size=1, max_size=5).filter(
 
 @fuzz(300)
 @given(overrides=st.dictionaries(NAMES, ANY | st.floats(), max_size=3))
+@example(overrides={"variant": []})  # unhashable: once a TypeError from the variant-block lookup
 def test_training_config_overrides(overrides):
     try:
         config = train_config("tiny", "gns", "tgv2d", TRAIN_SPEC, **overrides)

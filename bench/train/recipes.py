@@ -68,6 +68,10 @@ def train_config(
         raise ConfigError(f"experiments/train.yaml has no block presets.{preset}.{model}") from None
     base_steps = values.get("step_max")
     variant = overrides.get("variant", values.get("variant", "baseline"))
+    if not isinstance(variant, str) or variant not in MODEL_VARIANTS:
+        raise ConfigError(
+            f"variant {variant!r} is not one of {', '.join(MODEL_VARIANTS)}; pick one (variant: baseline)"
+        )
     # scene overrides: global (every preset), then the preset's own `scenes` block; inside a scene's
     # model block, a block named after a variant (`g: {...}`) applies to that variant only
     for block in (spec.get("scenes", {}), preset_block.get("scenes", {})):
