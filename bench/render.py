@@ -7,6 +7,7 @@ threshold treats as "physical". 3D scenes show the slab |z - z_mid| < dx.
 
 from __future__ import annotations
 
+import functools
 from pathlib import Path
 from typing import Any, Sequence
 
@@ -23,11 +24,19 @@ BAND = (0.98, 1.02)
 _density_jit = jax.jit(density_and_gradient, static_argnums=2)  # one compilation, not one per operation
 
 
+@functools.lru_cache(maxsize=16)
+def _density_fns(geometry: DxGeometry):
+    """The displacement and the cell list of one geometry, built once: `_density_jit` keys its
+    compilation on the displacement function, so a fresh one per frame would compile every frame."""
+    disp, _ = box_space(geometry.box, geometry.periodic)
+    return disp, cell_list_fns(geometry)
+
+
 def particle_density(frame: np.ndarray, metadata: dict[str, Any]) -> np.ndarray:
     geometry = DxGeometry.from_metadata(metadata)
-    disp, _ = box_space(geometry.box, geometry.periodic)
+    disp, lists = _density_fns(geometry)
     r_hat = geometry.to_dx(jnp.asarray(frame, jnp.float64 if frame.dtype == np.float64 else jnp.float32))
-    nbrs = cell_list_fns(geometry).allocate(r_hat)
+    nbrs = lists.allocate(r_hat)
     rho, _ = _density_jit(r_hat, nbrs.idx, disp)
     return np.asarray(rho)
 
