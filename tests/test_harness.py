@@ -156,6 +156,80 @@ def test_tuning_chain_with_a_stability_limit_keeps_the_margin_through_the_loops_
     assert t3.rows[0][6] == ch.margin and "2x its α" in t3.notes
 
 
+def test_the_metric_guard_refuses_to_trade_one_metric_for_another():
+    # alpha 0.03 scores best (Sinkhorn 3 decades down) but triples the E_kin error: with a 1.5x
+    # guard the choice is 0.02, whose metrics all stay within 1.5x of the unrelaxed model's
+    ref = metrics(1e-3, 1e-6, 1e-4)
+    grid = tuning.alpha_candidates([0.01, 0.02, 0.03])
+    results = [
+        (grid[0], metrics(1e-3, 1e-7, 1.1e-4)),
+        (grid[1], metrics(1.2e-3, 1e-8, 1.4e-4)),
+        (grid[2], metrics(1e-3, 1e-9, 3e-4)),
+    ]
+    assert tuning.best(results)[0] == grid[2]
+    kept, note = tuning.guarded(results, grid, ref, 1.5)
+    assert kept == grid[:2] and note == "1 of 3 beyond 1.5x: l1_a0.03 (3x MSE_Ekin)"
+    assert tuning.best_with_margin(results, kept, 1.0)[0] == grid[1]
+    assert tuning.guarded(results, grid, ref, None) == (grid, "")
+    assert tuning.excess(results[2][1], ref) == (pytest.approx(3.0), "MSE_Ekin")
+    # every surviving candidate breaks it: the least excess alone, and the note says so
+    worse = [(p, metrics(1e-3, 1e-9, e)) for p, e in zip(grid, (4e-4, 2e-4, 5e-4))]
+    kept, note = tuning.guarded(worse, grid, ref, 1.5)
+    assert kept == [grid[1]] and note.startswith("every surviving configuration beyond 1.5x; kept the least (l1_a0.02")
+    # a diverged unrelaxed model gives nothing to compare with: no guard
+    assert tuning.guarded(worse, grid, metrics(1, 1, 1, diverged=1), 1.5) == (
+        grid,
+        "no guard: the unrelaxed model diverged",
+    )
+
+
+def test_the_guard_acts_on_every_tuning_step_and_table3_names_what_it_excluded(tmp_path):
+    # a fabricated validation split: every relaxation lowers Sinkhorn by loops x alpha decades and
+    # raises the E_kin error by (1 + 30 loops x alpha): without the guard the recipe takes the
+    # strongest; with it, no choice is more than 1.5x the unrelaxed E_kin error
+    from bench.harness.pipeline import Pipeline
+    from bench.reports.tables import table3
+
+    def wave(name, candidates):
+        return {
+            c: [
+                (p, metrics(1e-3, 1e-6 * 10 ** (-100 * p.loops * p.alpha), 1e-4 * (1 + 30 * p.loops * p.alpha)), {})
+                for p in ps
+            ]
+            for c, ps in candidates.items()
+        }
+
+    spec = load_benchmark_spec("cpu", scenes=["tgv2d"])
+    assert spec.metric_guard == 1.5 and load_benchmark_spec("paper").metric_guard is None
+    (ch,) = Pipeline(spec, tmp_path / "r1", tmp_path / "data", echo=lambda _: None).tune(wave).values()
+    assert ch.p.loops * ch.p.alpha * 30 <= 0.5 and (ch.p.loops, ch.p.alpha) == (1, 0.01)
+    assert ch.guard.startswith("alpha: 2 of 4 beyond 1.5x: l1_a0.02 (1.6x MSE_Ekin), l1_a0.03 (1.9x MSE_Ekin)")
+    free = dataclasses.replace(spec, metric_guard=None)
+    (fc,) = Pipeline(free, tmp_path / "r2", tmp_path / "data", echo=lambda _: None).tune(wave).values()
+    assert fc.p.loops * fc.p.alpha > 0.1 and fc.guard == "no guard asked"
+    res = {
+        "tune_models": ["gns"],
+        "alpha_margin": 2.0,
+        "metric_guard": 1.5,
+        "tuning": [
+            {
+                "scene": "tgv2d",
+                "model": "gns",
+                "variant": "baseline",
+                "p": dataclasses.asdict(ch.p),
+                "nu": None,
+                "nu_reason": "",
+                "margin": ch.margin,
+                "alpha_limit": ch.alpha_limit,
+                "guard": ch.guard,
+                "trace": ch.trace,
+            }
+        ],
+    }
+    t3 = table3(res)
+    assert ch.guard in t3.rows[0] and "above 1.5x the unrelaxed model's" in t3.notes
+
+
 def test_training_table_says_which_models_hold_the_horizon(tmp_path):
     from bench.reports.plots import learning_curves
     from bench.reports.tables import training_table

@@ -15,6 +15,10 @@
 # also keep every validation rollout alive (the probes run beside each step; bench/harness/tuning.py).
 # The paper's recipe has none (paper: 1); on the few validation rollouts of a short training a
 # choice at the edge of the stable range falls over on the test split (cpu, tiny: 2).
+# metric_guard g: no configuration is chosen whose validation MSE, Sinkhorn or MSE_Ekin is above
+# g x the unrelaxed model's (the score, a mean of logs, would otherwise buy less Sinkhorn with more
+# E_kin error); where every surviving one breaks it, the least excess is kept and Table 3 says so.
+# The paper's recipe has none (null).
 # pretrained: a folder of LagrangeBench 0.2.0 checkpoints (e.g. its published GNS-10-128 and
 # SEGNN-10-64 with the paper datasets, downloaded outside bench), imported instead of trained for
 # the (scene, model) pairs found there (`--pretrained DIR` on the command line does the same).
@@ -27,6 +31,7 @@ presets:
     beta_grid: [0.1, 0.2, 0.5, 1.0]
     viscous_min_gain: 0.01
     alpha_margin: 1.0
+    metric_guard: null
     valid_trajs: -1
     test_trajs: -1
     metric_stride: 10
@@ -40,6 +45,7 @@ presets:
     beta_grid: [0.2, 1.0]
     viscous_min_gain: 0.01
     alpha_margin: 2.0
+    metric_guard: 1.5
     valid_trajs: 2
     test_trajs: -1  # every test chunk (2 or fewer per cpu dataset)
     metric_stride: 10
@@ -56,6 +62,7 @@ presets:
     beta_grid: [0.2]
     viscous_min_gain: 0.01
     alpha_margin: 2.0
+    metric_guard: 1.5
     valid_trajs: 1
     test_trajs: 2
     metric_stride: 2

@@ -65,6 +65,7 @@ class ChainChoice:
     nu_reason: str = ""
     margin: str = ""  # what the stability margin check said of p (tuning.best_with_margin)
     alpha_limit: str = ""  # the largest surviving alpha at 1 loop on the validation split
+    guard: str = ""  # what the metric guard excluded (tuning.guarded), per step where it bit
     trace: list[dict[str, Any]] = field(default_factory=list)
 
 
@@ -334,10 +335,21 @@ class Pipeline:
             on_grid = {tuning.relax_key(p) for p in grid}
             return [_trace(step if tuning.relax_key(e[0]) in on_grid else f"{step} probe", *e) for e in entries]
 
+        g = spec.metric_guard
+        reference = {c: base[c][0][1] for c in chains}
+        notes: dict[tuple, list[str]] = {c: [] for c in chains}
+
+        def allowed(c, step: str, results, candidates) -> list[RelaxParams]:
+            kept, note = tuning.guarded(results, candidates, reference[c], g)
+            if note and not note.startswith("all within"):
+                notes[c].append(f"{step}: {note}")
+            return kept
+
         for c in chains:
             ch = choices[c]
             ch.trace += [_trace("baseline", *e) for e in base[c]] + traced("alpha", step1[c], alphas)
-            ch.p, ch.p_score, ch.margin = tuning.best_with_margin([(p, mt) for p, mt, _ in step1[c]], alphas, m)
+            known = [(p, mt) for p, mt, _ in step1[c]]
+            ch.p, ch.p_score, ch.margin = tuning.best_with_margin(known, allowed(c, "alpha", known, alphas), m)
             limit, found = tuning.largest_surviving_alpha([(p, mt) for p, mt, _ in step1[c]], 1)
             ch.alpha_limit = (
                 "none survives" if limit is None else f"{limit:g}" + ("" if found else " (none tried diverged)")
@@ -351,7 +363,7 @@ class Pipeline:
             ch.trace += traced("loops", step2[c], loops[c])
             # the 1-loop candidates of step 1 keep their probes' results
             known = [(p, mt) for p, mt, _ in step1[c]] + [(p, mt) for p, mt, _ in step2[c]]
-            ch.p, ch.p_score, ch.margin = tuning.best_with_margin(known, loops[c], m)
+            ch.p, ch.p_score, ch.margin = tuning.best_with_margin(known, allowed(c, "loops", known, loops[c]), m)
         if spec.beta_grid:
             step3 = wave("beta", {c: tuning.beta_candidates(choices[c].p, spec.beta_grid) for c in chains})
             if step3 is None:
@@ -359,9 +371,14 @@ class Pipeline:
             for c in chains:
                 ch = choices[c]
                 ch.trace += [_trace("beta", *e) for e in step3[c]]
-                nu, nu_score = tuning.best([(p, m) for p, m, _ in step3[c]])
+                known = [(p, mt) for p, mt, _ in step3[c]]
+                kept = {tuning.relax_key(p) for p in allowed(c, "beta", known, [p for p, _ in known])}
+                nu, nu_score = tuning.best([(p, mt) for p, mt in known if tuning.relax_key(p) in kept])
                 ch.nu, ch.nu_reason = tuning.viscous_decision(ch.p_score, nu, nu_score, spec.viscous_min_gain)
         for c, ch in choices.items():
+            ch.guard = "; ".join(notes[c]) if g is not None else "no guard asked"
+            if g is not None and not ch.guard:
+                ch.guard = f"every choice within {g:g}x"
             self.echo(
                 f"[tune] {c[0]} {c[1]} {c[2]}: loops={ch.p.loops} alpha={ch.p.alpha:g}"
                 + (f" beta={ch.nu.beta:g}" if ch.nu else "")
@@ -446,6 +463,7 @@ class Pipeline:
                     "nu_reason": ch.nu_reason,
                     "margin": ch.margin,
                     "alpha_limit": ch.alpha_limit,
+                    "guard": ch.guard,
                     "trace": ch.trace,
                 }
             )
@@ -456,6 +474,7 @@ class Pipeline:
             "models": list(spec.models),
             "tune_models": list(spec.tune_models),
             "alpha_margin": spec.alpha_margin,
+            "metric_guard": spec.metric_guard,
             "n_steps": {s: spec.n_steps(s) for s in spec.scenes},
             "rows": out_rows,
             "tuning": tuned,

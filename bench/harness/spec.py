@@ -27,6 +27,7 @@ KEYS = {
     "beta_grid",
     "viscous_min_gain",
     "alpha_margin",
+    "metric_guard",
     "valid_trajs",
     "test_trajs",
     "metric_stride",
@@ -78,6 +79,9 @@ class Spec:
     # a folder of LagrangeBench checkpoints used instead of the matching baseline trainings
     # (bench.harness.pretrained); None: every model is trained
     pretrained: str | None = None
+    # no choice with a validation MSE, Sinkhorn or MSE_Ekin above metric_guard x the unrelaxed
+    # model's (bench.harness.tuning.guarded); None: the paper's recipe, no guard
+    metric_guard: float | None = None
 
     def scene(self, name: str) -> Scene:
         return SCENES[name]
@@ -170,6 +174,9 @@ def load_benchmark_spec(
         beta_grid=beta,
         viscous_min_gain=_number(block, "viscous_min_gain", float, where, 0.01, minimum=0),
         alpha_margin=_number(block, "alpha_margin", float, where, 1.0, minimum=1),
+        metric_guard=None
+        if block.get("metric_guard") is None
+        else _number(block, "metric_guard", float, where, None, minimum=1),
         valid_trajs=_number(block, "valid_trajs", int, where, -1, minimum=-1),
         test_trajs=_number(block, "test_trajs", int, where, -1, minimum=-1),
         metric_stride=_number(block, "metric_stride", int, where, 10, minimum=1),

@@ -103,6 +103,60 @@ def best_with_margin(
     return p, s, f"not met: {margin:g}x alpha diverges for every surviving configuration"
 
 
+GUARD_METRICS = (("mse", "MSE"), ("sinkhorn", "Sinkhorn"), ("ekin", "MSE_Ekin"))
+
+
+def excess(metrics: dict[str, Any], reference: dict[str, Any]) -> tuple[float, str]:
+    """(the largest ratio of a guarded metric over the unrelaxed model's, that metric's name); 0
+    where the reference has no finite positive value to compare with (a diverged unrelaxed model)."""
+    worst, name = 0.0, ""
+    if not survived(reference):
+        return worst, name
+    for key, label in GUARD_METRICS:
+        ref = (reference.get(key) or {}).get("mean")
+        v = (metrics.get(key) or {}).get("mean")
+        if ref is None or v is None or not (math.isfinite(ref) and ref > 0):
+            continue
+        r = v / ref if math.isfinite(v) else math.inf
+        if r > worst:
+            worst, name = r, label
+    return worst, name
+
+
+def guarded(
+    results: Sequence[tuple[RelaxParams, dict[str, Any]]],
+    candidates: Sequence[RelaxParams],
+    reference: dict[str, Any] | None,
+    factor: float | None,
+) -> tuple[list[RelaxParams], str]:
+    """(the candidates the metric guard allows, what Table 3 says of it): no configuration whose
+    validation MSE, Sinkhorn or MSE_Ekin is more than `factor` x the unrelaxed model's (a selection
+    score that is a mean of logs would otherwise buy a decade less Sinkhorn with a decade more
+    E_kin error). Where every surviving candidate breaks it, the one with the smallest excess is
+    kept alone, and the note names it. No guard (factor None) or no reference: all candidates."""
+    if factor is None or reference is None:
+        return list(candidates), ""
+    by = {relax_key(p): m for p, m in results}
+    alive = [(p, by[relax_key(p)]) for p in candidates if relax_key(p) in by and survived(by[relax_key(p)])]
+    if not survived(reference):
+        return list(candidates), "no guard: the unrelaxed model diverged"
+    within = [p for p, m in alive if excess(m, reference)[0] <= factor]
+    if not alive:
+        return list(candidates), ""
+    if len(within) == len(alive):
+        return within, f"all within {factor:g}x"
+    if within:
+        out = [
+            f"{p.label()} ({excess(m, reference)[0]:.2g}x {excess(m, reference)[1]})"
+            for p, m in alive
+            if p not in within
+        ]
+        return within, f"{len(alive) - len(within)} of {len(alive)} beyond {factor:g}x: " + ", ".join(out)
+    p, m = min(alive, key=lambda e: excess(e[1], reference)[0])
+    r, name = excess(m, reference)
+    return [p], f"every surviving configuration beyond {factor:g}x; kept the least ({p.label()}, {r:.2g}x {name})"
+
+
 def largest_surviving_alpha(
     results: Sequence[tuple[RelaxParams, dict[str, Any]]], loops: int
 ) -> tuple[float | None, bool]:

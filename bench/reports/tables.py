@@ -266,6 +266,7 @@ def table3(results: dict[str, Any]) -> Table:
             "stability margin": t.get("margin") or "",
             "largest surviving α (1 loop)": _alpha_limit_value(t.get("alpha_limit")),
             "largest surviving α, note": t.get("alpha_limit") or "",
+            "metric guard": t.get("guard") or "",
             "viscous step": t["nu_reason"],
             "grid edge": "" if edges == "—" else edges,
         }
@@ -278,6 +279,7 @@ def table3(results: dict[str, Any]) -> Table:
             "paper (loops / α / β)": paper_s,
             "stability margin": t.get("margin") or "—",
             "largest surviving α (1 loop)": t.get("alpha_limit") or "—",
+            "metric guard": t.get("guard") or "—",
             "viscous step": t["nu_reason"],
             "grid edge": edges,
         }
@@ -296,6 +298,7 @@ def table3(results: dict[str, Any]) -> Table:
             "stability margin",
             "largest surviving α (1 loop)",
             "largest surviving α, note",
+            "metric guard",
             "viscous step",
             "grid edge",
         ],
@@ -308,6 +311,7 @@ def table3(results: dict[str, Any]) -> Table:
             "paper (loops / α / β)",
             "stability margin",
             "largest surviving α (1 loop)",
+            "metric guard",
             "viscous step",
             "grid edge",
         ],
@@ -324,7 +328,14 @@ def table3(results: dict[str, Any]) -> Table:
         "too (probes beyond the grid are run for this, never chosen); 'not met' where no surviving "
         "configuration has that margin. Largest surviving α: every α up to it, at 1 loop, kept the "
         "validation rollouts alive, the stability limit as the validation split shows it. "
-        "Grid edge: the choice is the largest (or smallest) value tried, so one beyond the grid "
+        + (
+            f"Metric guard: no configuration whose validation MSE, Sinkhorn or MSE_Ekin is above "
+            f"{results['metric_guard']:g}x the unrelaxed model's is chosen (the score alone would trade "
+            "one metric for another); the column names those it excluded. "
+            if results.get("metric_guard")
+            else "No metric guard (the paper's recipe). "
+        )
+        + "Grid edge: the choice is the largest (or smallest) value tried, so one beyond the grid "
         "may score better; widen the preset's grid in experiments/benchmark.yaml to find out.",
     )
 
