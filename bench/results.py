@@ -2,7 +2,7 @@
 
     from bench import results
     per_step = results.load("cpu")        # one row per (run, trajectory, metric, step)
-    cells = results.summary("cpu")        # one row per (table row, metric): mean, quantiles, divergence
+    cells = results.summary("cpu")        # one row per (table row, seed, metric): mean, quantiles, divergence
 
 `source` is a preset name (read from REPORTS/<preset>/results.json), a reports folder of one
 preset, or a results.json file. The per-step frame reads each evaluated run's metrics.csv from the
@@ -20,7 +20,7 @@ import pandas as pd
 
 # the metrics of the paper's Tables 1-2 and of the extended table, in table order
 METRICS = ("mse", "sinkhorn", "ekin", "mse_fluid", "rho_mae", "dirichlet", "chamfer")
-ROW_COLUMNS = ["scene", "model", "variant", "label", "relax_kind", "loops", "alpha", "beta", "split", "key"]
+ROW_COLUMNS = ["scene", "model", "variant", "label", "relax_kind", "loops", "alpha", "beta", "split", "seed", "key"]
 SUMMARY_COLUMNS = [
     *ROW_COLUMNS,
     "n_steps",
@@ -98,6 +98,15 @@ def _as_results(source, reports_dir) -> dict[str, Any]:
     return source if isinstance(source, dict) else load_results(source, reports_dir)
 
 
+def replicate_runs(row: dict[str, Any]) -> list[dict[str, Any]]:
+    """The runs of one table row, one per training seed (seed 0 first): the row itself with each
+    replicate's seed, key, status and summary. A row of a one-seed chain is its own one run."""
+    reps = row.get("replicates")
+    if not reps:
+        return [{**row, "seed": row.get("seed", 0)}]
+    return [{**row, **{k: rep.get(k) for k in ("seed", "key", "status", "summary")}} for rep in reps]
+
+
 def _row_fields(r: dict[str, Any]) -> dict[str, Any]:
     relax = r.get("relax") or {}
     return {
@@ -110,6 +119,7 @@ def _row_fields(r: dict[str, Any]) -> dict[str, Any]:
         "alpha": relax.get("alpha", 0.0),
         "beta": relax.get("beta", 0.0),
         "split": (r.get("summary") or {}).get("split", "test"),
+        "seed": r.get("seed", 0),
         "key": r.get("key"),
     }
 
@@ -119,14 +129,14 @@ def _nan(v) -> float:
 
 
 def summary(source: str | Path | dict = "cpu", reports_dir: str | Path = "reports") -> pd.DataFrame:
-    """One row per (table row, metric) of the test evaluations: the mean over trajectories of the
+    """One row per (table row, training seed, metric) of the test evaluations: the mean over trajectories of the
     time means over the horizon, std, 0.25/0.75 quantiles, n trajectories with a value, and the
     divergence (n_diverged of n_trajectories, first_diverged: the earliest diverged step). A run
     that did not finish gives one row per metric with status != "done" and NaN values."""
     results = _as_results(source, reports_dir)
     n_steps = results.get("n_steps", {})
     records = []
-    for r in results["rows"]:
+    for r in (run for row in results["rows"] for run in replicate_runs(row)):
         base = _row_fields(r)
         s = r.get("summary") if r.get("status") == "done" else None
         base["n_steps"] = (s or {}).get("n_steps", n_steps.get(r["scene"]))
@@ -178,7 +188,7 @@ def load(
     results = _as_results(source, reports_dir)
     root = runs_folder(results, runs_dir) / "store"
     frames = []
-    for r in results["rows"]:
+    for r in (run for row in results["rows"] for run in replicate_runs(row)):
         if r.get("status") != "done" or not r.get("key"):
             continue
         f = root / r["key"] / "metrics.csv"

@@ -740,3 +740,84 @@ def test_solver_timing_refuses_an_empty_measurement():
 
     with pytest.raises(ValueError, match="frames >= 1"):
         solver_timing("tgv2d", "tiny", frames=0)
+
+
+def _seeded(res, metric, per_seed, row_index):
+    """Give results row `row_index` one run per training seed, `metric`'s mean per seed as given."""
+    row = res["rows"][row_index]
+    runs = []
+    for seed, v in enumerate(per_seed):
+        s = json.loads(json.dumps(row["summary"]))
+        s["metrics"][metric]["mean"] = v
+        runs.append({"seed": seed, "key": f"{row['key']}{seed}", "status": "done", "summary": s})
+    row["replicates"] = runs
+    row["key"], row["summary"] = runs[0]["key"], runs[0]["summary"]
+    return runs
+
+
+def test_training_seeds_are_replicates_of_every_row_and_seed_0_keeps_its_keys(tmp_path):
+    from bench.harness.pipeline import Pipeline
+
+    spec = load_benchmark_spec("tiny", scenes=["rpf2d"])
+    assert spec.seeds == 1 and spec.seed_list == (0,)
+    one = Pipeline(spec, tmp_path / "runs", tmp_path / "data", echo=lambda _: None)
+    three = Pipeline(dataclasses.replace(spec, seeds=3), tmp_path / "runs", tmp_path / "data", echo=lambda _: None)
+    assert three.seeds("rpf2d", "gns", "g") == (0, 1, 2)
+    # seed 0 is the one-seed chain's training and test run, key for key
+    assert three.train_task("rpf2d", "gns", "g", 0)["key"] == one.train_task("rpf2d", "gns", "g")["key"]
+    relax = RelaxParams(3, 0.01)
+    assert (
+        three.eval_task("rpf2d", "gns", "g", "test", relax, "", seed=0)["key"]
+        == one.eval_task("rpf2d", "gns", "g", "test", relax, "")["key"]
+    )
+    tasks = [three.train_task("rpf2d", "gns", "g", s) for s in three.seeds("rpf2d", "gns", "g")]
+    assert len({t["key"] for t in tasks}) == 3 and [t["config"]["train_config"]["seed"] for t in tasks] == [0, 1, 2]
+    assert tasks[1]["checkpoints"].split("/")[-1].startswith("rpf2d_gns_g_s1-")
+    evals = {three.eval_task("rpf2d", "gns", "g", "test", relax, "", seed=s)["key"] for s in (0, 1, 2)}
+    assert len(evals) == 3
+    # `bench plan` lists each seed's training and test run
+    runs = [e["run"] for e in plan(dataclasses.replace(spec, seeds=3), tmp_path / "runs", tmp_path / "data")]
+    assert sum(r.startswith("train rpf2d") and "seed 2" in r for r in runs) == 2  # baseline and _g
+    assert sum(r.startswith("test rpf2d GNS_g ") and r.endswith("seed 1") for r in runs) == 1
+    # a model imported from LagrangeBench has no replicates (its seeds would not be that model)
+    three.pretrained = {("rpf2d", "gns"): tmp_path}
+    assert three.seeds("rpf2d", "gns", "baseline") == (0,) and three.seeds("rpf2d", "gns", "g") == (0, 1, 2)
+    with pytest.raises(ValueError, match="seeds"):
+        bad = tmp_path / "spec.yaml"
+        bad.write_text(
+            "presets:\n  tiny:\n    alpha_grid: [0.01]\n    loops_grid: [3]\n    beta_grid: []\n    seeds: 0\n"
+        )
+        load_benchmark_spec("tiny", bad)
+
+
+def test_tables_show_the_spread_over_seeds_and_the_verdict_judges_seeds():
+    from bench import results as tidy
+    from bench.reports.tables import model_table, ratio_table
+
+    res = _results()
+    _seeded(res, "sinkhorn", [2e-6, 4e-6, 3e-6], 0)  # GNS
+    _seeded(res, "sinkhorn", [2e-8, 8e-8, 3e-8], 1)  # GNS_p: log ratios -2, -1.70, -2
+    cells = tidy.summary(res)
+    assert sorted(cells[(cells.metric == "sinkhorn") & (cells.label == "GNS")]["seed"]) == [0, 1, 2]
+    t1 = model_table(res, "gns")
+    shown = {r[1]: r for r in t1.rows}
+    assert shown["GNS"][4] == "3.0e-06 ± 1.0e-06" and shown["GNS"][3] == "1.0e-03 ± 0.0e+00"
+    assert t1.data.loc[0, "Sinkhorn sd"] == pytest.approx(1e-6) and t1.data.loc[0, "seeds"] == 3
+    assert "the mean over seeds" in t1.notes
+    pvo = ratio_table(res)
+    row = {(r[1], r[2]): r for r in pvo.rows}[("GNS_p / GNS", "Sinkhorn")]
+    logs = [math.log10(a / b) for a, b in zip([2e-8, 8e-8, 3e-8], [2e-6, 4e-6, 3e-6])]
+    mean = sum(logs) / 3
+    sd = math.sqrt(sum((v - mean) ** 2 for v in logs) / 2)
+    assert row[3] == f"{1.7e-8 / 5.4e-7:.2f}"  # the paper's
+    assert row[4] == f"{(13e-8 / 3) / 3e-6:.2f}" and row[5] == f"{sd:.2f} (3)"
+    assert row[6] == "reproduced" and "replicates are the training seeds" in pvo.notes
+    # one seed's baseline diverged, the relaxed runs all held: the stability claim, with the step
+    res["rows"][0]["replicates"][1]["summary"]["metrics"]["diverged"] = {
+        "count": 1,
+        "first_step": 9,
+        "n_trajectories": 4,
+    }
+    row = {(r[1], r[2]): r for r in ratio_table(res).rows}[("GNS_p / GNS", "Sinkhorn")]
+    assert row[6] == "reproduced (stability) (variant held, baseline 9)"
+    assert "diverged@9 (1/12)" in {r[1]: r for r in model_table(res, "gns").rows}["GNS"][4]

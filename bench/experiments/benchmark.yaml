@@ -19,6 +19,10 @@
 # g x the unrelaxed model's (the score, a mean of logs, would otherwise buy less Sinkhorn with more
 # E_kin error); where every surviving one breaks it, the least excess is kept and Table 3 says so.
 # The paper's recipe has none (null).
+# seeds n: every (scene, model, variant) is trained with seeds 0..n-1 and every table row is
+# evaluated on each (tuning on seed 0 alone, as the paper tuned once); the tables show the mean
+# over seeds +- their standard deviation, and paper_vs_ours judges the per-seed ratios. Each seed
+# costs a training and a test evaluation per row: 3 seeds triple the train and evaluate stages.
 # pretrained: a folder of LagrangeBench 0.2.0 checkpoints (e.g. its published GNS-10-128 and
 # SEGNN-10-64 with the paper datasets, downloaded outside bench), imported instead of trained for
 # the (scene, model) pairs found there (`--pretrained DIR` on the command line does the same).

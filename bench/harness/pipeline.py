@@ -101,12 +101,19 @@ class Pipeline:
     def generate_task(self, scene: str) -> dict[str, Any]:
         return make_task("generate", {"scene": scene, "preset": self.spec.preset}, data_dir=self.data_dir)
 
-    def train_task(self, scene: str, model: str, variant: str) -> dict[str, Any]:
-        """The training of (scene, model, variant), or its import where --pretrained has it."""
+    def seeds(self, scene: str, model: str, variant: str) -> tuple[int, ...]:
+        """The training seeds of (scene, model, variant): the spec's, or seed 0 alone for a model
+        imported with --pretrained (its replicates would not be the same model)."""
+        if variant == "baseline" and (scene, model) in self.pretrained:
+            return (0,)
+        return self.spec.seed_list
+
+    def train_task(self, scene: str, model: str, variant: str, seed: int = 0) -> dict[str, Any]:
+        """The training of (scene, model, variant) with `seed`, or its import where --pretrained has it."""
         from bench.train.recipes import train_config
 
         ds = self.dataset(scene)
-        source = self.pretrained.get((scene, model)) if variant == "baseline" else None
+        source = self.pretrained.get((scene, model)) if variant == "baseline" and seed == 0 else None
         if source is not None:
             task = make_task(
                 "import",
@@ -127,6 +134,7 @@ class Pipeline:
             )
             return task
         config = train_config(self.spec.preset, model, scene, variant=variant).to_dict()
+        config["seed"] = seed
         task = make_task(
             "train",
             {
@@ -139,8 +147,9 @@ class Pipeline:
             },
             dataset=ds,
         )
+        replicate = f"_s{seed}" if seed else ""
         task["checkpoints"] = str(
-            self.runs_dir / "train" / self.spec.preset / f"{scene}_{model}_{variant}-{task['key'][:8]}"
+            self.runs_dir / "train" / self.spec.preset / f"{scene}_{model}_{variant}{replicate}-{task['key'][:8]}"
         )
         return task
 
@@ -163,8 +172,9 @@ class Pipeline:
         purpose: str,
         n_trajs: int | None = None,
         keep_positions: bool = False,
+        seed: int = 0,
     ) -> dict[str, Any]:
-        train = self.train_task(scene, model, variant)
+        train = self.train_task(scene, model, variant, seed)
         rec = self.store.get(train["key"])
         checkpoint = rec.result.get("checkpoint") if rec is not None and rec.status == "done" else None
         if n_trajs is None:
@@ -242,9 +252,12 @@ class Pipeline:
         if any(o["status"] != "done" for o in gen.values()):
             raise StageFailed("dataset generation failed; see `bench runs --status failed`")
         trainings = sorted(spec.trainings(), key=lambda t: -self.train_cost_s(*t))
+        trainings = [(*t, seed) for t in trainings for seed in self.seeds(*t)]
         train_tasks = [self.train_task(*t) for t in trainings]
         self.run_stage(
-            "train", train_tasks, est_s={task["key"]: self.train_cost_s(*t) for t, task in zip(trainings, train_tasks)}
+            "train",
+            train_tasks,
+            est_s={task["key"]: self.train_cost_s(*t[:3]) for t, task in zip(trainings, train_tasks)},
         )
         choices = self.tune()
         results = self.evaluate_test_rows(choices)
@@ -261,11 +274,11 @@ class Pipeline:
         """Per training: steps, wall time, best validation MSE over its validation rollouts, the
         learning curve, and how its validation rollouts (no relaxation) fared over the horizon."""
         out = []
-        for t in self.spec.trainings():
-            rec = self.store.get(self.train_task(*t)["key"])
+        for t, seed in [(t, seed) for t in self.spec.trainings() for seed in self.seeds(*t)]:
+            rec = self.store.get(self.train_task(*t, seed)["key"])
             r = rec.result if rec is not None and rec.status == "done" else {}
             config = r.get("train_config") or train_config_dict(self.spec.preset, *t)
-            valid = (self.baseline_valid or {}).get(t) or {}
+            valid = ((self.baseline_valid or {}).get(t) or {}) if seed == 0 else {}
             div = valid.get("diverged") or {}
             imported = " (LagrangeBench)" if r.get("imported_from") else ""
             out.append(
@@ -273,6 +286,7 @@ class Pipeline:
                     "scene": t[0],
                     "model": t[1],
                     "variant": t[2],
+                    "seed": seed,
                     "status": rec.status if rec else "missing",
                     "architecture": f"{t[1].upper()}-{config['num_mp_steps']}-{config['latent_size']}{imported}",
                     "imported_from": r.get("imported_from"),
@@ -405,11 +419,16 @@ class Pipeline:
                     relax = self.relax_for(row, choices)
                     if relax is None:
                         continue  # a _nu row where tuning kept no viscous term
-                    t = self.eval_task(
-                        scene, model, row.variant, "test", relax, f"test:{row.label}", keep_positions=True
-                    )
-                    tasks.append(t)
-                    rows.append((row, relax, t["key"]))
+                    keys = []
+                    for seed in self.seeds(scene, model, row.variant):
+                        purpose = f"test:{row.label}" + (f":s{seed}" if seed else "")
+                        # positions kept for seed 0's run, whose run page and animation the report shows
+                        t = self.eval_task(
+                            scene, model, row.variant, "test", relax, purpose, keep_positions=seed == 0, seed=seed
+                        )
+                        tasks.append(t)
+                        keys.append((seed, t["key"]))
+                    rows.append((row, relax, keys))
         timing, timing_tasks = [], []
         for scene in spec.timing_scenes():
             for model in spec.models:
@@ -429,23 +448,27 @@ class Pipeline:
             if outcomes.get(t["key"], {}).get("status") == "done"
         }
         out_rows = []
-        for row, relax, key in rows:
-            o = outcomes.get(key, {})
-            summary = o.get("result") if o.get("status") == "done" else None
-            out_rows.append(
-                {
-                    "scene": row.scene,
-                    "model": row.model,
-                    "variant": row.variant,
-                    "relax_kind": row.relax,
-                    "label": row.label,
-                    "relax": asdict(relax),
-                    "key": key,
-                    "dataset": str(self.dataset(row.scene)),
-                    "status": o.get("status", "missing"),
-                    "summary": summary,
-                }
-            )
+        for row, relax, keys in rows:
+            runs = []
+            for seed, key in keys:
+                o = outcomes.get(key, {})
+                summary = o.get("result") if o.get("status") == "done" else None
+                runs.append({"seed": seed, "key": key, "status": o.get("status", "missing"), "summary": summary})
+            entry = {
+                "scene": row.scene,
+                "model": row.model,
+                "variant": row.variant,
+                "relax_kind": row.relax,
+                "label": row.label,
+                "relax": asdict(relax),
+                "key": runs[0]["key"],
+                "dataset": str(self.dataset(row.scene)),
+                "status": runs[0]["status"],
+                "summary": runs[0]["summary"],
+            }
+            if len(runs) > 1:  # the training seeds' runs, seed 0's first (its fields are the row's own)
+                entry["replicates"] = runs
+            out_rows.append(entry)
         out_timing = []
         for scene, model, loops, key in timing:
             o = outcomes.get(key, {})
@@ -475,6 +498,7 @@ class Pipeline:
             "tune_models": list(spec.tune_models),
             "alpha_margin": spec.alpha_margin,
             "metric_guard": spec.metric_guard,
+            "seeds": spec.seeds,
             "n_steps": {s: spec.n_steps(s) for s in spec.scenes},
             "rows": out_rows,
             "tuning": tuned,

@@ -41,8 +41,8 @@ def plan(spec: Spec, runs_dir="runs", data_dir="datasets") -> list[dict[str, Any
                 "est_s": cost.generate_s(s, spec.preset),
             }
         )
-    for s, m, v in spec.trainings():
-        t = pipe.train_task(s, m, v)
+    for s, m, v, seed in [(*t, seed) for t in spec.trainings() for seed in pipe.seeds(*t)]:
+        t = pipe.train_task(s, m, v, seed)
         if t["kind"] == "import":
             entries.append(
                 {
@@ -60,7 +60,8 @@ def plan(spec: Spec, runs_dir="runs", data_dir="datasets") -> list[dict[str, Any
             {
                 "stage": "train",
                 "run": f"train {s} {m.upper()}-{c['num_mp_steps']}-{c['latent_size']} {v} "
-                f"({c['step_max']} steps){note}",
+                + (f"seed {seed} " if seed else "")
+                + f"({c['step_max']} steps){note}",
                 "key": t["key"],
                 "status": status(t["key"]),
                 "est_s": cost.train_s(s, spec.preset, m, c),
@@ -132,23 +133,25 @@ def plan(spec: Spec, runs_dir="runs", data_dir="datasets") -> list[dict[str, Any
                 )
                 if choices is not None and relax is None:
                     continue  # a _nu row where tuning kept no viscous term (as `bench run all` skips it)
-                key = (
-                    pipe.eval_task(s, m, row.variant, "test", relax, "", keep_positions=True)["key"]
-                    if relax is not None
-                    else None
-                )
-                entries.append(
-                    {
-                        "stage": "evaluate",
-                        "run": f"test {s} {row.label}"
-                        + (f" {relax.label()}" if relax is not None and row.relax != "none" else ""),
-                        "key": key,
-                        "status": status(key) if key else "after tuning",
-                        "est_s": eval_cost(
-                            s, m, row.variant, relax.loops if relax is not None else 3, spec.test_trajs, "test"
-                        ),
-                    }
-                )
+                for seed in pipe.seeds(s, m, row.variant):
+                    key = (
+                        pipe.eval_task(s, m, row.variant, "test", relax, "", keep_positions=seed == 0, seed=seed)["key"]
+                        if relax is not None
+                        else None
+                    )
+                    entries.append(
+                        {
+                            "stage": "evaluate",
+                            "run": f"test {s} {row.label}"
+                            + (f" {relax.label()}" if relax is not None and row.relax != "none" else "")
+                            + (f" seed {seed}" if seed else ""),
+                            "key": key,
+                            "status": status(key) if key else "after tuning",
+                            "est_s": eval_cost(
+                                s, m, row.variant, relax.loops if relax is not None else 3, spec.test_trajs, "test"
+                            ),
+                        }
+                    )
     for s in spec.timing_scenes():
         for m in spec.models:
             c = train_config(spec.preset, m, s).to_dict()

@@ -33,6 +33,7 @@ KEYS = {
     "metric_stride",
     "timing_loops",
     "scenes",
+    "seeds",
     "workers",
     "pretrained",
 }
@@ -82,6 +83,9 @@ class Spec:
     # no choice with a validation MSE, Sinkhorn or MSE_Ekin above metric_guard x the unrelaxed
     # model's (bench.harness.tuning.guarded); None: the paper's recipe, no guard
     metric_guard: float | None = None
+    # training seeds per (scene, model, variant): the replicates every table row is evaluated on
+    # (tuning runs on seed 0 alone, as the paper tuned once); 1: one training per model
+    seeds: int = 1
 
     def scene(self, name: str) -> Scene:
         return SCENES[name]
@@ -94,6 +98,10 @@ class Spec:
 
     def trainings(self) -> list[tuple[str, str, str]]:
         return [(s, m, v) for s in self.scenes for m in self.models for v in self.variants(s)]
+
+    @property
+    def seed_list(self) -> tuple[int, ...]:
+        return tuple(range(self.seeds))
 
     def chains(self) -> list[tuple[str, str, str]]:
         """(scene, model, variant) tuned with the three-step recipe: the baseline model of every
@@ -182,6 +190,7 @@ def load_benchmark_spec(
         metric_stride=_number(block, "metric_stride", int, where, 10, minimum=1),
         timing_loops=_seq(block, "timing_loops", int, where, (0, 1, 3, 5), minimum=0),
         workers=_number(block, "workers", int, where, 1, minimum=1),
+        seeds=_number(block, "seeds", int, where, 1, minimum=1),
         pretrained=str(pretrained) if pretrained is not None else _pretrained(block, where),
     )
 

@@ -22,7 +22,7 @@ from bench.harness import solver_timing
 from bench.harness.spec import MODEL_LABEL
 from bench.reports import verdict as verdict_rule
 from bench.reports.paper_numbers import TABLE3, TABLE4, paper_values
-from bench.results import summary
+from bench.results import replicate_runs, summary
 
 # MSE_n: the time mean of the per-step MSE over the n steps the preset rolls out (the paper's
 # MSE_400 at paper scale; n is the scene's horizon, given in each row)
@@ -150,24 +150,48 @@ def _int_or_none(v) -> int | None:
     return None if v is None or pd.isna(v) else int(v)
 
 
+def _seed_cells(g: pd.DataFrame) -> tuple[pd.Series, dict[str, tuple[float, float, int]]]:
+    """One table row's cells over its training seeds: (the divergence and status of all its runs
+    together, {metric: (mean over seeds of the seeds' means, their standard deviation, seeds)})."""
+    first = g.iloc[0].copy()
+    runs = g.drop_duplicates("seed")
+    not_done = runs[runs["status"] != "done"]
+    if len(not_done):
+        first["status"] = not_done.iloc[0]["status"]
+    if len(runs) > 1 and not len(not_done):
+        first["n_diverged"] = runs["n_diverged"].sum()
+        first["n_trajectories"] = runs["n_trajectories"].sum()
+        first["first_diverged"] = runs["first_diverged"].min()
+    values = {}
+    for m, gm in g.groupby("metric", sort=False):
+        v = gm["mean"].astype(float)
+        sd = float(v.std(ddof=1)) if len(v) > 1 else float("nan")
+        values[m] = (float(v.mean()), sd, len(v))
+    return first, values
+
+
 def model_table(results: dict[str, Any], model: str, metrics=TABLE_METRICS, name=None, title=None) -> Table:
-    """One row per evaluated variant of `model`: the metrics' means over the test trajectories;
+    """One row per evaluated variant of `model`: the metrics' means over the test trajectories
+    (with several training seeds: the mean over seeds of those means, ± their standard deviation);
     the CSV adds status, diverged trajectories (of how many) and the first diverged step."""
     cells = summary(results)
     cells = cells[cells["model"] == model]
     rows = {(r["scene"], r["label"]): r for r in _rows_of(results, model)}
+    seeded = bool(len(cells)) and cells.groupby(["scene", "label"])["seed"].nunique().max() > 1
     records = []
     for (scene, label), g in cells.groupby(["scene", "label"], sort=False):
-        by_metric = {m: g[g["metric"] == m].iloc[0] for m in g["metric"]}
-        first = g.iloc[0]
+        first, by_metric = _seed_cells(g)
         n = _steps(results, scene)
         done = first["status"] == "done"
         data = {"Scene": SCENE_LABEL[scene], "Model": label, "n": _int_or_none(n)}
         shown = {"Scene": SCENE_LABEL[scene], "Model": label, "n": str(n) if n is not None else "?"}
         for m, head in metrics:
-            c = by_metric.get(m)
-            data[head] = c["mean"] if c is not None and done else float("nan")
-            shown[head] = first["status"] if not done else fmt(data[head]) + _flag(first)
+            mean, sd, n_seeds = by_metric.get(m, (float("nan"), float("nan"), 0))
+            data[head] = mean if done else float("nan")
+            spread = f" ± {fmt(sd)}" if n_seeds > 1 and done else ""
+            shown[head] = first["status"] if not done else fmt(data[head]) + spread + _flag(first)
+            if seeded:
+                data[f"{head} sd"] = sd if done else float("nan")
         # a diverged run's MSE_n covers fewer steps than the reference: no ratio
         skill = None if _flag(first) else mse_over_still(rows.get((scene, label)))
         data[STILL_HEAD] = skill if skill is not None and done else float("nan")
@@ -180,10 +204,21 @@ def model_table(results: dict[str, Any], model: str, metrics=TABLE_METRICS, name
                 "first diverged step": _int_or_none(first["first_diverged"]),
             }
         )
+        if seeded:
+            data["seeds"] = int(g["seed"].nunique())
         records.append((data, shown))
     heads = ["Scene", "Model", "n", *[h for _, h in metrics], STILL_HEAD]
-    data, display = frames(records, [*heads, "status", "diverged", "trajectories", "first diverged step"], heads)
+    extra = [*[f"{h} sd" for _, h in metrics], "seeds"] if seeded else []
+    data, display = frames(
+        records, [*heads, "status", "diverged", "trajectories", "first diverged step", *extra], heads
+    )
     n = {"gns": 1, "segnn": 2}[model]
+    seeds_note = (
+        " With several training seeds per model: the mean over seeds of those means ± the standard deviation "
+        "over seeds; diverged counts the trajectories of every seed."
+        if seeded
+        else ""
+    )
     return Table(
         name or f"table{n}",
         title or f"Table {n}: {MODEL_LABEL[model]} at preset `{results['preset']}`",
@@ -191,7 +226,7 @@ def model_table(results: dict[str, Any], model: str, metrics=TABLE_METRICS, name
         display,
         "Means over the test trajectories of the time means over the n rollout steps of the preset "
         "(MSE_n; the paper's MSE_400 at paper scale); MSE over all particles and dimensions, E_kin "
-        "without the 1/2 (as the paper). " + STILL_NOTE,
+        "without the 1/2 (as the paper)." + seeds_note + " " + STILL_NOTE,
     )
 
 
@@ -205,7 +240,15 @@ STILL_NOTE = (
 
 
 def mse_over_still(row: dict[str, Any] | None) -> float | None:
-    """A result row's MSE_n over the standing-still MSE of its test chunks (None if either is missing)."""
+    """A result row's MSE_n over the standing-still MSE of its test chunks (None if either is
+    missing); with several training seeds, the mean over them (None if one is missing)."""
+    if row and row.get("replicates"):
+        each = [_mse_over_still_one(r) for r in replicate_runs(row)]
+        return None if any(v is None for v in each) else sum(each) / len(each)
+    return _mse_over_still_one(row)
+
+
+def _mse_over_still_one(row: dict[str, Any] | None) -> float | None:
     s = (row or {}).get("summary") or {}
     mse, still = (s.get("metrics") or {}).get("mse", {}).get("mean"), s.get("still_mse")
     if mse is None or not still or not math.isfinite(mse) or not math.isfinite(still):
@@ -398,12 +441,60 @@ BASE_STILL_HEAD = "baseline MSE_n / still"
 
 
 def _first_diverged(row: dict[str, Any] | None) -> int | None:
-    d = (((row or {}).get("summary") or {}).get("metrics") or {}).get("diverged") or {}
-    return d.get("first_step") if d.get("count") else None
+    """The earliest diverged step over the row's runs (every training seed), None if all held."""
+    steps = []
+    for run in replicate_runs(row) if row else []:
+        d = ((run.get("summary") or {}).get("metrics") or {}).get("diverged") or {}
+        if d.get("count"):
+            steps.append(d.get("first_step"))
+    return min(steps) if steps else None
+
+
+def _row_divergence_flag(row: dict[str, Any] | None) -> str:
+    """divergence_flag over every seed's run: the earliest step, diverged of all trajectories."""
+    runs = replicate_runs(row) if row else []
+    if len(runs) <= 1:
+        return divergence_flag((row or {}).get("summary"))
+    count = total = 0
+    for run in runs:
+        d = ((run.get("summary") or {}).get("metrics") or {}).get("diverged") or {}
+        count += d.get("count") or 0
+        total += d.get("n_trajectories") or 0
+    return f" diverged@{_first_diverged(row)} ({count}/{total})" if count else ""
 
 
 def _per_trajectory(row: dict[str, Any] | None, metric: str) -> list[float | None]:
     return list(((((row or {}).get("summary") or {}).get("metrics") or {}).get(metric) or {}).get("values") or [])
+
+
+def _per_seed(row: dict[str, Any] | None, metric: str) -> dict[int, float | None]:
+    """{seed: the seed's mean over test trajectories} of one table row."""
+    out = {}
+    for run in replicate_runs(row) if row else []:
+        out[run["seed"]] = (((run.get("summary") or {}).get("metrics") or {}).get(metric) or {}).get("mean")
+    return out
+
+
+def replicate_log_ratios(
+    variant: dict[str, Any] | None, baseline: dict[str, Any] | None, metric: str
+) -> tuple[list[float], str]:
+    """(our log ratios variant / baseline, what they are): per training seed both rows share when
+    there are two or more (the training's spread), else per test trajectory of the one seed."""
+    v, b = _per_seed(variant, metric), _per_seed(baseline, metric)
+    common = sorted(set(v) & set(b))
+    if len(common) > 1:
+        return verdict_rule.paired_log_ratios([v[k] for k in common], [b[k] for k in common]), "seeds"
+    return verdict_rule.paired_log_ratios(
+        _per_trajectory(variant, metric), _per_trajectory(baseline, metric)
+    ), "trajectories"
+
+
+def _seed_mean(row: dict[str, Any] | None, metric: str) -> float | None:
+    """The row's mean over its seeds of each seed's mean (None where one is missing or not finite)."""
+    values = list(_per_seed(row, metric).values())
+    if not values or any(x is None or not math.isfinite(x) for x in values):
+        return None
+    return sum(values) / len(values)
 
 
 # the paper's findings, each a set of (variant label suffix, metric, scenes) cells of paper_vs_ours
@@ -449,7 +540,7 @@ def finding_summary(cells: list[dict[str, Any]]) -> list[str]:
 def ratio_table(results: dict[str, Any]) -> Table:
     """variant / baseline per metric, the paper's next to ours, and the verdict of docs/verdict.md
     (with the single-run rule of earlier releases beside it)."""
-    records, counts, old_counts, cells = [], {}, {}, []
+    records, counts, old_counts, cells, levels = [], {}, {}, [], set()
     for model in results["models"]:
         paper = paper_values(model)
         ours = {(r["scene"], r["label"]): r for r in _rows_of(results, model)}
@@ -464,12 +555,11 @@ def ratio_table(results: dict[str, Any]) -> Table:
                 p_ratio = pv / pbv
                 o_ratio = None
                 if ob and ov and ob.get("summary") and ov.get("summary"):
-                    a = ov["summary"]["metrics"].get(metric, {}).get("mean")
-                    b = ob["summary"]["metrics"].get(metric, {}).get("mean")
-                    if a is not None and b and math.isfinite(a) and math.isfinite(b):
+                    a, b = _seed_mean(ov, metric), _seed_mean(ob, metric)
+                    if a is not None and b:
                         o_ratio = a / b
-                variant_flag = divergence_flag(ov.get("summary")) if ov else ""
-                base_flag = divergence_flag(ob.get("summary")) if ob else ""
+                variant_flag = _row_divergence_flag(ov)
+                base_flag = _row_divergence_flag(ob)
                 flag = variant_flag + (f" (baseline{base_flag})" if base_flag else "")
                 old = (
                     finding_verdict(p_ratio, o_ratio, bool(flag))
@@ -482,7 +572,8 @@ def ratio_table(results: dict[str, Any]) -> Table:
                 old_counts[old_category] = old_counts.get(old_category, 0) + 1
                 skill = None if base_flag else mse_over_still(ob)
                 g_skill = mse_over_still(g_row) if g_row is not None else None
-                replicates = verdict_rule.paired_log_ratios(_per_trajectory(ov, metric), _per_trajectory(ob, metric))
+                replicates, level = replicate_log_ratios(ov, ob, metric)
+                levels.add(level)
                 comparison = verdict_rule.Comparison(
                     paper_ratio=p_ratio,
                     log_ratios=replicates,
@@ -566,8 +657,12 @@ def ratio_table(results: dict[str, Any]) -> Table:
         + ". Below 1: the variant improves on the baseline. The verdict follows docs/verdict.md: paper "
         "effects of at least 2x are judged for direction and size, the paper's no-change cells (within "
         "10%) with the same 2x band, effects between 1.1x and 2x are 'below resolution'; our ratio's "
-        "replicates are the test trajectories paired with the baseline's (one training seed per model) "
-        "(spread: their standard deviation in log10, and how many); a baseline that diverges where the "
+        + (
+            "replicates are the training seeds, each seed's variant paired with the same seed's baseline "
+            if "seeds" in levels
+            else "replicates are the test trajectories paired with the baseline's (one training seed per model) "
+        )
+        + "(spread: their standard deviation in log10, and how many); a baseline that diverges where the "
         "variant holds reproduces the stability claim; 'inconclusive' where the baseline has not learnt "
         "the flow (MSE_n / still > 0.5), a _g training is 1.5x weaker than its baseline, or there is one "
         "replicate. Counts: "
