@@ -22,11 +22,11 @@ import pytest
 from bench.harness.store import RunStore
 
 BENCH = [sys.executable, "-m", "bench.cli"]
-PAPER_ROWS = {
-    "tgv2d": {"GNS", "GNS_p"},
-    "rpf2d": {"GNS", "GNS_g", "GNS_g,p"},
-    "ldc2d": {"GNS", "GNS_p"},
-    "tgv3d": {"GNS", "GNS_p"},
+PAPER_ROWS = {  # the paper's rows, and each tuned variant at the paper's own Table 3 setting
+    "tgv2d": {"GNS", "GNS_p", "GNS_p (paper's setting)"},
+    "rpf2d": {"GNS", "GNS_g", "GNS_g,p", "GNS_g,p,ν (paper's setting)"},
+    "ldc2d": {"GNS", "GNS_p", "GNS_p (paper's setting)"},
+    "tgv3d": {"GNS", "GNS_p", "GNS_p (paper's setting)"},
 }
 SCENES = ",".join(PAPER_ROWS)
 

@@ -34,8 +34,13 @@ def test_spec_derives_variants_chains_and_rows_from_the_scenes():
     assert ("dam2d", "gns", "baseline") in chains and ("dam2d", "gns", "g") in chains
     assert all(m == "gns" for _, m, _ in chains)  # tuned on GNS, reused for SEGNN
     labels = [r.label for r in spec.rows("rpf2d", "gns")]
-    assert labels == ["GNS", "GNS_g", "GNS_g,p", "GNS_g,p,ν"]
-    assert [r.label for r in spec.rows("tgv2d", "segnn")] == ["SEGNN", "SEGNN_p", "SEGNN_p,ν"]
+    assert labels == ["GNS", "GNS_g", "GNS_g,p", "GNS_g,p,ν", "GNS_g,p,ν (paper's setting)"]
+    assert [r.label for r in spec.rows("tgv2d", "segnn")] == [
+        "SEGNN",
+        "SEGNN_p",
+        "SEGNN_p,ν",
+        "SEGNN_p (paper's setting)",
+    ]
 
 
 def test_spec_errors_name_the_problem(tmp_path):
@@ -464,7 +469,10 @@ def test_ratio_table_reads_a_diverged_baseline_as_the_stability_claim():
     assert row[7].startswith("diverged") and "baseline diverged@7" in row[7]
     notes = tables["paper_vs_ours"].notes
     assert "reproduced (stability) 3" in notes and "diverged 3" in notes
-    assert "the relaxation keeps rollouts alive: 1 of 1 pairs" in notes
+    summary = tables["paper_vs_ours"].summary  # one line per finding, above the table
+    assert any(line.startswith("the relaxation keeps rollouts alive: 1 of 1 pairs") for line in summary)
+    md = tables["paper_vs_ours"].markdown()
+    assert md.index("- the relaxation keeps rollouts alive") < md.index("| Scene")
 
 
 def test_tables_from_results_json_round_trip(tmp_path):
@@ -538,7 +546,11 @@ def test_plan_lists_the_next_tuning_step_by_key_once_the_step_before_is_stored(t
         spec.loops_grid
     )
     assert [e["status"] for e in by_stage["tune beta"]] == ["after loops"] and "tune loops, beta" not in by_stage
-    assert {e["status"] for e in by_stage["evaluate"] if "_p" in e["run"]} == {"after tuning"}
+    tuned = [e for e in by_stage["evaluate"] if "_p" in e["run"] and "paper's setting" not in e["run"]]
+    assert tuned and {e["status"] for e in tuned} == {"after tuning"}
+    # the paper's own setting needs no tuning: listed with its key from the start
+    at_paper = [e for e in by_stage["evaluate"] if "paper's setting" in e["run"]]
+    assert at_paper and all(e["key"] and e["status"] == "pending" for e in at_paper)
 
 
 def test_cached_simulators_are_dropped_when_memory_mappings_crowd(monkeypatch):
@@ -821,3 +833,32 @@ def test_tables_show_the_spread_over_seeds_and_the_verdict_judges_seeds():
     row = {(r[1], r[2]): r for r in ratio_table(res).rows}[("GNS_p / GNS", "Sinkhorn")]
     assert row[6] == "reproduced (stability) (variant held, baseline 9)"
     assert "diverged@9 (1/12)" in {r[1]: r for r in model_table(res, "gns").rows}["GNS"][4]
+
+
+def test_every_tuned_variant_is_also_evaluated_at_the_papers_own_setting(tmp_path):
+    from bench.harness.pipeline import Pipeline
+    from bench.harness.spec import Row
+    from bench.paper_numbers import TABLE3
+    from bench.reports.tables import ratio_table
+
+    spec = load_benchmark_spec("tiny", scenes=["tgv2d", "rpf2d"])
+    labels = {s: [r.label for r in spec.rows(s, "gns")] for s in spec.scenes}
+    assert labels["tgv2d"][-1] == "GNS_p (paper's setting)"
+    # RPF 2D: the paper's 3 loops / 0.02 / beta 0.2 on the tuned _g variant, a viscous row
+    assert labels["rpf2d"][-1] == "GNS_g,p,ν (paper's setting)" and len(labels["rpf2d"]) == 5
+    pipe = Pipeline(spec, tmp_path / "runs", tmp_path / "data", echo=lambda _: None)
+    assert pipe.relax_for(Row("rpf2d", "gns", "g", "paper"), {}) == RelaxParams(*TABLE3["rpf2d"])
+    assert pipe.relax_for(Row("tgv2d", "gns", "baseline", "paper"), {}) == RelaxParams(5, 0.02, 0.0)
+    assert all("paper" not in r.relax for r in dataclasses.replace(spec, paper_setting=False).rows("tgv2d", "gns"))
+    # paper_vs_ours judges the row beside ours, counted apart from the tuned rows
+    res = _results()
+    at_paper = json.loads(json.dumps(res["rows"][1]))
+    at_paper.update(relax_kind="paper", label="GNS_p (paper's setting)", key="c")
+    at_paper["summary"]["metrics"]["sinkhorn"]["mean"] = 2e-8
+    res["rows"].append(at_paper)
+    pvo = ratio_table(res)
+    rows = {(r[1], r[2]): r for r in pvo.rows}
+    assert rows[("GNS_p (paper's setting) / GNS", "Sinkhorn")][4] == "0.01"
+    assert rows[("GNS_p / GNS", "Sinkhorn")][4] == "1.00"
+    assert "At the paper's own Table 3 setting" in pvo.notes
+    assert not any("paper's setting" in line for line in pvo.summary)  # the findings judge the tuned rows

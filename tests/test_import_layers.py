@@ -16,7 +16,15 @@ PACKAGE = Path(__file__).resolve().parents[1] / "bench"
 # bottom to top; each layer a tuple of groups (module prefixes). Groups of one layer are peers:
 # neither imports the other.
 LAYERS: tuple[tuple[str, ...], ...] = (
-    ("bench", "bench.host_allocator", "bench.particle_types", "bench.atomic", "bench.compile_cache", "bench.overflow"),
+    (
+        "bench",
+        "bench.host_allocator",
+        "bench.particle_types",
+        "bench.atomic",
+        "bench.compile_cache",
+        "bench.overflow",
+        "bench.paper_numbers",
+    ),
     ("bench.sph", "bench.models"),
     ("bench.scenes",),
     ("bench.data", "bench.scene_setup"),

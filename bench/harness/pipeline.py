@@ -25,6 +25,7 @@ from bench.harness.spec import TIMING_ALPHA, Row, Spec
 from bench.harness.store import RunStore, dataset_fingerprint
 from bench.harness.tasks import make_task
 from bench.metrics.version import METRICS_VERSION
+from bench.paper_numbers import TABLE3
 from bench.relax import RelaxParams
 from bench.results import write_results
 from bench.scenes import SCENES
@@ -404,6 +405,9 @@ class Pipeline:
         """The relaxation of a row: its own chain's choice, or the tuned model's for the same scene/variant."""
         if row.relax == "none":
             return RelaxParams()
+        if row.relax == "paper":
+            loops, alpha, beta = TABLE3[row.scene]
+            return RelaxParams(loops, alpha, beta or 0.0)
         for m in (row.model, *self.spec.tune_models):
             ch = choices.get((row.scene, m, row.variant))
             if ch is not None:

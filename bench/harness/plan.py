@@ -129,7 +129,7 @@ def plan(spec: Spec, runs_dir="runs", data_dir="datasets") -> list[dict[str, Any
                 relax = (
                     RelaxParams()
                     if row.relax == "none"
-                    else (pipe.relax_for(row, choices) if choices is not None else None)
+                    else (pipe.relax_for(row, choices or {}) if choices is not None or row.relax == "paper" else None)
                 )
                 if choices is not None and relax is None:
                     continue  # a _nu row where tuning kept no viscous term (as `bench run all` skips it)

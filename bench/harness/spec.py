@@ -15,6 +15,7 @@ from typing import Any
 import yaml
 
 from bench.case.config import MODELS
+from bench.paper_numbers import TABLE3
 from bench.scenes import PRESETS, SCENES, Scene
 
 # shipped in the package (a clone also reaches it as experiments/, a link to bench/experiments/)
@@ -28,6 +29,7 @@ KEYS = {
     "viscous_min_gain",
     "alpha_margin",
     "metric_guard",
+    "paper_setting",
     "valid_trajs",
     "test_trajs",
     "metric_stride",
@@ -38,6 +40,7 @@ KEYS = {
     "pretrained",
 }
 MODEL_LABEL = {"gns": "GNS", "segnn": "SEGNN"}
+PAPER_SETTING_SUFFIX = " (paper's setting)"
 TIMING_SCENES = ("rpf2d", "rpf3d")  # the paper's Table 4
 TIMING_ALPHA = 0.001  # as the authors' timing runs
 
@@ -49,16 +52,18 @@ class Row:
     scene: str
     model: str
     variant: str  # baseline | g
-    relax: str  # none | p | p_nu
+    relax: str  # none | p | p_nu | paper (the paper's Table 3 setting of the scene)
 
     @property
     def label(self) -> str:
+        paper_nu = self.relax == "paper" and bool(TABLE3[self.scene][2])
         subs = (
             (["g"] if self.variant == "g" else [])
-            + (["p"] if self.relax in ("p", "p_nu") else [])
-            + (["ν"] if self.relax == "p_nu" else [])
+            + (["p"] if self.relax in ("p", "p_nu", "paper") else [])
+            + (["ν"] if self.relax == "p_nu" or paper_nu else [])
         )
-        return MODEL_LABEL[self.model] + ("_" + ",".join(subs) if subs else "")
+        label = MODEL_LABEL[self.model] + ("_" + ",".join(subs) if subs else "")
+        return label + (PAPER_SETTING_SUFFIX if self.relax == "paper" else "")
 
 
 @dataclass(frozen=True)
@@ -86,6 +91,8 @@ class Spec:
     # training seeds per (scene, model, variant): the replicates every table row is evaluated on
     # (tuning runs on seed 0 alone, as the paper tuned once); 1: one training per model
     seeds: int = 1
+    # every tuned variant also evaluated at the paper's Table 3 (loops, alpha, beta) of its scene
+    paper_setting: bool = True
 
     def scene(self, name: str) -> Scene:
         return SCENES[name]
@@ -123,6 +130,8 @@ class Spec:
         for v in self.variants(scene):
             if v in tuned:
                 rows += [Row(scene, model, v, "p"), Row(scene, model, v, "p_nu")]
+        if self.paper_setting and scene in TABLE3:
+            rows += [Row(scene, model, v, "paper") for v in self.variants(scene) if v in tuned]
         return rows
 
     def timing_scenes(self) -> tuple[str, ...]:
@@ -191,8 +200,16 @@ def load_benchmark_spec(
         timing_loops=_seq(block, "timing_loops", int, where, (0, 1, 3, 5), minimum=0),
         workers=_number(block, "workers", int, where, 1, minimum=1),
         seeds=_number(block, "seeds", int, where, 1, minimum=1),
+        paper_setting=_flag(block, "paper_setting", where, True),
         pretrained=str(pretrained) if pretrained is not None else _pretrained(block, where),
     )
+
+
+def _flag(block: dict, key: str, where: str, default: bool) -> bool:
+    v = block.get(key, default)
+    if not isinstance(v, bool):
+        raise ValueError(f"{where}: {key} must be true or false, got {v!r}")
+    return v
 
 
 def _pretrained(block: dict, where: str) -> str | None:

@@ -135,7 +135,12 @@ def table_block(table: Table, links: list[str | None] | None = None, link_column
             rows[i] = "</td>".join(cells)
         text = head + "<tbody>" + "</tr>".join(rows) + "</tbody>" + tail
     notes = f'<p class="notes">{html.escape(table.notes)}</p>' if table.notes else ""
-    return f'<div class="scroll">{text}</div>{notes}'
+    top = (
+        '<ul class="findings">' + "".join(f"<li>{html.escape(line)}</li>" for line in table.summary) + "</ul>"
+        if table.summary
+        else ""
+    )
+    return f'{top}<div class="scroll">{text}</div>{notes}'
 
 
 def _row_links(results: dict[str, Any], table: Table, model: str) -> list[str | None]:

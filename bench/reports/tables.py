@@ -19,9 +19,9 @@ from typing import Any, Sequence
 import pandas as pd
 
 from bench.harness import solver_timing
-from bench.harness.spec import MODEL_LABEL
+from bench.harness.spec import MODEL_LABEL, PAPER_SETTING_SUFFIX
+from bench.paper_numbers import TABLE3, TABLE4, paper_values
 from bench.reports import verdict as verdict_rule
-from bench.reports.paper_numbers import TABLE3, TABLE4, paper_values
 from bench.results import replicate_runs, summary
 
 # MSE_n: the time mean of the per-step MSE over the n steps the preset rolls out (the paper's
@@ -48,10 +48,19 @@ LATEX_SYMBOLS = {"ρ": r"$\rho$", "ν": r"$\nu$", "α": r"$\alpha$", "β": r"$\b
 class Table:
     """A table's rows twice: `data` (numbers, for the CSV and for sorting) and `display` (text)."""
 
-    def __init__(self, name: str, title: str, data: pd.DataFrame, display: pd.DataFrame, notes: str = ""):
+    def __init__(
+        self,
+        name: str,
+        title: str,
+        data: pd.DataFrame,
+        display: pd.DataFrame,
+        notes: str = "",
+        summary: Sequence[str] = (),
+    ):
         if len(data) != len(display):
             raise ValueError(f"table {name}: {len(data)} data rows but {len(display)} display rows")
         self.name, self.title, self.data, self.display, self.notes = name, title, data, display, notes
+        self.summary = list(summary)  # lines shown above the table (paper_vs_ours: one per finding)
 
     @property
     def header(self) -> list[str]:
@@ -67,7 +76,8 @@ class Table:
             if len(self.display)
             else "| " + " | ".join(self.header) + " |\n|" + "---|" * len(self.header)
         )
-        text = f"## {self.title}\n\n{body}\n"
+        top = "".join(f"- {line}\n" for line in self.summary) + "\n" if self.summary else ""
+        text = f"## {self.title}\n\n{top}{body}\n"
         return text + (f"\n{self.notes}\n" if self.notes else "")
 
     def csv(self) -> str:
@@ -540,7 +550,7 @@ def finding_summary(cells: list[dict[str, Any]]) -> list[str]:
 def ratio_table(results: dict[str, Any]) -> Table:
     """variant / baseline per metric, the paper's next to ours, and the verdict of docs/verdict.md
     (with the single-run rule of earlier releases beside it)."""
-    records, counts, old_counts, cells, levels = [], {}, {}, [], set()
+    records, counts, paper_counts, old_counts, cells, levels = [], {}, {}, {}, [], set()
     for model in results["models"]:
         paper = paper_values(model)
         ours = {(r["scene"], r["label"]): r for r in _rows_of(results, model)}
@@ -549,85 +559,94 @@ def ratio_table(results: dict[str, Any]) -> Table:
             if label == base_label or scene not in results["scenes"]:
                 continue
             pb = paper.get((scene, base_label))
-            ob, ov = ours.get((scene, base_label)), ours.get((scene, label))
+            ob = ours.get((scene, base_label))
             g_row = ours.get((scene, f"{base_label}_g")) if "g" in _suffix(label) else None
-            for (metric, head), pv, pbv in zip(TABLE_METRICS, values, pb):
-                p_ratio = pv / pbv
-                o_ratio = None
-                if ob and ov and ob.get("summary") and ov.get("summary"):
-                    a, b = _seed_mean(ov, metric), _seed_mean(ob, metric)
-                    if a is not None and b:
-                        o_ratio = a / b
-                variant_flag = _row_divergence_flag(ov)
-                base_flag = _row_divergence_flag(ob)
-                flag = variant_flag + (f" (baseline{base_flag})" if base_flag else "")
-                old = (
-                    finding_verdict(p_ratio, o_ratio, bool(flag))
-                    if o_ratio is not None
-                    else ("not run" if ov is None else "n/a")
-                )
-                old_category = (
-                    "paper: no change" if old.startswith("paper: no change") else old.split(":")[0].split(" (")[0]
-                )
-                old_counts[old_category] = old_counts.get(old_category, 0) + 1
-                skill = None if base_flag else mse_over_still(ob)
-                g_skill = mse_over_still(g_row) if g_row is not None else None
-                replicates, level = replicate_log_ratios(ov, ob, metric)
-                levels.add(level)
-                comparison = verdict_rule.Comparison(
-                    paper_ratio=p_ratio,
-                    log_ratios=replicates,
-                    variant_diverged_at=_first_diverged(ov),
-                    baseline_diverged_at=_first_diverged(ob),
-                    baseline_skill=skill,
-                    g_skill_ratio=g_skill / skill if g_skill is not None and skill else None,
-                )
-                if ov is None or not (ov.get("summary") and ob and ob.get("summary")):
-                    verdict = "not run"
-                else:
-                    verdict = verdict_rule.judge(comparison)
-                counts[verdict] = counts.get(verdict, 0) + 1
-                steps = ""
-                if "stability" in verdict or "both diverged" in verdict:
-                    steps = f" (variant {_first_diverged(ov) or 'held'}, baseline {_first_diverged(ob) or 'held'})"
-                cells.append(
-                    {
-                        "scene": scene,
-                        "label": label,
-                        "metric": metric,
-                        "ratio": f"{label} / {base_label}",
+            setting_label = label + PAPER_SETTING_SUFFIX
+            for our_label in (label, setting_label):
+                at_paper = our_label == setting_label
+                ov = ours.get((scene, our_label))
+                if at_paper and ov is None:
+                    continue  # no row at the paper's setting (the preset has none, or another beta)
+                for (metric, head), pv, pbv in zip(TABLE_METRICS, values, pb):
+                    p_ratio = pv / pbv
+                    o_ratio = None
+                    if ob and ov and ob.get("summary") and ov.get("summary"):
+                        a, b = _seed_mean(ov, metric), _seed_mean(ob, metric)
+                        if a is not None and b:
+                            o_ratio = a / b
+                    variant_flag = _row_divergence_flag(ov)
+                    base_flag = _row_divergence_flag(ob)
+                    flag = variant_flag + (f" (baseline{base_flag})" if base_flag else "")
+                    old = (
+                        finding_verdict(p_ratio, o_ratio, bool(flag))
+                        if o_ratio is not None
+                        else ("not run" if ov is None else "n/a")
+                    )
+                    old_category = (
+                        "paper: no change" if old.startswith("paper: no change") else old.split(":")[0].split(" (")[0]
+                    )
+                    if not at_paper:
+                        old_counts[old_category] = old_counts.get(old_category, 0) + 1
+                    skill = None if base_flag else mse_over_still(ob)
+                    g_skill = mse_over_still(g_row) if g_row is not None else None
+                    replicates, level = replicate_log_ratios(ov, ob, metric)
+                    levels.add(level)
+                    comparison = verdict_rule.Comparison(
+                        paper_ratio=p_ratio,
+                        log_ratios=replicates,
+                        variant_diverged_at=_first_diverged(ov),
+                        baseline_diverged_at=_first_diverged(ob),
+                        baseline_skill=skill,
+                        g_skill_ratio=g_skill / skill if g_skill is not None and skill else None,
+                    )
+                    if ov is None or not (ov.get("summary") and ob and ob.get("summary")):
+                        verdict = "not run"
+                    else:
+                        verdict = verdict_rule.judge(comparison)
+                    tally = paper_counts if at_paper else counts
+                    tally[verdict] = tally.get(verdict, 0) + 1
+                    steps = ""
+                    if "stability" in verdict or "both diverged" in verdict:
+                        steps = f" (variant {_first_diverged(ov) or 'held'}, baseline {_first_diverged(ob) or 'held'})"
+                    if not at_paper:  # the findings are about the tuned rows
+                        cells.append(
+                            {
+                                "scene": scene,
+                                "label": label,
+                                "metric": metric,
+                                "ratio": f"{label} / {base_label}",
+                                "verdict": verdict,
+                            }
+                        )
+                    spread = comparison.spread
+                    data = {
+                        "Scene": SCENE_LABEL[scene],
+                        "Ratio": f"{our_label} / {base_label}",
+                        "Metric": head,
+                        "paper": p_ratio,
+                        "ours": o_ratio,
+                        "spread (log10)": spread if spread is not None else float("nan"),
+                        "replicates": len(replicates),
                         "verdict": verdict,
+                        "single-run rule": old_category,
+                        "variant diverged": bool(variant_flag),
+                        "baseline diverged": bool(base_flag),
+                        BASE_STILL_HEAD: skill if skill is not None else float("nan"),
                     }
-                )
-                spread = comparison.spread
-                data = {
-                    "Scene": SCENE_LABEL[scene],
-                    "Ratio": f"{label} / {base_label}",
-                    "Metric": head,
-                    "paper": p_ratio,
-                    "ours": o_ratio,
-                    "spread (log10)": spread if spread is not None else float("nan"),
-                    "replicates": len(replicates),
-                    "verdict": verdict,
-                    "single-run rule": old_category,
-                    "variant diverged": bool(variant_flag),
-                    "baseline diverged": bool(base_flag),
-                    BASE_STILL_HEAD: skill if skill is not None else float("nan"),
-                }
-                shown = {
-                    "Scene": SCENE_LABEL[scene],
-                    "Ratio": f"{label} / {base_label}",
-                    "Metric": head,
-                    "paper": f"{p_ratio:.2f}",
-                    "ours": f"{o_ratio:.2f}" if o_ratio is not None else "n/a",
-                    "spread (log10)": f"{spread:.2f} ({len(replicates)})"
-                    if spread is not None
-                    else f"— ({len(replicates)})",
-                    "verdict": verdict + steps,
-                    "single-run rule": old + flag,
-                    BASE_STILL_HEAD: f"{skill:.2f}" if skill is not None else "—",
-                }
-                records.append((data, shown))
+                    shown = {
+                        "Scene": SCENE_LABEL[scene],
+                        "Ratio": f"{our_label} / {base_label}",
+                        "Metric": head,
+                        "paper": f"{p_ratio:.2f}",
+                        "ours": f"{o_ratio:.2f}" if o_ratio is not None else "n/a",
+                        "spread (log10)": f"{spread:.2f} ({len(replicates)})"
+                        if spread is not None
+                        else f"— ({len(replicates)})",
+                        "verdict": verdict + steps,
+                        "single-run rule": old + flag,
+                        BASE_STILL_HEAD: f"{skill:.2f}" if skill is not None else "—",
+                    }
+                    records.append((data, shown))
     data, display = frames(
         records,
         [
@@ -652,9 +671,7 @@ def ratio_table(results: dict[str, Any]) -> Table:
         "The paper's findings at this scale: ratio variant / baseline per metric",
         data,
         display,
-        "Per finding: "
-        + " | ".join(findings)
-        + ". Below 1: the variant improves on the baseline. The verdict follows docs/verdict.md: paper "
+        "Below 1: the variant improves on the baseline. The verdict follows docs/verdict.md: paper "
         "effects of at least 2x are judged for direction and size, the paper's no-change cells (within "
         "10%) with the same 2x band, effects between 1.1x and 2x are 'below resolution'; our ratio's "
         + (
@@ -667,10 +684,17 @@ def ratio_table(results: dict[str, Any]) -> Table:
         "the flow (MSE_n / still > 0.5), a _g training is 1.5x weaker than its baseline, or there is one "
         "replicate. Counts: "
         + (", ".join(f"{k} {v}" for k, v in sorted(counts.items())) or "none")
+        + (
+            ". At the paper's own Table 3 setting (rows '(paper's setting)', not in the counts above): "
+            + ", ".join(f"{k} {v}" for k, v in sorted(paper_counts.items()))
+            if paper_counts
+            else ""
+        )
         + ". Single-run rule (earlier releases: one run, any size of effect, diverged pairs left out): "
         + (", ".join(f"{k} {v}" for k, v in sorted(old_counts.items())) or "none")
         + ". baseline MSE_n / still: the baseline's MSE_n over that of leaving every particle at its "
         "last input position.",
+        summary=findings,
     )
 
 
