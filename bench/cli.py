@@ -496,6 +496,51 @@ def cmd_stability(args: argparse.Namespace) -> int:
     return 0
 
 
+def _relax_settings(text: str) -> list:
+    """--settings "3:0.03,1:0.005:0.2" -> RelaxParams(loops, alpha[, beta]) each; 0 loops: none."""
+    from bench.relax import RelaxParams
+
+    out = []
+    for item in text.split(","):
+        parts = item.strip().split(":")
+        try:
+            if len(parts) not in (2, 3):
+                raise ValueError
+            loops, alpha, beta = int(parts[0]), float(parts[1]), float(parts[2]) if len(parts) == 3 else 0.0
+            if not (0 <= loops <= MAX_LOOPS and alpha >= 0 and beta >= 0):
+                raise ValueError
+        except ValueError:
+            raise CommandError(
+                f"--settings {item!r}: give loops:alpha or loops:alpha:beta (loops 0-{MAX_LOOPS}, alpha, beta >= 0), "
+                "comma-separated, e.g. 3:0.03,1:0.005"
+            ) from None
+        out.append(RelaxParams(loops, alpha, beta) if loops else RelaxParams())
+    return out
+
+
+def cmd_truth_relaxation(args: argparse.Namespace) -> int:
+    settings = _relax_settings(args.settings)
+    _at_least(args.n_trajs, 1, "--n-trajs")
+    if args.steps is not None:
+        _at_least(args.steps, 1, "--steps")
+    _check_writable(args.out)
+    import jax
+
+    jax.config.update("jax_enable_x64", True)  # the oracle reproduces the truth to round-off in float64
+    from bench.stability.truth_relaxation import markdown, truth_under_relaxation
+
+    rows = truth_under_relaxation(args.dataset, settings, args.split, args.n_trajs, args.steps)
+    text = markdown(rows, args.dataset)
+    print(text)
+    if args.out:
+        from bench.atomic import atomic_file
+
+        with atomic_file(Path(args.out)) as tmp:
+            tmp.write_text(text)
+        print(f"wrote {args.out}")
+    return 0
+
+
 def cmd_plan(args: argparse.Namespace) -> int:
     from bench.harness.plan import plan
     from bench.harness.spec import load_benchmark_spec
@@ -851,6 +896,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("scene", nargs="?", default="all", help="a scene, a comma-separated list, or all (default)")
     harness_options(p, scenes=False)
     p.set_defaults(func=cmd_stability)
+
+    p = sub.add_parser(
+        "truth-relaxation",
+        help="what the relaxation does to the ground truth: the oracle model relaxed, teacher-forced and free-running",
+    )
+    p.add_argument("dataset", help="a dataset folder (bench's or LagrangeBench's)")
+    p.add_argument(
+        "--settings", default="0:0,3:0.03", help="loops:alpha[:beta], comma-separated (default: none and 3:0.03)"
+    )
+    p.add_argument("--split", default="test", choices=("train", "valid", "test"))
+    p.add_argument("--n-trajs", type=int, default=1, help="trajectories of the split (default 1)")
+    p.add_argument("--steps", type=int, help="rollout steps (default: all the trajectory holds)")
+    p.add_argument("--out", help="also write the Markdown table here")
+    p.set_defaults(func=cmd_truth_relaxation)
 
     p = sub.add_parser("plan", help="list every run of `bench run all`, its status and an estimated cost")
     harness_options(p)

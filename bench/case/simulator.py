@@ -132,9 +132,14 @@ class Simulator:
         walls_first: bool = True,
         params_for_step: Callable[[int], Any] | None = None,
         progress: Callable[[int], None] | None = None,
+        teacher_forcing: bool = False,
     ) -> RolloutResult:
         """traj (N, T, dim) with T >= isl + n_steps (the ground truth after the inputs gives the
-        kinematic particles); returns the n_steps predicted frames."""
+        kinematic particles); returns the n_steps predicted frames.
+
+        teacher_forcing: every step starts from the ground truth's window, not the rollout's own,
+        so each frame is one step's error (with the oracle model: what the relaxation alone does
+        to a true frame)."""
         traj = np.asarray(traj)
         ptype = np.asarray(ptype, np.int32)
         isl = self.isl
@@ -243,7 +248,7 @@ class Simulator:
                     "non-finite" if not np.isfinite(frame).all() else "left the domain",
                 )
                 break
-            window = shift_window(window, nxt)
+            window = shift_window(window, gt if teacher_forcing else nxt)
             if progress is not None:
                 progress(t + 1)
         return RolloutResult(out, model_s, relax_s, diverged, reallocs)

@@ -1,0 +1,50 @@
+"""The ground truth under relaxation (bench.stability.truth_relaxation): without relaxation the
+oracle reproduces the truth in both modes; with one, one step's damage (teacher forcing) is smaller
+than what accumulates (free running), and the counts see a particle pushed into a wall."""
+
+import subprocess
+import sys
+
+import jax
+import numpy as np
+import pytest
+
+from bench.relax import RelaxParams
+from bench.stability import truth_relaxation as tr
+
+jax.config.update("jax_enable_x64", True)
+
+
+def test_the_oracle_holds_the_truth_and_relaxation_drift_accumulates_only_free_running(make_dataset):
+    folder, _, _ = make_dataset("dam2d", n_runs=3, n_frames=24)
+    rows = tr.truth_under_relaxation(folder, [RelaxParams(), RelaxParams(3, 0.03)], n_steps=12)
+    by = {(r.setting, r.mode): r for r in rows}
+    for mode in ("teacher forcing", "free running"):
+        plain = by[("none", mode)]
+        assert plain.drift_max_dx < 1e-9 and plain.rho_mae == pytest.approx(plain.rho_mae_truth, rel=1e-9)
+        assert plain.near_wall == plain.near_wall_truth and plain.leaked == 0 and plain.diverged_at is None
+    forced, free = by[("l3_a0.03", "teacher forcing")], by[("l3_a0.03", "free running")]
+    assert 0 < forced.drift_rms_dx < free.drift_rms_dx  # one step's displacement, then their sum
+    # the relaxation spreads the random walk's clumps: the density error falls below the truth's
+    assert forced.rho_mae < forced.rho_mae_truth
+    assert "| l3_a0.03 | free running | 12 |" in tr.markdown(rows, folder)
+
+
+def test_near_wall_counts_fluid_inside_half_a_dx_of_a_wall_particle():
+    walls = np.array([[0.0, 0.0], [1.0, 0.0]])
+    fluid = np.array([[0.0, 0.04], [0.5, 0.5], [1.0, 0.2]])
+    frame = np.concatenate([walls, fluid])[None]
+    is_wall = np.array([True, True, False, False, False])
+    assert tr._near_wall(frame, is_wall, ~is_wall, 0.1, None, None) == 1  # only the one 0.04 away
+    assert tr._near_wall(frame, is_wall, ~is_wall, 0.5, None, None) == 2
+
+
+@pytest.mark.parametrize("bad", ["3", "3:x", "-1:0.1", "2:0.1:0.2:1", "3:-0.1"])
+def test_bad_settings_are_one_line(tmp_path, bad):
+    out = subprocess.run(
+        [sys.executable, "-m", "bench.cli", "truth-relaxation", str(tmp_path), f"--settings={bad}"],
+        capture_output=True,
+        text=True,
+    )
+    assert out.returncode != 0 and "--settings" in out.stderr and "Traceback" not in out.stderr
+    assert len(out.stderr.strip().splitlines()) == 1, out.stderr
