@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import errno
+import logging
 import os
 import sys
 import time
@@ -962,10 +963,20 @@ def _numerics_of_a_task() -> None:
     jax.config.update("jax_enable_x64", True)
 
 
+class _NoTpuProbeNotice(logging.Filter):
+    """jax logs that it found no TPU library when it probes its backends on a machine without one:
+    noise in every command's output (inside progress bars too). Other backend notices (a GPU
+    without a CUDA jaxlib) stay."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        return "Unable to initialize backend 'tpu'" not in record.getMessage()
+
+
 def main(argv: list[str] | None = None) -> int:
     from bench.data.errors import DatasetError
 
     args = build_parser().parse_args(argv)
+    logging.getLogger("jax._src.xla_bridge").addFilter(_NoTpuProbeNotice())
     if getattr(args, "computes", True):
         _numerics_of_a_task()
     try:

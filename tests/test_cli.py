@@ -155,3 +155,16 @@ def test_commands_that_compute_nothing_do_not_import_jax(tmp_path, argv):
     probe = f"import sys; from bench.cli import main; rc = main({argv + extra!r}); print(rc, 'jax' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=120)
     assert out.stdout.split()[-2:] == ["0", "False"], out.stdout[-500:] + out.stderr[-2000:]
+
+
+def test_the_tpu_probe_notice_is_dropped_and_other_backend_notices_kept():
+    import logging
+
+    from bench.cli import _NoTpuProbeNotice
+
+    def record(msg):
+        return logging.LogRecord("jax._src.xla_bridge", logging.WARNING, __file__, 1, msg, (), None)
+
+    f = _NoTpuProbeNotice()
+    assert not f.filter(record("Unable to initialize backend 'tpu': INTERNAL: Failed to open libtpu.so"))
+    assert f.filter(record("An NVIDIA GPU may be present on this machine, but a CUDA-enabled jaxlib is not installed"))
