@@ -785,6 +785,9 @@ def test_training_seeds_are_replicates_of_every_row_and_seed_0_keeps_its_keys(tm
     tasks = [three.train_task("rpf2d", "gns", "g", s) for s in three.seeds("rpf2d", "gns", "g")]
     assert len({t["key"] for t in tasks}) == 3 and [t["config"]["train_config"]["seed"] for t in tasks] == [0, 1, 2]
     assert tasks[1]["checkpoints"].split("/")[-1].startswith("rpf2d_gns_g_s1-")
+    from bench.harness.pipeline import _describe
+
+    assert [_describe(t) for t in tasks[:2]] == ["train rpf2d gns g", "train rpf2d gns g seed 1"]  # progress lines
     evals = {three.eval_task("rpf2d", "gns", "g", "test", relax, "", seed=s)["key"] for s in (0, 1, 2)}
     assert len(evals) == 3
     # `bench plan` lists each seed's training and test run

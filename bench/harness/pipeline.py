@@ -553,7 +553,8 @@ def _describe(task: dict[str, Any]) -> str:
     if kind == "generate":
         return f"generate {c.get('scene')}"
     if kind == "train":
-        return f"train {c.get('scene')} {c.get('model')} {c.get('variant')}"
+        seed = (c.get("train_config") or {}).get("seed") or 0
+        return f"train {c.get('scene')} {c.get('model')} {c.get('variant')}" + (f" seed {seed}" if seed else "")
     if kind == "solver_timing":
         return f"timing SPH solver {c.get('scene')}"
     if kind == "evaluate":
