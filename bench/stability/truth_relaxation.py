@@ -165,4 +165,10 @@ def markdown(rows: Sequence[TruthRelaxation], dataset: str | Path) -> str:
             f"{r.rho_mae:.3g} | {r.rho_mae_truth:.3g} | {r.near_wall} | {r.near_wall_truth} | {r.leaked} | "
             f"{'held' if r.diverged_at is None else r.diverged_at} |"
         )
+    lines += [
+        "",
+        "diverged at: the rollout's first diverged step (non-finite, or a fluid particle through the wall; "
+        "the log names which); the rollout stops there, so the drift, the wall counts and 'beyond the "
+        "walls' cover the frames before it.",
+    ]
     return "\n".join(lines) + "\n"
