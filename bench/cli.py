@@ -524,7 +524,8 @@ def cmd_truth_relaxation(args: argparse.Namespace) -> int:
     _at_least(args.n_trajs, 1, "--n-trajs")
     if args.steps is not None:
         _at_least(args.steps, 1, "--steps")
-    _check_writable(args.out)
+    if args.out:
+        _check_writable(args.out)
     import jax
 
     jax.config.update("jax_enable_x64", True)  # the oracle reproduces the truth to round-off in float64

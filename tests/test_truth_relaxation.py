@@ -28,6 +28,16 @@ def test_the_oracle_holds_the_truth_and_relaxation_drift_accumulates_only_free_r
     # the relaxation spreads the random walk's clumps: the density error falls below the truth's
     assert forced.rho_mae < forced.rho_mae_truth
     assert "| l3_a0.03 | free running | 12 |" in tr.markdown(rows, folder)
+    # the command, with and without --out
+    for extra in ([], ["--out", str(folder.parent / "truth.md")]):
+        out = subprocess.run(
+            [sys.executable, "-m", "bench.cli", "truth-relaxation", str(folder), "--settings=0:0", "--steps=3", *extra],
+            capture_output=True,
+            text=True,
+        )
+        assert out.returncode == 0, out.stderr[-2000:]
+        assert "| none | teacher forcing | 3 |" in out.stdout
+    assert "| none | free running | 3 |" in (folder.parent / "truth.md").read_text()
 
 
 def test_near_wall_counts_fluid_inside_half_a_dx_of_a_wall_particle():
