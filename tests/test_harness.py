@@ -865,3 +865,18 @@ def test_every_tuned_variant_is_also_evaluated_at_the_papers_own_setting(tmp_pat
     assert rows[("GNS_p / GNS", "Sinkhorn")][4] == "1.00"
     assert "At the paper's own Table 3 setting" in pvo.notes
     assert not any("paper's setting" in line for line in pvo.summary)  # the findings judge the tuned rows
+
+
+def test_a_paper_setting_equal_to_the_tuned_one_is_one_run(tmp_path):
+    from bench.harness.pipeline import ChainChoice, Pipeline
+
+    spec = load_benchmark_spec("tiny", scenes=["tgv2d"])
+    pipe = Pipeline(spec, tmp_path / "runs", tmp_path / "data", echo=lambda _: None)
+    staged = []
+    pipe.run_stage = lambda name, tasks, executor=None, est_s=None: staged.append(tasks) or {}
+    # tuning chose the paper's own 5 loops at alpha 0.02 for TGV 2D
+    res = pipe.evaluate_test_rows({("tgv2d", "gns", "baseline"): ChainChoice(p=RelaxParams(5, 0.02))})
+    keys = [t["key"] for t in staged[0]]
+    assert len(keys) == len(set(keys)) == 2  # GNS and GNS_p; the paper's-setting row reuses GNS_p's run
+    rows = {r["label"]: r["key"] for r in res["rows"]}
+    assert rows["GNS_p (paper's setting)"] == rows["GNS_p"]

@@ -430,7 +430,8 @@ class Pipeline:
                         t = self.eval_task(
                             scene, model, row.variant, "test", relax, purpose, keep_positions=seed == 0, seed=seed
                         )
-                        tasks.append(t)
+                        if all(t["key"] != other["key"] for other in tasks):  # the paper's setting may be ours
+                            tasks.append(t)
                         keys.append((seed, t["key"]))
                     rows.append((row, relax, keys))
         timing, timing_tasks = [], []
