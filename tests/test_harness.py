@@ -880,3 +880,18 @@ def test_a_paper_setting_equal_to_the_tuned_one_is_one_run(tmp_path):
     assert len(keys) == len(set(keys)) == 2  # GNS and GNS_p; the paper's-setting row reuses GNS_p's run
     rows = {r["label"]: r["key"] for r in res["rows"]}
     assert rows["GNS_p (paper's setting)"] == rows["GNS_p"]
+
+
+def test_two_rows_of_one_run_get_one_run_page_named_by_the_first(tmp_path):
+    from bench.reports.html_report import write_report
+
+    res = _results()
+    shared = json.loads(json.dumps(res["rows"][1]))  # GNS_p's run, at the paper's setting too
+    shared.update(relax_kind="paper", label="GNS_p (paper's setting)")
+    res["rows"].append(shared)
+    written = write_report(res, RunStore(tmp_path / "runs"), tmp_path / "report", assets=lambda r, f: [])
+    pages = sorted(p.name for p in written if p.parent.name == "runs")
+    assert pages == ["a.html", "b.html"]
+    page = (tmp_path / "report" / "runs" / "b.html").read_text()
+    title = page.split("<h1>", 1)[1].split("</h1>", 1)[0]
+    assert title.endswith("GNS_p") and "paper" not in title

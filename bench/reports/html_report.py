@@ -351,6 +351,12 @@ def write_report(
     assets = assets or run_assets(results, store, animations)
     written, pages = [], {}
     done = [r for r in results["rows"] if r.get("status") == "done" and r.get("key")]
+    # one page per run: a row that shares another's run (the paper's setting equal to the tuned
+    # one) links to the page of the first row with it, which names that run
+    first: dict[str, dict[str, Any]] = {}
+    for r in done:
+        first.setdefault(r["key"], r)
+    done = list(first.values())
     for i, r in enumerate(done):
         if progress:
             progress(f"run page {i + 1}/{len(done)}: {run_label(r)}")
