@@ -45,8 +45,8 @@ def test_near_wall_counts_fluid_inside_half_a_dx_of_a_wall_particle():
     fluid = np.array([[0.0, 0.04], [0.5, 0.5], [1.0, 0.2]])
     frame = np.concatenate([walls, fluid])[None]
     is_wall = np.array([True, True, False, False, False])
-    assert tr._near_wall(frame, is_wall, ~is_wall, 0.1, None, None) == 1  # only the one 0.04 away
-    assert tr._near_wall(frame, is_wall, ~is_wall, 0.5, None, None) == 2
+    assert tr._near_wall(frame, is_wall, ~is_wall, 0.1) == 1  # only the one 0.04 away
+    assert tr._near_wall(frame, is_wall, ~is_wall, 0.5) == 2
 
 
 @pytest.mark.parametrize("bad", ["3", "3:x", "-1:0.1", "2:0.1:0.2:1", "3:-0.1"])

@@ -63,7 +63,7 @@ def oracle_simulator(dataset: str | Path) -> Simulator:
     )
 
 
-def _near_wall(frames: np.ndarray, walls: np.ndarray, fluid: np.ndarray, dx: float, box, periodic) -> int:
+def _near_wall(frames: np.ndarray, walls: np.ndarray, fluid: np.ndarray, dx: float) -> int:
     """The most fluid particles, over frames, within NEAR_WALL_DX dx of a wall particle of that frame."""
     if not walls.any():
         return 0
@@ -126,8 +126,8 @@ def truth_under_relaxation(
                         float(drift.max()) if drift.size else float("nan"),
                         float(np.nanmean(tm.series["rho_mae"][1])),
                         float(np.nanmean(tt.series["rho_mae"][1])),
-                        _near_wall(got, ~fluid, fluid, dx, upper - lower, periodic),
-                        _near_wall(ref, ~fluid, fluid, dx, upper - lower, periodic),
+                        _near_wall(got, ~fluid, fluid, dx),
+                        _near_wall(ref, ~fluid, fluid, dx),
                         int(outside_walls(got, lower, upper, periodic, dx, fluid).sum()) if n_ok else 0,
                         res.diverged_at if res.diverged_at is not None else tm.diverged_at,
                         steps,
