@@ -498,24 +498,28 @@ def cmd_stability(args: argparse.Namespace) -> int:
 
 
 def _relax_settings(text: str) -> list:
-    """--settings "3:0.03,1:0.005:0.2" -> RelaxParams(loops, alpha[, beta]) each; 0 loops: none."""
+    """--settings "3:0.03,1:0.005:0.2,3:0.03:nm" -> RelaxParams(loops, alpha[, beta]) each, a
+    trailing ":nm" for the relaxation without momentum; 0 loops: none."""
     from bench.relax import RelaxParams
 
     out = []
     for item in text.split(","):
         parts = item.strip().split(":")
+        momentum = parts[-1] != "nm"
+        if not momentum:
+            parts = parts[:-1]
         try:
             if len(parts) not in (2, 3):
                 raise ValueError
             loops, alpha, beta = int(parts[0]), float(parts[1]), float(parts[2]) if len(parts) == 3 else 0.0
-            if not (0 <= loops <= MAX_LOOPS and alpha >= 0 and beta >= 0):
+            if not (0 <= loops <= MAX_LOOPS and alpha >= 0 and beta >= 0) or (loops == 0 and not momentum):
                 raise ValueError
         except ValueError:
             raise CommandError(
                 f"--settings {item!r}: give loops:alpha or loops:alpha:beta (loops 0-{MAX_LOOPS}, alpha, beta >= 0), "
-                "comma-separated, e.g. 3:0.03,1:0.005"
+                "with :nm at the end for the relaxation without momentum, comma-separated, e.g. 3:0.03,3:0.03:nm"
             ) from None
-        out.append(RelaxParams(loops, alpha, beta) if loops else RelaxParams())
+        out.append(RelaxParams(loops, alpha, beta, momentum) if loops else RelaxParams())
     return out
 
 
@@ -905,7 +909,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("dataset", help="a dataset folder (bench's or LagrangeBench's)")
     p.add_argument(
-        "--settings", default="0:0,3:0.03", help="loops:alpha[:beta], comma-separated (default: none and 3:0.03)"
+        "--settings",
+        default="0:0,3:0.03",
+        help="loops:alpha[:beta][:nm] (nm: without momentum), comma-separated (default: none and 3:0.03)",
     )
     p.add_argument("--split", default="test", choices=("train", "valid", "test"))
     p.add_argument("--n-trajs", type=int, default=1, help="trajectories of the split (default 1)")

@@ -16,7 +16,7 @@ from __future__ import annotations
 import csv
 import json
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
@@ -52,7 +52,7 @@ class Evaluation:
         return {
             "split": self.split,
             "n_steps": self.n_steps,
-            "relax": asdict(self.relax),
+            "relax": self.relax.as_dict(),
             "relax_label": self.relax.label(),
             "metric_stride": self.metric_config.stride,
             "metrics": summarize(self.trajectories),

@@ -61,11 +61,17 @@ class RelaxationConfigError(ValueError):
 
 @dataclass(frozen=True)
 class RelaxParams:
-    """(loops, alpha, beta) of one relaxed rollout. loops = 0 (and alpha = beta = 0) is no relaxation."""
+    """(loops, alpha, beta) of one relaxed rollout. loops = 0 (and alpha = beta = 0) is no relaxation.
+
+    momentum: the relaxation's displacement becomes velocity, as in the authors' code (the next
+    step's velocities are differences of the stored, relaxed, positions). False moves the whole
+    input window by the displacement instead, so the relaxation corrects positions and leaves the
+    window's velocities as the model made them (`Relaxation.carry_displacement`)."""
 
     loops: int = 0
     alpha: float = 0.0
     beta: float = 0.0
+    momentum: bool = True
 
     def __post_init__(self):
         if not isinstance(self.loops, (int, np.integer)) or isinstance(self.loops, bool) or self.loops < 0:
@@ -85,6 +91,10 @@ class RelaxParams:
             )
         if self.loops > 0 and self.alpha == 0:
             raise RelaxationConfigError(f"loops={self.loops} with alpha=0 moves nothing: give alpha > 0 or loops=0")
+        if not isinstance(self.momentum, (bool, np.bool_)):
+            raise RelaxationConfigError(f"relaxation momentum must be true or false, got {self.momentum!r}")
+        if not self.momentum and not self.enabled:
+            raise RelaxationConfigError("momentum=False given with loops=0: there is no relaxation to keep out of it")
 
     @property
     def enabled(self) -> bool:
@@ -98,7 +108,15 @@ class RelaxParams:
         if not self.enabled:
             return "none"
         s = f"l{self.loops}_a{self.alpha:g}"
-        return s + (f"_b{self.beta:g}" if self.beta else "")
+        return s + (f"_b{self.beta:g}" if self.beta else "") + ("" if self.momentum else "_nm")
+
+    def as_dict(self) -> dict[str, Any]:
+        """loops, alpha, beta, and momentum only where it is off: the run keys and records of the
+        authors' (default) behaviour do not name it."""
+        d: dict[str, Any] = {"loops": self.loops, "alpha": self.alpha, "beta": self.beta}
+        if not self.momentum:
+            d["momentum"] = False
+        return d
 
 
 class Relaxation:
@@ -214,6 +232,16 @@ class Relaxation:
         r_hat, nbrs = jax.lax.fori_loop(0, loops, body, (r_hat, nbrs))
         # walls keep their input positions bit for bit (no round trip through dx units)
         return jnp.where(fluid, g.from_dx(r_hat).astype(r.dtype), r), nbrs
+
+    def carry_displacement(self, window: jax.Array, before: jax.Array, after: jax.Array) -> jax.Array:
+        """The input window (N, T, dim) with every frame of each fluid particle moved by its
+        relaxation displacement `after - before` (minimum image on periodic axes): the window's
+        finite-difference velocities stay what they were, so appending `after` gives the velocity
+        the model predicted (relaxation without momentum). Walls are returned bit for bit."""
+        g = self.geometry
+        d = self.displacement(g.to_dx(after), g.to_dx(before))
+        moved = g.from_dx(self.shift(g.to_dx(window), d[:, None, :]))
+        return jnp.where(self.fluid[:, None, None], moved.astype(window.dtype), window)
 
 
 def relaxation_for(metadata: dict[str, Any], scene, particle_type: np.ndarray, **kwargs) -> Relaxation:

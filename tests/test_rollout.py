@@ -159,3 +159,58 @@ def test_an_evaluation_reports_the_mse_of_standing_still_on_its_chunks(make_data
     np.testing.assert_allclose(summary["still_mse"], np.mean(by_hand), rtol=1e-6)
     # a real model's own MSE is a different number (the reference is not the model's score)
     assert summary["metrics"]["mse"]["mean"] != pytest.approx(summary["still_mse"], rel=1e-3)
+
+
+@pytest.mark.parametrize("scene", ["tgv2d", "dam2d"])
+def test_relaxation_without_momentum_leaves_the_models_velocities_and_moves_only_positions(make_dataset, scene):
+    # with the oracle, each frame is the relaxation of (last frame + the model's velocity): without
+    # momentum that velocity is the truth's, x_{t-1} - x_{t-2} plus the true acceleration with it
+    # (the authors' behaviour, where the relaxation displacement is carried into the next step)
+    folder, _, _ = make_dataset(scene, n_runs=3, n_frames=20)
+    sim, traj, pos, _, oracle = oracle_case(folder)
+    ptype, n, isl = traj.particle_type, 8, sim.isl
+    fluid = ptype == FLUID
+    disp, shift = sim.graph.space()
+    _, relax_fn = sim.relaxation(ptype, False)
+    rlx_nbrs = sim.relaxation(ptype, False)[0].allocate(jnp.asarray(pos[:, isl - 1]), extra_capacity=8)
+    truth = jnp.asarray(np.swapaxes(pos, 0, 1))  # (T, N, dim)
+    setting = dict(loops=2, alpha=0.05)
+
+    def relaxed(r, prev):
+        r = jnp.where(jnp.asarray(fluid)[:, None], r, truth[isl + t])  # walls first, as the rollout
+        return np.asarray(relax_fn(r, prev, rlx_nbrs, 0.05, 0.0, 2)[0])
+
+    for momentum in (False, True):
+        res = sim.rollout(pos, ptype, n, RelaxParams(**setting, momentum=momentum), params_for_step=oracle)
+        assert res.diverged_at is None
+        frames = np.concatenate([np.swapaxes(pos[:, isl - 2 : isl], 0, 1), res.positions])  # x_{-2}, x_{-1}, x_0..
+        for t in range(n):
+            last, before_last = jnp.asarray(frames[t + 1]), jnp.asarray(frames[t])
+            true_acc = disp(truth[isl + t], truth[isl + t - 1]) - disp(truth[isl + t - 1], truth[isl + t - 2])
+            if momentum:  # the velocity of the window, relaxation displacements included
+                velocity = disp(last, before_last) + true_acc
+            else:  # the truth's own velocity, whatever the relaxation did before
+                velocity = disp(truth[isl + t], truth[isl + t - 1])
+            expected = relaxed(shift(last, velocity), last)
+            np.testing.assert_allclose(res.positions[t], expected, rtol=0, atol=1e-10, err_msg=f"{momentum=} {t=}")
+    assert RelaxParams(**setting, momentum=False).label() == "l2_a0.05_nm"
+    assert RelaxParams(**setting).as_dict() == {"loops": 2, "alpha": 0.05, "beta": 0.0}  # the keys of the default
+
+
+def test_carry_displacement_moves_every_frame_and_keeps_the_velocities_across_a_periodic_bound(make_dataset):
+    folder, _, _ = make_dataset("tgv2d", n_runs=3, n_frames=12)
+    sim, traj, pos, _, _ = oracle_case(folder)
+    ptype = traj.particle_type
+    rlx, _ = sim.relaxation(ptype, False)
+    disp, _ = sim.graph.space()
+    window = jnp.asarray(pos[:, :6])
+    box = float(sim.fcfg.bounds_hi[0] - sim.fcfg.bounds_lo[0])
+    before = window[:, -1]
+    after = before.at[:, 0].add(0.3 * box)  # moves many particles across the periodic bound
+    moved = rlx.carry_displacement(window, before, after)
+    assert float(jnp.max(moved)) <= box and float(jnp.min(moved)) >= 0  # wrapped into the box
+    np.testing.assert_allclose(disp(moved[:, -1], after), 0.0, atol=1e-12)
+    for k in range(5):
+        np.testing.assert_allclose(
+            disp(moved[:, k + 1], moved[:, k]), disp(window[:, k + 1], window[:, k]), rtol=0, atol=1e-12
+        )

@@ -84,8 +84,14 @@ def compiled_relaxation(
     return _RELAXATIONS[key]
 
 
+@functools.lru_cache(maxsize=8)
+def _compiled_carry(rlx: Relaxation) -> Callable:
+    return jax.jit(rlx.carry_displacement)
+
+
 def clear_compiled_relaxations() -> None:
     _RELAXATIONS.clear()
+    _compiled_carry.cache_clear()
 
 
 def forget_neighbour_buffer_sizes() -> None:
@@ -158,6 +164,7 @@ class Simulator:
             rlx, rlx_fn = self.relaxation(ptype, relax.viscous)
             rlx_nbrs = rlx.first_list(window[:, isl - 1])
             rlx_pairs0 = rlx_nbrs.idx.shape[1]
+            carry = _compiled_carry(rlx) if not relax.momentum else None
         alpha, beta, loops = jnp.asarray(relax.alpha, dtype), jnp.asarray(relax.beta, dtype), jnp.int32(relax.loops)
         lower, upper = np.asarray(self.fcfg.bounds_lo), np.asarray(self.fcfg.bounds_hi)
         # the scene's walls, whatever the model wraps (an imported LagrangeBench model wraps every axis)
@@ -224,6 +231,8 @@ class Simulator:
                     if attempt:  # re-allocated in this step: later rollouts start from this size
                         rlx.keep_list(new_rlx_nbrs)
                     rlx_nbrs = new_rlx_nbrs
+                    if not relax.momentum and not teacher_forcing:
+                        window = carry(window, nxt, relaxed)
                 nxt = relaxed
                 relax_s[t] = time.perf_counter() - t0
                 if not walls_first:

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
@@ -186,7 +186,7 @@ class Pipeline:
             "model": model,
             "variant": variant,
             "split": split,
-            "relax": asdict(relax),
+            "relax": relax.as_dict(),
             "n_steps": self.spec.n_steps(scene),
             "n_trajs": n_trajs,
             "stride": self.spec.metric_stride,
@@ -465,7 +465,7 @@ class Pipeline:
                 "variant": row.variant,
                 "relax_kind": row.relax,
                 "label": row.label,
-                "relax": asdict(relax),
+                "relax": relax.as_dict(),
                 "key": runs[0]["key"],
                 "dataset": str(self.dataset(row.scene)),
                 "status": runs[0]["status"],
@@ -486,8 +486,8 @@ class Pipeline:
                     "scene": scene,
                     "model": model,
                     "variant": variant,
-                    "p": asdict(ch.p) if ch.p else None,
-                    "nu": asdict(ch.nu) if ch.nu else None,
+                    "p": ch.p.as_dict() if ch.p else None,
+                    "nu": ch.nu.as_dict() if ch.nu else None,
                     "nu_reason": ch.nu_reason,
                     "margin": ch.margin,
                     "alpha_limit": ch.alpha_limit,
@@ -536,7 +536,7 @@ def train_config_dict(preset: str, scene: str, model: str, variant: str) -> dict
 def _trace(step: str, p: RelaxParams, metrics: dict[str, Any], timing: dict[str, Any]) -> dict[str, Any]:
     return {
         "step": step,
-        "relax": asdict(p),
+        "relax": p.as_dict(),
         "score": tuning.score(metrics),
         "step_s": timing.get("step_s_median"),
         "mse": (metrics.get("mse") or {}).get("mean"),

@@ -52,13 +52,14 @@ def best(candidates: Sequence[tuple[RelaxParams, dict[str, Any]]]) -> tuple[Rela
 
 
 def relax_key(p: RelaxParams) -> tuple:
-    """(loops, alpha, beta) rounded to 12 digits: equal for a probe and the grid value it lands on."""
-    return (p.loops, float(f"{p.alpha:.12g}"), float(f"{p.beta:.12g}"))
+    """(loops, alpha, beta) rounded to 12 digits, and momentum where it is off: equal for a probe
+    and the grid value it lands on."""
+    return (p.loops, float(f"{p.alpha:.12g}"), float(f"{p.beta:.12g}")) + (() if p.momentum else (False,))
 
 
 def probe(p: RelaxParams, margin: float) -> RelaxParams:
     """The configuration whose survival gives p its margin: the same loops and beta at margin x alpha."""
-    return RelaxParams(p.loops, float(f"{margin * p.alpha:.12g}"), p.beta)
+    return RelaxParams(p.loops, float(f"{margin * p.alpha:.12g}"), p.beta, p.momentum)
 
 
 def with_probes(
