@@ -895,3 +895,58 @@ def test_two_rows_of_one_run_get_one_run_page_named_by_the_first(tmp_path):
     page = (tmp_path / "report" / "runs" / "b.html").read_text()
     title = page.split("<h1>", 1)[1].split("</h1>", 1)[0]
     assert title.endswith("GNS_p") and "paper" not in title
+
+
+def test_a_scene_relaxed_without_momentum_tunes_evaluates_and_tabulates_that_way(tmp_path):
+    # the cpu preset relaxes DAM 2D without momentum: every tuning candidate, the tuned and the
+    # paper's-setting rows carry momentum=False, their runs are their own, and Table 3 says so;
+    # the other scenes and the paper preset keep the authors' behaviour (no new key in their configs)
+    from bench.harness.pipeline import Pipeline
+    from bench.harness.spec import Row
+    from bench.reports.tables import table3
+
+    spec = load_benchmark_spec("cpu", scenes=["dam2d", "tgv2d"])
+    assert spec.relax_without_momentum == ("dam2d",) and load_benchmark_spec("paper").relax_without_momentum == ()
+    seen = {}
+
+    def wave(name, candidates):
+        for c, ps in candidates.items():
+            seen.setdefault(c[0], []).extend(ps)
+        return {
+            c: [(p, metrics(1e-3 / (1 + p.loops * p.alpha), 1e-6, 1e-4), {}) for p in ps]
+            for c, ps in candidates.items()
+        }
+
+    pipe = Pipeline(spec, tmp_path / "runs", tmp_path / "data", echo=lambda _: None)
+    choices = pipe.tune(wave)
+    relaxed = {s: [p for p in ps if p.enabled] for s, ps in seen.items()}
+    assert relaxed["dam2d"] and all(not p.momentum for p in relaxed["dam2d"])
+    assert relaxed["tgv2d"] and all(p.momentum for p in relaxed["tgv2d"])
+    assert all(not ch.p.momentum for c, ch in choices.items() if c[0] == "dam2d")
+    assert not pipe.relax_for(Row("dam2d", "gns", "g", "paper"), choices).momentum
+    assert pipe.relax_for(Row("tgv2d", "gns", "baseline", "paper"), choices).momentum
+    rows = [
+        {
+            "scene": s,
+            "model": "gns",
+            "variant": v,
+            "p": ch.p.as_dict(),
+            "nu": None,
+            "nu_reason": "",
+            "margin": ch.margin,
+            "alpha_limit": ch.alpha_limit,
+            "guard": ch.guard,
+            "trace": ch.trace,
+        }
+        for (s, _, v), ch in choices.items()
+    ]
+    assert rows[0]["p"]["momentum"] is False and "momentum" not in rows[-1]["p"]
+    t3 = table3({"tune_models": ["gns"], "relax_without_momentum": ["dam2d"], "tuning": rows})
+    by_scene = {r[0]: r for r in t3.rows}
+    assert by_scene["2D DAM"][-1] == "removed" and by_scene["2D TGV"][-1] == "carried"
+    assert "without momentum (2D DAM)" in t3.notes
+    assert "momentum" not in table3({"tune_models": ["gns"], "tuning": rows[-1:]}).header
+    with pytest.raises(ValueError, match="relax_without_momentum: unknown scene"):
+        from bench.harness.spec import _scene_names
+
+        _scene_names({"relax_without_momentum": ["dam3d"]}, "relax_without_momentum", "spec")

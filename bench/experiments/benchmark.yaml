@@ -23,6 +23,12 @@
 # evaluated on each (tuning on seed 0 alone, as the paper tuned once); the tables show the mean
 # over seeds +- their standard deviation, and paper_vs_ours judges the per-seed ratios. Each seed
 # costs a training and a test evaluation per row: 3 seeds triple the train and evaluate stages.
+# relax_without_momentum: scenes whose relaxation moves the whole input window with its
+# displacement, so the displacement corrects positions and does not become velocity. The authors'
+# code carries it into the next step's velocity: on the cpu DAM dataset that pushes even the ground
+# truth (the oracle model) through the wall at step 91 of 195 at the paper's 3 loops / alpha 0.03,
+# where without momentum it holds every step (`bench truth-relaxation DATASET --settings
+# 3:0.03,3:0.03:nm`; docs/verdict.md). The paper preset keeps the authors' behaviour (none).
 # pretrained: a folder of LagrangeBench 0.2.0 checkpoints (e.g. its published GNS-10-128 and
 # SEGNN-10-64 with the paper datasets, downloaded outside bench), imported instead of trained for
 # the (scene, model) pairs found there (`--pretrained DIR` on the command line does the same).
@@ -50,6 +56,7 @@ presets:
     viscous_min_gain: 0.01
     alpha_margin: 2.0
     metric_guard: 1.5
+    relax_without_momentum: [dam2d]
     valid_trajs: 2
     test_trajs: -1  # every test chunk (2 or fewer per cpu dataset)
     metric_stride: 10

@@ -341,8 +341,8 @@ class Pipeline:
         base = wave("baseline", {t: [RelaxParams()] for t in spec.trainings()})
         self.baseline_valid = None if base is None else {t: base[t][0][1] for t in base}
         m = spec.alpha_margin
-        alphas = tuning.alpha_candidates(spec.alpha_grid)
-        step1 = wave("alpha (loops=1)", {c: tuning.with_probes(alphas, m) for c in chains})
+        alphas = {c: tuning.alpha_candidates(spec.alpha_grid, spec.relax_momentum(c[0])) for c in chains}
+        step1 = wave("alpha (loops=1)", {c: tuning.with_probes(alphas[c], m) for c in chains})
         if base is None or step1 is None:
             return None
 
@@ -362,14 +362,14 @@ class Pipeline:
 
         for c in chains:
             ch = choices[c]
-            ch.trace += [_trace("baseline", *e) for e in base[c]] + traced("alpha", step1[c], alphas)
+            ch.trace += [_trace("baseline", *e) for e in base[c]] + traced("alpha", step1[c], alphas[c])
             known = [(p, mt) for p, mt, _ in step1[c]]
-            ch.p, ch.p_score, ch.margin = tuning.best_with_margin(known, allowed(c, "alpha", known, alphas), m)
+            ch.p, ch.p_score, ch.margin = tuning.best_with_margin(known, allowed(c, "alpha", known, alphas[c]), m)
             limit, found = tuning.largest_surviving_alpha([(p, mt) for p, mt, _ in step1[c]], 1)
             ch.alpha_limit = (
                 "none survives" if limit is None else f"{limit:g}" + ("" if found else " (none tried diverged)")
             )
-        loops = {c: tuning.loops_candidates(choices[c].p.alpha, spec.loops_grid) for c in chains}
+        loops = {c: tuning.loops_candidates(choices[c].p.alpha, spec.loops_grid, choices[c].p.momentum) for c in chains}
         step2 = wave("loops", {c: tuning.with_probes(loops[c], m, [p for p, _, _ in step1[c]]) for c in chains})
         if step2 is None:
             return None
@@ -407,7 +407,7 @@ class Pipeline:
             return RelaxParams()
         if row.relax == "paper":
             loops, alpha, beta = TABLE3[row.scene]
-            return RelaxParams(loops, alpha, beta or 0.0)
+            return RelaxParams(loops, alpha, beta or 0.0, self.spec.relax_momentum(row.scene))
         for m in (row.model, *self.spec.tune_models):
             ch = choices.get((row.scene, m, row.variant))
             if ch is not None:
@@ -503,6 +503,7 @@ class Pipeline:
             "tune_models": list(spec.tune_models),
             "alpha_margin": spec.alpha_margin,
             "metric_guard": spec.metric_guard,
+            **({"relax_without_momentum": list(spec.relax_without_momentum)} if spec.relax_without_momentum else {}),
             "seeds": spec.seeds,
             "n_steps": {s: spec.n_steps(s) for s in spec.scenes},
             "rows": out_rows,

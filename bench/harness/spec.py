@@ -30,6 +30,7 @@ KEYS = {
     "alpha_margin",
     "metric_guard",
     "paper_setting",
+    "relax_without_momentum",
     "valid_trajs",
     "test_trajs",
     "metric_stride",
@@ -93,6 +94,14 @@ class Spec:
     seeds: int = 1
     # every tuned variant also evaluated at the paper's Table 3 (loops, alpha, beta) of its scene
     paper_setting: bool = True
+    # scenes whose relaxed rollouts (tuning, tuned and paper's-setting rows) move the input window
+    # with the relaxation, so its displacement does not become velocity (RelaxParams.momentum);
+    # the others, and every scene of the paper preset, keep the authors' behaviour
+    relax_without_momentum: tuple[str, ...] = ()
+
+    def relax_momentum(self, scene: str) -> bool:
+        """Whether the relaxation of `scene` carries its displacement into the next velocity."""
+        return scene not in self.relax_without_momentum
 
     def scene(self, name: str) -> Scene:
         return SCENES[name]
@@ -201,8 +210,17 @@ def load_benchmark_spec(
         workers=_number(block, "workers", int, where, 1, minimum=1),
         seeds=_number(block, "seeds", int, where, 1, minimum=1),
         paper_setting=_flag(block, "paper_setting", where, True),
+        relax_without_momentum=_scene_names(block, "relax_without_momentum", where),
         pretrained=str(pretrained) if pretrained is not None else _pretrained(block, where),
     )
+
+
+def _scene_names(block: dict, key: str, where: str) -> tuple[str, ...]:
+    names = _seq(block, key, str, where)
+    bad = [s for s in names if s not in SCENES]
+    if bad:
+        raise ValueError(f"{where}: {key}: unknown scene(s) {bad}; choose from {', '.join(SCENES)}")
+    return names
 
 
 def _flag(block: dict, key: str, where: str, default: bool) -> bool:

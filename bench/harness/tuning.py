@@ -172,16 +172,16 @@ def largest_surviving_alpha(
     return limit, False
 
 
-def alpha_candidates(alpha_grid: Sequence[float]) -> list[RelaxParams]:
-    return [RelaxParams(1, a) for a in alpha_grid]
+def alpha_candidates(alpha_grid: Sequence[float], momentum: bool = True) -> list[RelaxParams]:
+    return [RelaxParams(1, a, momentum=momentum) for a in alpha_grid]
 
 
-def loops_candidates(alpha: float, loops_grid: Sequence[int]) -> list[RelaxParams]:
-    return [RelaxParams(1, alpha)] + [RelaxParams(n, alpha) for n in loops_grid if n != 1]
+def loops_candidates(alpha: float, loops_grid: Sequence[int], momentum: bool = True) -> list[RelaxParams]:
+    return [RelaxParams(n, alpha, momentum=momentum) for n in (1, *(n for n in loops_grid if n != 1))]
 
 
 def beta_candidates(p: RelaxParams, beta_grid: Sequence[float]) -> list[RelaxParams]:
-    return [RelaxParams(p.loops, p.alpha, b) for b in beta_grid]
+    return [RelaxParams(p.loops, p.alpha, b, p.momentum) for b in beta_grid]
 
 
 def viscous_decision(

@@ -236,7 +236,7 @@ def model_table(results: dict[str, Any], model: str, metrics=TABLE_METRICS, name
         display,
         "Means over the test trajectories of the time means over the n rollout steps of the preset "
         "(MSE_n; the paper's MSE_400 at paper scale); MSE over all particles and dimensions, E_kin "
-        "without the 1/2 (as the paper)." + seeds_note + " " + STILL_NOTE,
+        "without the 1/2 (as the paper)." + seeds_note + momentum_note(results) + " " + STILL_NOTE,
     )
 
 
@@ -298,8 +298,21 @@ def _alpha_limit_value(text: str | None) -> float | None:
         return None
 
 
+def momentum_note(results: dict[str, Any]) -> str:
+    """The sentence naming the scenes relaxed without momentum, '' where none is."""
+    names = results.get("relax_without_momentum") or []
+    if not names:
+        return ""
+    return (
+        f" Relaxed without momentum ({', '.join(SCENE_LABEL.get(s, s) for s in names)}): the relaxation moves the "
+        "whole input window, so its displacement does not become velocity (the authors' code carries it; "
+        "docs/verdict.md)."
+    )
+
+
 def table3(results: dict[str, Any]) -> Table:
     margin = results.get("alpha_margin", 1.0)
+    without = set(results.get("relax_without_momentum") or [])
     records = []
     for t in results["tuning"]:
         p, nu = t["p"], t["nu"]
@@ -323,6 +336,8 @@ def table3(results: dict[str, Any]) -> Table:
             "viscous step": t["nu_reason"],
             "grid edge": "" if edges == "—" else edges,
         }
+        if without:
+            data["momentum"] = "removed" if t["scene"] in without else "carried"
         shown = {
             "Scene": SCENE_LABEL[t["scene"]],
             "Tuned on": tuned_on,
@@ -336,6 +351,8 @@ def table3(results: dict[str, Any]) -> Table:
             "viscous step": t["nu_reason"],
             "grid edge": edges,
         }
+        if without:
+            shown["momentum"] = data["momentum"]
         records.append((data, shown))
     data, display = frames(
         records,
@@ -354,6 +371,7 @@ def table3(results: dict[str, Any]) -> Table:
             "metric guard",
             "viscous step",
             "grid edge",
+            *(["momentum"] if without else []),
         ],
         [
             "Scene",
@@ -367,6 +385,7 @@ def table3(results: dict[str, Any]) -> Table:
             "metric guard",
             "viscous step",
             "grid edge",
+            *(["momentum"] if without else []),
         ],
     )
     models = ", ".join(MODEL_LABEL[m] for m in results["tune_models"])
@@ -389,7 +408,7 @@ def table3(results: dict[str, Any]) -> Table:
             else "No metric guard (the paper's recipe). "
         )
         + "Grid edge: the choice is the largest (or smallest) value tried, so one beyond the grid "
-        "may score better; widen the preset's grid in experiments/benchmark.yaml to find out.",
+        "may score better; widen the preset's grid in experiments/benchmark.yaml to find out." + momentum_note(results),
     )
 
 
