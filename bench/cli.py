@@ -267,7 +267,9 @@ def cmd_rollout(args: argparse.Namespace) -> int:
     _at_least(args.stride, 1, "--stride")
     if args.loops > MAX_LOOPS:
         raise CommandError(f"--loops {args.loops}: give at most {MAX_LOOPS} loops per step (the paper uses 1-5)")
-    relax = RelaxParams(loops=args.loops, alpha=args.alpha, beta=args.beta)
+    if args.no_momentum and args.loops == 0:
+        raise CommandError("--no-momentum needs a relaxation: give --loops >= 1 and --alpha")
+    relax = RelaxParams(loops=args.loops, alpha=args.alpha, beta=args.beta, momentum=not args.no_momentum)
     _check_writable(args.out)
     sim, case = load_simulator(args.checkpoint, args.dataset)
     n_steps = args.steps
@@ -793,6 +795,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--loops", type=int, default=0, help="relaxation loops (default 0: no relaxation)")
     p.add_argument("--alpha", type=float, default=0.0, help="relaxation step size alpha (in dx units)")
     p.add_argument("--beta", type=float, default=0.0, help="viscous weight beta (0: pressure only)")
+    p.add_argument(
+        "--no-momentum",
+        action="store_true",
+        help="relax without momentum: the displacement moves the input window and does not become velocity",
+    )
     p.add_argument("--steps", type=int, help="rollout steps (default: the preset's horizon, e.g. 400 at paper scale)")
     p.add_argument("--n-trajs", type=int, help="number of evaluation chunks, >= 1 (default all)")
     p.add_argument("--stride", type=int, default=10, help="stride of Sinkhorn, E_kin, rho-MAE, Dirichlet (default 10)")

@@ -79,6 +79,12 @@ def test_rollout_writes_metrics_and_render_draws_them(trained, capsys):
     assert lines[0] == "trajectory,metric,step,value" and len(lines) > 8
     assert np.load(result / "rollout.npz")["positions"].shape[1] == 8
     assert summary["timing"]["relax_s_per_step_median"] > 0
+    # without momentum: its own folder, and the setting in its summary
+    argv = ["rollout", str(run / "latest"), "--steps", "8", "--loops", "1", "--alpha", "0.01", "--stride", "2"]
+    assert main([*argv, "--no-momentum", "--out", str(root / "ro"), "--no-progress"]) == 0
+    (free,) = (root / "ro" / "ldc2d_gns_baseline").glob("latest_test_l1_a0.01_nm_8steps-*")
+    assert json.loads((free / "summary.json").read_text())["relax"]["momentum"] is False
+    assert not np.array_equal(np.load(free / "rollout.npz")["positions"], np.load(result / "rollout.npz")["positions"])
     assert main(["render", str(result)]) == 0
     assert (result / "density_traj0.png").stat().st_size > 1000
 
@@ -100,6 +106,7 @@ def test_rollout_of_a_checkpoint_on_another_scene_is_refused(trained, capsys):
     [
         (["--loops", "0", "--alpha", "0.01"], "loops=0"),
         (["--loops", "1", "--alpha", "-0.1"], "alpha"),
+        (["--no-momentum"], "--no-momentum needs a relaxation"),
     ],
 )
 def test_rollout_bad_relaxation_parameters(trained, capsys, argv, match):
