@@ -9,6 +9,7 @@ import os
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 from bench.scenes import DEFAULT_PRESET, PRESETS, SCENES
 
@@ -168,6 +169,50 @@ def cmd_datasets_validate(args: argparse.Namespace) -> int:
 
 
 # ---- bench train ----------------------------------------------------------------------------
+# settings with a flag of their own
+OWN_FLAG = {"model": "--model", "variant": "--variant", "seed": "--seed"}
+
+
+def _train_settings(items: list[str]) -> dict[str, Any]:
+    """--set KEY=VALUE ... -> {key: value}; a value is read as JSON where it is JSON (numbers,
+    true/false, lists), else kept as a string. Keys are TrainConfig's fields."""
+    import dataclasses
+    import json
+
+    from bench.train.config import TrainConfig
+
+    known = {f.name for f in dataclasses.fields(TrainConfig)}
+    out: dict[str, Any] = {}
+    for item in items:
+        key, sep, raw = item.partition("=")
+        key = key.strip()
+        if not sep or not key:
+            raise CommandError(f"--set {item!r}: give KEY=VALUE, e.g. --set lr_start=1e-3")
+        if key in OWN_FLAG:
+            raise CommandError(f"--set {item}: {key} has its own flag; give {OWN_FLAG[key]} instead")
+        if key not in known:
+            raise CommandError(f"--set {item}: no training setting {key!r}; known settings: {', '.join(sorted(known))}")
+        if key in out:
+            raise CommandError(f"--set {key} given twice; give each setting once")
+        try:
+            out[key] = json.loads(raw)
+        except ValueError:
+            out[key] = raw
+    return out
+
+
+def train_run_name(scene: str, model: str, variant: str, seed: int | None, settings: dict[str, Any]) -> str:
+    """SCENE_MODEL_VARIANT, then _s{seed} for a seed other than 0 and _set-{hash} for --set
+    settings, so runs of other settings never resume from each other's checkpoints."""
+    import hashlib
+    import json
+
+    name = f"{scene}_{model}_{variant}" + (f"_s{seed}" if seed else "")
+    if settings:
+        name += "_set-" + hashlib.sha256(json.dumps(settings, sort_keys=True).encode()).hexdigest()[:8]
+    return name
+
+
 def cmd_train(args: argparse.Namespace) -> int:
     _at_least(args.steps, 1, "--steps", " (training steps)")
     import logging
@@ -197,9 +242,19 @@ def cmd_train(args: argparse.Namespace) -> int:
             f"{folder}: a {found.name} dataset, not {scene.name}; train `bench train {found.name}` on it, or pass "
             f"--path a {scene.name} dataset"
         )
-    overrides = {"variant": args.variant, "steps": args.steps}
-    config = train_config(args.preset, args.model, scene.name, **overrides)
-    out = Path(args.out) / args.preset / f"{scene.name}_{args.model}_{args.variant}"
+    settings = _train_settings(args.set)
+    overrides = {"variant": args.variant, "steps": args.steps, **settings}
+    if args.seed is not None:
+        _at_least(args.seed, 0, "--seed")
+        overrides["seed"] = args.seed
+    try:
+        config = train_config(args.preset, args.model, scene.name, **overrides)
+    except (ValueError, TypeError) as e:
+        if not settings:
+            raise
+        given = " ".join(f"--set {k}={v}" for k, v in (item.partition("=")[::2] for item in args.set))
+        raise CommandError(f"{given}: {' '.join(str(e).split())}") from None
+    out = Path(args.out) / args.preset / train_run_name(scene.name, args.model, args.variant, args.seed, settings)
     _check_writable(out)
     latest = out / "latest"
     if args.restart and out.is_dir():
@@ -778,6 +833,17 @@ def build_parser() -> argparse.ArgumentParser:
         "--out", default="runs/train", help="checkpoints go to OUT/PRESET/SCENE_MODEL_VARIANT (default: runs/train)"
     )
     p.add_argument("--steps", type=int, help="override the preset's number of training steps")
+    p.add_argument(
+        "--seed", type=int, help="training seed (default 0); a seed other than 0 adds _sSEED to the run folder"
+    )
+    p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override one training setting of experiments/train.yaml (repeatable), e.g. --set lr_start=1e-3 "
+        "--set latent_size=32; recorded in the checkpoint, and the run folder gets _set-HASH",
+    )
     p.add_argument(
         "--restart",
         action="store_true",

@@ -6,6 +6,7 @@ cases fail before any model work, except the full-disk ones, which run a 2-step 
 """
 
 import errno
+import json
 import os
 import re
 import shutil
@@ -507,3 +508,38 @@ def test_report_without_its_run_store(capsys, tmp_path):
     )
     fails(capsys, ["report", "--preset", "tiny", "--reports", reports], [tmp_path / "gone"], "pass --runs-dir")
     assert sorted(p.name for p in (reports / "tiny").iterdir()) == ["results.json"]
+
+
+@pytest.mark.parametrize(
+    "argv,names,fix",
+    [
+        (["--set", "bogus=1"], ["--set bogus=1", "'bogus'"], "known settings: .*lr_start"),
+        (["--set", "lr_start"], ["--set 'lr_start'"], "give KEY=VALUE"),
+        (["--set", "seed=3"], ["--set seed=3"], "give --seed instead"),
+        (["--set", "latent_size=abc"], ["--set latent_size=abc", "latent_size"], "integer"),
+        (["--set", "lr_start=1e-3", "--set", "lr_start=2e-3"], ["--set lr_start"], "give each setting once"),
+        (["--seed", "-1"], ["--seed", "-1"], "give --seed >= 0"),
+    ],
+)
+def test_training_with_a_bad_setting(world, capsys, tmp_path, argv, names, fix):
+    out = tmp_path / "out"
+    fails(capsys, train(world["ds"]["tgv2d"], out, *argv), names, fix)
+    nothing_written(out)
+
+
+def test_training_with_settings_and_a_seed_gets_its_own_run_and_records_them(world, capsys, tmp_path):
+    # no way to change a setting without editing experiments/train.yaml before
+    from bench.cli import main
+
+    out = tmp_path / "out"
+    argv = train(world["ds"]["tgv2d"], out, "--seed", "3", "--set", "latent_size=8", "--set", "lr_start=2e-3")
+    assert main([str(a) for a in argv]) == 0
+    (run,) = (out / "tiny").iterdir()
+    assert run.name.startswith("tgv2d_gns_baseline_s3_set-")
+    config = json.loads((run / "latest" / "config.json").read_text())
+    assert (config["seed"], config["latent_size"], config["lr_start"]) == (3, 8, 2e-3)
+    # the same settings in another order resume that run; other settings start their own
+    again = train(world["ds"]["tgv2d"], out, "--seed", "3", "--set", "lr_start=2e-3", "--set", "latent_size=8")
+    assert main([str(a) for a in again]) == 0 and "resuming from" in capsys.readouterr().out
+    assert main([str(a) for a in train(world["ds"]["tgv2d"], out, "--set", "latent_size=4")]) == 0
+    assert len(list((out / "tiny").iterdir())) == 2
