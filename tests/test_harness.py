@@ -4,6 +4,7 @@ import dataclasses
 import json
 import math
 
+import numpy as np
 import pytest
 
 from bench.harness import tuning
@@ -950,3 +951,53 @@ def test_a_scene_relaxed_without_momentum_tunes_evaluates_and_tabulates_that_way
         from bench.harness.spec import _scene_names
 
         _scene_names({"relax_without_momentum": ["dam3d"]}, "relax_without_momentum", "spec")
+
+
+def test_per_step_curves_of_several_seeds_show_the_mean_over_seeds_and_their_range(tmp_path):
+    # seed s's test trajectories have MSE (s + 1) x step (two trajectories, 0.5x and 1.5x): the line is
+    # the mean over seeds of each seed's mean, the band the lowest and highest seed; one seed keeps
+    # the trajectory quantiles
+    from bench.reports import plots
+
+    store = RunStore(tmp_path / "runs")
+    for s in range(3):
+        f = store.folder(f"k{s}")
+        f.mkdir(parents=True)
+        lines = ["trajectory,metric,step,value"]
+        lines += [
+            f"{k},{m},{t},{(s + 1) * (t + 1) * (0.5 + k)}"
+            for k in (0, 1)
+            for m, _ in plots.CURVE_METRICS
+            for t in range(4)
+        ]
+        (f / "metrics.csv").write_text("\n".join(lines) + "\n")
+    row = {"scene": "tgv2d", "model": "gns", "label": "GNS", "status": "done", "key": "k0"}
+    seeded = dict(row, replicates=[{"seed": s, "key": f"k{s}", "status": "done"} for s in range(3)])
+    assert plots.seed_keys(seeded) == ["k0", "k1", "k2"] and plots.seed_keys(row) == ["k0"]
+    by_seed = [plots.per_step_curves(plots.load_trajectory_metrics(store.folder(f"k{s}")), "mse") for s in range(3)]
+    band = plots.seed_band(by_seed)
+    steps = np.arange(4) + 1.0
+    np.testing.assert_allclose(band["mean"], 2 * steps)  # seeds' means 1, 2, 3 x step
+    np.testing.assert_allclose(band["low"], steps)
+    np.testing.assert_allclose(band["high"], 3 * steps)
+    drawn = []
+    real_fill = plots._plt().Axes.fill_between
+
+    def spy(ax, x, low, high, **kw):
+        drawn.append((np.asarray(low), np.asarray(high)))
+        return real_fill(ax, x, low, high, **kw)
+
+    plots._plt().Axes.fill_between = spy
+    try:
+        for r in (seeded, row):
+            drawn.clear()
+            (png,) = plots.curves({"rows": [r]}, store, tmp_path)
+            assert png.is_file() and len(drawn) == len(plots.CURVE_METRICS)
+            low, high = drawn[0]  # the MSE panel
+            if r is seeded:
+                np.testing.assert_allclose(low, steps)
+                np.testing.assert_allclose(high, 3 * steps)
+            else:  # one seed: the two trajectories' quantiles (0.5x and 1.5x the step)
+                assert np.all(low > 0.5 * steps) and np.all(high < 1.5 * steps) and np.all(low < high)
+    finally:
+        plots._plt().Axes.fill_between = real_fill

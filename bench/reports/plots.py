@@ -74,24 +74,55 @@ def _done_rows_by_scene_model(results: dict[str, Any]) -> dict[tuple[str, str], 
     return by
 
 
+def seed_keys(row: dict[str, Any]) -> list[str]:
+    """The run keys of a row's finished replicate seeds (the row's own key without replicates)."""
+    reps = [x["key"] for x in row.get("replicates") or [] if x.get("status") == "done" and x.get("key")]
+    return reps or [row["key"]]
+
+
+def seed_band(curves_by_seed: list[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
+    """{step, mean, low, high}: the mean over seeds of each seed's per-step mean over its test
+    trajectories, and the lowest and highest seed's, on the steps every seed has."""
+    steps = curves_by_seed[0]["step"]
+    for c in curves_by_seed[1:]:
+        steps = np.intersect1d(steps, c["step"])
+    means = np.stack([c["mean"][np.searchsorted(c["step"], steps)] for c in curves_by_seed])
+    return {"step": steps, "mean": means.mean(axis=0), "low": means.min(axis=0), "high": means.max(axis=0)}
+
+
 def curves(results: dict[str, Any], store: RunStore, folder: Path) -> list[Path]:
+    """Per-step test curves, one figure per (scene, model), a line per row. One seed: the mean
+    over the test trajectories and their 0.25-0.75 quantiles; several: the mean over seeds and
+    the range of the seeds' means (the spread a reader can trust between two lines)."""
     plt = _plt()
     out = []
     for (scene, model), rows in _done_rows_by_scene_model(results).items():
         fig, axes = plt.subplots(1, len(CURVE_METRICS), figsize=(4 * len(CURVE_METRICS), 3.2))
+        n_seeds = max(len(seed_keys(r)) for r in rows)
         for r in rows:
-            trajs = load_trajectory_metrics(store.folder(r["key"]))
+            by_seed = [load_trajectory_metrics(store.folder(k)) for k in seed_keys(r)]
             for ax, (metric, title) in zip(axes, CURVE_METRICS):
-                c = per_step_curves(trajs, metric)
-                if not len(c["step"]):
+                per_seed = [per_step_curves(trajs, metric) for trajs in by_seed]
+                if any(not len(c["step"]) for c in per_seed):
                     continue
-                (line,) = ax.plot(c["step"] + 1, c["mean"], label=r["label"])
-                ax.fill_between(c["step"] + 1, c["q25"], c["q75"], color=line.get_color(), alpha=0.2)
+                if len(per_seed) > 1:
+                    b = seed_band(per_seed)
+                    x, mean, low, high = b["step"] + 1, b["mean"], b["low"], b["high"]
+                else:
+                    c = per_seed[0]
+                    x, mean, low, high = c["step"] + 1, c["mean"], c["q25"], c["q75"]
+                (line,) = ax.plot(x, mean, label=r["label"])
+                ax.fill_between(x, low, high, color=line.get_color(), alpha=0.2)
                 ax.set_yscale("log")
                 ax.set_title(title, fontsize=9)
                 ax.set_xlabel("rollout step")
         _legend(axes[0], fontsize=7)
-        fig.suptitle(f"{SCENE_LABEL[scene]} {model.upper()} (test; mean and 0.25-0.75 quantiles)", fontsize=10)
+        what = (
+            f"mean over {n_seeds} training seeds, band: their lowest to highest"
+            if n_seeds > 1
+            else "mean and 0.25-0.75 quantiles"
+        )
+        fig.suptitle(f"{SCENE_LABEL[scene]} {model.upper()} (test; {what})", fontsize=10)
         out.append(_save(fig, folder / f"curves_{scene}_{model}.png"))
     return out
 
