@@ -1001,3 +1001,38 @@ def test_per_step_curves_of_several_seeds_show_the_mean_over_seeds_and_their_ran
                 assert np.all(low > 0.5 * steps) and np.all(high < 1.5 * steps) and np.all(low < high)
     finally:
         plots._plt().Axes.fill_between = real_fill
+
+
+def test_the_seed_spread_table_gives_each_rows_coefficient_of_variation_over_seeds():
+    from bench.reports.tables import all_tables, seed_spread_table
+
+    def row(label, means_by_metric):
+        n = len(next(iter(means_by_metric.values())))
+        reps = [
+            {
+                "seed": s,
+                "key": f"{label}{s}",
+                "status": "done",
+                "summary": {"metrics": {m: {"mean": v[s]} for m, v in means_by_metric.items()}},
+            }
+            for s in range(n)
+        ]
+        return {"scene": "rpf2d", "model": "gns", "variant": "g", "label": label, "status": "done", "replicates": reps}
+
+    res = {
+        "preset": "tiny",
+        "rows": [
+            row("GNS_g", {"mse": [1.0, 3.0], "sinkhorn": [2.0, 2.0], "ekin": [1.0, 2.0, 3.0][:2]}),
+            row("GNS_g,p", {"mse": [1.0, 2.0, 3.0], "sinkhorn": [1.0, 1.0, 4.0], "ekin": [5.0, 5.0, 5.0]}),
+        ],
+    }
+    t = seed_spread_table(res)
+    cv = {r["Model"]: r for r in t.data.to_dict("records")}
+    assert cv["GNS_g"]["seeds"] == 2 and cv["GNS_g,p"]["seeds"] == 3
+    assert cv["GNS_g"]["CV MSE_n"] == pytest.approx(math.sqrt(2) / 2)  # sd of (1, 3) over their mean 2
+    assert cv["GNS_g"]["CV Sinkhorn"] == 0
+    assert cv["GNS_g,p"]["CV MSE_n"] == pytest.approx(0.5) and cv["GNS_g,p"]["CV Sinkhorn"] == pytest.approx(math.sqrt(3) / 2)
+    # one seed per row: no spread to give, no table
+    one = {"preset": "tiny", "rows": [dict(res["rows"][0], replicates=res["rows"][0]["replicates"][:1])]}
+    assert seed_spread_table(one) is None
+    assert "seed_spread" not in [x.name for x in all_tables(dict(_results(), rows=_results()["rows"]))]

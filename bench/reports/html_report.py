@@ -81,6 +81,7 @@ TABLE_SECTIONS = (
     ("table1_extended", "Table 1 (extended)", "model"),
     ("table2", "Table 2: SEGNN", "model"),
     ("table2_extended", "Table 2 (extended)", "model"),
+    ("seed_spread", "Seed spread", None),
     ("table3", "Table 3: relaxation parameters", None),
     ("table4", "Table 4: time per step", None),
     ("paper_vs_ours", "The paper's findings at this scale", None),

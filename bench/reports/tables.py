@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import html
 import math
+import statistics
 from pathlib import Path
 from typing import Any, Sequence
 
@@ -882,6 +883,42 @@ def training_table(results: dict[str, Any]) -> Table:
     )
 
 
+def seed_spread_table(results: dict[str, Any]) -> Table | None:
+    """The coefficient of variation over training seeds (standard deviation / mean of the seeds'
+    test means) of every row evaluated on several seeds: how far apart two trainings of one
+    recipe land, the yardstick of every ratio between rows. None when no row has two seeds."""
+    records = []
+    for r in results["rows"]:
+        if r.get("status") != "done":
+            continue
+        data = {"Scene": SCENE_LABEL[r["scene"]], "Model": r["label"]}
+        seeds = 0
+        for m, head in TABLE_METRICS:
+            values = [v for v in _per_seed(r, m).values() if v is not None and math.isfinite(v)]
+            seeds = max(seeds, len(values))
+            mean = statistics.fmean(values) if values else 0.0
+            cv = statistics.stdev(values) / mean if len(values) > 1 and mean else None
+            data[f"CV {head}"] = cv
+        if seeds < 2:
+            continue
+        data["seeds"] = seeds
+        shown = {k: (f"{v:.2f}" if isinstance(v, float) else ("—" if v is None else str(v))) for k, v in data.items()}
+        records.append((data, shown))
+    if not records:
+        return None
+    heads = ["Scene", "Model", "seeds", *[f"CV {h}" for _, h in TABLE_METRICS]]
+    data, display = frames(records, heads, heads)
+    return Table(
+        "seed_spread",
+        f"Seed spread: coefficient of variation over training seeds at preset `{results['preset']}`",
+        data,
+        display,
+        "CV = standard deviation over seeds (ddof 1) / mean over seeds of each seed's mean over the test "
+        "trajectories (with 2 seeds at most √2, where one seed dominates). The larger it is, the larger a "
+        "ratio between two rows must be to say more than another training of the same recipe would.",
+    )
+
+
 def all_tables(results: dict[str, Any]) -> list[Table]:
     tables = [training_table(results)] if results.get("trainings") else []
     for model in results["models"]:
@@ -896,7 +933,14 @@ def all_tables(results: dict[str, Any]) -> list[Table]:
                 title=f"Table {n} (extended): {MODEL_LABEL[model]}, further metrics",
             )
         )
-    tables += [table3(results), table4(results), ratio_table(results), pareto_table(results)]
+    spread = seed_spread_table(results)
+    tables += [
+        *([spread] if spread else []),
+        table3(results),
+        table4(results),
+        ratio_table(results),
+        pareto_table(results),
+    ]
     return tables
 
 
