@@ -899,15 +899,17 @@ def test_two_rows_of_one_run_get_one_run_page_named_by_the_first(tmp_path):
 
 
 def test_a_scene_relaxed_without_momentum_tunes_evaluates_and_tabulates_that_way(tmp_path):
-    # the cpu preset relaxes DAM 2D without momentum: every tuning candidate, the tuned and the
+    # a preset that relaxes DAM 2D without momentum: every tuning candidate, the tuned and the
     # paper's-setting rows carry momentum=False, their runs are their own, and Table 3 says so;
-    # the other scenes and the paper preset keep the authors' behaviour (no new key in their configs)
+    # the other scenes keep the authors' behaviour (no new key in their configs)
     from bench.harness.pipeline import Pipeline
     from bench.harness.spec import Row
     from bench.reports.tables import table3
 
-    spec = load_benchmark_spec("cpu", scenes=["dam2d", "tgv2d"])
-    assert spec.relax_without_momentum == ("dam2d",) and load_benchmark_spec("paper").relax_without_momentum == ()
+    spec = dataclasses.replace(load_benchmark_spec("cpu", scenes=["dam2d", "tgv2d"]), relax_without_momentum=("dam2d",))
+    assert (
+        load_benchmark_spec("paper").relax_without_momentum == load_benchmark_spec("cpu").relax_without_momentum == ()
+    )
     seen = {}
 
     def wave(name, candidates):
@@ -1031,7 +1033,9 @@ def test_the_seed_spread_table_gives_each_rows_coefficient_of_variation_over_see
     assert cv["GNS_g"]["seeds"] == 2 and cv["GNS_g,p"]["seeds"] == 3
     assert cv["GNS_g"]["CV MSE_n"] == pytest.approx(math.sqrt(2) / 2)  # sd of (1, 3) over their mean 2
     assert cv["GNS_g"]["CV Sinkhorn"] == 0
-    assert cv["GNS_g,p"]["CV MSE_n"] == pytest.approx(0.5) and cv["GNS_g,p"]["CV Sinkhorn"] == pytest.approx(math.sqrt(3) / 2)
+    assert cv["GNS_g,p"]["CV MSE_n"] == pytest.approx(0.5) and cv["GNS_g,p"]["CV Sinkhorn"] == pytest.approx(
+        math.sqrt(3) / 2
+    )
     # one seed per row: no spread to give, no table
     one = {"preset": "tiny", "rows": [dict(res["rows"][0], replicates=res["rows"][0]["replicates"][:1])]}
     assert seed_spread_table(one) is None

@@ -24,11 +24,12 @@
 # over seeds +- their standard deviation, and paper_vs_ours judges the per-seed ratios. Each seed
 # costs a training and a test evaluation per row: 3 seeds triple the train and evaluate stages.
 # relax_without_momentum: scenes whose relaxation moves the whole input window with its
-# displacement, so the displacement corrects positions and does not become velocity. The authors'
-# code carries it into the next step's velocity: on the cpu DAM dataset that pushes even the ground
-# truth (the oracle model) through the wall at step 91 of 195 at the paper's 3 loops / alpha 0.03,
-# where without momentum it holds every step (`bench truth-relaxation DATASET --settings
-# 3:0.03,3:0.03:nm`; docs/verdict.md). The paper preset keeps the authors' behaviour (none).
+# displacement, so the displacement corrects positions and does not become velocity (the authors'
+# code carries it into the next step's velocity). No preset lists a scene: on the cpu DAM dataset
+# it keeps the ground truth (the oracle model) in the tank at the paper's 3 loops / alpha 0.03,
+# where the authors' scheme pushes it through the wall at step 91 of 195, but a trained GNS_g
+# relaxed that way leaves the tank sooner (validation step 108 against 179 with momentum), because
+# the carried displacement also turns the model's velocities away from the walls (docs/verdict.md).
 # pretrained: a folder of LagrangeBench 0.2.0 checkpoints (e.g. its published GNS-10-128 and
 # SEGNN-10-64 with the paper datasets, downloaded outside bench), imported instead of trained for
 # the (scene, model) pairs found there (`--pretrained DIR` on the command line does the same).
@@ -56,7 +57,6 @@ presets:
     viscous_min_gain: 0.01
     alpha_margin: 2.0
     metric_guard: 1.5
-    relax_without_momentum: [dam2d]
     valid_trajs: 2
     test_trajs: -1  # every test chunk (2 or fewer per cpu dataset)
     metric_stride: 10
