@@ -147,6 +147,19 @@ def _records(runs):
     return {r.key: r for r in RunStore(runs).records()}
 
 
+def _tuned_store(src_runs: Path, dst_runs: Path, scene: str) -> None:
+    """A run store holding the fixture chain's dataset and tuning runs of `scene`, not its training
+    or test evaluations: a chain on it trains and evaluates anew (the runs these tests are about)
+    and reuses the tuning, whose keys follow from the training's configuration, not its result."""
+    import shutil
+
+    src, dst = RunStore(src_runs), RunStore(dst_runs)
+    for r in src.records():
+        tuning = r.kind == "evaluate" and r.config.get("split") == "valid"
+        if r.status == "done" and r.config.get("scene") == scene and (r.kind == "generate" or tuning):
+            shutil.copytree(src.folder(r.key), dst.folder(r.key))
+
+
 def test_kill_during_training_then_resume_recomputes_nothing_finished(tiny, tmp_path):
     root, _ = tiny
     runs = tmp_path / "runs"
@@ -165,6 +178,7 @@ def test_kill_during_training_then_resume_recomputes_nothing_finished(tiny, tmp_
         str(tmp_path / "reports"),
         "--no-animations",  # the tiny fixture's report checks the animations
     ]
+    _tuned_store(root / "runs", runs, "tgv2d")
     proc = subprocess.Popen(BENCH + args, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     running = runs / "store" / ".running"
     deadline = time.time() + 300
@@ -205,6 +219,8 @@ def test_kill_during_training_then_resume_recomputes_nothing_finished(tiny, tmp_
     assert res["stage_runs"]["datasets"]["reused"] == res["stage_runs"]["datasets"]["runs"] == len(generated) == 1
     assert res["stage_runs"]["datasets"]["reused_wall_s"] == pytest.approx(generated[0].wall_s)
     assert res["stage_runs"]["train"]["reused"] < res["stage_runs"]["train"]["runs"]  # killed inside it
+    tune = res["stage_runs"]["tune alpha (loops=1)"]
+    assert tune["runs"] == tune["reused"] > 0  # the fixture's tuning, reused
     assert re.search(r"datasets \d+\.\d min \(1 of 1 runs reused", out.stdout), out.stdout[-2000:]
     assert "(1 of 1 runs reused" in (tmp_path / "reports" / "tiny" / "index.html").read_text()
     # the in-process reference for the Dask test
@@ -222,6 +238,7 @@ def test_dask_local_cluster_gives_the_same_tables(tiny, tmp_path):
     reference = tmp_path.parent / "inprocess_tables"
     if not (reference / "table1.csv").is_file():
         pytest.fail("needs the in-process tables of test_kill_during_training_then_resume_recomputes_nothing_finished")
+    _tuned_store(root / "runs", tmp_path / "runs", "tgv2d")  # the training and test evaluations run on Dask
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
         executor = DaskExecutor(distributed.Client(cluster))
         try:
