@@ -96,7 +96,7 @@ class Spec:
     paper_setting: bool = True
     # scenes whose relaxed rollouts (tuning, tuned and paper's-setting rows) move the input window
     # with the relaxation, so its displacement does not become velocity (RelaxParams.momentum);
-    # the others, and every scene of the paper preset, keep the authors' behaviour
+    # the others keep the authors' behaviour
     relax_without_momentum: tuple[str, ...] = ()
 
     def relax_momentum(self, scene: str) -> bool:
