@@ -57,8 +57,9 @@ def _save_atomic(path: Path, **arrays) -> None:
 
 
 def check_made_as_asked(folder: Path, scene: Scene, options: GenerateOptions) -> None:
-    """An existing dataset is reused only if its metadata records the seeds and float width asked
-    for; otherwise the request is refused, naming the difference (reusing it would hand back
+    """An existing dataset is reused only if its metadata records the seeds, float width and
+    neighbour skin asked for (a dataset made before the skin was recorded is taken as made with
+    any); otherwise the request is refused, naming the difference (reusing it would hand back
     another ground truth under the asked-for settings)."""
     import json
 
@@ -66,7 +67,7 @@ def check_made_as_asked(folder: Path, scene: Scene, options: GenerateOptions) ->
         made = json.loads((folder / "metadata.json").read_text()).get("bench") or {}
     except (OSError, ValueError):
         return  # not a bench dataset folder: `bench datasets verify` says what is wrong with it
-    asked = {"seeds": run_seeds(scene, options), "float64": options.float64}
+    asked = {"seeds": run_seeds(scene, options), "float64": options.float64, "neighbor_skin": options.neighbor_skin}
     differ = {k: (made[k], v) for k, v in asked.items() if k in made and made[k] != v}
     if differ:
         what = ", ".join(f"{k} {old} (asked: {new})" for k, (old, new) in differ.items())
@@ -104,6 +105,7 @@ def generate_scene(scene: Scene, options: GenerateOptions) -> Path:
     extra = {
         "seeds": seeds,
         "float64": options.float64,
+        "neighbor_skin": options.neighbor_skin,
         "relax_steps": preset.relax_steps,
         "skip_first_n_frames": preset.skip_first_n_frames,
     }

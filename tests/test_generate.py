@@ -42,6 +42,7 @@ def test_generation_is_deterministic_and_valid(tmp_path):
     assert report.ok, report.text()
     m = load_metadata(a)
     assert m["bench"]["seeds"] == [0, 1, 2] and m["num_trajs_train"] == 1
+    assert m["bench"]["float64"] is True and m["bench"]["neighbor_skin"] == 0.5  # how it was made
     (train,) = read_split(a, "train")
     assert train.position.shape == (12, 100, 2)
     assert not work_folder(a).exists()
@@ -103,3 +104,10 @@ def test_an_existing_dataset_made_otherwise_is_refused_not_returned(tmp_path):
         generate_scene(scene, dataclasses.replace(made, seed=7))
     with pytest.raises(ValueError, match=r"float64 True \(asked: False\)"):
         generate_scene(scene, dataclasses.replace(made, float64=False))
+    # the skin is recorded by datasets made since; an older one (no record) is taken as made with any
+    assert generate_scene(scene, dataclasses.replace(made, neighbor_skin=1.0)) == folder
+    meta = {"bench": {"scene": "tgv2d", "seeds": seeds, "float64": True, "neighbor_skin": 0.5}}
+    (folder / "metadata.json").write_text(json.dumps(meta))
+    assert generate_scene(scene, made) == folder
+    with pytest.raises(ValueError, match=r"neighbor_skin 0.5 \(asked: 1.0\)"):
+        generate_scene(scene, dataclasses.replace(made, neighbor_skin=1.0))
