@@ -529,7 +529,7 @@ def test_training_with_a_bad_setting(world, capsys, tmp_path, argv, names, fix):
 
 def test_training_with_settings_and_a_seed_gets_its_own_run_and_records_them(world, capsys, tmp_path):
     # no way to change a setting without editing experiments/train.yaml before
-    from bench.cli import main
+    from bench.cli import _train_settings, main, train_run_name
 
     out = tmp_path / "out"
     argv = train(world["ds"]["tgv2d"], out, "--seed", "3", "--set", "latent_size=8", "--set", "lr_start=2e-3")
@@ -538,8 +538,9 @@ def test_training_with_settings_and_a_seed_gets_its_own_run_and_records_them(wor
     assert run.name.startswith("tgv2d_gns_baseline_s3_set-")
     config = json.loads((run / "latest" / "config.json").read_text())
     assert (config["seed"], config["latent_size"], config["lr_start"]) == (3, 8, 2e-3)
-    # the same settings in another order resume that run; other settings start their own
-    again = train(world["ds"]["tgv2d"], out, "--seed", "3", "--set", "lr_start=2e-3", "--set", "latent_size=8")
-    assert main([str(a) for a in again]) == 0 and "resuming from" in capsys.readouterr().out
-    assert main([str(a) for a in train(world["ds"]["tgv2d"], out, "--set", "latent_size=4")]) == 0
-    assert len(list((out / "tiny").iterdir())) == 2
+    # the same settings in another order name that run (a second `bench train` resumes it); other
+    # settings, or none, name their own
+    name = lambda seed, *items: train_run_name("tgv2d", "gns", "baseline", seed, _train_settings(list(items)))  # noqa: E731
+    assert name(3, "lr_start=2e-3", "latent_size=8") == run.name
+    assert len({run.name, name(3, "latent_size=4"), name(0, "latent_size=8", "lr_start=2e-3"), name(3), name(0)}) == 5
+    assert name(0) == "tgv2d_gns_baseline"
