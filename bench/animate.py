@@ -176,7 +176,8 @@ def _render(
     import matplotlib
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
-    from tqdm import tqdm
+
+    from bench.progress import Progress
 
     meta = folder.metadata
     dim, dx = folder.dim, float(meta["dx"])
@@ -235,7 +236,7 @@ def _render(
     width_pt = axes[0].get_window_extent().width * 72.0 / DPI
     size = max(0.5, (dx / (bounds[0, 1] - bounds[0, 0]) * width_pt) ** 2)  # a marker one dx across
 
-    bar = tqdm(total=len(steps), desc="frames", unit="frame", disable=not progress)
+    bar = Progress(len(steps), "frames", "frames", enabled=progress)
     try:
         for s in steps:
             for i, p in enumerate(panels):

@@ -122,14 +122,14 @@ def _write(
     every: int,
     progress: bool,
 ) -> list[Path]:
-    from tqdm import tqdm
+    from bench.progress import Progress
 
     if every < 1:
         raise ValueError(f"--every {every}: must be >= 1")
     check_output(out)
     keep = np.arange(0, len(frames), every)
     dt = frame_time(metadata)
-    bar = tqdm(total=len(keep) * len(series), desc="frames", unit="frame", disable=not progress)
+    bar = Progress(len(keep) * len(series), "frames", "frames", enabled=progress)
     try:
         with atomic_folder(out) as tmp:
             for name, positions, velocities in series:

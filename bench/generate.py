@@ -11,7 +11,6 @@ from __future__ import annotations
 import logging
 import os
 import shutil
-import time
 import uuid
 from dataclasses import dataclass
 from pathlib import Path
@@ -152,7 +151,7 @@ def _run(
     done_file = run_dir / "frames.npz"
     if done_file.exists():
         if bar is not None:
-            bar.update((total_frames - 1) * preset.write_every)
+            bar.skip((total_frames - 1) * preset.write_every)
         return np.load(done_file)["position"]
 
     relaxed_file = run_dir / "relaxed.npz"
@@ -173,7 +172,7 @@ def _run(
         frame = int(last["frame"])
         nbrs = solver.neighbors(state.r)
         if bar is not None:
-            bar.update(frame * preset.write_every)
+            bar.skip(frame * preset.write_every)
     else:
         u0 = initial_velocity(scene, r[tags == FLUID])
         u_full = np.zeros_like(r)
@@ -186,7 +185,6 @@ def _run(
 
     state = type(state)(*(jnp.asarray(x) for x in state))
     stored = []
-    t0, steps0 = time.time(), 0
     while frame < total_frames - 1:
         n_seg = min(SEGMENT_FRAMES, total_frames - 1 - frame)
         for _ in range(n_seg):
@@ -196,11 +194,9 @@ def _run(
             frame += 1
             if frame >= preset.skip_first_n_frames:
                 stored.append(np.asarray(state.r)[mask].astype(np.float32))
-            steps0 += preset.write_every
             if bar is not None:
                 bar.update(preset.write_every)
-                rate = steps0 / max(time.time() - t0, 1e-9)
-                bar.set_postfix_str(f"run {label} seed {seed}: t={frame * scene.frame_dt:.3g} {rate:.0f} steps/s")
+                bar.set_postfix_str(f"run {label} seed {seed}: t={frame * scene.frame_dt:.3g}")
         _save_segment(run_dir, frame, state, stored)
         stored = []
     frames = _collect_segments(run_dir, mask)
@@ -230,6 +226,6 @@ def _collect_segments(run_dir: Path, mask: np.ndarray) -> np.ndarray:
 def _progress(scene: Scene, options: GenerateOptions, total: int):
     if not options.progress:
         return None
-    from tqdm import tqdm
+    from bench.progress import Progress
 
-    return tqdm(total=total, desc=f"{scene.name} [{options.preset}]", unit="step", unit_scale=True, dynamic_ncols=True)
+    return Progress(total, f"{scene.name} [{options.preset}]", "steps", unit_scale=True)

@@ -24,6 +24,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
         "bench.compile_cache",
         "bench.overflow",
         "bench.paper_numbers",
+        "bench.progress",
     ),
     ("bench.sph", "bench.models"),
     ("bench.scenes",),

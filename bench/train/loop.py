@@ -16,10 +16,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
-from tqdm.auto import tqdm
-
 from bench.atomic import first_missing, remove_empty_parents
 from bench.case.checkpoint import CHECKPOINT_FILE
+from bench.progress import Progress
 from bench.train.config import TrainConfig
 from bench.train.trainer import Trainer, TrainState
 
@@ -114,7 +113,7 @@ def _train_loop(
     outside_s = 0.0  # time spent in on_eval, not training
     eval_s = state.eval_history[-1]["eval_s"] if state.eval_history else 0.0  # time in validation (part of wall_s)
     t_log, s_log = t0, state.step
-    bar = tqdm(total=config.step_max, initial=state.step, disable=not progress, desc="train", dynamic_ncols=True)
+    bar = Progress(config.step_max, "train", "steps", initial=state.step, enabled=progress)
     saved_at, saved_t = -1, time.perf_counter()
     try:
         while state.step < config.step_max:
