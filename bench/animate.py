@@ -14,8 +14,8 @@ Walls (and other non-fluid particles) are grey, padding (-1) is hidden. 3D scene
 |z - z_mid| < dx, as bench/render.py. A rollout's panel says "diverged" from its divergence step on
 (bench.rollout_folder.RolloutFolder.diverged_at); its finite particles are still drawn, in black
 where the colour is undefined (no density for a frame with non-finite positions, no speed for a
-particle whose position or previous position is not finite). The title's t is the time since
-the last input frame, (step) * dt * write_every.
+particle whose position or previous position is not finite). The title names the rollout step
+(1-based), its dataset frame f and its time t = f * dt * write_every, as every output of a rollout.
 
 Frames are drawn with matplotlib's Agg canvas into memory and streamed to imageio's ffmpeg writer
 (libx264, yuv420p; imageio-ffmpeg ships its ffmpeg binary); no frame touches the disk. Where
@@ -227,7 +227,10 @@ def _render(
             if p.diverged_at is not None and s >= p.diverged_at:
                 status.append(f"diverged at step {p.diverged_at + 1}")
             ax.set_title(f"{p.title}\n{', '.join(status) or ' '}", fontsize=9)
-        fig.suptitle(f"{head} · step {s + 1}/{folder.n_steps} · t = {(s + 1) * folder.frame_time:.4g}", fontsize=10)
+        f = folder.frame(k, s)
+        fig.suptitle(
+            f"{head} · step {s + 1}/{folder.n_steps} · frame {f} · t = {f * folder.frame_time:.4g}", fontsize=10
+        )
 
     # layout once, with the first frame's titles, then frozen: a frame must not shift its panels
     titles(steps[0])

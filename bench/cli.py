@@ -357,6 +357,8 @@ def cmd_rollout(args: argparse.Namespace) -> int:
         }
     )
     write_evaluation(ev, out)
+    from bench.metrics.aggregate import first_diverged_step
+
     summary = ev.summary()
     m = summary["metrics"]
     div = m["diverged"]
@@ -364,7 +366,9 @@ def cmd_rollout(args: argparse.Namespace) -> int:
         f"{k} {m[k]['mean']:.4g}" for k in ("mse", "sinkhorn", "ekin", "rho_mae", "dirichlet", "chamfer") if k in m
     ]
     flag = (
-        f"; DIVERGED {div['count']}/{div['n_trajectories']} (first at step {div['first_step']})" if div["count"] else ""
+        f"; DIVERGED {div['count']}/{div['n_trajectories']} (first at step {first_diverged_step(div)})"
+        if div["count"]
+        else ""
     )
     t = summary["timing"]
     print(
@@ -380,6 +384,15 @@ def cmd_rollout(args: argparse.Namespace) -> int:
     return 0
 
 
+def _int_list(text: str, flag: str) -> list[int]:
+    try:
+        return [int(s) for s in text.split(",")]
+    except ValueError:
+        raise CommandError(
+            f"{flag} {text}: not a comma-separated list of whole numbers, e.g. {flag} 1,50,100"
+        ) from None
+
+
 def cmd_render(args: argparse.Namespace) -> int:
     from bench.render import render_density
     from bench.rollout_folder import RolloutFolder
@@ -387,15 +400,16 @@ def cmd_render(args: argparse.Namespace) -> int:
     rollout = RolloutFolder.open(args.rollout)
     folder, summary, meta = rollout.path, rollout.summary, rollout.metadata
     traj = rollout.trajectory(args.trajectory)
-    steps = [int(s) for s in args.steps.split(",")] if args.steps else sorted({0, len(traj) // 2, len(traj) - 1})
-    bad = [s for s in steps if not 0 <= s < len(traj)]
+    n = len(traj)
+    steps = _int_list(args.steps, "--steps") if args.steps else sorted({1, (n + 1) // 2, n})
+    bad = [s for s in steps if not 1 <= s <= n]
     if bad:
-        raise CommandError(f"--steps {bad}: the rollout has steps 0..{len(traj) - 1}")
+        raise CommandError(f"--steps {','.join(map(str, bad))}: the rollout has steps 1..{n}; pass steps in 1..{n}")
     out = Path(args.out) if args.out else folder / f"density_traj{args.trajectory}.png"
     name = Path(summary["checkpoint"]).parent.name if summary.get("checkpoint") else folder.name
     render_density(
-        [traj[s] for s in steps],
-        [f"step {s + 1}" for s in steps],
+        [traj[s - 1] for s in steps],
+        [rollout.step_label(args.trajectory, s - 1) for s in steps],
         meta,
         out,
         suptitle=f"{name} {summary.get('relax_label', '')}",
@@ -882,7 +896,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("render", help="density snapshots (rho/rho_ref, 0.98-1.02 band marked) of a stored rollout")
     p.add_argument("rollout", help="a folder written by `bench rollout`")
     p.add_argument("--trajectory", type=int, default=0, help="which trajectory (default 0)")
-    p.add_argument("--steps", help="comma-separated steps to show (default first, middle, last)")
+    p.add_argument("--steps", help="comma-separated rollout steps 1..n to show (default first, middle, last)")
     p.add_argument("--out", help="PNG path (default ROLLOUT/density_trajK.png)")
     p.set_defaults(func=cmd_render)
 

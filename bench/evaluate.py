@@ -6,9 +6,17 @@ then a rename), so a killed run leaves no half-written result:
 
     summary.json     config, per-metric mean/std/q25/q75 over trajectories, divergence, timings,
                      still_mse (the position MSE of leaving every particle at its last input position)
-    metrics.csv      trajectory, metric, step, value (long format; per-step curves come from here)
-    timings.csv      trajectory, step, model_s, relax_s
-    rollout.npz      predicted positions, (n_traj, n_steps, N, dim) float32 (optional)
+    metrics.csv      trajectory, metric, step, frame, value (long format; per-step curves come from here)
+    timings.csv      trajectory, step, frame, model_s, relax_s
+    rollout.npz      the predictions with what they are compared with (optional): positions and truth
+                     (n_traj, n_steps, N, dim) float32, last_input (n_traj, N, dim), particle_type
+                     (n_traj, N), step (n_steps,), frame and time (n_traj, n_steps),
+                     dataset_trajectory (n_traj,)
+
+One numbering in every file: rollout step k = 1..n_steps is the k-th predicted frame (step 0 is the
+last input frame); its dataset frame is its index in dataset trajectory `dataset_trajectory`
+(the first frame of its evaluation chunk + input_seq_length - 1 + k), and its time is frame *
+dt * write_every. summary.json's "diverged_step" and "first_diverged_step" are rollout steps.
 """
 
 from __future__ import annotations
@@ -25,7 +33,8 @@ import numpy as np
 from bench.atomic import atomic_folder
 from bench.case.simulator import Simulator
 from bench.data.h5format import read_split
-from bench.data.windows import eval_chunks
+from bench.data.windows import Window, eval_chunks
+from bench.frame_kinematics import frame_time
 from bench.horizon import standing_still_mse
 from bench.metrics.aggregate import summarize
 from bench.metrics.rollout_metrics import MetricComputer, MetricConfig, TrajectoryMetrics
@@ -42,6 +51,13 @@ class Evaluation:
     model_s: list[np.ndarray] = field(default_factory=list)
     relax_s: list[np.ndarray] = field(default_factory=list)
     positions: list[np.ndarray] = field(default_factory=list)
+    # per trajectory: its dataset trajectory and the dataset frame of step 1
+    windows: list[tuple[int, int]] = field(default_factory=list)
+    # what rollout.npz keeps beside the predictions (with the positions only)
+    truths: list[np.ndarray] = field(default_factory=list)
+    last_inputs: list[np.ndarray] = field(default_factory=list)
+    particle_types: list[np.ndarray] = field(default_factory=list)
+    frame_time: float | None = None
     wall_s: float = 0.0
     info: dict[str, Any] = field(default_factory=dict)
 
@@ -56,7 +72,14 @@ class Evaluation:
             "relax_label": self.relax.label(),
             "metric_stride": self.metric_config.stride,
             "metrics": summarize(self.trajectories),
-            "trajectories": [{"trajectory": k, "diverged_at": t.diverged_at} for k, t in enumerate(self.trajectories)],
+            "trajectories": [
+                {
+                    "trajectory": k,
+                    **self._window(k),
+                    "diverged_step": None if t.diverged_at is None else t.diverged_at + 1,
+                }
+                for k, t in enumerate(self.trajectories)
+            ],
             "timing": {
                 "model_s_per_step_median": float(np.median(steps)) if steps.size else None,
                 "relax_s_per_step_median": float(np.median(rel)) if rel.size else None,
@@ -69,13 +92,21 @@ class Evaluation:
             **self.info,
         }
 
+    def _window(self, k: int) -> dict[str, int]:
+        if k >= len(self.windows):
+            return {}
+        trajectory, first = self.windows[k]
+        return {"dataset_trajectory": int(trajectory), "first_frame": int(first)}
+
+    def frame(self, k: int, index: int) -> int | str:
+        """The dataset frame of step index+1 of trajectory k ("" where the window is not known)."""
+        return self.windows[k][1] + index if k < len(self.windows) else ""
+
 
 def chunks_of(trajs: list, isl: int, n_steps: int, n_trajs: int = -1) -> list[tuple[np.ndarray, np.ndarray]]:
     """[(positions (N, isl + n_steps, dim), particle_type)] of the evaluation chunks of trajectories
     `trajs` (bench.data.h5format.read_split), the first `n_trajs` of them (-1: all)."""
-    chunks = eval_chunks([t.position.shape[0] for t in trajs], isl, n_steps)
-    if n_trajs >= 0:
-        chunks = chunks[:n_trajs]
+    chunks = chunk_windows([t.position.shape[0] for t in trajs], isl, n_steps, n_trajs)
     return [
         (
             np.swapaxes(trajs[c.trajectory].position[c.start : c.start + isl + n_steps], 0, 1),
@@ -83,6 +114,12 @@ def chunks_of(trajs: list, isl: int, n_steps: int, n_trajs: int = -1) -> list[tu
         )
         for c in chunks
     ]
+
+
+def chunk_windows(lengths: list[int], isl: int, n_steps: int, n_trajs: int = -1) -> list[Window]:
+    """Where the evaluation chunks of trajectories of these lengths lie, the first `n_trajs` (-1: all)."""
+    chunks = eval_chunks(lengths, isl, n_steps)
+    return chunks if n_trajs < 0 else chunks[:n_trajs]
 
 
 def split_chunks(dataset_dir: str | Path, split: str, isl: int, n_steps: int, n_trajs: int = -1):
@@ -104,13 +141,17 @@ def evaluate_split(
     progress: Callable[[str], None] | None = None,
 ) -> Evaluation:
     t_start = time.perf_counter()
-    chunks = split_chunks(dataset_dir, split, sim.isl, n_steps, n_trajs)
+    trajs = read_split(dataset_dir, split)
+    chunks = chunks_of(trajs, sim.isl, n_steps, n_trajs)
+    windows = chunk_windows([t.position.shape[0] for t in trajs], sim.isl, n_steps, n_trajs)
     # one MetricComputer per simulator and config: its jitted Sinkhorn/density functions compile once
     cache = sim.metric_computers
     if metric_config not in cache:
         cache[metric_config] = MetricComputer(sim.metadata, metric_config)
     mc = cache[metric_config]
     ev = Evaluation(split, n_steps, relax, metric_config)
+    ev.windows = [(w.trajectory, w.start + sim.isl) for w in windows]
+    ev.frame_time = frame_time(sim.metadata)
     # what a reader of the folder needs to find the truth of trajectory k again: split_chunks(
     # dataset, split, input_seq_length, n_steps, n_trajs)[k]
     ev.info.update({"dataset": str(Path(dataset_dir).resolve()), "input_seq_length": sim.isl, "n_trajs": n_trajs})
@@ -129,9 +170,12 @@ def evaluate_split(
         ev.relax_s.append(res.relax_s)
         if keep_positions:
             ev.positions.append(res.positions.astype(np.float32))
+            ev.truths.append(truth.astype(np.float32))
+            ev.last_inputs.append(traj[:, sim.isl - 1].astype(np.float32))
+            ev.particle_types.append(np.asarray(ptype, np.int32))
         if progress is not None:
             d = ev.trajectories[-1].diverged_at
-            progress(f"trajectory {k + 1}/{len(chunks)}" + (f" diverged@{d}" if d is not None else ""))
+            progress(f"trajectory {k + 1}/{len(chunks)}" + (f" diverged at step {d + 1}" if d is not None else ""))
     ev.wall_s = time.perf_counter() - t_start
     return ev
 
@@ -156,19 +200,39 @@ def write_evaluation_files(ev: Evaluation, tmp: Path) -> None:
     (tmp / "summary.json").write_text(
         json.dumps(finite_or_none(ev.summary()), indent=2, default=_json_default, allow_nan=False) + "\n"
     )
+    # the series hold 0-based indices into the steps: step = index + 1
     rows = []
     for k, tm in enumerate(ev.trajectories):
         for name, (steps, values) in tm.series.items():
-            rows.extend((k, name, int(s), repr(float(v))) for s, v in zip(steps, values))
-    _write_csv(tmp / "metrics.csv", ["trajectory", "metric", "step", "value"], rows)
+            rows.extend((k, name, int(s) + 1, ev.frame(k, int(s)), repr(float(v))) for s, v in zip(steps, values))
+    _write_csv(tmp / "metrics.csv", ["trajectory", "metric", "step", "frame", "value"], rows)
     rows = [
-        (k, t, repr(float(m)), repr(float(r)))
+        (k, t + 1, ev.frame(k, t), repr(float(m)), repr(float(r)))
         for k, (ms, rs) in enumerate(zip(ev.model_s, ev.relax_s))
         for t, (m, r) in enumerate(zip(ms, rs))
     ]
-    _write_csv(tmp / "timings.csv", ["trajectory", "step", "model_s", "relax_s"], rows)
+    _write_csv(tmp / "timings.csv", ["trajectory", "step", "frame", "model_s", "relax_s"], rows)
     if ev.positions:
-        np.savez_compressed(tmp / "rollout.npz", positions=np.stack(ev.positions))
+        np.savez_compressed(tmp / "rollout.npz", **rollout_arrays(ev))
+
+
+def rollout_arrays(ev: Evaluation) -> dict[str, np.ndarray]:
+    """rollout.npz's arrays: the predictions, and (where the evaluation kept them) the truth, the
+    last input frame, the particle types and the numbering of the steps."""
+    positions = np.stack(ev.positions)
+    out = {"positions": positions, "step": np.arange(1, positions.shape[1] + 1, dtype=np.int32)}
+    if len(ev.truths) == len(ev.positions):
+        out.update(
+            truth=np.stack(ev.truths),
+            last_input=np.stack(ev.last_inputs),
+            particle_type=np.stack(ev.particle_types),
+        )
+    if len(ev.windows) == len(ev.positions):
+        frames = np.array([[first + i for i in range(positions.shape[1])] for _, first in ev.windows], np.int32)
+        out.update(frame=frames, dataset_trajectory=np.array([t for t, _ in ev.windows], np.int32))
+        if ev.frame_time is not None:
+            out["time"] = frames * ev.frame_time
+    return out
 
 
 def finite_or_none(o):

@@ -4,7 +4,7 @@ Each frame is one `.vtu` file (VTK XML UnstructuredGrid with one "vertex" cell p
 written with meshio: .vtu rather than .vtp, because meshio has no PolyData writer; ParaView opens
 both the same way for particles. A `.pvd` Collection lists the frames with their physical times:
 
-    <VTKFile type="Collection"><Collection><DataSet timestep="t" file="NAME_00006.vtu"/>...
+    <VTKFile type="Collection"><Collection><DataSet timestep="t" file="NAME_frame00006.vtu"/>...
 
 Point data of every frame:
   velocity       backward difference over one stored frame, dt * write_every (minimum image on
@@ -15,11 +15,12 @@ Point data of every frame:
 
 Inputs:
   rollout folder  two series: `rollout_trajK.pvd` (the model's steps) and `truth_trajK.pvd` (the
-                  same steps of the ground truth). A step's frame index is its frame in the
-                  evaluation chunk (the last input frame is isl - 1, step 1 is frame isl), so both
-                  series share their times; step 1's velocity differences against the last input frame.
-  dataset folder  `SPLIT_trajK.pvd`: every frame of trajectory K of a split (LagrangeBench format);
-                  frame 0 has no frame before it and takes frame 1's velocity.
+                  same steps of the ground truth), files `NAME_stepSSSS_frameFFFFF.vtu`: the rollout
+                  step (1-based) and its frame in the dataset trajectory, so both series share their
+                  times; step 1's velocity differences against the last input frame.
+  dataset folder  `SPLIT_trajK.pvd`, files `SPLIT_trajK_frameFFFFF.vtu`: every frame of trajectory K
+                  of a split (LagrangeBench format); frame 0 has no frame before it and takes frame
+                  1's velocity.
 Time of frame i: i * dt * write_every. `every` keeps every N-th frame (velocities still come from
 consecutive stored frames). The output folder is written atomically (bench.atomic.atomic_folder).
 """
@@ -81,12 +82,13 @@ def export_rollout(folder: RolloutFolder, k: int, out: str | Path, every: int = 
     """The model's and the truth's steps of trajectory k; returns the two .pvd paths."""
     pred, truth, before = folder.trajectory(k), folder.truth(k), folder.last_input(k)
     ptype = folder.particle_type(k)
-    frames = np.arange(folder.n_steps) + folder.input_seq_length
+    frames = np.array([folder.frame(k, i) for i in range(folder.n_steps)])
     series = [
         (f"rollout_traj{k}", pred, frame_velocities(pred, before, folder.metadata)),
         (f"truth_traj{k}", truth, frame_velocities(truth, before, folder.metadata)),
     ]
-    return _write(series, ptype, frames, folder.metadata, Path(out), every, progress)
+    steps = np.arange(1, folder.n_steps + 1)
+    return _write(series, ptype, frames, folder.metadata, Path(out), every, progress, steps)
 
 
 def export_dataset(
@@ -121,6 +123,7 @@ def _write(
     out: Path,
     every: int,
     progress: bool,
+    steps: np.ndarray | None = None,
 ) -> list[Path]:
     from bench.progress import Progress
 
@@ -135,7 +138,8 @@ def _write(
             for name, positions, velocities in series:
                 files = []
                 for i in keep:
-                    file = f"{name}_{int(frames[i]):05d}.vtu"
+                    step = f"_step{int(steps[i]):04d}" if steps is not None else ""
+                    file = f"{name}{step}_frame{int(frames[i]):05d}.vtu"
                     _write_frame(tmp / file, positions[i], velocities[i], ptype, metadata)
                     files.append((float(frames[i]) * dt, file))
                     bar.update(1)

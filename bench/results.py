@@ -18,6 +18,8 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from bench.metrics.aggregate import first_diverged_step, metrics_csv_steps, trajectory_diverged_step
+
 # the metrics of the paper's Tables 1-2 and of the extended table, in table order
 METRICS = ("mse", "sinkhorn", "ekin", "mse_fluid", "rho_mae", "dirichlet", "chamfer")
 ROW_COLUMNS = ["scene", "model", "variant", "label", "relax_kind", "loops", "alpha", "beta", "split", "seed", "key"]
@@ -35,7 +37,7 @@ SUMMARY_COLUMNS = [
     "n_trajectories",
     "first_diverged",
 ]
-LONG_COLUMNS = [*ROW_COLUMNS, "trajectory", "metric", "step", "value", "diverged_at"]
+LONG_COLUMNS = [*ROW_COLUMNS, "trajectory", "metric", "step", "frame", "value", "diverged_step"]
 
 
 class ResultsError(ValueError):
@@ -157,7 +159,7 @@ def summary(source: str | Path | dict = "cpu", reports_dir: str | Path = "report
                     "n": v.get("n", 0),
                     "n_diverged": div.get("count", 0) if s else np.nan,
                     "n_trajectories": div.get("n_trajectories", np.nan) if s else np.nan,
-                    "first_diverged": _nan(div.get("first_step")),
+                    "first_diverged": _nan(first_diverged_step(div)),
                 }
             )
     frame = pd.DataFrame.from_records(records, columns=SUMMARY_COLUMNS)
@@ -181,8 +183,9 @@ def load(
     metrics: tuple[str, ...] | None = None,
 ) -> pd.DataFrame:
     """Every per-step value of the test evaluations in long form: the row's scene, model, variant,
-    label, relaxation (loops, alpha, beta) and split, then trajectory, metric, step, value and the
-    trajectory's diverged_at (the first diverged step, <NA> for a rollout that held). A diverged
+    label, relaxation (loops, alpha, beta) and split, then trajectory, metric, step (the rollout
+    step, 1-based), frame (its dataset frame), value and the trajectory's diverged_step (its first
+    diverged rollout step, <NA> for a rollout that held). A diverged
     trajectory's series ends at its divergence. Runs that did not finish are left out; a finished
     run whose folder is missing from the store is a ResultsError."""
     results = _as_results(source, reports_dir)
@@ -198,12 +201,15 @@ def load(
                 "or was removed (rerun `bench run all`)"
             )
         df = pd.read_csv(f, dtype={"trajectory": "int64", "metric": "string", "step": "int64", "value": "float64"})
+        df["step"] += metrics_csv_steps(df.columns)
+        df["frame"] = df["frame"].astype("Int64") if "frame" in df.columns else pd.array([pd.NA] * len(df), "Int64")
         if metrics is not None:
             df = df[df["metric"].isin(metrics)]
         for k, v in _row_fields(r).items():
             df[k] = v
-        diverged = {t["trajectory"]: t["diverged_at"] for t in (r.get("summary") or {}).get("trajectories", [])}
-        df["diverged_at"] = pd.array([diverged.get(k) for k in df["trajectory"]], dtype="Int64")
+        entries = (r.get("summary") or {}).get("trajectories", [])
+        diverged = {t["trajectory"]: trajectory_diverged_step(t) for t in entries}
+        df["diverged_step"] = pd.array([diverged.get(k) for k in df["trajectory"]], dtype="Int64")
         frames.append(df)
     if not frames:
         return pd.DataFrame(columns=LONG_COLUMNS)

@@ -4,7 +4,8 @@ A rollout folder is what `bench rollout CHECKPOINT` writes (runs/rollout/RUN/SPL
 or what `bench run all` keeps in its run store (runs/store/KEY/), see bench/evaluate.py:
 
     summary.json   "dataset", "split", "n_steps", "input_seq_length", "relax_label", ...
-    rollout.npz    positions (n_traj, n_steps, N, dim): the predictions of steps 1..n_steps
+    rollout.npz    positions (n_traj, n_steps, N, dim): the predictions of steps 1..n_steps (and,
+                   written by this version, their truth, numbering and particle types)
     metrics.csv    per-step metrics; a diverged trajectory's series stop at its divergence step
 
 The ground truth of trajectory k is the evaluation chunk `split_chunks(dataset, split,
@@ -26,6 +27,7 @@ import numpy as np
 from bench.data.errors import DatasetError
 from bench.data.metadata import load_metadata
 from bench.frame_kinematics import frame_time
+from bench.metrics.aggregate import trajectory_diverged_step
 
 MOVED = "restore the dataset at that path, or set 'dataset' in summary.json to where it is now"
 RERUN = "re-run the rollout (`bench rollout CHECKPOINT`, or `bench run all` for the run store) to rewrite the folder"
@@ -172,29 +174,65 @@ class RolloutFolder:
         stop at its divergence step (a missing or unreadable metrics.csv leaves the non-finite test)."""
         bad = ~np.isfinite(self.trajectory(k)).all(axis=(1, 2))
         steps = [int(np.argmax(bad))] if bad.any() else []
-        entries = self.summary.get("trajectories")
-        entries = entries if isinstance(entries, list) else []
-        entry = next((e for e in entries if isinstance(e, dict) and e.get("trajectory") == k), None)
+        entry = self._entry(k)
         if entry is not None:
-            if isinstance(entry.get("diverged_at"), int):
-                steps.append(entry["diverged_at"])
+            step = trajectory_diverged_step(entry)
+            if step is not None:
+                steps.append(step - 1)
         else:
             scored = self._mse_steps_scored
             if scored is not None and scored.get(k, 0) < self.n_steps:
                 steps.append(scored.get(k, 0))
         return min(steps) if steps else None
 
-    @cached_property
-    def _chunks(self) -> list[tuple[np.ndarray, np.ndarray]]:
-        from bench.evaluate import split_chunks
+    def frame(self, k: int, index: int) -> int:
+        """The dataset frame of rollout step index + 1 of trajectory k (its index in the dataset
+        trajectory the chunk was cut from)."""
+        entry = self._entry(self.check_trajectory(k))
+        if entry is not None and isinstance(entry.get("first_frame"), int):
+            return entry["first_frame"] + index
+        return self._windows[k].start + self.input_seq_length + index  # a folder written before "first_frame"
 
-        isl = self.input_seq_length
+    def step_label(self, k: int, index: int) -> str:
+        """'step 11 · frame 16': the rollout step (1-based) and its dataset frame ('step 11' for a
+        folder too old to say where its chunks lie)."""
         try:
-            chunks = split_chunks(self.dataset, self.split, isl, self.n_steps, self.n_trajectories)
+            return f"step {index + 1} · frame {self.frame(k, index)}"
+        except RolloutFolderError:
+            return f"step {index + 1}"
+
+    def _entry(self, k: int) -> dict | None:
+        entries = self.summary.get("trajectories")
+        entries = entries if isinstance(entries, list) else []
+        return next((e for e in entries if isinstance(e, dict) and e.get("trajectory") == k), None)
+
+    @cached_property
+    def _split(self) -> list:
+        from bench.data.h5format import read_split
+
+        try:
+            return read_split(self.dataset, self.split)
         except DatasetError as e:
             raise RolloutFolderError(
                 self.path / "summary.json", f"its ground truth cannot be read ({e.path}: {e.problem})", MOVED
             ) from None
+
+    @cached_property
+    def _windows(self) -> list:
+        from bench.evaluate import chunk_windows
+
+        self._chunks  # noqa: B018 (checks that the dataset holds the rollout's chunks)
+        lengths = [t.position.shape[0] for t in self._split]
+        return chunk_windows(lengths, self.input_seq_length, self.n_steps, self.n_trajectories)
+
+    @cached_property
+    def _chunks(self) -> list[tuple[np.ndarray, np.ndarray]]:
+        from bench.evaluate import chunks_of
+
+        isl = self.input_seq_length
+        trajs = self._split
+        try:
+            chunks = chunks_of(trajs, isl, self.n_steps, self.n_trajectories)
         except ValueError as e:  # the split's trajectories are too short for the rollout's chunks
             raise RolloutFolderError(
                 self.path, f"its dataset {self.dataset} does not hold the rollout's chunks ({e})", RERUN

@@ -66,7 +66,8 @@ def make_rollout(make_dataset, tmp_path):
     trained model: the predictions are the evaluation chunks' truth plus noise of `noise` dx on the
     fluid. `diverge_at` {trajectory: step}: from that step on its positions are NaN and its
     metrics stop there, as a diverged rollout's are. Returns (rollout folder, dataset folder)."""
-    from bench.evaluate import Evaluation, split_chunks, write_evaluation
+    from bench.data.h5format import read_split
+    from bench.evaluate import Evaluation, chunk_windows, split_chunks, write_evaluation
     from bench.metrics.rollout_metrics import MetricConfig, TrajectoryMetrics
     from bench.relax import RelaxParams
 
@@ -87,6 +88,8 @@ def make_rollout(make_dataset, tmp_path):
         dx = get_scene(scene_name).dx("tiny")
         rng = np.random.default_rng(seed)
         ev = Evaluation("test", n_steps, relax, MetricConfig())
+        lengths = [t.position.shape[0] for t in read_split(folder, "test")]
+        ev.windows = [(w.trajectory, w.start + isl) for w in chunk_windows(lengths, isl, n_steps, n_trajs)]
         for k, (traj, ptype) in enumerate(chunks):
             truth = np.swapaxes(traj[:, isl : isl + n_steps], 0, 1)
             pred = truth + rng.normal(0.0, noise * dx, truth.shape) * (ptype == 0)[:, None]

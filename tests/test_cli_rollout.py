@@ -2,6 +2,7 @@
 
 import json
 
+import h5py
 import numpy as np
 import pytest
 
@@ -76,8 +77,31 @@ def test_rollout_writes_metrics_and_render_draws_them(trained, capsys):
     for name in ("mse", "mse_fluid", "ekin", "sinkhorn", "rho_mae", "dirichlet", "chamfer"):
         assert name in summary["metrics"], name
     lines = (result / "metrics.csv").read_text().splitlines()
-    assert lines[0] == "trajectory,metric,step,value" and len(lines) > 8
-    assert np.load(result / "rollout.npz")["positions"].shape[1] == 8
+    assert lines[0] == "trajectory,metric,step,frame,value" and len(lines) > 8
+    # rollout.npz alone: the predictions, their truth, the frame before step 1, the particle types
+    # and one numbering (rollout step 1..8, the dataset frame and time of each), against the dataset
+    npz = dict(np.load(result / "rollout.npz"))
+    n = npz["positions"].shape[0]
+    assert npz["positions"].shape[1] == 8 and list(npz["step"]) == list(range(1, 9))
+    meta = json.loads((folder / "metadata.json").read_text())
+    with h5py.File(folder / "test.h5") as f:
+        keys = sorted(f.keys())
+        # chunks of 6 input + 8 steps, back to back in each trajectory: step 1 of chunk c is frame 14 c + 6
+        chunks = [(i, 14 * c + 6) for i, key in enumerate(keys) for c in range(len(f[f"{key}/position"]) // 14)]
+        assert n == len(chunks) and n >= 2
+        for k in range(n):
+            want_traj, want_first = chunks[k]
+            assert npz["dataset_trajectory"][k] == want_traj and list(npz["frame"][k]) == list(
+                range(want_first, want_first + 8)
+            )
+            stored = f[f"{keys[want_traj]}/position"][()]
+            np.testing.assert_array_equal(npz["truth"][k], stored[npz["frame"][k]])
+            np.testing.assert_array_equal(npz["last_input"][k], stored[want_first - 1])
+            np.testing.assert_array_equal(npz["particle_type"][k], f[f"{keys[want_traj]}/particle_type"][()])
+    np.testing.assert_allclose(npz["time"], npz["frame"] * meta["dt"] * meta["write_every"])
+    rows = [r.split(",") for r in lines[1:]]
+    mse1 = {(int(k), int(step), int(frame)) for k, m, step, frame, _ in rows if m == "mse"}
+    assert mse1 == {(k, s, chunks[k][1] + s - 1) for k in range(n) for s in range(1, 9)}
     assert summary["timing"]["relax_s_per_step_median"] > 0
     # without momentum: its own folder, and the setting in its summary
     argv = ["rollout", str(run / "latest"), "--steps", "8", "--loops", "1", "--alpha", "0.01", "--stride", "2"]

@@ -45,8 +45,9 @@ def test_rollout_series_hold_the_rollout_and_the_truth(make_dataset, make_rollou
         series = _series(out / f"{name}.pvd")
         times = [t for t, _ in series]
         assert len(series) == 8 and np.all(np.diff(times) > 0)
-        # a step's time is its frame in the chunk times dt * write_every: step 1 is frame 6
-        np.testing.assert_allclose(times, (6 + np.arange(8)) * ft, rtol=1e-12)
+        # a step's time is its frame in the dataset trajectory times dt * write_every: step 1 is frame 20
+        np.testing.assert_allclose(times, (20 + np.arange(8)) * ft, rtol=1e-12)
+        assert [file for _, file in series] == [f"{name}_step{s:04d}_frame{20 + s - 1:05d}.vtu" for s in range(1, 9)]
         previous = np.concatenate([chunk[5:6], frames[:-1]])
         for s, (_, file) in enumerate(series):
             listed.add(file)
@@ -144,11 +145,11 @@ def test_an_earlier_export_is_replaced(make_rollout, capsys):
     assert main(["export", "vtk", str(ro), "--every", "4", "--no-progress"]) == 0
     assert sorted(p.name for p in (ro / "vtk_traj0").iterdir()) == [
         "rollout_traj0.pvd",
-        "rollout_traj0_00006.vtu",
-        "rollout_traj0_00010.vtu",
+        "rollout_traj0_step0001_frame00006.vtu",
+        "rollout_traj0_step0005_frame00010.vtu",
         "truth_traj0.pvd",
-        "truth_traj0_00006.vtu",
-        "truth_traj0_00010.vtu",
+        "truth_traj0_step0001_frame00006.vtu",
+        "truth_traj0_step0005_frame00010.vtu",
     ]
 
 

@@ -21,7 +21,7 @@ def metrics(mse, sink, ekin, diverged=0):
         "mse": {"mean": mse},
         "sinkhorn": {"mean": sink},
         "ekin": {"mean": ekin},
-        "diverged": {"count": diverged, "first_step": 7 if diverged else None, "n_trajectories": 4},
+        "diverged": {"count": diverged, "first_diverged_step": 7 if diverged else None, "n_trajectories": 4},
     }
 
 
@@ -453,7 +453,7 @@ def test_tables_read_each_mse_against_standing_still():
     # paper's effects under 2x are below resolution whatever the baseline)
     assert {r[6] for r in again.rows} - {"below resolution"} == {"inconclusive (baseline not learnt)"}
     # a diverged baseline's MSE_n covers fewer steps than the reference: no ratio
-    res["rows"][0]["summary"]["metrics"]["diverged"] = {"count": 1, "first_step": 7, "n_trajectories": 4}
+    res["rows"][0]["summary"]["metrics"]["diverged"] = {"count": 1, "first_diverged_step": 7, "n_trajectories": 4}
     tables = {t.name: t for t in all_tables(res)}
     assert tables["table1"].rows[0][-1] == "—" and {r[8] for r in tables["paper_vs_ours"].rows} == {"—"}
 
@@ -461,7 +461,7 @@ def test_tables_read_each_mse_against_standing_still():
 def test_ratio_table_reads_a_diverged_baseline_as_the_stability_claim():
     res = _results()
     res["rows"][0]["summary"] = json.loads(json.dumps(res["rows"][0]["summary"]))
-    res["rows"][0]["summary"]["metrics"]["diverged"] = {"count": 1, "first_step": 7, "n_trajectories": 4}
+    res["rows"][0]["summary"]["metrics"]["diverged"] = {"count": 1, "first_diverged_step": 7, "n_trajectories": 4}
     tables = {t.name: t for t in all_tables(res)}
     row = {(r[1], r[2]): r for r in tables["paper_vs_ours"].rows}[("GNS_p / GNS", "Sinkhorn")]
     # the relaxed variant held where the baseline left at step 7: counted, with both step counts
@@ -831,7 +831,7 @@ def test_tables_show_the_spread_over_seeds_and_the_verdict_judges_seeds():
     # one seed's baseline diverged, the relaxed runs all held: the stability claim, with the step
     res["rows"][0]["replicates"][1]["summary"]["metrics"]["diverged"] = {
         "count": 1,
-        "first_step": 9,
+        "first_diverged_step": 9,
         "n_trajectories": 4,
     }
     row = {(r[1], r[2]): r for r in ratio_table(res).rows}[("GNS_p / GNS", "Sinkhorn")]

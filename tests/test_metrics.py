@@ -248,7 +248,8 @@ def test_aggregation_time_mean_then_quantiles_and_divergence_count():
     s = summarize([a, b])
     assert s["mse"]["mean"] == pytest.approx(2.5) and s["mse"]["n"] == 2
     assert s["mse"]["q25"] == pytest.approx(1.75) and s["mse"]["q75"] == pytest.approx(3.25)
-    assert s["diverged"] == {"count": 1, "first_step": 2, "n_trajectories": 2}
+    # diverged_at is the index of the first diverged step: rollout step 3
+    assert s["diverged"] == {"count": 1, "first_diverged_step": 3, "n_trajectories": 2}
     curves = per_step_curves([a, b], "mse")
     np.testing.assert_array_equal(curves["count"], [2, 2, 1, 1])
     np.testing.assert_allclose(curves["mean"], [2.0, 3.0, 1.0, 1.0])

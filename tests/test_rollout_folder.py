@@ -49,16 +49,25 @@ def test_divergence_from_non_finite_frames_the_summary_and_where_the_metrics_sto
     assert RolloutFolder.open(ro).diverged_at(1) is None
     # a rollout that left the domain has finite positions: the summary's verdict says so
     summary = json.loads((ro / "summary.json").read_text())
-    assert summary["trajectories"][1] == {"trajectory": 1, "diverged_at": None}
-    summary["trajectories"][1]["diverged_at"] = 6
+    assert summary["trajectories"][1] == {
+        "trajectory": 1,
+        "dataset_trajectory": 0,  # 30 frames hold two chunks of 6 + 8: the second starts at frame 14
+        "first_frame": 20,
+        "diverged_step": None,
+    }
+    summary["trajectories"][1]["diverged_step"] = 7  # rollout step 7: index 6
     (ro / "summary.json").write_text(json.dumps(summary))
     assert RolloutFolder.open(ro).diverged_at(1) == 6
+    # a summary written before "diverged_step" holds the index as "diverged_at"
+    summary["trajectories"][1] = {"trajectory": 1, "diverged_at": 4}
+    (ro / "summary.json").write_text(json.dumps(summary))
+    assert RolloutFolder.open(ro).diverged_at(1) == 4
     # an older summary has no per-trajectory verdict: the metrics stop at the divergence step
     del summary["trajectories"]
     (ro / "summary.json").write_text(json.dumps(summary))
     assert RolloutFolder.open(ro).diverged_at(1) is None
     rows = list(csv.reader((ro / "metrics.csv").open()))
-    kept = [r for r in rows if not (r[0] == "1" and r[1] == "mse" and int(r[2]) >= 3)]
+    kept = [r for r in rows if not (r[0] == "1" and r[1] == "mse" and int(r[2]) >= 4)]  # steps 1..3 scored
     with (ro / "metrics.csv").open("w", newline="") as f:
         csv.writer(f).writerows(kept)
     assert RolloutFolder.open(ro).diverged_at(1) == 3
@@ -67,9 +76,11 @@ def test_divergence_from_non_finite_frames_the_summary_and_where_the_metrics_sto
 def test_render_reads_through_the_folder_and_needs_no_input_window(make_rollout, capsys):
     ro, _ = make_rollout("ldc2d", n_steps=8)
     summary = json.loads((ro / "summary.json").read_text())
-    del summary["input_seq_length"]  # an older folder: render needs only the dataset's metadata
+    assert RolloutFolder.open(ro).step_label(1, 7) == "step 8 · frame 27"  # chunk 1 starts at frame 14
+    del summary["input_seq_length"], summary["trajectories"]  # an older folder: render needs only the metadata
     (ro / "summary.json").write_text(json.dumps(summary))
-    assert main(["render", str(ro), "--trajectory", "1", "--steps", "0,7"]) == 0
+    assert RolloutFolder.open(ro).step_label(1, 7) == "step 8"
+    assert main(["render", str(ro), "--trajectory", "1", "--steps", "1,8"]) == 0
     assert (ro / "density_traj1.png").stat().st_size > 1000
     with pytest.raises(RolloutFolderError, match="input_seq_length"):
         RolloutFolder.open(ro).truth(0)
@@ -148,3 +159,21 @@ def test_bad_rollout_folders_are_one_line_and_leave_nothing(make_rollout, capsys
     if not (command == "export" and case == "no summary.json"):  # export: "neither a rollout nor a dataset folder"
         assert re.search(fix, line), line
     assert tree(tmp_path) == before
+
+
+def test_metrics_files_of_both_numberings_load_to_the_same_series(tmp_path):
+    """A metrics.csv with a frame column holds rollout steps (1-based); one without (written before
+    the one numbering) holds 0-based indices: both load to the same series and the same frame."""
+    from bench.reports.plots import load_trajectory_metrics
+    from bench.results import metrics_csv_steps
+
+    new, old = tmp_path / "new", tmp_path / "old"
+    new.mkdir(), old.mkdir()
+    (new / "metrics.csv").write_text("trajectory,metric,step,frame,value\n0,mse,1,6,0.5\n0,mse,2,7,0.7\n")
+    (old / "metrics.csv").write_text("trajectory,metric,step,value\n0,mse,0,0.5\n0,mse,1,0.7\n")
+    (a,), (b,) = load_trajectory_metrics(new), load_trajectory_metrics(old)
+    for t in (a, b):
+        np.testing.assert_array_equal(t.series["mse"][0], [0, 1])
+        np.testing.assert_array_equal(t.series["mse"][1], [0.5, 0.7])
+    assert metrics_csv_steps(["trajectory", "metric", "step", "frame", "value"]) == 0
+    assert metrics_csv_steps(["trajectory", "metric", "step", "value"]) == 1

@@ -92,8 +92,9 @@ def test_stability_report_flags_limitations_and_missing_tuning(tmp_path):
         {"case": "b", "expected": "x", "observed": "y", "passed": False, "limitation": ""},
     ]
     md = markdown({"preset": "tiny", "wall_s": 60.0, "scenes": [scene], "stiff": stiff, "extreme": checks})
-    assert "| tgv2d | 10 | 7 | < 0.001" in md and "no tuning results yet" in md
-    assert "12 (rho-MAE > 0.1)" in md and "| stable |" in md
+    # the records hold 0-based indices into the steps; the report gives rollout steps
+    assert "| tgv2d | 10 | 8 | < 0.001" in md and "no tuning results yet" in md
+    assert "step 13 (rho-MAE > 0.1)" in md and "| stable |" in md
     assert "known limitation** — why" in md and "**NO**" in md
     assert "| 1e-06, — |" in md
     figure({"scenes": [scene]}, tmp_path / "f.png")

@@ -135,7 +135,7 @@ def test_the_kept_checkpoint_prefers_rollouts_that_hold_the_horizon(dataset, tmp
         pushforward_probs=(1,),
     )
     res = train(cfg, dataset, tmp_path / "run", progress=False)
-    assert [e["diverged_at"] for e in res.eval_history] == [[None], [2], [1]]
+    assert [e["diverged_step"] for e in res.eval_history] == [[None], [3], [2]]
     assert all(e["horizon"] == 4 and e["still_mse"] == [1.0] for e in res.eval_history)
     assert res.eval_history[-1]["val_loss"] < res.eval_history[0]["val_loss"]  # the later ones fit better...
     assert res.best_step == 2 and load_checkpoint(tmp_path / "run" / "best").step == 2  # ...but do not hold

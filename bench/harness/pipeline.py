@@ -24,6 +24,7 @@ from bench.harness.solver_timing import REPEATS as SOLVER_TIMING_REPEATS
 from bench.harness.spec import TIMING_ALPHA, Row, Spec
 from bench.harness.store import RunStore, dataset_fingerprint
 from bench.harness.tasks import make_task
+from bench.metrics.aggregate import first_diverged_step
 from bench.metrics.version import METRICS_VERSION
 from bench.paper_numbers import TABLE3
 from bench.relax import RelaxParams
@@ -300,7 +301,7 @@ class Pipeline:
                     "valid_horizon": self.spec.n_steps(t[0]),
                     "valid_trajectories": div.get("n_trajectories"),
                     "valid_diverged": div.get("count"),
-                    "valid_first_diverged": div.get("first_step"),
+                    "valid_first_diverged": first_diverged_step(div),
                 }
             )
         return out

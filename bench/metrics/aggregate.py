@@ -17,7 +17,9 @@ from bench.metrics.rollout_metrics import TrajectoryMetrics
 
 
 def summarize(trajs: Sequence[TrajectoryMetrics]) -> dict[str, dict[str, float]]:
-    """metric -> {mean, std, q25, q75, n, values (per trajectory)}; plus "diverged" -> {count, first_step}."""
+    """metric -> {mean, std, q25, q75, n, values (per trajectory)}; plus "diverged" -> {count,
+    first_diverged_step (the earliest rollout step, 1-based, at which a trajectory diverged),
+    n_trajectories}."""
     out: dict[str, dict[str, float]] = {}
     names = sorted({k for t in trajs for k in t.series})
     for name in names:
@@ -39,7 +41,8 @@ def summarize(trajs: Sequence[TrajectoryMetrics]) -> dict[str, dict[str, float]]
             "values": kept,
         }
     steps = [t.diverged_at for t in trajs if t.diverged_at is not None]
-    out["diverged"] = {"count": len(steps), "first_step": min(steps) if steps else None, "n_trajectories": len(trajs)}
+    first = min(steps) + 1 if steps else None  # diverged_at is an index into the steps
+    out["diverged"] = {"count": len(steps), "first_diverged_step": first, "n_trajectories": len(trajs)}
     return out
 
 
@@ -60,3 +63,27 @@ def per_step_curves(trajs: Sequence[TrajectoryMetrics], name: str) -> dict[str, 
         "q75": np.array([np.quantile(v, 0.75) for v in vals]),
         "count": np.array([len(v) for v in vals]),
     }
+
+
+def first_diverged_step(diverged: dict) -> int | None:
+    """The earliest diverged rollout step (1-based) of a summary's "diverged" record; records
+    written before it was named so hold "first_step", the 0-based index into the steps."""
+    if diverged.get("first_diverged_step") is not None:
+        return int(diverged["first_diverged_step"])
+    if diverged.get("first_step") is not None:
+        return int(diverged["first_step"]) + 1
+    return None
+
+
+def trajectory_diverged_step(entry: dict) -> int | None:
+    """The diverged rollout step (1-based) of a summary's per-trajectory entry, None where it held;
+    entries written before it was named so hold "diverged_at", the 0-based index into the steps."""
+    if "diverged_step" in entry:
+        return None if entry["diverged_step"] is None else int(entry["diverged_step"])
+    return None if entry.get("diverged_at") is None else int(entry["diverged_at"]) + 1
+
+
+def metrics_csv_steps(columns) -> int:
+    """What to add to a metrics.csv's "step" column to get rollout steps (1-based): files with a
+    "frame" column hold them; older ones the 0-based index into the steps."""
+    return 0 if "frame" in columns else 1

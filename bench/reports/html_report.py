@@ -20,6 +20,7 @@ from typing import Any, Callable
 from bench.atomic import atomic_file
 from bench.harness.spec import MODEL_LABEL
 from bench.harness.store import RunStore
+from bench.metrics.aggregate import first_diverged_step
 from bench.reports.stage_times import stage_times_text
 from bench.reports.tables import SCENE_LABEL, Table, all_tables
 
@@ -308,7 +309,7 @@ def write_run_page(
     )
     div_text = (
         f"<strong>{div['count']} of {div['n_trajectories']} trajectories diverged</strong> (first at step "
-        f"{div['first_step']}); their means cover the steps before."
+        f"{first_diverged_step(div)}); their means cover the steps before."
         if div.get("count")
         else f"No trajectory diverged ({div.get('n_trajectories', '?')} rolled out)."
     )

@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from bench.harness.store import RunStore
-from bench.metrics.aggregate import per_step_curves
+from bench.metrics.aggregate import metrics_csv_steps, per_step_curves
 from bench.metrics.rollout_metrics import TrajectoryMetrics
 from bench.reports.tables import SCENE_LABEL, pareto_front
 
@@ -29,12 +29,15 @@ CURVE_METRICS = (("mse", "MSE"), ("sinkhorn", "Sinkhorn"), ("ekin", "E_kin sq. e
 
 
 def load_trajectory_metrics(folder: Path) -> list[TrajectoryMetrics]:
+    """A metrics.csv as TrajectoryMetrics, whose series hold 0-based indices into the steps."""
     series: dict[int, dict[str, tuple[list, list]]] = {}
     with open(folder / "metrics.csv") as f:
-        for row in csv.DictReader(f):
+        reader = csv.DictReader(f)
+        to_index = metrics_csv_steps(reader.fieldnames or []) - 1
+        for row in reader:
             k = int(row["trajectory"])
             s, v = series.setdefault(k, {}).setdefault(row["metric"], ([], []))
-            s.append(int(row["step"]))
+            s.append(int(row["step"]) + to_index)
             v.append(float(row["value"]))
     return [
         TrajectoryMetrics({m: (np.asarray(s), np.asarray(v)) for m, (s, v) in series[k].items()})

@@ -21,6 +21,7 @@ import pandas as pd
 
 from bench.harness import solver_timing
 from bench.harness.spec import MODEL_LABEL, PAPER_SETTING_SUFFIX
+from bench.metrics.aggregate import first_diverged_step
 from bench.paper_numbers import TABLE3, TABLE4, paper_values
 from bench.reports import verdict as verdict_rule
 from bench.results import replicate_runs, summary
@@ -142,7 +143,7 @@ def divergence_flag(summary: dict[str, Any] | None) -> str:
         return ""
     d = summary["metrics"].get("diverged", {})
     if d.get("count"):
-        return f" diverged@{d['first_step']} ({d['count']}/{d['n_trajectories']})"
+        return f" diverged@{first_diverged_step(d)} ({d['count']}/{d['n_trajectories']})"
     return ""
 
 
@@ -476,7 +477,7 @@ def _first_diverged(row: dict[str, Any] | None) -> int | None:
     for run in replicate_runs(row) if row else []:
         d = ((run.get("summary") or {}).get("metrics") or {}).get("diverged") or {}
         if d.get("count"):
-            steps.append(d.get("first_step"))
+            steps.append(first_diverged_step(d))
     return min(steps) if steps else None
 
 

@@ -183,7 +183,7 @@ def markdown(r: dict) -> str:
         tuned = f"({t['loops']}, {t['alpha']:g}, {t['beta']:g})" if t else "— (no tuning results yet)"
         base = s.get("baseline_diverged_at")
         lines.append(
-            f"| {s['scene']} | {s['n_steps']} | {'—' if base is None else base} | "
+            f"| {s['scene']} | {s['n_steps']} | {'—' if base is None else base + 1} | "
             + " | ".join(a["label"] for a in s["alpha_limits"])
             + f" | {tuned} | {_fmt(margin, '.2f') + 'x' if margin else '—'} |"
         )
@@ -203,7 +203,7 @@ def markdown(r: dict) -> str:
         w = s["long"]["relaxed_with"]
 
         def cell(d):
-            return "stable" if d["diverged_at"] is None else f"{d['diverged_at']} ({d['reason']})"
+            return "stable" if d["diverged_at"] is None else f"step {d['diverged_at'] + 1} ({d['reason']})"
 
         lines.append(
             f"| {s['scene']} | {b['n_steps']} ({b['n_true']}) | {cell(b)} | {cell(x)} | loops {w['loops']}, α "

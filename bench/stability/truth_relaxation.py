@@ -163,11 +163,11 @@ def markdown(rows: Sequence[TruthRelaxation], dataset: str | Path) -> str:
         lines.append(
             f"| {r.setting} | {r.mode} | {r.n_steps} | {r.drift_rms_dx:.3g} | {r.drift_max_dx:.3g} | "
             f"{r.rho_mae:.3g} | {r.rho_mae_truth:.3g} | {r.near_wall} | {r.near_wall_truth} | {r.leaked} | "
-            f"{'held' if r.diverged_at is None else r.diverged_at} |"
+            f"{'held' if r.diverged_at is None else f'step {r.diverged_at + 1}'} |"
         )
     lines += [
         "",
-        "diverged at: the rollout's first diverged step (non-finite, or a fluid particle through the wall; "
+        "diverged at: the rollout's first diverged step (1-based; non-finite, or a fluid particle through the wall; "
         "the log names which); the rollout stops there, so the drift, the wall counts and 'beyond the "
         "walls' cover the frames before it.",
     ]

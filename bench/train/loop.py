@@ -52,7 +52,7 @@ class TrainResult:
     train_losses: list[float]  # one per step run by this call (steps start_step .. step-1)
     # one entry per validation: {"step", "val_loss", "wall_s" (since this call began, validation
     # included), "eval_s" (of which validation so far)}, the selection rollouts' "horizon" and
-    # "diverged_at" where select_rollout_steps asks for them, and what `on_eval` returned
+    # "diverged_step" (1-based rollout steps) where select_rollout_steps asks for them, and what `on_eval` returned
     eval_history: list[dict[str, Any]] = field(default_factory=list)
     best_step: int = -1
     best_val_loss: float = math.inf
@@ -139,7 +139,7 @@ def _train_loop(
                     held = sum(o.held for o in outcomes)
                     entry.update(
                         horizon=trainer.selection_horizon(),
-                        diverged_at=[o.diverged_at for o in outcomes],
+                        diverged_step=[None if o.diverged_at is None else o.diverged_at + 1 for o in outcomes],
                         horizon_mse=[o.mse for o in outcomes],
                         still_mse=[o.still_mse for o in outcomes],
                     )
