@@ -239,7 +239,7 @@ def _render(
     width_pt = axes[0].get_window_extent().width * 72.0 / DPI
     size = max(0.5, (dx / (bounds[0, 1] - bounds[0, 0]) * width_pt) ** 2)  # a marker one dx across
 
-    bar = Progress(len(steps), "frames", "frames", enabled=progress)
+    bar = Progress(len(steps), "animation", "frames", enabled=progress)
     try:
         for s in steps:
             for i, p in enumerate(panels):

@@ -132,7 +132,7 @@ def _write(
     check_output(out)
     keep = np.arange(0, len(frames), every)
     dt = frame_time(metadata)
-    bar = Progress(len(keep) * len(series), "frames", "frames", enabled=progress)
+    bar = Progress(len(keep) * len(series), "export", "frames", enabled=progress)
     try:
         with atomic_folder(out) as tmp:
             for name, positions, velocities in series:

@@ -126,7 +126,7 @@ def _train_loop(
                 now = time.perf_counter()
                 rate = (state.step - s_log) / max(now - t_log, 1e-9)
                 t_log, s_log = now, state.step
-                bar.set_postfix(loss=f"{loss:.4g}", steps_s=f"{rate:.1f}")
+                bar.set_postfix(loss=f"{loss:.4g}")
                 logger.info("step %d loss %.6g (%.1f steps/s)", state.step, loss, rate)
                 _log(out_dir, {"step": state.step, "loss": loss, "steps_per_s": rate})
             if config.eval_every and state.step % config.eval_every == 0:
