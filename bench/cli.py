@@ -164,7 +164,7 @@ def cmd_datasets_validate(args: argparse.Namespace) -> int:
             )
         result = validate(folder, args.preset, report_dir=Path(args.reports) / "validation" / args.preset)
         print(result.text())
-        failed += not all(ok for ok, _ in result.checks.values())
+        failed += not result.passed
     return 1 if failed else 0
 
 
@@ -666,15 +666,17 @@ def _duration(s: float) -> str:
     return f"{s / 86400:.1f} d"
 
 
+RUN_STATUSES = ["done", "failed", "running"]
+
+
 def cmd_runs(args: argparse.Namespace) -> int:
     import json
 
     from bench.harness.store import RunStore
 
-    store = RunStore(args.runs_dir)
-    if args.action == "show":
-        if not args.key:
-            raise CommandError("bench runs show needs a KEY (see `bench runs`)")
+    store = RunStore(getattr(args, "runs_dir", "runs"))
+    status = getattr(args, "status", None)
+    if args.runs_command == "show":
         matches = [r for r in store.records() if r.key.startswith(args.key)]
         if not matches:
             raise CommandError(f"no run key starts with {args.key!r} in {store.store}; `bench runs` lists the keys")
@@ -698,9 +700,9 @@ def cmd_runs(args: argparse.Namespace) -> int:
             )
         )
         return 0
-    rows = [r for r in store.records() if args.status is None or r.status == args.status]
+    rows = [r for r in store.records() if status is None or r.status == status]
     if not rows:
-        print(f"no runs{' with status ' + args.status if args.status else ''} in {store.store}")
+        print(f"no runs{' with status ' + status if status else ''} in {store.store}")
         return 0
     print(f"{'key':16s}  {'kind':13s}  {'status':7s}  {'wall':>8s}  what")
     for r in rows:
@@ -1016,12 +1018,20 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.set_defaults(func=cmd_plan)
 
-    p = sub.add_parser("runs", help="list the run store (or `bench runs show KEY`)")
-    p.add_argument("action", nargs="?", choices=["list", "show"], default="list")
-    p.add_argument("key", nargs="?", help="a run key (a unique prefix is enough)")
-    p.add_argument("--status", choices=["done", "failed", "running"], help="only runs with this status")
-    p.add_argument("--runs-dir", default="runs", help="the run store (default: runs/)")
+    # `bench runs` alone lists, as `bench runs list`; the options given before or after the action
+    # are kept (SUPPRESS: a sub-command's default never overwrites what the parent parsed)
+    status_help, runs_help = "only runs with this status", "the run store (default: runs/)"
+    p = sub.add_parser("runs", help="list the run store (`bench runs [list]`) or show one run (`bench runs show KEY`)")
+    p.add_argument("--status", choices=RUN_STATUSES, default=argparse.SUPPRESS, help=status_help)
+    p.add_argument("--runs-dir", default=argparse.SUPPRESS, help=runs_help)
     p.set_defaults(func=cmd_runs, computes=False)
+    rsub = p.add_subparsers(dest="runs_command", metavar="ACTION")
+    q = rsub.add_parser("list", help="one line per run: key, kind, status, wall time, what it is")
+    q.add_argument("--status", choices=RUN_STATUSES, default=argparse.SUPPRESS, help=status_help)
+    q.add_argument("--runs-dir", default=argparse.SUPPRESS, help=runs_help)
+    q = rsub.add_parser("show", help="one run's record as JSON: config, status, result, error, folder")
+    q.add_argument("key", help="a run key (a unique prefix is enough)")
+    q.add_argument("--runs-dir", default=argparse.SUPPRESS, help=runs_help)
 
     p = sub.add_parser("table", help="regenerate Tables 1-4 (Markdown, CSV, LaTeX) from the last `bench run all`")
     p.add_argument("which", choices=["1", "2", "3", "4", "all"], help="which table")
@@ -1078,6 +1088,9 @@ def main(argv: list[str] | None = None) -> int:
     except (CommandError, DatasetError, ValueError) as e:
         print(f"bench: error: {e}", file=sys.stderr)
         return 1
+    except BrokenPipeError:  # the reader went away (`bench runs | head`): not an error of ours
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # no second error at exit's flush
+        return 141
     except OSError as e:
         if e.errno is None:  # not an operating-system error: a bug, keep the traceback
             raise

@@ -73,6 +73,13 @@ LAGRANGEBENCH_TGV2D_STATS = {"vel_std": 0.0063568, "acc_std": 8.7553e-4}
 DENSITY_FRAMES = 12  # frames per trajectory sampled for the bulk-density check
 
 
+# what must hold at every scale; the other checks' targets (density band, energy decay, profiles)
+# are set for the `cpu` and `paper` resolutions
+INTEGRITY_CHECKS = ("mass", "finite, inside the domain", "fluid inside the rollouts' wall test")
+# presets too coarse for the physics targets: a smoke-test scale of ~100 particles
+COARSE_PRESETS = ("tiny",)
+
+
 @dataclass
 class ValidationResult:
     scene: str
@@ -81,12 +88,27 @@ class ValidationResult:
     checks: dict = field(default_factory=dict)  # name -> (passed, text)
     figure: str | None = None
 
+    def expected_to_fail(self, name: str) -> bool:
+        """A physics target at a preset too coarse for it."""
+        return self.preset in COARSE_PRESETS and name not in INTEGRITY_CHECKS
+
+    @property
+    def passed(self) -> bool:
+        """Every check passes, but for physics targets at a preset too coarse for them."""
+        return all(ok or self.expected_to_fail(name) for name, (ok, _) in self.checks.items())
+
     def text(self) -> str:
         lines = [f"validation of {self.scene} [{self.preset}]"]
         for k, v in self.numbers.items():
             lines.append(f"  {k}: {_fmt(v)}")
         for name, (ok, text) in self.checks.items():
-            lines.append(f"  [{'PASS' if ok else 'FAIL'}] {name}: {text}")
+            verdict = "PASS" if ok else f"FAIL, expected at {self.preset}" if self.expected_to_fail(name) else "FAIL"
+            lines.append(f"  [{verdict}] {name}: {text}")
+        if any(not ok and self.expected_to_fail(name) for name, (ok, _) in self.checks.items()):
+            lines.append(
+                f"  note: {self.preset} is a smoke-test scale, too coarse for the physics targets, which are set "
+                "for `--preset cpu` and `paper`; at it only " + ", ".join(INTEGRITY_CHECKS) + " must pass"
+            )
         if self.figure:
             lines.append(f"  figure: {self.figure}")
         return "\n".join(lines)

@@ -148,7 +148,7 @@ def test_a_variant_block_overrides_that_variant_only():
         train_config("tiny", "segnn", "dam2d", spec=bad, variant="g")
 
 
-@pytest.mark.parametrize("argv", [["runs"], ["scenes"], ["datasets", "list"]])
+@pytest.mark.parametrize("argv", [["runs"], ["runs", "list"], ["scenes"], ["datasets", "list"]])
 def test_commands_that_compute_nothing_do_not_import_jax(tmp_path, argv):
     # every command imported jax first (1.7 s before `bench runs` printed a line)
     extra = {"runs": ["--runs-dir", str(tmp_path)], "datasets": ["--data-dir", str(tmp_path)]}.get(argv[0], [])
@@ -168,3 +168,40 @@ def test_the_tpu_probe_notice_is_dropped_and_other_backend_notices_kept():
     f = _NoTpuProbeNotice()
     assert not f.filter(record("Unable to initialize backend 'tpu': INTERNAL: Failed to open libtpu.so"))
     assert f.filter(record("An NVIDIA GPU may be present on this machine, but a CUDA-enabled jaxlib is not installed"))
+
+
+def test_runs_list_and_show_are_commands_of_their_own_and_keep_options_on_either_side(tmp_path, capsys):
+    from bench.cli import build_parser, main
+    from bench.harness.store import RunStore
+
+    store = RunStore(tmp_path / "runs")
+    store.mark_running("abcdef0123456789", "evaluate", {"scene": "tgv2d", "model": "gns"})
+    parse = build_parser().parse_args
+    for argv in (["runs"], ["runs", "list"], ["runs", "--runs-dir", "R", "list"], ["runs", "list", "--runs-dir", "R"]):
+        args = parse(argv)
+        assert args.runs_command in (None, "list") and getattr(args, "runs_dir", "runs") == (
+            "R" if "R" in argv else "runs"
+        )
+    assert parse(["runs", "--status", "failed"]).status == "failed"
+    assert main(["runs", "--runs-dir", str(tmp_path / "runs"), "show", "abcd"]) == 0
+    assert '"key": "abcdef0123456789"' in capsys.readouterr().out
+    assert main(["runs", "list", "--runs-dir", str(tmp_path / "runs")]) == 0
+    assert "abcdef0123456789" in capsys.readouterr().out
+    # `bench runs show --help` is show's own usage, not the list's
+    with pytest.raises(SystemExit):
+        parse(["runs", "show", "--help"])
+    assert capsys.readouterr().out.startswith("usage: bench runs show [-h] [--runs-dir RUNS_DIR] key")
+
+
+def test_a_closed_pipe_ends_the_listing_quietly(tmp_path):
+    from bench.harness.store import RunStore
+
+    store = RunStore(tmp_path / "runs")
+    for k in range(3000):
+        store.mark_running(f"{k:016x}", "evaluate", {"scene": "tgv2d"})
+    cmd = [sys.executable, "-m", "bench.cli", "runs", "--runs-dir", str(tmp_path / "runs")]
+    lister = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    lister.stdout.readline()
+    lister.stdout.close()  # as `| head -1` does
+    err = lister.stderr.read().decode()
+    assert lister.wait(timeout=120) == 141 and err == "", err

@@ -35,3 +35,17 @@ def test_lattice_density_is_in_the_band(tmp_path):
     result = validate(shear_flow_dataset(tmp_path, 0.0), "tiny")  # a lattice at rest
     # a perfect lattice sums to 1.000063 everywhere
     assert result.numbers["bulk density max |rho/rho0 - 1|"] == pytest.approx(6.3e-5, abs=2e-6)
+
+
+def test_at_tiny_a_physics_target_missed_is_expected_but_a_lost_particle_is_not(tmp_path):
+    from bench.validation import ValidationResult
+
+    missed = validate(shear_flow_dataset(tmp_path, 0.8), "tiny")  # the profile is 20% off
+    assert not missed.checks["velocity profile"][0] and missed.passed
+    text = missed.text()
+    assert "[FAIL, expected at tiny] velocity profile" in text and "too coarse for the physics targets" in text
+    # the same checks at cpu: a failure
+    at_cpu = ValidationResult("rpf2d", "cpu", checks=dict(missed.checks))
+    assert not at_cpu.passed and "[FAIL] velocity profile" in at_cpu.text() and "coarse" not in at_cpu.text()
+    lost = ValidationResult("rpf2d", "tiny", checks={**missed.checks, "mass": (False, "99 fluid particles")})
+    assert not lost.passed and "[FAIL] mass" in lost.text()
