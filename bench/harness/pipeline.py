@@ -26,6 +26,7 @@ from bench.harness.store import RunStore, dataset_fingerprint
 from bench.harness.tasks import make_task
 from bench.metrics.aggregate import first_diverged_step
 from bench.metrics.version import METRICS_VERSION
+from bench.models import MODEL_VERSIONS
 from bench.paper_numbers import TABLE3
 from bench.relax import RelaxParams
 from bench.results import write_results
@@ -137,18 +138,17 @@ class Pipeline:
             return task
         config = train_config(self.spec.preset, model, scene, variant=variant).to_dict()
         config["seed"] = seed
-        task = make_task(
-            "train",
-            {
-                "scene": scene,
-                "model": model,
-                "variant": variant,
-                "preset": self.spec.preset,
-                "train_config": config,
-                "dataset": dataset_fingerprint(ds),
-            },
-            dataset=ds,
-        )
+        identity = {
+            "scene": scene,
+            "model": model,
+            "variant": variant,
+            "preset": self.spec.preset,
+            "train_config": config,
+            "dataset": dataset_fingerprint(ds),
+        }
+        if MODEL_VERSIONS[model] != "1":  # version 1 is left out: the keys of runs made before versions
+            identity["model_version"] = MODEL_VERSIONS[model]
+        task = make_task("train", identity, dataset=ds)
         replicate = f"_s{seed}" if seed else ""
         task["checkpoints"] = str(
             self.runs_dir / "train" / self.spec.preset / f"{scene}_{model}_{variant}{replicate}-{task['key'][:8]}"

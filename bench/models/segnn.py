@@ -125,20 +125,35 @@ def _uniform(bound: float):
     return init
 
 
+def _normal(std: float):
+    """``hk.initializers.RandomNormal(std)``, e3nn-jax's default for its Linear (std 0 -> zeros)."""
+
+    def init(key, shape, dtype=jnp.float32):
+        return std * jax.random.normal(key, shape, dtype)
+
+    return init
+
+
+WEIGHT_INITS = {"uniform": _uniform, "normal": _normal}
+
+
 class O3TensorProduct(nn.Module):
     """``Linear(output_irreps)(tensor_product(x, y))``, as LagrangeBench 0.2.0's ``O3TensorProduct``.
 
     Full Clebsch-Gordan product ("component" irrep normalisation; inputs regrouped, output sorted
     and regrouped), then an e3nn Linear with path and gradient normalisation "element": path weight
     1, weights ``U(-s, s)`` with ``s = 1/sqrt(fan_in)``, fan_in = summed multiplicity of the inputs
-    feeding that output irrep; biases (init 0) on the ``0e`` outputs only. Output irreps that the
-    product cannot reach are dropped (e3nn's Linear behaviour).
+    feeding that output irrep (LagrangeBench's ``uniform_init``), or with ``weight_init="normal"``
+    ``N(0, s^2)`` (e3nn's own default, which LagrangeBench's gated layers get: its
+    ``O3TensorProductGate`` hands ``init_fn=None`` down to the Linear); biases (init 0) on the ``0e``
+    outputs only. Output irreps that the product cannot reach are dropped (e3nn's Linear behaviour).
     """
 
     output_irreps: IrrepsLike
     biases: bool = True
     param_dtype: jnp.dtype = jnp.float32
     fused: bool = True  # lmax-1 fast path (same parameters, same function); False: the e3nn path
+    weight_init: str = "uniform"  # "uniform" U(-s, s) or "normal" N(0, s^2)
 
     @nn.compact
     def __call__(self, x: Union[IrrepsArray, "EdgeConcat"], y: IrrepsArray) -> IrrepsArray:
@@ -166,7 +181,7 @@ class O3TensorProduct(nn.Module):
                 name = f"b[{ins.i_out}] {lin.irreps_out[ins.i_out]}"
             else:
                 name = f"w[{ins.i_in},{ins.i_out}] {lin.irreps_in[ins.i_in]},{lin.irreps_out[ins.i_out]}"
-            w = self.param(name, _uniform(ins.weight_std), ins.path_shape, self.param_dtype)
+            w = self.param(name, WEIGHT_INITS[self.weight_init](ins.weight_std), ins.path_shape, self.param_dtype)
             ws.append(w.astype(tp.dtype))
 
         if self.fused and _fusable(x.irreps, y.irreps, lin):
@@ -371,7 +386,8 @@ def gate(x: IrrepsArray) -> IrrepsArray:
 
 class O3TensorProductGate(nn.Module):
     """``O3TensorProduct`` to ``(#non-scalar irreps)x0e + output_irreps`` (regrouped), then
-    ``e3nn.gate(even_act=silu, odd_gate_act=sigmoid)`` (even gates: sigmoid; normalised acts)."""
+    ``e3nn.gate(even_act=silu, odd_gate_act=sigmoid)`` (even gates: sigmoid; normalised acts). Its
+    weights start from N(0, s^2), as LagrangeBench's gated layers (O3TensorProduct's docstring)."""
 
     output_irreps: IrrepsLike
     biases: bool = True
@@ -383,7 +399,12 @@ class O3TensorProductGate(nn.Module):
         out = Irreps(self.output_irreps)
         gates = Irreps(f"{out.num_irreps - out.count('0e')}x0e")
         h = O3TensorProduct(
-            (gates + out).regroup(), biases=self.biases, param_dtype=self.param_dtype, fused=self.fused, name="tp"
+            (gates + out).regroup(),
+            biases=self.biases,
+            param_dtype=self.param_dtype,
+            fused=self.fused,
+            weight_init="normal",
+            name="tp",
         )(x, y)
         return gate(h)
 

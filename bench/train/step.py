@@ -41,6 +41,10 @@ class TrainStatic:
     isl: int
     optimizer_key: tuple  # optimizer_settings(config)
     force: ForceTreatment
+    # LagrangeBench SUMS the per-sample gradients over the batch (its loss is their mean); bench
+    # averages them, so the step size does not depend on batch_size. True: LagrangeBench's sum
+    # (the step-parity tests set it; no training spec does)
+    sum_batch_gradients: bool = False
 
 
 @functools.lru_cache(maxsize=16)
@@ -81,18 +85,22 @@ def compiled_training(st: TrainStatic) -> dict[str, Any]:
         # lax.map, not vmap: a vmapped model batches its gathers and segment sums, which XLA on a
         # CPU runs several times slower (benchmarks/train_throughput.py compares the two)
         pred = jax.lax.map(lambda fp: model.apply(params, fp[0], fp[1])["acc"], (feats, ptypes))
-        # LagrangeBench sums the per-sample gradients over the batch; we AVERAGE them on purpose
-        # (the mean loss), so the step size does not depend on batch_size.
         if st.wall_loss_weight == 1.0:
-            return jnp.mean(jax.vmap(masked_mse)(pred, targets, ptypes))
-        return jnp.mean(jax.vmap(masked_mse)(pred, targets, ptypes, weights))
+            losses = jax.vmap(masked_mse)(pred, targets, ptypes)
+        else:
+            losses = jax.vmap(masked_mse)(pred, targets, ptypes, weights)
+        return jnp.sum(losses) if st.sum_batch_gradients else jnp.mean(losses)
 
     @jax.jit
     def loss_and_grad(params, stats, nbrs, pos, ptypes, keys, unroll):
+        """(the mean loss over the batch, its gradient, overflow bits); with sum_batch_gradients
+        the gradient of the summed loss."""
         feats, targets, weights, overflow = jax.lax.map(
             lambda args: prepare(params, stats, nbrs, *args, unroll), (pos, ptypes, keys)
         )
         loss, grads = jax.value_and_grad(batch_loss)(params, feats, targets, weights, ptypes)
+        if st.sum_batch_gradients:
+            loss = loss / pos.shape[0]
         return loss, grads, jnp.bitwise_or.reduce(overflow)
 
     @jax.jit
