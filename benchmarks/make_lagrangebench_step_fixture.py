@@ -32,7 +32,7 @@ assembled with bench), written first with bench's python::
       from bench.data.assemble import assemble_dataset; s, r, t = synthetic_runs('tgv2d', 4, 30); \\
       assemble_dataset(s, 'tiny', r, t, '/tmp/lbstep/tgv2d_ds')"
     /work/.venv-lb/bin/python benchmarks/make_lagrangebench_step_fixture.py \\
-        --dataset /tmp/lbstep/tgv2d_ds --out tests/data/lagrangebench/steps
+        --dataset /tmp/lbstep/tgv2d_ds --out tests/data/lagrangebench_steps
 """
 
 import argparse
@@ -211,7 +211,12 @@ def main() -> None:
     jax.config.update("jax_enable_x64", True)  # LagrangeBench's default dtype float64 (train_or_infer sets it)
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--dataset", required=True, help="the tests' synthetic tgv2d dataset folder")
-    ap.add_argument("--out", required=True, help="e.g. tests/data/lagrangebench/steps")
+    ap.add_argument(
+        "--out",
+        required=True,
+        help="e.g. tests/data/lagrangebench_steps (not under tests/data/lagrangebench: the --pretrained "
+        "test imports every checkpoint there)",
+    )
     ap.add_argument("--models", default="gns,segnn")
     args = ap.parse_args()
     for name in args.models.split(","):

@@ -1,6 +1,6 @@
 """Training step parity with LagrangeBench 0.2.0's trainer.
 
-The fixtures under tests/data/lagrangebench/steps/ were made by LagrangeBench itself
+The fixtures under tests/data/lagrangebench_steps/ were made by LagrangeBench itself
 (benchmarks/make_lagrangebench_step_fixture.py): from its initial parameters, 10 optimiser steps on
 a fixed sequence of training batches (2 samples each) of the tests' synthetic tgv2d dataset, with
 the noise it drew, and its loss at every step, its summed batch gradients at the first and the last
@@ -32,7 +32,7 @@ from bench.models.lagrangebench_checkpoint import (
     to_flax_params,
 )
 
-STEPS = Path(__file__).parent / "data" / "lagrangebench" / "steps"
+STEPS = Path(__file__).parent / "data" / "lagrangebench_steps"
 LOSS_RTOL = 1e-5
 ARRAY_RTOL = 1e-4
 
