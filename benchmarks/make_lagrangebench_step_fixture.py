@@ -45,32 +45,13 @@ from functools import partial
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
+from make_lagrangebench_fixture import FIXTURES  # noqa: E402
+
 STEPS = 10
 BATCH = 2
 LR_START = 1e-3  # LagrangeBench's default is 1e-4: 1e-3 moves the weights visibly in 10 steps
-MODELS = {
-    "gns": dict(
-        model={"name": "gns", "latent_dim": 16, "num_mp_steps": 2, "num_mlp_layers": 2},
-        train={"noise_std": 3e-4},
-        neighbors={"multiplier": 1.25},
-    ),
-    "segnn": dict(
-        model={
-            "name": "segnn",
-            "latent_dim": 16,
-            "num_mp_steps": 2,
-            "num_mlp_layers": 2,
-            "isotropic_norm": True,
-            "magnitude_features": True,
-            "lmax_attributes": 1,
-            "lmax_hidden": 1,
-            "segnn_norm": "none",
-            "velocity_aggregate": "avg",
-        },
-        train={"noise_std": 3e-4},
-        neighbors={"multiplier": 1.25},
-    ),
-}
+# the models of the import fixtures (make_lagrangebench_fixture.py), here trained step by step
+MODELS = {"gns": FIXTURES["gns_tgv2d"], "segnn": FIXTURES["segnn_tgv2d"]}
 
 
 def _config(name: str, spec: dict, dataset: str):
