@@ -313,6 +313,7 @@ def cmd_rollout(args: argparse.Namespace) -> int:
 
     from bench.case.simulator import load_simulator
     from bench.evaluate import evaluate_split, write_evaluation
+    from bench.metrics.aggregate import first_diverged_step
     from bench.metrics.rollout_metrics import MetricConfig
     from bench.relax import RelaxParams
 
@@ -357,8 +358,6 @@ def cmd_rollout(args: argparse.Namespace) -> int:
         }
     )
     write_evaluation(ev, out)
-    from bench.metrics.aggregate import first_diverged_step
-
     summary = ev.summary()
     m = summary["metrics"]
     div = m["diverged"]
