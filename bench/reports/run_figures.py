@@ -55,7 +55,9 @@ def run_density(r: dict[str, Any], store: RunStore, out: Path) -> Path | None:
     last_ok = finite[-1] if finite else 0
     steps = sorted({0, last_ok // 2, last_ok})
     frames = [truth[last]] + [pred[k] for k in steps]
-    titles = [f"ground truth, step {last + 1}"] + [f"{r['label']}, step {k + 1}" for k in steps]
+    titles = [f"ground truth, {folder.step_label(0, last)}"] + [
+        f"{r['label']}, {folder.step_label(0, k)}" for k in steps
+    ]
     return render_density(
         frames, titles, folder.metadata, out, suptitle=f"{SCENE_LABEL[r['scene']]} {r['label']}, test trajectory 0"
     )
