@@ -7,6 +7,9 @@ Presets keep the physics (Re, forcing, geometry) and the time between stored fra
 (`frame_dt = dt * write_every`) of the `paper` preset; only the resolution, the number of
 trajectories and their length shrink. The `paper` preset is exactly the LagrangeBench datasets
 (their particle counts, boxes, dx and connectivity radii, as published).
+The `verdict` preset is `cpu`'s resolution at the paper's horizons (TGV 2D 120, TGV 3D 55, the
+others 400 or 395), with at least 4 test trajectories (chunks) per scene: the scale at which
+paper_vs_ours judges the paper's claims (docs/verdict.md).
 """
 
 from __future__ import annotations
@@ -20,7 +23,7 @@ import numpy as np
 from bench.particle_types import FLUID, KINEMATIC_TYPES, MOVING_WALL, PAD, RIGID_BODY, SOLID_WALL  # noqa: F401 (re-exported)
 from bench.sph.timestep import TimeStepLimits, time_step_limits
 
-PRESETS = ("tiny", "cpu", "paper")
+PRESETS = ("tiny", "cpu", "verdict", "paper")
 DEFAULT_PRESET = "cpu"
 
 VERTICAL_AXIS = 1  # y: gravity, the lid and the RPF force switch act along or across it
@@ -275,6 +278,7 @@ def _tgv2d() -> Scene:
         presets={
             "paper": Preset(50, 100, 200, 126, 0, 5000, 120),
             "cpu": Preset(25, 50, 8, 126, 0, 1000, 120),
+            "verdict": Preset(25, 50, 16, 126, 0, 1000, 120),
             "tiny": Preset(10, 20, 4, 51, 0, 200, 20),
         },
     )
@@ -298,6 +302,7 @@ def _tgv3d() -> Scene:
         presets={
             "paper": Preset(20, 100, 400, 61, 0, 5000, 55),
             "cpu": Preset(10, 50, 4, 61, 0, 500, 55),
+            "verdict": Preset(10, 50, 16, 61, 0, 500, 55),
             "tiny": Preset(6, 25, 3, 31, 0, 100, 20),
         },
     )
@@ -324,6 +329,7 @@ def _rpf2d() -> Scene:
             # paper: 41 001 frames, the first 998 skipped -> 40 003 stored (jaxsph.md §9.2)
             "paper": Preset(40, 100, 1, 40003, 998, 5000, 400),
             "cpu": Preset(20, 50, 1, 1000, 400, 1000, 100),
+            "verdict": Preset(20, 50, 1, 6496, 400, 1000, 400),
             "tiny": Preset(10, 25, 1, 120, 20, 200, 20),
         },
     )
@@ -350,6 +356,7 @@ def _rpf3d() -> Scene:
             "paper": Preset(20, 100, 1, 20003, 498, 5000, 400),
             # z = 0.5 must hold two kernel supports (6 dx) for the minimum image: at least 12 cells
             "cpu": Preset(12, 60, 1, 240, 50, 500, 50),
+            "verdict": Preset(12, 60, 1, 6496, 50, 500, 400),
             "tiny": Preset(12, 60, 1, 40, 5, 100, 4),
         },
     )
@@ -373,6 +380,7 @@ def _ldc2d() -> Scene:
         presets={
             "paper": Preset(50, 100, 1, 20003, 1248, 5000, 400),
             "cpu": Preset(25, 50, 1, 1000, 750, 1000, 100),
+            "verdict": Preset(25, 50, 1, 6496, 750, 1000, 400),
             "tiny": Preset(10, 20, 1, 120, 50, 200, 20),
         },
     )
@@ -396,6 +404,7 @@ def _ldc3d() -> Scene:
         presets={
             "paper": Preset(24, 100, 1, 20001, 555, 5000, 400),
             "cpu": Preset(12, 50, 1, 240, 200, 500, 50),
+            "verdict": Preset(12, 50, 1, 6496, 200, 500, 400),
             "tiny": Preset(12, 50, 1, 40, 5, 100, 4),
         },
     )
@@ -428,6 +437,7 @@ def _dam2d() -> Scene:
             # 8 seeds = 4 train, 2 valid, 2 test: with one validation run the checkpoint selection's
             # survival said little about the test's (benchmarks/learning_curve.py --test-probe)
             "cpu": Preset(25, 50, 8, 201, 0, 1000, 195),
+            "verdict": Preset(25, 50, 16, 401, 0, 1000, 395),
             "tiny": Preset(10, 20, 4, 61, 0, 200, 20),
         },
     )

@@ -65,6 +65,26 @@ presets:
     # validation rollouts side by side 64 s, one alone 48 s), 1.27x for the SPH solver; Table 4's
     # timing runs still run alone, in the main process
     workers: 2
+  # the scale of the verdict on the paper (docs/verdict.md): the cpu grids at the paper's horizons,
+  # 4 test trajectories per scene, 3 training seeds of the judged model; the 2D scenes (a 3D one at
+  # 400 steps needs a dataset of 6496 frames: `--scenes` adds it where the budget allows); GNS
+  # alone, as the paper tuned on GNS and judges SEGNN on the same settings
+  verdict:
+    scenes: [tgv2d, rpf2d, ldc2d, dam2d]
+    models: [gns]
+    tune_models: [gns]
+    seeds: 3
+    alpha_grid: [0.005, 0.01, 0.02, 0.03]
+    loops_grid: [3, 5]
+    beta_grid: [0.2, 1.0]
+    viscous_min_gain: 0.01
+    alpha_margin: 2.0
+    metric_guard: 1.5
+    valid_trajs: 2
+    test_trajs: -1
+    metric_stride: 10
+    timing_loops: [0, 1, 3, 5]
+    workers: 2
   tiny:
     models: [gns]
     tune_models: [gns]

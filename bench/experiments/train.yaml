@@ -27,7 +27,7 @@ presets:
       eval_rollout_steps: 20
       checkpoint_every: 10000
       log_every: 1000
-  cpu:
+  cpu: &cpu_recipe
     # GNS-5-64 (LagrangeBench's small GNS) and SEGNN-3-32, trained for rollouts that hold the test
     # horizon rather than for minutes. The recipe for short budgets, chosen on the validation split
     # (benchmarks/learning_curve.py, ldc2d GNS, 3000 steps; figures in the README):
@@ -102,6 +102,9 @@ presets:
       tgv3d: {gns: {step_max: 300}, segnn: {step_max: 150}}
       rpf3d: {gns: {step_max: 400}, segnn: {step_max: 100}}
       ldc3d: {gns: {step_max: 1500}, segnn: {step_max: 100}}
+  # verdict: the cpu preset's resolution at the paper's horizons (bench/scenes.py), trained as cpu
+  # is; the selection's validation rollouts hold the longer horizon
+  verdict: *cpu_recipe
   tiny:
     gns:
       latent_size: 16
