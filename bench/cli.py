@@ -207,7 +207,9 @@ def train_run_name(scene: str, model: str, variant: str, seed: int | None, setti
     import hashlib
     import json
 
-    name = f"{scene}_{model}_{variant}" + (f"_s{seed}" if seed else "")
+    from bench.models.registry import model_slug
+
+    name = f"{scene}_{model_slug(model)}_{variant}" + (f"_s{seed}" if seed else "")
     if settings:
         name += "_set-" + hashlib.sha256(json.dumps(settings, sort_keys=True).encode()).hexdigest()[:8]
     return name
@@ -218,11 +220,16 @@ def cmd_train(args: argparse.Namespace) -> int:
     import logging
 
     from bench.data.assemble import dataset_path
+    from bench.models.registry import ModelNameError, resolve_model
     from bench.scenes import get_scene
     from bench.train.loop import train
     from bench.train.recipes import train_config
 
     scene = get_scene(args.scene)
+    try:
+        resolve_model(args.model)  # a researcher's model is imported now: a wrong name stops here
+    except ModelNameError as e:
+        raise CommandError(f"--model {args.model}: {e}") from None
     if args.variant == "g" and not scene.has_external_force:
         forced = ", ".join(s.name for s in SCENES.values() if s.has_external_force)
         raise CommandError(
@@ -839,7 +846,11 @@ def build_parser() -> argparse.ArgumentParser:
         "train", help="train GNS or SEGNN on a scene's dataset (baseline | g); resumes from the last checkpoint"
     )
     p.add_argument("scene", help=f"a scene ({', '.join(SCENES)})")
-    p.add_argument("--model", choices=["gns", "segnn"], default="gns", help="the learned simulator (default gns)")
+    p.add_argument(
+        "--model",
+        default="gns",
+        help="the learned simulator: gns (default), segnn, or your own as package.module:factory (docs/manual.md)",
+    )
     p.add_argument(
         "--variant", choices=["baseline", "g"], default="baseline", help="g: external force removed from the target"
     )

@@ -77,4 +77,5 @@ TABLE4 = {
 
 
 def paper_values(model: str) -> dict[tuple[str, str], tuple[float, float, float]]:
-    return GNS if model == "gns" else SEGNN
+    """The paper's Table 1 (GNS) or 2 (SEGNN) cells; none for a model the paper does not have."""
+    return {"gns": GNS, "segnn": SEGNN}.get(model, {})

@@ -13,8 +13,9 @@ import numpy as np
 
 from bench.case.features import WALL_DISTANCES
 from bench.data.metadata import FEATURE_PERIODICITY
+from bench.models.registry import BUILTIN_MODELS, ModelNameError, check_model_name
 
-MODELS = ("gns", "segnn")
+MODELS = BUILTIN_MODELS
 MODEL_VARIANTS = ("baseline", "g")
 
 # the lowest value of the numeric fields that have one
@@ -71,7 +72,8 @@ def check_minimum(owner: str, config: Any, minimum: dict[str, float]) -> None:
 class CaseConfig:
     # "baseline" or "g" (external force removed from the target, added back at inference)
     variant: str = "baseline"
-    # model: "gns" (latent_size = MLP width) or "segnn" (latent_size = scalar units, isotropic stats)
+    # model: "gns" (latent_size = MLP width), "segnn" (latent_size = scalar units, isotropic stats),
+    # or a researcher's own as "package.module:factory" (bench.models.registry)
     model: str = "gns"
     latent_size: int = 128
     num_mp_steps: int = 10
@@ -107,8 +109,10 @@ class CaseConfig:
         owner = type(self).__name__
         for f in dataclasses.fields(self):
             check_field(owner, f.name, f.type, getattr(self, f.name))
-        if self.model not in MODELS:
-            raise ValueError(f"model must be 'gns' or 'segnn', got {self.model!r}")
+        try:
+            check_model_name(self.model)
+        except ModelNameError as e:
+            raise ValueError(str(e)) from None
         if self.variant not in MODEL_VARIANTS:
             raise ValueError(f"variant must be 'baseline' or 'g', got {self.variant!r}")
         if self.segnn_velocity_aggregate not in ("avg", "last"):

@@ -22,6 +22,7 @@ from bench.case.step import StepStatic, graph_features
 from bench.data.h5format import split_particle_types
 from bench.data.metadata import load_metadata, model_periodicity
 from bench.models.gns import GNS
+from bench.models.registry import ModelInputs, resolve_model
 from bench.models.segnn import segnn_for
 from bench.scenes import scene_from_metadata
 
@@ -36,7 +37,7 @@ class LearnedCase:
     fcfg: FeatureConfig
     stats: NormalizationStats
     graph: nb.GraphSpec
-    model: Any  # GNS or SEGNN
+    model: Any  # GNS, SEGNN or the module of a model factory (bench.models.registry)
 
     @classmethod
     def resolve(
@@ -59,10 +60,11 @@ class LearnedCase:
             wall_distance=config.wall_distance,
             wall_distance_reach=config.wall_distance_reach,
         )
+        entry = resolve_model(config.model)
         # SEGNN uses isotropic statistics (one mean/std for all axes), as LagrangeBench
-        stats = normalization_stats(metadata, config.noise_std, isotropic=config.model == "segnn")
+        stats = normalization_stats(metadata, config.noise_std, isotropic=entry.isotropic_statistics)
         graph = nb.graph_spec(metadata, config.capacity_multiplier, periodic=periodic)
-        if config.model == "segnn" and particle_types is None:
+        if config.model != "gns" and particle_types is None:
             particle_types = split_particle_types(dataset_dir, "train")
         model = model_for(config, int(metadata["dim"]), fcfg, particle_types)
         return cls(config, dataset_dir, metadata, scene, force, fcfg, stats, graph, model)
@@ -98,10 +100,22 @@ def build_model(
     homogeneous_particles: bool = True,
     receivers_sorted: bool = False,
 ):
-    """GNS or SEGNN as `config` says, for inputs with a `bound` feature on `bound_axes` (None: no
+    """The model `config` names, for inputs with a `bound` feature on `bound_axes` (None: no
     walled axis), a `force` feature when `has_force`, and particle types unless all are one kind.
     `receivers_sorted`: the graph's receivers come ascending (bench's cell list), which the GNS's
-    segment sums may assume."""
+    segment sums may assume. A `package.module:factory` gets these as a `ModelInputs`."""
+    entry = resolve_model(config.model)
+    if not entry.builtin:
+        inputs = ModelInputs(
+            dim=dim,
+            n_velocities=config.input_seq_length - 1,
+            bound_axes=tuple(bound_axes or ()),
+            has_force=has_force,
+            has_magnitudes=config.magnitude_features,
+            homogeneous_particles=homogeneous_particles,
+            receivers_sorted=receivers_sorted,
+        )
+        return entry.factory(config, inputs)
     if config.model == "gns":
         return GNS(
             particle_dimension=dim,
@@ -129,9 +143,10 @@ def build_model(
 
 
 def model_for(config: CaseConfig, dim: int, fcfg: FeatureConfig, particle_types: list[np.ndarray] | None):
-    """`build_model` for the inputs `fcfg` builds; SEGNN needs the training split's tags."""
+    """`build_model` for the inputs `fcfg` builds; SEGNN (and a factory's model) are told whether
+    the training split's particles are all of one type."""
     homogeneous = True
-    if config.model == "segnn":
+    if config.model != "gns":
         types = np.unique(np.concatenate([np.unique(t) for t in particle_types]))
         homogeneous = len(types) == 1
     # the training graph's receivers are ascending (bench/sph/cell_list.py)

@@ -42,7 +42,8 @@ def solver_timing_s(scene: str, preset: str, frames: int) -> float:
 
 
 def train_step_s(scene: str, preset: str, model: str, latent: int, layers: int) -> float:
-    c, ref = TRAIN_S_PER_PARTICLE_LAYER[model]
+    # a researcher's model is estimated as a GNS of its width
+    c, ref = TRAIN_S_PER_PARTICLE_LAYER.get(model, TRAIN_S_PER_PARTICLE_LAYER["gns"])
     return c * n_particles(scene, preset) * layers * (latent / ref) ** WIDTH_EXPONENT * DIM_FACTOR[SCENES[scene].dim]
 
 

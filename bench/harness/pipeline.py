@@ -26,7 +26,7 @@ from bench.harness.store import RunStore, dataset_fingerprint
 from bench.harness.tasks import make_task
 from bench.metrics.aggregate import first_diverged_step
 from bench.metrics.version import METRICS_VERSION
-from bench.models import MODEL_VERSIONS
+from bench.models.registry import model_label, model_slug, resolve_model
 from bench.paper_numbers import TABLE3
 from bench.relax import RelaxParams
 from bench.results import write_results
@@ -133,7 +133,7 @@ class Pipeline:
                 source=source,
             )
             task["checkpoints"] = str(
-                self.runs_dir / "imported" / self.spec.preset / f"{scene}_{model}-{task['key'][:8]}"
+                self.runs_dir / "imported" / self.spec.preset / f"{scene}_{model_slug(model)}-{task['key'][:8]}"
             )
             return task
         config = train_config(self.spec.preset, model, scene, variant=variant).to_dict()
@@ -146,12 +146,16 @@ class Pipeline:
             "train_config": config,
             "dataset": dataset_fingerprint(ds),
         }
-        if MODEL_VERSIONS[model] != "1":  # version 1 is left out: the keys of runs made before versions
-            identity["model_version"] = MODEL_VERSIONS[model]
+        version = resolve_model(model).version
+        if version != "1":  # version 1 is left out: the keys of runs made before versions
+            identity["model_version"] = version
         task = make_task("train", identity, dataset=ds)
         replicate = f"_s{seed}" if seed else ""
         task["checkpoints"] = str(
-            self.runs_dir / "train" / self.spec.preset / f"{scene}_{model}_{variant}{replicate}-{task['key'][:8]}"
+            self.runs_dir
+            / "train"
+            / self.spec.preset
+            / f"{scene}_{model_slug(model)}_{variant}{replicate}-{task['key'][:8]}"
         )
         return task
 
@@ -290,7 +294,7 @@ class Pipeline:
                     "variant": t[2],
                     "seed": seed,
                     "status": rec.status if rec else "missing",
-                    "architecture": f"{t[1].upper()}-{config['num_mp_steps']}-{config['latent_size']}{imported}",
+                    "architecture": f"{model_label(t[1])}-{config['num_mp_steps']}-{config['latent_size']}{imported}",
                     "imported_from": r.get("imported_from"),
                     "steps": r.get("steps"),
                     "train_wall_s": r.get("train_wall_s"),

@@ -10,6 +10,7 @@ from bench.harness.pipeline import IMPORT_COST_S, Pipeline
 from bench.harness.solver_timing import FRAMES as SOLVER_TIMING_FRAMES
 from bench.harness.solver_timing import REPEATS as SOLVER_TIMING_REPEATS
 from bench.harness.spec import TIMING_ALPHA, Spec
+from bench.models.registry import model_label
 from bench.relax import RelaxParams
 
 
@@ -47,7 +48,7 @@ def plan(spec: Spec, runs_dir="runs", data_dir="datasets") -> list[dict[str, Any
             entries.append(
                 {
                     "stage": "train",
-                    "run": f"import {s} {m.upper()} {v} from {t['source']} (LagrangeBench)",
+                    "run": f"import {s} {model_label(m)} {v} from {t['source']} (LagrangeBench)",
                     "key": t["key"],
                     "status": status(t["key"]),
                     "est_s": IMPORT_COST_S,
@@ -59,7 +60,7 @@ def plan(spec: Spec, runs_dir="runs", data_dir="datasets") -> list[dict[str, Any
         entries.append(
             {
                 "stage": "train",
-                "run": f"train {s} {m.upper()}-{c['num_mp_steps']}-{c['latent_size']} {v} "
+                "run": f"train {s} {model_label(m)}-{c['num_mp_steps']}-{c['latent_size']} {v} "
                 + (f"seed {seed} " if seed else "")
                 + f"({c['step_max']} steps){note}",
                 "key": t["key"],

@@ -15,6 +15,7 @@ from typing import Any
 import yaml
 
 from bench.case.config import MODELS
+from bench.models.registry import ModelNameError, check_model_name, model_label, resolve_model
 from bench.paper_numbers import TABLE3
 from bench.scenes import PRESETS, SCENES, Scene
 
@@ -40,7 +41,6 @@ KEYS = {
     "workers",
     "pretrained",
 }
-MODEL_LABEL = {"gns": "GNS", "segnn": "SEGNN"}
 PAPER_SETTING_SUFFIX = " (paper's setting)"
 TIMING_SCENES = ("rpf2d", "rpf3d")  # the paper's Table 4
 TIMING_ALPHA = 0.001  # as the authors' timing runs
@@ -63,7 +63,7 @@ class Row:
             + (["p"] if self.relax in ("p", "p_nu", "paper") else [])
             + (["ν"] if self.relax == "p_nu" or paper_nu else [])
         )
-        label = MODEL_LABEL[self.model] + ("_" + ",".join(subs) if subs else "")
+        label = model_label(self.model) + ("_" + ",".join(subs) if subs else "")
         return label + (PAPER_SETTING_SUFFIX if self.relax == "paper" else "")
 
 
@@ -180,10 +180,21 @@ def load_benchmark_spec(
         raise ValueError(f"{source}unknown scene(s) {bad}; choose from {', '.join(SCENES)}")
     models = _seq(block, "models", str, where, MODELS)
     tune = _seq(block, "tune_models", str, where, models[:1])
-    if any(m not in MODELS for m in models) or not set(tune) <= set(models) or not tune:
+    for m in (*models, *tune):
+        try:
+            check_model_name(m)
+        except ModelNameError as e:
+            raise ValueError(f"{where}: {e}") from None
+    for m in models:
+        if ":" in m:  # a researcher's model: imported now, so a wrong name stops the chain before it starts
+            try:
+                resolve_model(m)
+            except ModelNameError as e:
+                raise ValueError(f"{where}: {e}") from None
+    if len(set(models)) != len(models) or not set(tune) <= set(models) or not tune:
         raise ValueError(
-            f"{where}: models {models} / tune_models {tune} must be among {MODELS}, tune_models non-empty and "
-            "within models"
+            f"{where}: models {list(models)} / tune_models {list(tune)}: each model once, tune_models non-empty "
+            "and within models"
         )
     alpha = _seq(block, "alpha_grid", float, where, minimum=0, strict=True, required=True)
     loops = _seq(block, "loops_grid", int, where, minimum=1, required=True)

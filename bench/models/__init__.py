@@ -1,7 +1,5 @@
-"""Learned surrogate models (flax.linen)."""
+"""Learned surrogate models (flax.linen): the built-in GNS and SEGNN, and the registry that
+resolves a model name, a built-in's or a researcher's `package.module:factory`
+(bench.models.registry)."""
 
-# The version of what a model learns from the same data and recipe (its layers, its
-# initialisation), part of a training's run key where it is not "1": a change that moves it
-# retrains that model's runs (and re-evaluates them) and keeps the other model's keys.
-# segnn "2": the gated tensor products start from N(0, s^2), as LagrangeBench's.
-MODEL_VERSIONS = {"gns": "1", "segnn": "2"}
+from bench.models.registry import BUILTIN_VERSIONS as MODEL_VERSIONS  # noqa: F401 (re-exported)

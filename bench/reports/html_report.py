@@ -18,9 +18,9 @@ from pathlib import Path
 from typing import Any, Callable
 
 from bench.atomic import atomic_file
-from bench.harness.spec import MODEL_LABEL
 from bench.harness.store import RunStore
 from bench.metrics.aggregate import first_diverged_step
+from bench.models.registry import is_builtin, model_label, model_slug
 from bench.reports.stage_times import stage_times_text
 from bench.reports.tables import SCENE_LABEL, Table, all_tables
 
@@ -76,18 +76,30 @@ document.querySelectorAll("table.sortable").forEach(function (table) {
 });
 """
 
+# (table name, heading, the model whose rows link to their run pages)
 TABLE_SECTIONS = (
     ("training", "Trainings", None),
-    ("table1", "Table 1: GNS", "model"),
-    ("table1_extended", "Table 1 (extended)", "model"),
-    ("table2", "Table 2: SEGNN", "model"),
-    ("table2_extended", "Table 2 (extended)", "model"),
+    ("table1", "Table 1: GNS", "gns"),
+    ("table1_extended", "Table 1 (extended)", "gns"),
+    ("table2", "Table 2: SEGNN", "segnn"),
+    ("table2_extended", "Table 2 (extended)", "segnn"),
     ("seed_spread", "Seed spread", None),
     ("table3", "Table 3: relaxation parameters", None),
     ("table4", "Table 4: time per step", None),
     ("paper_vs_ours", "The paper's findings at this scale", None),
     ("error_vs_time", "Error against run time", None),
 )
+
+
+def table_sections(results: dict[str, Any]) -> list[tuple[str, str, str | None]]:
+    """The index's sections: the paper's tables, with a researcher's models after SEGNN's."""
+    own = []
+    for m in results["models"]:
+        if not is_builtin(m):
+            name = f"table_{model_slug(m)}"
+            own += [(name, f"Table: {model_label(m)}", m), (f"{name}_extended", f"{model_label(m)} (extended)", m)]
+    at = [name for name, _, _ in TABLE_SECTIONS].index("seed_spread")
+    return [*TABLE_SECTIONS[:at], *own, *TABLE_SECTIONS[at:]]
 
 
 METRIC_NAMES = {
@@ -169,12 +181,12 @@ def _figures(folder: Path, results: dict[str, Any]) -> dict[str, list[str]]:
             )
         )
     for t in results.get("tuning", []):
-        f = f"tuning_{t['scene']}_{t['model']}_{t['variant']}.png"
+        f = f"tuning_{t['scene']}_{model_slug(t['model'])}_{t['variant']}.png"
         if (fig / f).is_file():
             out["table3"].append(
                 (
                     f"figures/{f}",
-                    f"Tuning trace, {SCENE_LABEL[t['scene']]} {MODEL_LABEL[t['model']]}"
+                    f"Tuning trace, {SCENE_LABEL[t['scene']]} {model_label(t['model'])}"
                     f"{'_g' if t['variant'] == 'g' else ''}: the selection score (log10 of the geometric "
                     "mean of MSE, Sinkhorn and E_kin error, validation split) of every configuration "
                     "tried, step by step (labels loops/α/β); lower is better.",
@@ -191,7 +203,7 @@ def _figures(folder: Path, results: dict[str, Any]) -> dict[str, list[str]]:
                 )
             )
         for model in results["models"]:
-            name = f"{SCENE_LABEL[scene]} {MODEL_LABEL[model]}"
+            name = f"{SCENE_LABEL[scene]} {model_label(model)}"
             for prefix, caption in (
                 (
                     "curves",
@@ -209,7 +221,7 @@ def _figures(folder: Path, results: dict[str, Any]) -> dict[str, list[str]]:
                     "variant; the grey band on the colour bar is 0.98-1.02 (the paper's Figs. 1, 5).",
                 ),
             ):
-                f = f"{prefix}_{scene}_{model}.png"
+                f = f"{prefix}_{scene}_{model_slug(model)}.png"
                 if (fig / f).is_file():
                     out["scenes"].append((f"figures/{f}", caption))
     return out
@@ -227,7 +239,7 @@ def _header(results: dict[str, Any]) -> str:
         f'<p class="meta">bench {html.escape(bench.__version__)}; report written {when}; scenes '
         + ", ".join(SCENE_LABEL[s] for s in results["scenes"])
         + "; models "
-        + ", ".join(MODEL_LABEL[m] for m in results["models"])
+        + ", ".join(model_label(m) for m in results["models"])
         + (f"; time per stage: {html.escape(stage_text)}" if stage_text else "")
         + (f"; total {total / 60:.1f} min up to this report" if total else "")
         + (
@@ -244,11 +256,10 @@ def write_index(results: dict[str, Any], folder: str | Path, run_pages: dict[str
     tables = {t.name: t for t in all_tables(results)}
     figs = _figures(folder, results)
     nav, sections = [], []
-    for name, heading, links in TABLE_SECTIONS:
+    for name, heading, model in table_sections(results):
         t = tables.get(name)
         if t is None:
             continue
-        model = {"1": "gns", "2": "segnn"}.get(name[5:6]) if links == "model" else None
         block = table_block(t, _row_links(results, t, model) if model else None)
         extra = "".join(figure(src, cap) for src, cap in figs.get(name, []))
         sections.append(f'<section id="s-{name}"><h2>{html.escape(heading)}</h2>{block}{extra}</section>')
@@ -326,7 +337,7 @@ def write_run_page(
     timing = f"; median time per step {1e3 * t['step_s_median']:.2f} ms" if t.get("step_s_median") else ""
     body = (
         f'<p><a href="../index.html">&larr; report</a></p><h1>{html.escape(run_label(r))}</h1>'
-        f'<p class="meta">{html.escape(MODEL_LABEL[r["model"]])}, variant {html.escape(r["variant"])}, relaxation '
+        f'<p class="meta">{html.escape(model_label(r["model"]))}, variant {html.escape(r["variant"])}, relaxation '
         f"{html.escape(relax_text)}, split {html.escape(s.get('split', 'test'))}, run key "
         f"<code>{html.escape(r['key'])}</code>"
         f'{timing}</p><p>{div_text}</p><div class="scroll">{table}</div>{figs}'

@@ -23,6 +23,7 @@ import numpy as np
 from bench.harness.store import RunStore
 from bench.metrics.aggregate import metrics_csv_steps, per_step_curves
 from bench.metrics.rollout_metrics import TrajectoryMetrics
+from bench.models.registry import model_label, model_slug
 from bench.reports.tables import SCENE_LABEL, pareto_front
 
 CURVE_METRICS = (("mse", "MSE"), ("sinkhorn", "Sinkhorn"), ("ekin", "E_kin sq. error"), ("rho_mae", "ρ-MAE"))
@@ -125,8 +126,8 @@ def curves(results: dict[str, Any], store: RunStore, folder: Path) -> list[Path]
             if n_seeds > 1
             else "mean and 0.25-0.75 quantiles"
         )
-        fig.suptitle(f"{SCENE_LABEL[scene]} {model.upper()} (test; {what})", fontsize=10)
-        out.append(_save(fig, folder / f"curves_{scene}_{model}.png"))
+        fig.suptitle(f"{SCENE_LABEL[scene]} {model_label(model)} (test; {what})", fontsize=10)
+        out.append(_save(fig, folder / f"curves_{scene}_{model_slug(model)}.png"))
     return out
 
 
@@ -160,9 +161,9 @@ def tuning_traces(results: dict[str, Any], folder: Path) -> list[Path]:
         ax.set_xticks([])
         _legend(ax, fontsize=7)
         ax.set_title(
-            f"tuning {SCENE_LABEL[t['scene']]} {t['model'].upper()} {t['variant']} (labels loops/α/β)", fontsize=9
+            f"tuning {SCENE_LABEL[t['scene']]} {model_label(t['model'])} {t['variant']} (labels loops/α/β)", fontsize=9
         )
-        out.append(_save(fig, folder / f"tuning_{t['scene']}_{t['model']}_{t['variant']}.png"))
+        out.append(_save(fig, folder / f"tuning_{t['scene']}_{model_slug(t['model'])}_{t['variant']}.png"))
     return out
 
 
@@ -181,7 +182,7 @@ def error_vs_time(results: dict[str, Any], folder: Path) -> list[Path]:
             if not pts:
                 continue
             xs, ys = zip(*pts)
-            sc = ax.scatter(xs, ys, s=14, label=f"{t['model'].upper()} {t['variant']}")
+            sc = ax.scatter(xs, ys, s=14, label=f"{model_label(t['model'])} {t['variant']}")
             front = sorted((pts[i] for i in pareto_front(pts)))
             ax.plot(*zip(*front), "-", color=sc.get_facecolor()[0], lw=1)
         if not ax.get_legend_handles_labels()[0]:  # no timed, scored tuning point for this scene
@@ -233,15 +234,15 @@ def velocity_and_density(results: dict[str, Any], store: RunStore, folder: Path)
         ax.set_xlabel("|u| at the last step")
         ax.set_ylabel("particles")
         _legend(ax, fontsize=7)
-        ax.set_title(f"{SCENE_LABEL[scene]} {model.upper()}: velocity magnitudes, step {n_steps}", fontsize=9)
-        out.append(_save(fig, folder / f"velocity_{scene}_{model}.png"))
+        ax.set_title(f"{SCENE_LABEL[scene]} {model_label(model)}: velocity magnitudes, step {n_steps}", fontsize=9)
+        out.append(_save(fig, folder / f"velocity_{scene}_{model_slug(model)}.png"))
         out.append(
             render_density(
                 frames,
                 titles,
                 meta,
-                folder / f"density_{scene}_{model}.png",
-                suptitle=f"{SCENE_LABEL[scene]} {model.upper()}, test trajectory 0, step {n_steps}",
+                folder / f"density_{scene}_{model_slug(model)}.png",
+                suptitle=f"{SCENE_LABEL[scene]} {model_label(model)}, test trajectory 0, step {n_steps}",
             )
         )
     return out

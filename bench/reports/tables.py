@@ -20,8 +20,9 @@ from typing import Any, Sequence
 import pandas as pd
 
 from bench.harness import solver_timing
-from bench.harness.spec import MODEL_LABEL, PAPER_SETTING_SUFFIX
+from bench.harness.spec import PAPER_SETTING_SUFFIX
 from bench.metrics.aggregate import first_diverged_step
+from bench.models.registry import model_label, model_slug
 from bench.paper_numbers import TABLE3, TABLE4, paper_values
 from bench.reports import verdict as verdict_rule
 from bench.results import replicate_runs, summary
@@ -182,6 +183,13 @@ def _seed_cells(g: pd.DataFrame) -> tuple[pd.Series, dict[str, tuple[float, floa
     return first, values
 
 
+def model_table_id(model: str) -> tuple[str, str]:
+    """(file name, title) of a model's table: the paper's Table 1 (GNS) and 2 (SEGNN); a
+    researcher's model gets a table of its own, named after it."""
+    n = {"gns": 1, "segnn": 2}.get(model)
+    return (f"table{n}", f"Table {n}") if n else (f"table_{model_slug(model)}", "Table")
+
+
 def model_table(results: dict[str, Any], model: str, metrics=TABLE_METRICS, name=None, title=None) -> Table:
     """One row per evaluated variant of `model`: the metrics' means over the test trajectories
     (with several training seeds: the mean over seeds of those means, ± their standard deviation);
@@ -224,7 +232,7 @@ def model_table(results: dict[str, Any], model: str, metrics=TABLE_METRICS, name
     data, display = frames(
         records, [*heads, "status", "diverged", "trajectories", "first diverged step", *extra], heads
     )
-    n = {"gns": 1, "segnn": 2}[model]
+    table_name, table_title = model_table_id(model)
     seeds_note = (
         " With several training seeds per model: the mean over seeds of those means ± the standard deviation "
         "over seeds; diverged counts the trajectories of every seed."
@@ -232,8 +240,8 @@ def model_table(results: dict[str, Any], model: str, metrics=TABLE_METRICS, name
         else ""
     )
     return Table(
-        name or f"table{n}",
-        title or f"Table {n}: {MODEL_LABEL[model]} at preset `{results['preset']}`",
+        name or table_name,
+        title or f"{table_title}: {model_label(model)} at preset `{results['preset']}`",
         data,
         display,
         "Means over the test trajectories of the time means over the n rollout steps of the preset "
@@ -320,7 +328,7 @@ def table3(results: dict[str, Any]) -> Table:
         p, nu = t["p"], t["nu"]
         paper = TABLE3.get(t["scene"])
         paper_s = f"{paper[0]} / {paper[1]} / {paper[2] if paper[2] else '—'}" if paper else ""
-        tuned_on = MODEL_LABEL[t["model"]] + ("_g" if t["variant"] == "g" else "")
+        tuned_on = model_label(t["model"]) + ("_g" if t["variant"] == "g" else "")
         edges = grid_edges(t.get("trace", []), p)
         data = {
             "Scene": SCENE_LABEL[t["scene"]],
@@ -390,7 +398,7 @@ def table3(results: dict[str, Any]) -> Table:
             *(["momentum"] if without else []),
         ],
     )
-    models = ", ".join(MODEL_LABEL[m] for m in results["tune_models"])
+    models = ", ".join(model_label(m) for m in results["tune_models"])
     return Table(
         "table3",
         f"Table 3: relaxation parameters chosen by the three-step recipe (tuned on {models})",
@@ -432,8 +440,8 @@ def table4(results: dict[str, Any]) -> Table:
             per[n]["relax_share"] if per.get(n) and per[n].get("relax_share") is not None else None for n in loops
         ]
         paper = TABLE4.get((scene, model))
-        data = {"Scene": SCENE_LABEL[scene], "Model": MODEL_LABEL[model], "t_gt [ms]": gt}
-        shown = {"Scene": SCENE_LABEL[scene], "Model": MODEL_LABEL[model], "t_gt [ms]": f"{gt:.1f}" if gt else "n/a"}
+        data = {"Scene": SCENE_LABEL[scene], "Model": model_label(model), "t_gt [ms]": gt}
+        shown = {"Scene": SCENE_LABEL[scene], "Model": model_label(model), "t_gt [ms]": f"{gt:.1f}" if gt else "n/a"}
         for n, t, f, sh in zip(loops, times, factors, shares):
             data[f"t_l={n} [ms]"] = t
             data[f"relaxation share l={n}"] = sh
@@ -575,7 +583,7 @@ def ratio_table(results: dict[str, Any]) -> Table:
     for model in results["models"]:
         paper = paper_values(model)
         ours = {(r["scene"], r["label"]): r for r in _rows_of(results, model)}
-        base_label = MODEL_LABEL[model]
+        base_label = model_label(model)
         for (scene, label), values in paper.items():
             if label == base_label or scene not in results["scenes"]:
                 continue
@@ -745,7 +753,7 @@ def pareto_table(results: dict[str, Any]) -> Table:
             if e.get("step_s") is not None and e.get("score") is not None and math.isfinite(e["score"])
         ]
         front = pareto_front([(a, b) for a, b, _ in pts])
-        model = MODEL_LABEL[t["model"]] + ("_g" if t["variant"] == "g" else "")
+        model = model_label(t["model"]) + ("_g" if t["variant"] == "g" else "")
         for k, (time_s, score, e) in enumerate(pts):
             r = e["relax"]
             label = (
@@ -923,15 +931,15 @@ def seed_spread_table(results: dict[str, Any]) -> Table | None:
 def all_tables(results: dict[str, Any]) -> list[Table]:
     tables = [training_table(results)] if results.get("trainings") else []
     for model in results["models"]:
-        n = {"gns": 1, "segnn": 2}[model]
+        table_name, table_title = model_table_id(model)
         tables.append(model_table(results, model))
         tables.append(
             model_table(
                 results,
                 model,
                 EXTENDED_METRICS,
-                name=f"table{n}_extended",
-                title=f"Table {n} (extended): {MODEL_LABEL[model]}, further metrics",
+                name=f"{table_name}_extended",
+                title=f"{table_title} (extended): {model_label(model)}, further metrics",
             )
         )
     spread = seed_spread_table(results)

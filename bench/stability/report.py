@@ -1,10 +1,11 @@
 """`bench stability`: the report (reports/PRESET/stability.md, .json and a figure).
 
-Per scene, on the trained GNS baseline of the run store (`bench run all` trains it) and the first
-test trajectory: the largest stable alpha per loop count next to the tuned alpha (the run store's
-tuning, completed here if `bench run all` stopped before it) and its margin; free-running rollouts 3x the test
-horizon, baseline and relaxed; float32 against float64. Then the stiff SPH runs and the extreme
-configurations, which need no trained model.
+Per scene, on the trained baseline of the first tuned model (`tune_models`, GNS in every preset)
+in the run store (`bench run all` trains it) and the first test trajectory: the largest stable
+alpha per loop count next to the tuned alpha (the run store's tuning, completed here if `bench run
+all` stopped before it) and its margin; free-running rollouts 3x the test horizon, baseline and
+relaxed; float32 against float64. Then the stiff SPH runs and the extreme configurations, which
+need no trained model.
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ import numpy as np
 from bench.evaluate import finite_or_none
 from bench.harness.pipeline import Pipeline
 from bench.harness.spec import load_benchmark_spec
+from bench.models.registry import model_label
 from bench.relax import RelaxParams
 from bench.stability import extreme, rollouts, stiff
 
@@ -26,13 +28,13 @@ LONG_FACTOR = 3
 
 
 def tuned_relaxations(pipe: Pipeline) -> dict[str, RelaxParams]:
-    """The tuned GNS relaxation per scene (its baseline chain, else its `_g` chain), from the run
+    """The tuned relaxation of the first tuned model per scene (its baseline chain, else its `_g` chain), from the run
     store: the tuning stage of `bench run all`, which runs here whatever of it is missing."""
     choices = pipe.tune()
     out: dict[str, RelaxParams] = {}
     for variant in ("g", "baseline"):  # baseline last: it wins where a scene has both
         for (scene, model, v), ch in choices.items():
-            if model == "gns" and v == variant and ch.p is not None:
+            if model == pipe.spec.tune_models[0] and v == variant and ch.p is not None:
                 out[scene] = ch.p
     return out
 
@@ -41,7 +43,7 @@ def scene_stability(pipe: Pipeline, scene: str, tuned: RelaxParams | None, echo:
     from bench.case.simulator import load_simulator
     from bench.data.h5format import read_split
 
-    rec = pipe.store.get(pipe.train_task(scene, "gns", "baseline")["key"])
+    rec = pipe.store.get(pipe.train_task(scene, pipe.spec.tune_models[0], "baseline")["key"])
     sim, trainer = load_simulator(rec.result["checkpoint"], pipe.dataset(scene))
     first = read_split(trainer.dataset_dir, "test")[0]
     traj, ptype = np.swapaxes(first.position, 0, 1), np.asarray(first.particle_type, np.int32)  # (N, T, dim)
@@ -105,10 +107,11 @@ def run_stability(
     t0 = time.perf_counter()
     result: dict = {"preset": preset, "scenes": []}
     for scene in spec.scenes:  # trained baselines first: a clear error before any tuning runs
-        rec = pipe.store.get(pipe.train_task(scene, "gns", "baseline")["key"])
+        rec = pipe.store.get(pipe.train_task(scene, pipe.spec.tune_models[0], "baseline")["key"])
         if rec is None or rec.status != "done":
             raise ValueError(
-                f"{scene}: no trained GNS baseline in {pipe.runs_dir}; run `bench run all --preset "
+                f"{scene}: no trained {model_label(pipe.spec.tune_models[0])} baseline in {pipe.runs_dir}; "
+                f"run `bench run all --preset "
                 f"{preset} --scenes {scene}` first"
             )
     echo("[stability] tuned relaxations (the run store's tuning stage)")
@@ -118,7 +121,7 @@ def run_stability(
         # one file per finished scene, keyed by its training and tuned relaxation: an interrupted
         # report resumes without redoing the scenes it finished
         key = {
-            "train": pipe.train_task(scene, "gns", "baseline")["key"],
+            "train": pipe.train_task(scene, pipe.spec.tune_models[0], "baseline")["key"],
             "tuned": getattr(tuned.get(scene), "__dict__", None),
         }
         part = parts / f"{scene}.json"

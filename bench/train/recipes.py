@@ -8,7 +8,8 @@ from typing import Any
 
 import yaml
 
-from bench.case.config import MODEL_VARIANTS, MODELS
+from bench.case.config import MODEL_VARIANTS
+from bench.models.registry import ModelNameError, check_model_name, is_builtin
 from bench.train.config import TrainConfig
 
 # shipped in the package (a clone also reaches it as experiments/, a link to bench/experiments/)
@@ -57,13 +58,19 @@ def train_config(
 
     steps: train that many steps instead of the scene's step_max, with the schedule (learning-rate
     warm-up and decay, pushforward switches, validation, checkpoints) scaled along, as a scene's
-    own step_max scales the preset's; a `step_max` override keeps the schedule as it is."""
+    own step_max scales the preset's; a `step_max` override keeps the schedule as it is.
+
+    A researcher's model (`package.module:factory`) trains with its own block of the preset where
+    there is one (`presets.<preset>."package.module:factory"`), else with the preset's GNS recipe."""
     spec = load_training_spec() if spec is None else spec
-    if model not in MODELS:
-        raise ConfigError(f"model {model!r} is not trainable yet; choose one of {', '.join(MODELS)}")
+    try:
+        check_model_name(model)
+    except ModelNameError as e:
+        raise ConfigError(str(e)) from None
     try:
         preset_block = spec["presets"][preset]
-        values = dict(preset_block[model])
+        recipe = model if is_builtin(model) or model in preset_block else "gns"
+        values = dict(preset_block[recipe])
     except KeyError:
         raise ConfigError(f"experiments/train.yaml has no block presets.{preset}.{model}") from None
     base_steps = values.get("step_max")
@@ -77,8 +84,10 @@ def train_config(
     for block in (spec.get("scenes", {}), preset_block.get("scenes", {})):
         scene_block = dict((block or {}).get(scene, {}) or {})
         scene_model = dict(scene_block.pop(model, {})) if isinstance(scene_block.get(model), dict) else {}
-        for other in MODELS:
-            scene_block.pop(other, None)
+        if recipe != model:  # the GNS recipe's scene settings come with it
+            scene_model = {**dict(scene_block.get(recipe) or {}), **scene_model}
+        for other in [k for k in scene_block if is_builtin(k) or ":" in k]:
+            scene_block.pop(other)
         variant_blocks = {v: scene_model.pop(v) for v in MODEL_VARIANTS if v in scene_model}
         for v, b in variant_blocks.items():
             if not isinstance(b, dict):
