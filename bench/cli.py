@@ -11,7 +11,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from bench.scenes import DEFAULT_PRESET, PRESETS, SCENES
+from bench.scenes import BUILTIN_SCENES, DEFAULT_PRESET, PRESETS, SCENES, is_scene_file
 
 DEFAULT_DATA_DIR = Path("datasets")
 SPEC_HELP = "the experiment grid (default: experiments/benchmark.yaml)"
@@ -57,27 +57,37 @@ def _os_error(e: OSError) -> str:
 
 # ---- bench scenes ---------------------------------------------------------------------------
 def cmd_scenes(args: argparse.Namespace) -> int:
+    from bench.scenes import get_scene
+
+    for path in args.files:
+        if not is_scene_file(path):
+            raise CommandError(f"{path}: not a scene file; give a path to a .yaml scene file")
+        get_scene(path)  # checked and known from here on
     presets = [args.preset] if args.preset else list(PRESETS)
-    print("scene   case dim  periodic     walls lid  force     free-surface")
+    w = max(7, *(len(s.name) for s in SCENES.values()))  # the name column: a scene file's may be longer
+    c = max(4, *(len(s.case) for s in SCENES.values()))
+    print(f"{'scene':{w}s} {'case':{c}s} dim  periodic     walls lid  force     free-surface")
     for s in SCENES.values():
         periodic = "".join("xyz"[i] if p else "-" for i, p in enumerate(s.periodic))
         print(
-            f"{s.name:7s} {s.case:4s} {s.dim}D   {periodic:12s} {_yn(s.has_walls):5s} {_yn(s.has_moving_lid):4s} "
+            f"{s.name:{w}s} {s.case:{c}s} {s.dim}D   {periodic:12s} {_yn(s.has_walls):5s} {_yn(s.has_moving_lid):4s} "
             f"{s.force or '-':9s} {_yn(s.free_surface)}"
         )
     print()
     print(
-        "scene   preset  particles (fluid+walls)  dx        box                      R       dt        every  "
+        f"{'scene':{w}s} preset  particles (fluid+walls)  dx        box                      R       dt        every  "
         "trajs  frames  skip  rollout"
     )
     for s in SCENES.values():
         for p in presets:
+            if p not in s.presets:
+                continue  # a scene file may give only some of the presets
             pr = s.preset(p)
             n = s.num_particles(p)
             parts = f"{n['dataset']} ({n['fluid']}+{n['walls_dataset']})"
             box = "x".join(f"{b:.4g}" for b in s.box(p))
             print(
-                f"{s.name:7s} {p:7s} {parts:24s} {s.dx(p):<9.4g} {box:24s} {s.connectivity_radius(p):<7.3g} "
+                f"{s.name:{w}s} {p:7s} {parts:24s} {s.dx(p):<9.4g} {box:24s} {s.connectivity_radius(p):<7.3g} "
                 f"{s.dt(p):<9.3g} {pr.write_every:<6d} {pr.n_trajectories:<6d} {pr.n_frames:<7d} "
                 f"{pr.skip_first_n_frames:<5d} {pr.n_rollout_steps}"
             )
@@ -130,7 +140,7 @@ def cmd_datasets_generate(args: argparse.Namespace) -> int:
     from bench.scenes import get_scene
 
     logging.basicConfig(level=logging.INFO, format="%(message)s")
-    names = list(SCENES) if args.scene == "all" else [args.scene]
+    names = list(BUILTIN_SCENES) if args.scene == "all" else [args.scene]
     scenes = [get_scene(n) for n in names]  # fail on a bad name before any work
     _check_writable(args.out)
     options = GenerateOptions(
@@ -153,7 +163,7 @@ def cmd_datasets_validate(args: argparse.Namespace) -> int:
     from bench.scenes import get_scene
     from bench.validation import validate
 
-    names = list(SCENES) if args.scene == "all" else [args.scene]
+    names = list(BUILTIN_SCENES) if args.scene == "all" else [args.scene]
     failed = 0
     for name in names:
         scene = get_scene(name)
@@ -802,7 +812,8 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
 
-    p = sub.add_parser("scenes", help="list the seven scenes, what each needs, and their presets")
+    p = sub.add_parser("scenes", help="list the seven scenes (and scene files), what each needs, and their presets")
+    p.add_argument("files", nargs="*", metavar="FILE", help="scene files to check and show beside the built-in seven")
     p.add_argument("--preset", choices=PRESETS, help="show only this preset")
     p.set_defaults(func=cmd_scenes, computes=False)
 
@@ -817,7 +828,7 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--stats", action="store_true", help="also recompute vel/acc statistics and compare with metadata")
     q.set_defaults(func=cmd_datasets_verify)
     q = dsub.add_parser("generate", help="simulate the SPH ground truth of a scene (resumable) and write its dataset")
-    q.add_argument("scene", help=f"a scene ({', '.join(SCENES)}) or all")
+    q.add_argument("scene", help=f"a scene ({', '.join(SCENES)}), a scene file (.yaml) or all")
     q.add_argument("--preset", choices=PRESETS, default=DEFAULT_PRESET, help=f"scale (default: {DEFAULT_PRESET})")
     q.add_argument(
         "--out",
@@ -835,7 +846,7 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--no-progress", action="store_true", help="no progress bar")
     q.set_defaults(func=cmd_datasets_generate)
     q = dsub.add_parser("validate", help="check a generated dataset against its physical reference; writes a figure")
-    q.add_argument("scene", help=f"a scene ({', '.join(SCENES)}) or all")
+    q.add_argument("scene", help=f"a scene ({', '.join(SCENES)}), a scene file (.yaml) or all")
     _add_dataset_location(q)
     q.add_argument(
         "--reports", default="reports", help="where figures go: REPORTS/validation/PRESET/ (default: reports/)"
@@ -845,7 +856,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser(
         "train", help="train GNS or SEGNN on a scene's dataset (baseline | g); resumes from the last checkpoint"
     )
-    p.add_argument("scene", help=f"a scene ({', '.join(SCENES)})")
+    p.add_argument("scene", help=f"a scene ({', '.join(SCENES)}) or a scene file (.yaml)")
     p.add_argument(
         "--model",
         default="gns",

@@ -112,8 +112,8 @@ def relax_lattice(
 
 
 def initial_velocity(scene: Scene, r: np.ndarray) -> np.ndarray:
-    """The production run's initial fluid velocity (TGV fields; zero elsewhere)."""
-    if scene.case != "TGV":
+    """The production run's initial fluid velocity: the Taylor-Green field (TGV) or zero."""
+    if scene.initial_velocity != "taylor_green":
         return np.zeros_like(r)
     if scene.dim == 2:
         x, y = r[:, 0], r[:, 1]

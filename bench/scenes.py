@@ -1,5 +1,8 @@
 """The seven LagrangeBench scenes: geometry, physics, what each one needs, and its presets.
 
+Each scene is a file (bench/experiments/scenes/NAME.yaml, the format in bench.scene_file and
+docs/scenes.md); this module turns a file into a `Scene` and holds the built-in seven.
+
 Later stages ask a `Scene` what it needs (`periodic`, `has_walls`, `has_moving_lid`,
 `has_external_force`, `free_surface`) instead of testing its name.
 
@@ -14,13 +17,14 @@ paper_vs_ours judges the paper's claims (docs/verdict.md).
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
-from typing import Callable
+from pathlib import Path
+from typing import Any, Callable
 
 import numpy as np
 
 from bench.particle_types import FLUID, KINEMATIC_TYPES, MOVING_WALL, PAD, RIGID_BODY, SOLID_WALL  # noqa: F401 (re-exported)
+from bench.scene_file import SceneFileError, read_scene_doc, scene_fields  # noqa: F401 (SceneFileError re-exported)
 from bench.sph.timestep import TimeStepLimits, time_step_limits
 
 PRESETS = ("tiny", "cpu", "verdict", "paper")
@@ -70,15 +74,31 @@ class Scene:
     presets: dict[str, Preset] = field(default_factory=dict, compare=False, repr=False)
     c_ref_factor: float = 10.0  # c0 = 10 u_ref, Mach ~ 0.1
     u_max_factor: float = 1.0  # the largest expected speed over u_ref, for the convective limit
+    initial_velocity: str = "zero"  # "zero" | "taylor_green" (bench.scene_setup.initial_velocity)
+    # solid obstacles inside the tank, in its frame (low corner at 0): ("disc", centre, radius) or
+    # ("box", lo, hi); their particles are walls, N_WALL_LAYERS deep under the surface
+    obstacles: tuple = ()
+    force_direction: tuple[float, ...] | None = None  # the unit direction of a "constant" force
+    # the scene file as parsed; a dataset of a scene that is not built in carries it in its metadata
+    definition: Any = field(default=None, compare=False, repr=False)
 
     # ---- what the scene needs -------------------------------------------------------------
+    @property
+    def long_run(self) -> bool:
+        """One long run cut into splits (RPF, LDC), not independent seeds (TGV, DAM)."""
+        return all(p.n_trajectories == 1 for p in self.presets.values())
+
+    @property
+    def is_builtin(self) -> bool:
+        return self.name in BUILTIN_SCENES
+
     @property
     def periodic(self) -> tuple[bool, ...]:
         return tuple(not w for w in self.walled_axes)
 
     @property
     def has_walls(self) -> bool:
-        return any(self.walled_axes)
+        return any(self.walled_axes) or bool(self.obstacles)
 
     @property
     def has_moving_lid(self) -> bool:
@@ -147,19 +167,20 @@ class Scene:
     # ---- particles ----------------------------------------------------------------------------
     def initial_lattice(self, preset: str) -> tuple[np.ndarray, np.ndarray]:
         """Cell-centred simulation lattice with three wall layers: positions (N, dim) float64, tags (N,)."""
-        fluid, walls, wall_tags, _ = self._lattice(preset)
-        positions = np.concatenate([fluid, walls])
-        tags = np.concatenate([np.full(len(fluid), FLUID), wall_tags]).astype(np.int32)
-        return positions, tags
+        fluid, walls, wall_tags, _, solids, _ = self._lattice(preset)
+        positions = np.concatenate([fluid, walls, solids])
+        tags = np.concatenate([np.full(len(fluid), FLUID), wall_tags, np.full(len(solids), SOLID_WALL)])
+        return positions, tags.astype(np.int32)
 
     def dataset_particle_mask(self, preset: str) -> np.ndarray:
         """Which particles of `initial_lattice` are stored: fluid plus the innermost wall layer.
 
         Index form of LagrangeBench's gen_dataset.py masks: rows outside the innermost layer are
         dropped on every walled axis; on the other walled axes only solid walls are dropped, so the
-        lid keeps its full innermost row, corners included (LDC2D: 56 lid particles).
+        lid keeps its full innermost row, corners included (LDC2D: 56 lid particles). An obstacle
+        keeps its outer layer, the particles within 1 dx of its surface.
         """
-        fluid, _, wall_tags, wall_cells = self._lattice(preset)
+        fluid, _, wall_tags, wall_cells, _, solid_depth = self._lattice(preset)
         n_tank = self.cells_along(self.tank_size, preset)
         lid_axis = VERTICAL_AXIS if self.has_moving_lid else None
         keep = np.ones(len(wall_tags), dtype=bool)
@@ -171,7 +192,20 @@ class Scene:
                 keep &= inner
             else:
                 keep &= inner | (wall_tags == MOVING_WALL)
-        return np.concatenate([np.ones(len(fluid), dtype=bool), keep])
+        outer = solid_depth <= self.dx(preset) * (1 + 1e-9)
+        return np.concatenate([np.ones(len(fluid), dtype=bool), keep, outer])
+
+    def obstacle_depth(self, points: np.ndarray) -> np.ndarray:
+        """How deep each point (tank frame) lies inside the obstacles: the distance to the nearest
+        obstacle surface inside one, <= 0 outside all."""
+        depth = np.full(len(points), -np.inf)
+        for kind, a, b in self.obstacles:
+            if kind == "disc":
+                d = b - np.linalg.norm(points - np.asarray(a), axis=1)
+            else:
+                d = np.min(np.minimum(points - np.asarray(a), np.asarray(b) - points), axis=1)
+            depth = np.maximum(depth, d)
+        return depth
 
     def num_particles(self, preset: str) -> dict[str, int]:
         """Particle counts: in the simulation and in the stored dataset."""
@@ -190,8 +224,16 @@ class Scene:
         n_fluid = self.cells_along(self.fluid_size, preset)
         fluid_cells = _grid(n_fluid) + offset
         fluid = (fluid_cells + 0.5) * dx
-        if not self.has_walls:
-            return fluid, np.zeros((0, self.dim)), np.zeros(0, dtype=np.int32), np.zeros((0, self.dim), dtype=int)
+        solids, solid_depth = np.zeros((0, self.dim)), np.zeros(0)
+        if self.obstacles:
+            centres = (_grid(self.cells_along(self.tank_size, preset)) + offset + 0.5) * dx
+            depth = self.obstacle_depth(centres - offset * dx)
+            solid = (depth > 0) & (depth <= N_WALL_LAYERS * dx * (1 + 1e-9))
+            solids, solid_depth = centres[solid], depth[solid]
+            fluid = fluid[self.obstacle_depth(fluid - offset * dx) <= 0]
+        if not any(self.walled_axes):
+            no_walls = np.zeros((0, self.dim)), np.zeros(0, dtype=np.int32), np.zeros((0, self.dim), dtype=int)
+            return fluid, *no_walls, solids, solid_depth
         n_tank = self.cells_along(self.tank_size, preset)
         n_full = tuple(n + 2 * N_WALL_LAYERS if w else n for n, w in zip(n_tank, self.walled_axes))
         cells = _grid(n_full)
@@ -206,7 +248,7 @@ class Scene:
             # the lid is every wall row above the cavity, side-wall tops included (jax-sph ldc.py)
             top = VERTICAL_AXIS
             wall_tags[wall_cells[:, top] >= n_tank[top] + N_WALL_LAYERS] = MOVING_WALL
-        return fluid, (wall_cells + 0.5) * dx, wall_tags, wall_cells
+        return fluid, (wall_cells + 0.5) * dx, wall_tags, wall_cells, solids, solid_depth
 
     # ---- external force -------------------------------------------------------------------------
     def force_fn(self, xp=np) -> Callable | None:
@@ -216,7 +258,16 @@ class Scene:
         """
         if self.force is None:
             return None
+        if self.force == "constant":
+            return _constant_force(self.force_direction, self.g_ext_magnitude, xp)
         return FORCE_FUNCTIONS[self.force](self.dim, self.g_ext_magnitude, xp)
+
+    def force_py_body(self) -> str:
+        """The body of the dataset's force.py `force_fn(r)` (LagrangeBench imports it)."""
+        if self.force == "constant":
+            values = ", ".join(repr(float(self.g_ext_magnitude * d)) for d in self.force_direction)
+            return f"return jnp.array([{values}])"
+        return FORCE_PY_SOURCE[(self.force, self.dim)]
 
 
 def _grid(n: tuple[int, ...]) -> np.ndarray:
@@ -250,7 +301,16 @@ def _gravity_force(dim: int, magnitude: float, xp):
     return force
 
 
-FORCE_FUNCTIONS = {"rpf_step": _rpf_step_force, "gravity": _gravity_force}
+def _constant_force(direction: tuple[float, ...], magnitude: float, xp):
+    g = xp.asarray(np.asarray(direction) * magnitude)
+
+    def force(r):
+        return g * xp.ones_like(r[..., :1])
+
+    return force
+
+
+FORCE_FUNCTIONS = {"rpf_step": _rpf_step_force, "gravity": _gravity_force}  # and "constant" (a direction)
 
 # The body of force.py that LagrangeBench imports from a dataset folder (`force_fn(r)` for one
 # position (dim,) -> (dim,), vmapped by LagrangeBench over particles).
@@ -261,202 +321,81 @@ FORCE_PY_SOURCE = {
 }
 
 
-def _tgv2d() -> Scene:
-    return Scene(
-        name="tgv2d",
-        case="TGV",
-        dim=2,
-        reference_length=1.0,
-        fluid_size=(1.0, 1.0),
-        tank_size=(1.0, 1.0),
-        walled_axes=(False, False),
-        frame_dt=0.04,
-        viscosity=0.01,
-        u_ref=1.0,
-        p_bg_factor=0.0,
-        relax_p_bg_factor=0.0,
-        presets={
-            "paper": Preset(50, 100, 200, 126, 0, 5000, 120),
-            "cpu": Preset(25, 50, 8, 126, 0, 1000, 120),
-            "verdict": Preset(25, 50, 16, 126, 0, 1000, 120),
-            "tiny": Preset(10, 20, 4, 51, 0, 200, 20),
-        },
-    )
+# the built-in scenes' files, shipped in the package (a clone also reaches them as experiments/scenes/)
+SCENE_DIR = Path(__file__).resolve().parent / "experiments" / "scenes"
+BUILTIN_SCENES = ("tgv2d", "rpf2d", "ldc2d", "dam2d", "tgv3d", "rpf3d", "ldc3d")
 
 
-def _tgv3d() -> Scene:
-    two_pi = 2.0 * math.pi
-    return Scene(
-        name="tgv3d",
-        case="TGV",
-        dim=3,
-        reference_length=two_pi,
-        fluid_size=(two_pi,) * 3,
-        tank_size=(two_pi,) * 3,
-        walled_axes=(False,) * 3,
-        frame_dt=0.5,
-        viscosity=0.02,
-        u_ref=1.0,
-        p_bg_factor=0.0,
-        relax_p_bg_factor=0.01,
-        presets={
-            "paper": Preset(20, 100, 400, 61, 0, 5000, 55),
-            "cpu": Preset(10, 50, 4, 61, 0, 500, 55),
-            "verdict": Preset(10, 50, 16, 61, 0, 500, 55),
-            "tiny": Preset(6, 25, 3, 31, 0, 100, 20),
-        },
-    )
+def scene_from_definition(doc: Any, where: str = "scene definition") -> Scene:
+    """The scene a parsed scene file describes, known from here on to `get_scene` by its name."""
+    fields, presets = scene_fields(doc, where)
+    unknown = [p for p in presets if p not in PRESETS]
+    if unknown:
+        raise SceneFileError(f"{where}: presets.{unknown[0]} is not a preset; use {', '.join(PRESETS)}")
+    scene = Scene(**fields, presets={name: Preset(*p.values()) for name, p in presets.items()}, definition=doc)
+    return _register(scene, where)
 
 
-def _rpf2d() -> Scene:
-    return Scene(
-        name="rpf2d",
-        case="RPF",
-        dim=2,
-        reference_length=1.0,
-        fluid_size=(1.0, 2.0),
-        tank_size=(1.0, 2.0),
-        walled_axes=(False, False),
-        frame_dt=0.05,
-        viscosity=0.1,
-        u_ref=1.0,
-        p_bg_factor=0.05,
-        relax_p_bg_factor=0.05,
-        g_ext_magnitude=1.0,
-        force="rpf_step",
-        u_max_factor=1.25,
-        presets={
-            # paper: 41 001 frames, the first 998 skipped -> 40 003 stored (jaxsph.md §9.2)
-            "paper": Preset(40, 100, 1, 40003, 998, 5000, 400),
-            "cpu": Preset(20, 50, 1, 1000, 400, 1000, 100),
-            "verdict": Preset(20, 50, 1, 6496, 400, 1000, 400),
-            "tiny": Preset(10, 25, 1, 120, 20, 200, 20),
-        },
-    )
+def load_scene(path: str | Path) -> Scene:
+    """The scene a scene file describes (bench.scene_file: a bad file names the key and the fix)."""
+    return scene_from_definition(read_scene_doc(path), str(path))
 
 
-def _rpf3d() -> Scene:
-    return Scene(
-        name="rpf3d",
-        case="RPF",
-        dim=3,
-        reference_length=1.0,
-        fluid_size=(1.0, 2.0, 0.5),
-        tank_size=(1.0, 2.0, 0.5),
-        walled_axes=(False, False, False),
-        frame_dt=0.1,
-        viscosity=0.1,
-        u_ref=1.0,
-        p_bg_factor=0.02,
-        relax_p_bg_factor=0.05,
-        g_ext_magnitude=1.0,
-        force="rpf_step",
-        u_max_factor=1.25,
-        presets={
-            "paper": Preset(20, 100, 1, 20003, 498, 5000, 400),
-            # z = 0.5 must hold two kernel supports (6 dx) for the minimum image: at least 12 cells
-            "cpu": Preset(12, 60, 1, 240, 50, 500, 50),
-            "verdict": Preset(12, 60, 1, 6496, 50, 500, 400),
-            "tiny": Preset(12, 60, 1, 40, 5, 100, 4),
-        },
-    )
+def _register(scene: Scene, where: str) -> Scene:
+    known = SCENES.get(scene.name)
+    if known is None:
+        SCENES[scene.name] = scene
+        return scene
+    if known.definition != scene.definition:
+        what = "a built-in scene" if known.is_builtin else "another scene file's"
+        raise SceneFileError(f"{where}: name {scene.name!r} is {what}; give your scene another name")
+    return known
 
 
-def _ldc2d() -> Scene:
-    return Scene(
-        name="ldc2d",
-        case="LDC",
-        dim=2,
-        reference_length=1.0,
-        fluid_size=(1.0, 1.0),
-        tank_size=(1.0, 1.0),
-        walled_axes=(True, True),
-        frame_dt=0.04,
-        viscosity=0.01,
-        u_ref=1.0,
-        p_bg_factor=0.01,
-        relax_p_bg_factor=0.0,
-        lid_velocity=(1.0, 0.0),
-        presets={
-            "paper": Preset(50, 100, 1, 20003, 1248, 5000, 400),
-            "cpu": Preset(25, 50, 1, 1000, 750, 1000, 100),
-            "verdict": Preset(25, 50, 1, 6496, 750, 1000, 400),
-            "tiny": Preset(10, 20, 1, 120, 50, 200, 20),
-        },
-    )
+def _builtin_scenes() -> None:
+    for name in BUILTIN_SCENES:
+        path = SCENE_DIR / f"{name}.yaml"
+        scene = load_scene(path)
+        if scene.name != name:
+            raise SceneFileError(f"{path}: name is {scene.name!r}; write name: {name}")
+        missing = [p for p in PRESETS if p not in scene.presets]
+        if missing:
+            raise SceneFileError(f"{path}: presets.{missing[0]} is missing; a built-in scene has {', '.join(PRESETS)}")
 
 
-def _ldc3d() -> Scene:
-    return Scene(
-        name="ldc3d",
-        case="LDC",
-        dim=3,
-        reference_length=1.0,
-        fluid_size=(1.0, 1.0, 0.5),
-        tank_size=(1.0, 1.0, 0.5),
-        walled_axes=(True, True, False),
-        frame_dt=0.09,
-        viscosity=0.01,
-        u_ref=1.0,
-        p_bg_factor=0.01,
-        relax_p_bg_factor=0.0,
-        lid_velocity=(1.0, 0.0, 0.0),
-        presets={
-            "paper": Preset(24, 100, 1, 20001, 555, 5000, 400),
-            "cpu": Preset(12, 50, 1, 240, 200, 500, 50),
-            "verdict": Preset(12, 50, 1, 6496, 200, 500, 400),
-            "tiny": Preset(12, 50, 1, 40, 5, 100, 4),
-        },
-    )
+# every scene known to this process: the built-ins, then those loaded from files
+SCENES: dict[str, Scene] = {}
+_builtin_scenes()
 
 
-def _dam2d() -> Scene:
-    return Scene(
-        name="dam2d",
-        case="DAM",
-        dim=2,
-        reference_length=1.0,  # the column height H
-        fluid_size=(2.0, 1.0),
-        tank_size=(5.366, 2.0),
-        walled_axes=(True, True),
-        frame_dt=0.03,
-        viscosity=5e-5,
-        u_ref=math.sqrt(2.0),
-        p_bg_factor=0.0,
-        relax_p_bg_factor=0.0,
-        density_evolution=True,
-        artificial_alpha=0.1,
-        g_ext_magnitude=1.0,
-        force="gravity",
-        free_surface=True,
-        u_max_factor=math.sqrt(2.0),
-        presets={
-            # paper: 100 kept seeds (of 115; 15 blew up in LagrangeBench's generation)
-            "paper": Preset(50, 100, 100, 401, 0, 5000, 395),
-            # 6 time units: collapse, impact on the far wall (t ~ 2.5), run-up and the plunging wave;
-            # 8 seeds = 4 train, 2 valid, 2 test: with one validation run the checkpoint selection's
-            # survival said little about the test's (benchmarks/learning_curve.py --test-probe)
-            "cpu": Preset(25, 50, 8, 201, 0, 1000, 195),
-            "verdict": Preset(25, 50, 16, 401, 0, 1000, 395),
-            "tiny": Preset(10, 20, 4, 61, 0, 200, 20),
-        },
-    )
-
-
-SCENES: dict[str, Scene] = {s.name: s for s in (_tgv2d(), _rpf2d(), _ldc2d(), _dam2d(), _tgv3d(), _rpf3d(), _ldc3d())}
+def is_scene_file(name: str) -> bool:
+    return name.endswith((".yaml", ".yml")) or "/" in name
 
 
 def get_scene(name: str) -> Scene:
+    """A scene by name (a built-in, or one loaded from its file already) or by its file's path."""
+    if is_scene_file(name):
+        return load_scene(name)
     key = name.lower()
     if key not in SCENES:
-        raise ValueError(f"unknown scene {name!r}; the scenes are: {', '.join(SCENES)}")
+        raise ValueError(
+            f"unknown scene {name!r}; the scenes are: {', '.join(SCENES)}, or give a scene file's path (docs/scenes.md)"
+        )
     return SCENES[key]
 
 
 def scene_from_metadata(metadata: dict) -> Scene | None:
-    """The scene a dataset's metadata describes (by case and dim), or None for a foreign dataset."""
+    """The scene a dataset's metadata describes: by the scene bench wrote it for (its definition
+    travels in the metadata for a scene from a file), else by case and dim; None for a foreign
+    dataset."""
+    written = metadata.get("bench") if isinstance(metadata.get("bench"), dict) else {}
+    if written.get("scene_definition") is not None:
+        return scene_from_definition(written["scene_definition"], "the dataset's metadata (bench.scene_definition)")
+    if written.get("scene") in SCENES:
+        return SCENES[written["scene"]]
     case, dim = str(metadata.get("case", "")).upper(), metadata.get("dim")
-    for scene in SCENES.values():
+    for name in BUILTIN_SCENES:
+        scene = SCENES[name]
         if scene.case == case and scene.dim == dim:
             return scene
     return None

@@ -75,7 +75,12 @@ DENSITY_FRAMES = 12  # frames per trajectory sampled for the bulk-density check
 
 # what must hold at every scale; the other checks' targets (density band, energy decay, profiles)
 # are set for the `cpu` and `paper` resolutions
-INTEGRITY_CHECKS = ("mass", "finite, inside the domain", "fluid inside the rollouts' wall test")
+INTEGRITY_CHECKS = (
+    "mass",
+    "finite, inside the domain",
+    "fluid inside the rollouts' wall test",
+    "outside the obstacles",
+)
 # presets too coarse for the physics targets: a smoke-test scale of ~100 particles
 COARSE_PRESETS = ("tiny",)
 
@@ -139,11 +144,12 @@ def load_for_validation(folder: str | Path) -> _Data:
     scene = scene_from_metadata(metadata)
     if scene is None:
         raise ValueError(
-            f"{folder}: case {metadata.get('case')!r} {metadata.get('dim')}D is not one of the seven scenes"
+            f"{folder}: case {metadata.get('case')!r} {metadata.get('dim')}D is not one of the seven scenes, and the "
+            "metadata carries no scene definition (bench writes one for a scene from a file)"
         )
     splits = {s: read_split(folder, s) for s in SPLITS}
     tags = splits["train"][0].particle_type
-    if scene.preset("paper").n_trajectories == 1:
+    if scene.long_run:
         runs = [np.concatenate([splits[s][0].position for s in SPLITS]).astype(np.float64)]  # one long run, in order
     else:
         runs = [t.position.astype(np.float64) for s in SPLITS for t in splits[s]]
@@ -168,8 +174,11 @@ def validate(folder: str | Path, preset: str, report_dir: str | Path | None = No
     data = load_for_validation(folder)
     result = ValidationResult(data.scene.name, preset)
     _common_checks(data, result)
-    case_check = {"TGV": _tgv, "RPF": _rpf, "LDC": _ldc, "DAM": _dam}[data.scene.case]
-    fig_data = case_check(data, result, preset)
+    if data.scene.obstacles:
+        _obstacle_check(data, result)
+    # a scene from a file with a case of its own has no physical reference here: the checks above
+    case_check = {"TGV": _tgv, "RPF": _rpf, "LDC": _ldc, "DAM": _dam}.get(data.scene.case)
+    fig_data = case_check(data, result, preset) if case_check and data.scene.is_builtin else None
     if report_dir is not None and fig_data is not None:
         result.figure = str(_figure(Path(report_dir), data.scene.name, preset, fig_data))
         Path(report_dir).mkdir(parents=True, exist_ok=True)
@@ -181,6 +190,19 @@ def validate(folder: str | Path, preset: str, report_dir: str | Path | None = No
             )
         )
     return result
+
+
+def _obstacle_check(data: _Data, result: ValidationResult) -> None:
+    """No fluid particle more than half a dx inside an obstacle (its surface is where the outer
+    solid layer's kernel support begins to push)."""
+    offset = np.array([N_WALL_LAYERS * data.dx if w else 0.0 for w in data.scene.walled_axes])
+    fluid = data.tags == FLUID
+    deepest = max(float(data.scene.obstacle_depth(frame[fluid] - offset).max()) for run in data.runs for frame in run)
+    result.numbers["deepest fluid inside an obstacle [dx]"] = deepest / data.dx
+    result.checks["outside the obstacles"] = (
+        deepest <= 0.5 * data.dx,
+        f"fluid at most {deepest / data.dx:.2f} dx inside an obstacle; target 0.5 dx",
+    )
 
 
 # ---- always ---------------------------------------------------------------------------------

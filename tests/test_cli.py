@@ -4,7 +4,7 @@ import sys
 import pytest
 
 from bench.cli import main
-from bench.scenes import SCENES
+from bench.scenes import BUILTIN_SCENES
 
 
 def test_help_for_every_command():
@@ -25,11 +25,11 @@ def test_scenes_lists_all_seven_with_needs(capsys):
     assert main(["scenes", "--preset", "paper"]) == 0
     out = capsys.readouterr().out
     lines = out.splitlines()
-    for name in SCENES:
+    for name in BUILTIN_SCENES:
         assert any(line.startswith(name + " ") for line in lines), name
     ldc3d = next(line for line in lines if line.startswith("ldc3d ") and "LDC" in line)
     assert "--z" in ldc3d and ldc3d.split()[4:6] == ["yes", "yes"]
-    dam = next(line for line in lines if line.startswith("dam2d   paper"))
+    dam = next(line for line in lines if line.split()[:2] == ["dam2d", "paper"])
     assert "5740 (5000+740)" in dam and "5.486x2.12" in dam
 
 

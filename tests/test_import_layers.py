@@ -26,7 +26,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
         "bench.paper_numbers",
         "bench.progress",
     ),
-    ("bench.sph", "bench.models"),
+    ("bench.sph", "bench.models", "bench.scene_file"),
     ("bench.scenes",),
     ("bench.data", "bench.scene_setup"),
     ("bench.geometry", "bench.frame_kinematics"),

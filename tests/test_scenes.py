@@ -3,7 +3,7 @@ import math
 import numpy as np
 import pytest
 
-from bench.scenes import FLUID, MOVING_WALL, PRESETS, SCENES, SOLID_WALL, connectivity_radius, get_scene
+from bench.scenes import BUILTIN_SCENES, FLUID, MOVING_WALL, PRESETS, SCENES, SOLID_WALL, connectivity_radius, get_scene
 
 # LagrangeBench's published datasets: particles, box, dx, R
 LAGRANGEBENCH_TABLE = {
@@ -21,7 +21,7 @@ PAPER_DT = {"tgv2d": 4e-4, "rpf2d": 5e-4, "ldc2d": 4e-4, "dam2d": 3e-4, "tgv3d":
 
 
 def test_all_seven_scenes():
-    assert set(SCENES) == {"tgv2d", "rpf2d", "ldc2d", "dam2d", "tgv3d", "rpf3d", "ldc3d"}
+    assert set(BUILTIN_SCENES) == {"tgv2d", "rpf2d", "ldc2d", "dam2d", "tgv3d", "rpf3d", "ldc3d"} <= set(SCENES)
 
 
 @pytest.mark.parametrize("name", list(LAGRANGEBENCH_TABLE))
@@ -64,7 +64,7 @@ def test_ldc2d_innermost_layer_composition():
     assert np.all(row | column)
 
 
-@pytest.mark.parametrize("name", list(SCENES))
+@pytest.mark.parametrize("name", BUILTIN_SCENES)
 @pytest.mark.parametrize("preset", PRESETS)
 def test_presets_keep_physics_and_frame_spacing(name, preset):
     scene = get_scene(name)
@@ -84,7 +84,7 @@ def test_minimum_image_check_catches_thin_periodic_axes():
         thin.check_minimum_image("tiny")
 
 
-@pytest.mark.parametrize("name", list(SCENES))
+@pytest.mark.parametrize("name", BUILTIN_SCENES)
 def test_lattice_is_inside_box_and_has_no_duplicates(name):
     scene = get_scene(name)
     pos, tags = scene.initial_lattice("tiny")
@@ -102,7 +102,7 @@ def test_needs():
     assert get_scene("ldc3d").periodic == (False, False, True) and get_scene("ldc3d").has_moving_lid
     assert get_scene("dam2d").free_surface and get_scene("dam2d").has_external_force
     assert not get_scene("ldc2d").has_external_force
-    assert [s.name for s in SCENES.values() if s.has_external_force] == ["rpf2d", "dam2d", "rpf3d"]
+    assert [s for s in BUILTIN_SCENES if SCENES[s].has_external_force] == ["rpf2d", "dam2d", "rpf3d"]
 
 
 def test_force_functions():
@@ -127,7 +127,7 @@ def test_unknown_scene_and_preset_errors():
         get_scene("tgv2d").dx("huge")
 
 
-@pytest.mark.parametrize("name", list(SCENES))
+@pytest.mark.parametrize("name", BUILTIN_SCENES)
 @pytest.mark.parametrize("preset", PRESETS)
 def test_test_split_holds_the_rollout_horizon(name, preset):
     from bench.data.splits import split_counts

@@ -30,9 +30,11 @@ def dataset_name(scene: Scene, preset: str, num_particles: int) -> str:
 
 
 def dataset_path(root: str | Path, scene: Scene, preset: str) -> Path:
-    """`<root>/<preset>/<LagrangeBench name>`: the preset is in the path, the name is LagrangeBench's."""
+    """`<root>/<preset>/<LagrangeBench name>`: the preset is in the path, the name is LagrangeBench's
+    (a scene from a file: `<scene name>_<LagrangeBench name>`, never a built-in scene's folder)."""
     n = scene.num_particles(preset)["dataset"]
-    return Path(root) / preset / dataset_name(scene, preset, n)
+    name = dataset_name(scene, preset, n)
+    return Path(root) / preset / (name if scene.is_builtin else f"{scene.name}_{name}")
 
 
 def assemble_dataset(

@@ -2,14 +2,14 @@
 
 from __future__ import annotations
 
-from bench.scenes import FORCE_PY_SOURCE, Scene
+from bench.scenes import Scene
 
 
 def force_py_text(scene: Scene) -> str | None:
     """The source of force.py for a scene with an external force, None otherwise."""
     if not scene.has_external_force:
         return None
-    body = FORCE_PY_SOURCE[(scene.force, scene.dim)]
+    body = scene.force_py_body()
     return (
         f'"""External force of the {scene.name} dataset, as LagrangeBench expects it.\n\n'
         "force_fn takes one position (dim,) and returns the force per unit mass (dim,);\n"

@@ -216,6 +216,8 @@ def build_metadata(
         **{k: [float(v) for v in statistics[k]] for k in STAT_KEYS},
     }
     metadata["bench"] = {"scene": scene.name, "preset": preset, **(extra or {})}
+    if not scene.is_builtin:  # a scene from a file: any process reads the dataset's scene from it
+        metadata["bench"]["scene_definition"] = scene.definition
     return metadata
 
 

@@ -102,7 +102,10 @@ class Pipeline:
         return dataset_path(self.data_dir, SCENES[scene], self.spec.preset)
 
     def generate_task(self, scene: str) -> dict[str, Any]:
-        return make_task("generate", {"scene": scene, "preset": self.spec.preset}, data_dir=self.data_dir)
+        config: dict[str, Any] = {"scene": scene, "preset": self.spec.preset}
+        if not SCENES[scene].is_builtin:  # a scene from a file: its definition, for the worker and the key
+            config["scene_definition"] = SCENES[scene].definition
+        return make_task("generate", config, data_dir=self.data_dir)
 
     def seeds(self, scene: str, model: str, variant: str) -> tuple[int, ...]:
         """The training seeds of (scene, model, variant): the spec's, or seed 0 alone for a model

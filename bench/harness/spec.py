@@ -17,7 +17,7 @@ import yaml
 from bench.case.config import MODELS
 from bench.models.registry import ModelNameError, check_model_name, model_label, resolve_model
 from bench.paper_numbers import TABLE3
-from bench.scenes import PRESETS, SCENES, Scene
+from bench.scenes import BUILTIN_SCENES, PRESETS, SCENES, Scene, SceneFileError, get_scene, is_scene_file
 
 # shipped in the package (a clone also reaches it as experiments/, a link to bench/experiments/)
 DEFAULT_SPEC = Path(__file__).resolve().parents[1] / "experiments" / "benchmark.yaml"
@@ -173,7 +173,11 @@ def load_benchmark_spec(
             f"{', '.join(sorted(KEYS))}"
         )
     where = f"{path} (preset {preset})"
-    names = tuple(scenes or _seq(block, "scenes", str, where) or SCENES)
+    names = tuple(scenes or _seq(block, "scenes", str, where) or BUILTIN_SCENES)
+    try:  # a scene file is read and known from here on, by its name
+        names = tuple(get_scene(s).name if is_scene_file(s) else s for s in names)
+    except SceneFileError as e:
+        raise ValueError(str(e) if scenes else f"{where}: scenes: {e}") from None
     bad = [s for s in names if s not in SCENES]
     if bad:
         source = "" if scenes else f"{where}: scenes: "

@@ -84,13 +84,13 @@ def make_task(kind: str, config: dict[str, Any], **paths: Any) -> dict[str, Any]
 # ---- the kinds ---------------------------------------------------------------------------
 def _generate(task: dict[str, Any]) -> dict[str, Any]:
     from bench.generate import GenerateOptions, generate_scene
-    from bench.scenes import get_scene
+    from bench.scenes import get_scene, scene_from_definition
 
     release_compiled_if_crowded()
     c = task["config"]
-    folder = generate_scene(
-        get_scene(c["scene"]), GenerateOptions(preset=c["preset"], out=Path(task["data_dir"]), progress=False)
-    )
+    definition = c.get("scene_definition")
+    scene = get_scene(c["scene"]) if definition is None else scene_from_definition(definition)
+    folder = generate_scene(scene, GenerateOptions(preset=c["preset"], out=Path(task["data_dir"]), progress=False))
     return {"dataset": str(folder), "fingerprint": dataset_fingerprint(folder)}
 
 

@@ -36,15 +36,26 @@ EXTENDED_METRICS = (
     ("dirichlet", "Dirichlet"),
     ("chamfer", "Chamfer"),
 )
-SCENE_LABEL = {
-    "tgv2d": "2D TGV",
-    "rpf2d": "2D RPF",
-    "ldc2d": "2D LDC",
-    "dam2d": "2D DAM",
-    "tgv3d": "3D TGV",
-    "rpf3d": "3D RPF",
-    "ldc3d": "3D LDC",
-}
+
+
+class _SceneLabels(dict):
+    """The paper's names of the seven scenes; a scene from a file is named by its own name."""
+
+    def __missing__(self, name: str) -> str:
+        return name
+
+
+SCENE_LABEL = _SceneLabels(
+    {
+        "tgv2d": "2D TGV",
+        "rpf2d": "2D RPF",
+        "ldc2d": "2D LDC",
+        "dam2d": "2D DAM",
+        "tgv3d": "3D TGV",
+        "rpf3d": "3D RPF",
+        "ldc3d": "3D LDC",
+    }
+)
 LATEX_SYMBOLS = {"ρ": r"$\rho$", "ν": r"$\nu$", "α": r"$\alpha$", "β": r"$\beta$", "—": "--"}
 
 
