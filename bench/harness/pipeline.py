@@ -81,7 +81,10 @@ class Pipeline:
         reports_dir: str | Path = "reports",
         executor=None,
         echo: Print = print,
+        on_run: Callable[[dict[str, Any], dict[str, Any]], None] | None = None,
     ):
+        """`on_run(task, outcome)`, where given, is called in this process as each run of a stage
+        finishes (done or failed, its record written; runs reused from the store are not reported)."""
         self.spec = spec
         self.runs_dir = Path(runs_dir)
         self.data_dir = Path(data_dir)
@@ -90,6 +93,7 @@ class Pipeline:
         self.pretrained = find_lagrangebench_checkpoints(spec.pretrained) if spec.pretrained else {}
         self.executor = executor or InProcessExecutor()
         self.echo = echo
+        self.on_run = on_run
         self.stage_times: dict[str, float] = {}
         # per stage: its runs, how many were reused from the store, and those runs' own walls
         # (what a resumed chain's stage times leave out)
@@ -238,6 +242,8 @@ class Pipeline:
             )
             if outcome["status"] != "done":
                 self.failures.append({"stage": name, "run": what, "key": outcome["key"], "error": outcome.get("error")})
+            if self.on_run is not None and outcome["key"] in by_key:
+                self.on_run(by_key[outcome["key"]], outcome)
         self.stage_times[name] = self.stage_times.get(name, 0.0) + time.perf_counter() - t0
         return out
 

@@ -83,6 +83,7 @@ class Record:
     started: float | None = None
     finished: float | None = None
     folder: Path | None = None
+    env: dict[str, Any] | None = None  # where and with which code it ran (bench, python, jax, host)
 
     @property
     def wall_s(self) -> float | None:
@@ -118,6 +119,7 @@ class RunStore:
                 d.get("started"),
                 d.get("finished"),
                 self.folder(key),
+                d.get("env"),
             )
         marker = self.running_dir / key
         if marker.is_file():
@@ -165,6 +167,7 @@ class RunStore:
         with atomic_folder(self.folder(key)) as tmp:
             if writer is not None:
                 writer(tmp)
+            env = environment()
             record = {
                 "key": key,
                 "kind": kind,
@@ -174,11 +177,11 @@ class RunStore:
                 "error": error,
                 "started": started,
                 "finished": finished,
-                "env": environment(),
+                "env": env,
             }
             (tmp / "record.json").write_text(json.dumps(record, indent=2, default=str) + "\n")
         self.clear_running(key)
-        return Record(key, kind, config, status, result, error, started, finished, self.folder(key))
+        return Record(key, kind, config, status, result, error, started, finished, self.folder(key), env)
 
     def records(self) -> Iterator[Record]:
         if not self.store.is_dir():

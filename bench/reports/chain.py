@@ -44,11 +44,13 @@ def run_all(
     echo: Callable[[str], None] = print,
     pretrained=None,
     animations: bool = True,
+    on_run: Callable[[dict[str, Any], dict[str, Any]], None] | None = None,
 ) -> dict[str, Any]:
     """The whole chain on a preset, then its reports; the results (as results.json holds them, plus
-    `written`: the report files)."""
+    `written`: the report files). `on_run(task, outcome)` is told of each run as it finishes
+    (bench.harness.pipeline.Pipeline)."""
     spec = load_benchmark_spec(preset, spec_path, scenes, pretrained=pretrained)
-    pipe = Pipeline(spec, runs_dir, data_dir, reports_dir, executor, echo)
+    pipe = Pipeline(spec, runs_dir, data_dir, reports_dir, executor, echo, on_run)
     results = pipe.run()
     write_chain_reports(pipe, results, animations)
     return results
