@@ -464,6 +464,21 @@ def cmd_export_vtk(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_export_mlflow(args: argparse.Namespace) -> int:
+    from bench.export_mlflow import default_tracking_uri, export, require_mlflow
+    from bench.results import ResultsError
+
+    require_mlflow()  # before reading anything: the one line that says how to install it
+    uri = args.tracking_uri or default_tracking_uri(args.reports, args.preset)
+    try:
+        counts = export(args.preset, uri, args.reports, args.runs_dir)
+    except ResultsError as e:
+        raise CommandError(f"{e}, or pass --reports the folder that holds {args.preset}/results.json") from None
+    print(f"{uri}: {counts.text()}")
+    print(f"view them with `mlflow ui --backend-store-uri {uri}`")
+    return 0
+
+
 def cmd_models_import(args: argparse.Namespace) -> int:
     from bench.data.metadata import load_metadata
     from bench.scenes import scene_from_metadata
@@ -517,6 +532,12 @@ def cmd_run(args: argparse.Namespace) -> int:
     logging.basicConfig(level=logging.WARNING)
     t0 = time.time()
     print(f"bench run all --preset {args.preset}", flush=True)
+    tracking = None
+    if args.mlflow is not None:
+        from bench.export_mlflow import ChainLogger, default_tracking_uri
+
+        uri = args.mlflow or default_tracking_uri(args.reports, args.preset)
+        tracking = ChainLogger(uri, args.preset, args.runs_dir, echo=lambda m: print(m, flush=True))
     executor = _executor(args)
     try:
         results = run_all(
@@ -530,11 +551,14 @@ def cmd_run(args: argparse.Namespace) -> int:
             spec_path=args.spec,
             pretrained=args.pretrained,
             animations=not args.no_animations,
+            on_run=tracking,
         )
     except StageFailed as e:
         raise CommandError(str(e)) from None
     finally:
         executor.close()
+    if tracking is not None:
+        _export_chain(results, tracking.uri, args)
     from bench.reports.stage_times import stage_times_text
 
     print(f"done in {(time.time() - t0) / 60:.1f} min ({stage_times_text(results)})")
@@ -546,6 +570,18 @@ def cmd_run(args: argparse.Namespace) -> int:
         print(f"{len(results['failures'])} run(s) failed; see `bench runs --status failed --runs-dir {args.runs_dir}`")
         return 1
     return 0
+
+
+def _export_chain(results: dict[str, Any], uri: str, args: argparse.Namespace) -> None:
+    """The chain's runs in MLflow once its report is written: adds the run pages, the tuning steps
+    and the rows that share a run to what was logged as the runs finished."""
+    from bench.export_mlflow import export
+
+    try:
+        counts = export(results, uri, args.reports, args.runs_dir)
+    except ValueError as e:
+        raise CommandError(f"{e} (the chain itself is done; `bench export mlflow` logs it again)") from None
+    print(f"mlflow: {uri}: {counts.text()}; view with `mlflow ui --backend-store-uri {uri}`", flush=True)
 
 
 def cmd_stability(args: argparse.Namespace) -> int:
@@ -916,7 +952,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.set_defaults(func=cmd_animate)
 
-    p = sub.add_parser("export", help="export a trajectory for other tools (vtk: ParaView time series)")
+    p = sub.add_parser(
+        "export", help="export for other tools (vtk: a trajectory as a ParaView time series; mlflow: a chain's runs)"
+    )
     esub = p.add_subparsers(dest="export_command", metavar="FORMAT")
     esub.required = True
     q = esub.add_parser("vtk", help="one .vtu file per frame and a .pvd time series (velocity, density, particle_type)")
@@ -928,6 +966,17 @@ def build_parser() -> argparse.ArgumentParser:
         q, "one file every N frames", "output folder (default ROLLOUT/vtk_trajK/ or DATASET/vtk_SPLIT_trajK/)"
     )
     q.set_defaults(func=cmd_export_vtk)
+    q = esub.add_parser(
+        "mlflow", help="the trainings, tuning runs and test runs of a `bench run all` as MLflow runs (bench[mlflow])"
+    )
+    q.add_argument("--preset", choices=PRESETS, default=DEFAULT_PRESET, help=f"scale (default: {DEFAULT_PRESET})")
+    q.add_argument("--reports", default="reports", help="reads REPORTS/PRESET/results.json (default: reports/)")
+    q.add_argument("--runs-dir", help="the run store (default: the one results.json names)")
+    q.add_argument(
+        "--tracking-uri",
+        help="an MLflow tracking URI (default: sqlite:///REPORTS/PRESET/mlflow.db, artifacts beside it)",
+    )
+    q.set_defaults(func=cmd_export_mlflow, computes=False)
 
     p = sub.add_parser("models", help="bring trained models from elsewhere into bench")
     msub = p.add_subparsers(dest="models_command", metavar="ACTION")
@@ -976,6 +1025,14 @@ def build_parser() -> argparse.ArgumentParser:
     harness_options(p, executor=True)
     p.add_argument("--spec", help=SPEC_HELP)
     p.add_argument("--no-animations", action="store_true", help="the report's run pages without rollout animations")
+    p.add_argument(
+        "--mlflow",
+        nargs="?",
+        const="",
+        metavar="URI",
+        help="log each training, tuning and test run to MLflow as it finishes, and the chain at its end "
+        "(bench[mlflow]; URI default: sqlite:///REPORTS/PRESET/mlflow.db)",
+    )
     p.add_argument(
         "--pretrained",
         help="a folder of LagrangeBench checkpoints: used instead of the matching baseline "

@@ -39,7 +39,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("bench.train",),
     ("bench.results",),
     ("bench.harness",),
-    ("bench.stability", "bench.reports"),
+    ("bench.stability", "bench.reports", "bench.export_mlflow"),
     ("bench.cli",),
 )
 
