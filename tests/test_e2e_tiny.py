@@ -54,6 +54,7 @@ def tiny(tmp_path_factory):
             str(root / "runs"),
             "--reports",
             str(root / "reports"),
+            "--mlflow",  # each run logged as it finishes, to reports/tiny/mlflow.db
         ]
     )
     wall = time.time() - t0
@@ -350,6 +351,141 @@ def href_scene(res, href):
     return next(r["scene"] for r in res["rows"] if r["key"] == key)
 
 
+# ---- MLflow: the chain's runs read back through the MLflow client ------------------------------
+def _mlflow_runs(uri: str) -> tuple:
+    """(client, {kind: [run]}) of the tiny experiment at `uri`."""
+    from mlflow import MlflowClient
+
+    client = MlflowClient(uri)
+    experiment = client.get_experiment_by_name("bench-tiny")
+    by_kind = {}
+    for run in client.search_runs([experiment.experiment_id], max_results=10_000):
+        by_kind.setdefault(run.data.tags["bench.kind"], []).append(run)
+    return client, by_kind
+
+
+def _history(client, run, key: str) -> list[tuple[int, float]]:
+    return sorted((m.step, m.value) for m in client.get_metric_history(run.info.run_id, key))
+
+
+def _chain_uri(root: Path) -> str:
+    from bench.export_mlflow import default_tracking_uri
+
+    return default_tracking_uri(root / "reports", "tiny")
+
+
+def test_run_all_mlflow_holds_every_training_tuning_and_test_run_with_the_numbers_of_bench_results(tiny):
+    import numpy as np
+
+    from bench import results
+
+    root, stdout = tiny
+    (line,) = [line for line in stdout.splitlines() if line.startswith("mlflow: ")]
+    # the chain's closing export found every run logged as it finished as it would log it itself
+    assert re.search(r"\b0 replaced\b", line), line
+    client, runs = _mlflow_runs(_chain_uri(root))
+    res = results.load_results("tiny", root / "reports")
+    store = RunStore(root / "runs")
+
+    # one run per training: its config as params, its learning curve by training step
+    assert len(runs["train"]) == len(res["trainings"])
+    trains = {tuple(r.data.params[k] for k in ("scene", "model", "variant", "seed")): r for r in runs["train"]}
+    for t in res["trainings"]:
+        run = trains[(t["scene"], t["model"], t["variant"], str(t["seed"]))]
+        assert _history(client, run, "val_loss") == [(e["step"], e["val_loss"]) for e in t["eval_history"]]
+        assert run.data.metrics["steps"] == t["steps"]
+        folder = Path(run.data.params["checkpoint"]).parent
+        config = json.loads((folder / "config.json").read_text())
+        assert float(run.data.params["lr_start"]) == config["lr_start"]
+        assert json.loads(run.data.params["pushforward_steps"]) == config["pushforward_steps"]
+        logged = [json.loads(x) for x in (folder / "train_log.jsonl").read_text().splitlines()]
+        assert _history(client, run, "loss") == sorted({e["step"]: e["loss"] for e in logged if "loss" in e}.items())
+
+    # one run per test row and seed: its params, table values and per-step curves are bench.results'
+    cells, steps = results.summary(res), results.load(res)
+    tests = {(r.data.tags["bench.run_key"], r.data.params["label"]): r for r in runs["test"]}
+    assert len(tests) == len(runs["test"]) == len(cells[["key", "label"]].drop_duplicates())
+    pages = 0
+    for (key, label), run in tests.items():
+        mine = cells[(cells.key == key) & (cells.label == label)]
+        first, p = mine.iloc[0], run.data.params
+        assert [p[k] for k in ("scene", "model", "variant", "split")] == [
+            first[k] for k in ("scene", "model", "variant", "split")
+        ]
+        assert (int(p["seed"]), int(p["loops"]), float(p["alpha"]), float(p["beta"])) == (
+            first["seed"],
+            first["loops"],
+            first["alpha"],
+            first["beta"],
+        )
+        for c in mine.itertuples():
+            assert run.data.metrics[c.metric] == c.mean
+        assert run.data.tags["diverged"] == ("true" if first["n_diverged"] > 0 else "false")
+        assert (
+            run.data.tags["bench.version"]
+            == json.loads((store.folder(key) / "record.json").read_text())["env"]["bench"]
+        )
+        series = steps[(steps.key == key) & (steps.label == label) & np.isfinite(steps.value)]
+        assert len(series) > 0
+        for (k, m), s in series.groupby(["trajectory", "metric"]):
+            assert _history(client, run, f"traj{k}/{m}") == list(zip(s.step, s.value))
+        for m, s in series.groupby("metric"):
+            mean = s.groupby("step").value.mean()
+            got = _history(client, run, f"curve/{m}")
+            assert [x for x, _ in got] == list(mean.index) and [v for _, v in got] == pytest.approx(
+                list(mean), rel=1e-12
+            )
+        page = root / "reports" / "tiny" / "runs" / f"{key}.html"
+        if page.is_file():
+            pages += 1
+            listed = {f.path for f in client.list_artifacts(run.info.run_id, "run_page")}
+            assert f"run_page/{key}.html" in listed
+            figures = {f.path for f in client.list_artifacts(run.info.run_id, f"run_page/{key}")}
+            assert figures == {f"run_page/{key}/{f.name}" for f in (page.parent / key).iterdir()}
+    assert pages > 0
+
+    # one run per tuning evaluation (every validation-split run of the store), with the trace's numbers
+    valid = {r.key for r in store.records() if r.kind == "evaluate" and r.config["split"] == "valid"}
+    assert sorted(r.data.tags["bench.run_key"] for r in runs["tune"]) == sorted(valid)
+    at = {
+        tuple(r.data.params[k] for k in ("scene", "model", "variant"))
+        + tuple(float(r.data.params[k]) for k in ("loops", "alpha", "beta")): r
+        for r in runs["tune"]
+    }
+    for chain in res["tuning"]:
+        for e in chain["trace"]:
+            relax = e["relax"]
+            run = at[(chain["scene"], chain["model"], chain["variant"], relax["loops"], relax["alpha"], relax["beta"])]
+            assert e["step"] in run.data.tags["bench.tuning_steps"].split(", ")
+            for m in ("mse", "sinkhorn", "ekin", "score"):
+                assert run.data.metrics.get(m) == e[m]  # None where results.json has no finite value
+
+
+def test_export_mlflow_twice_adds_no_run_and_a_new_store_gets_the_same_runs(tiny, tmp_path):
+    root, _ = tiny
+    uri = _chain_uri(root)
+
+    def ids(uri):
+        _, runs = _mlflow_runs(uri)
+        return {r.data.tags["bench.export_id"]: r for kind in runs.values() for r in kind}
+
+    before = ids(uri)
+    out = run_bench(["export", "mlflow", "--preset", "tiny", "--reports", str(root / "reports")])
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert f"{uri}: experiment bench-tiny:" in out.stdout and "(0 created, 0 replaced," in out.stdout, out.stdout
+    after = ids(uri)
+    assert {k: r.info.run_id for k, r in after.items()} == {k: r.info.run_id for k, r in before.items()}
+    # a full export into a new store logs what the chain logged run by run: the same params and metrics
+    fresh = f"sqlite:///{tmp_path / 'fresh' / 'mlflow.db'}"
+    out = run_bench(
+        ["export", "mlflow", "--preset", "tiny", "--reports", str(root / "reports"), "--tracking-uri", fresh]
+    )
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert f"({len(before)} created, 0 replaced, 0 updated, 0 unchanged)" in out.stdout, out.stdout
+    digest = "bench.export_digest"
+    assert {k: r.data.tags[digest] for k, r in ids(fresh).items()} == {k: r.data.tags[digest] for k, r in after.items()}
+
+
 def test_html_report_in_a_real_browser(tiny, tmp_path):
     """The tiny chain's reports/tiny/index.html in headless Chromium: the tables with their row
     counts, links that resolve, images that load, a table sorted by a click, a run page reached by
@@ -449,8 +585,20 @@ def test_pretrained_lagrangebench_models_replace_their_trainings(tiny, tmp_path)
     planned = run_bench(["plan", *where, "--pretrained", str(pre)])
     assert planned.returncode == 0, planned.stderr[-2000:]
     assert "import tgv2d GNS baseline from" in planned.stdout and "train tgv2d" not in planned.stdout
+    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
     out = run_bench(
-        ["run", "all", *where, "--reports", str(tmp_path / "reports"), "--pretrained", str(pre), "--no-animations"]
+        [
+            "run",
+            "all",
+            *where,
+            "--reports",
+            str(tmp_path / "reports"),
+            "--pretrained",
+            str(pre),
+            "--no-animations",
+            "--mlflow",
+            uri,
+        ]
     )
     assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-3000:]
     kinds = [r.kind for r in RunStore(tmp_path / "runs").records()]
@@ -462,3 +610,5 @@ def test_pretrained_lagrangebench_models_replace_their_trainings(tiny, tmp_path)
     rows = {r["label"]: r for r in res["rows"]}
     assert {"GNS", "GNS_p"} <= set(rows) and all(r["status"] == "done" for r in rows.values())
     assert not res["failures"]
+    (imported,) = _mlflow_runs(uri)[1]["train"]  # the import is the training of its MLflow run
+    assert imported.data.params["imported_from"] == t["imported_from"] and imported.data.metrics["steps"] == 20
