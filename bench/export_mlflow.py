@@ -56,6 +56,8 @@ ID_TAG, DIGEST_TAG, ARTIFACTS_TAG = "bench.export_id", "bench.export_digest", "b
 KINDS = ("train", "tune", "test")
 TRAIN_LOG = "train_log.jsonl"  # bench.train.loop.TRAIN_LOG (not imported: it would load the trainer)
 MAX_PARAMS, MAX_METRICS = 100, 1000  # MLflow's limits per log_batch
+# MLflow 3's UI opens an experiment of this kind on its runs (model training), not on GenAI traces
+EXPERIMENT_KIND = {"mlflow.experimentKind": "custom_model_development"}
 
 
 class ExportError(ValueError):
@@ -345,7 +347,7 @@ class Tracking:
         experiment = self.client.get_experiment_by_name(self.name)
         if experiment is None:
             self.experiment_id = self.client.create_experiment(
-                self.name, artifact_location=artifacts, tags={"bench.preset": preset}
+                self.name, artifact_location=artifacts, tags={"bench.preset": preset, **EXPERIMENT_KIND}
             )
         elif experiment.lifecycle_stage != "active":
             raise ExportError(
@@ -354,6 +356,9 @@ class Tracking:
             )
         else:
             self.experiment_id = experiment.experiment_id
+            for k, v in EXPERIMENT_KIND.items():
+                if k not in experiment.tags:
+                    self.client.set_experiment_tag(self.experiment_id, k, v)
         self.existing = self._index()
 
     def _index(self) -> dict[str, Any]:
