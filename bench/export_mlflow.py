@@ -2,8 +2,8 @@
 
 One MLflow experiment per preset (`bench-<preset>`), one MLflow run per stored run of the chain:
 
-  train  a training (or a LagrangeBench import). Params: scene, preset, every TrainConfig field,
-         checkpoint (and imported_from). Metrics by training step: loss and steps_per_s (the
+  train  a training (or a LagrangeBench import). Params: scene, preset, every TrainConfig field
+         that is set, checkpoint (and imported_from). Metrics by training step: loss and steps_per_s (the
          training log), val_loss, valid_held (validation rollouts that held the horizon) and
          valid_horizon_mse (their mean MSE) at each validation; once: steps, best_step,
          best_val_loss, train_wall_s, final_train_loss. Artifacts: config.json, train_log.jsonl.
@@ -39,6 +39,7 @@ import re
 from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
+from types import ModuleType
 from typing import Any, Callable, Iterable
 
 import numpy as np
@@ -64,7 +65,7 @@ class ExportError(ValueError):
     """What keeps an export from running; the message names the input and the fix."""
 
 
-def require_mlflow():
+def require_mlflow() -> ModuleType:
     """The mlflow module, or ExportError with the one line that says how to install it."""
     try:
         import mlflow
