@@ -428,9 +428,16 @@ class Tracking:
         self.client.set_tag(run_id, ARTIFACTS_TAG, run.artifact_listing())
 
 
-def _mlflow_error(tracking_uri: str, e: Exception) -> ExportError:
-    message = " ".join(str(getattr(e, "message", e)).split())
-    return ExportError(f"--tracking-uri {tracking_uri}: {message[:400]}")
+def connect(tracking_uri: str, preset: str) -> Tracking:
+    """The preset's experiment at `tracking_uri`; a URI MLflow cannot use is an ExportError naming it."""
+    require_mlflow()
+    from mlflow.exceptions import MlflowException
+
+    try:
+        return Tracking(tracking_uri, preset)
+    except MlflowException as e:
+        message = " ".join(str(e.message).split())
+        raise ExportError(f"MLflow tracking URI {tracking_uri}: {message[:400]}") from None
 
 
 @dataclass
@@ -475,38 +482,28 @@ def export(
         raise ExportError(
             f"{runs / 'store'}: no run store; pass --runs-dir the folder `bench run all --preset {preset}` wrote"
         )
-    uri = tracking_uri or default_tracking_uri(folder.parent, preset)
-    require_mlflow()
-    from mlflow.exceptions import MlflowException
-
-    try:
-        tracking = Tracking(uri, preset)
-        return log_runs(tracking, chain_runs(results, RunStore(runs), folder))
-    except MlflowException as e:
-        raise _mlflow_error(uri, e) from None
+    tracking = connect(tracking_uri or default_tracking_uri(folder.parent, preset), preset)
+    return log_runs(tracking, chain_runs(results, RunStore(runs), folder))
 
 
 class ChainLogger:
     """`bench run all --mlflow`: each training, tuning and test run logged as it finishes (the
     pipeline's `on_run`). What a finishing run cannot know yet (the report's artifacts, the tuning
-    steps that ran it, a second table row sharing it) the export at the end of the chain adds. A run
-    that cannot be logged is reported in one line and left to that export; the chain goes on."""
+    steps that ran it, a second table row sharing it) the export at the end of the chain adds. It
+    connects when made, so a URI MLflow cannot use stops `bench run all` before any work; a run that
+    cannot be logged later is reported in one line and left to that export, and the chain goes on."""
 
     def __init__(self, tracking_uri: str, preset: str, runs_dir: str | Path, echo: Callable[[str], None] = print):
-        require_mlflow()
-        self.uri, self.preset, self.echo = tracking_uri, preset, echo
+        self.uri, self.echo = tracking_uri, echo
+        self.tracking = connect(tracking_uri, preset)
         self.store = RunStore(runs_dir)
-        self._tracking: Tracking | None = None
-        self.counts = Counter()
+        self.counts: Counter = Counter()
 
     def __call__(self, task: dict[str, Any], outcome: dict[str, Any]) -> None:
         try:
             run = self.run_of(task)
-            if run is None:
-                return
-            if self._tracking is None:
-                self._tracking = Tracking(self.uri, self.preset)
-            self.counts[self._tracking.log(run)] += 1
+            if run is not None:
+                self.counts[self.tracking.log(run)] += 1
         except Exception as e:  # noqa: BLE001 (logging must never stop the chain; the final export retries)
             self.echo(
                 f"[mlflow] run {task.get('key')}: not logged ({' '.join(str(e).split())[:200]}); logged at the end"

@@ -86,6 +86,15 @@ def test_without_mlflow_the_command_says_how_to_install_it(monkeypatch, capsys, 
     assert not runs.exists()  # refused before any work
 
 
+def test_run_all_refuses_a_tracking_uri_mlflow_cannot_use_before_any_work(capsys, tmp_path):
+    runs = tmp_path / "runs"
+    args = ["run", "all", "--preset", "tiny", "--runs-dir", str(runs), "--reports", str(tmp_path)]
+    assert main([*args, "--mlflow", "nosuchscheme://host/x"]) == 1
+    err = capsys.readouterr().err
+    assert err.startswith("bench: error: MLflow tracking URI nosuchscheme://host/x: ") and len(err.splitlines()) == 1
+    assert not runs.exists()
+
+
 def test_no_results_names_the_file_and_the_command_that_makes_it(capsys, tmp_path):
     assert main(["export", "mlflow", "--preset", "tiny", "--reports", str(tmp_path)]) == 1
     err = capsys.readouterr().err
