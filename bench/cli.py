@@ -248,7 +248,7 @@ def cmd_train(args: argparse.Namespace) -> int:
     folder = Path(args.path) if args.path else dataset_path(args.data_dir, scene, args.preset)
     if not folder.is_dir():
         raise CommandError(
-            f"{folder}: no dataset; generate it with `bench datasets generate {scene.name} --preset {args.preset}`"
+            f"{folder}: no dataset; generate it with `bench datasets generate {args.scene} --preset {args.preset}`"
         )
     from bench.data.metadata import load_metadata
     from bench.scenes import scene_from_metadata
