@@ -24,7 +24,7 @@ from typing import Any, Callable
 import numpy as np
 
 from bench.particle_types import FLUID, KINEMATIC_TYPES, MOVING_WALL, PAD, RIGID_BODY, SOLID_WALL  # noqa: F401 (re-exported)
-from bench.scene_file import SceneFileError, read_scene_doc, scene_fields  # noqa: F401 (SceneFileError re-exported)
+from bench.scene_file import SceneFileError, read_scene_doc, scene_fields
 from bench.sph.timestep import TimeStepLimits, time_step_limits
 
 PRESETS = ("tiny", "cpu", "verdict", "paper")
@@ -195,6 +195,11 @@ class Scene:
         outer = solid_depth <= self.dx(preset) * (1 + 1e-9)
         return np.concatenate([np.ones(len(fluid), dtype=bool), keep, outer])
 
+    def tank_origin(self, dx: float) -> np.ndarray:
+        """Where the tank's low corner lies in the simulation box: N_WALL_LAYERS dx in on every
+        walled axis (the wall layers come first), 0 on the periodic ones."""
+        return np.array([N_WALL_LAYERS * dx if w else 0.0 for w in self.walled_axes])
+
     def obstacle_depth(self, points: np.ndarray) -> np.ndarray:
         """How deep each point (tank frame) lies inside the obstacles: the distance to the nearest
         obstacle surface inside one, <= 0 outside all."""
@@ -220,17 +225,17 @@ class Scene:
 
     def _lattice(self, preset: str):
         dx = self.dx(preset)
-        offset = np.array([N_WALL_LAYERS if w else 0 for w in self.walled_axes])
+        offset = np.array([N_WALL_LAYERS if w else 0 for w in self.walled_axes])  # in cells
         n_fluid = self.cells_along(self.fluid_size, preset)
         fluid_cells = _grid(n_fluid) + offset
         fluid = (fluid_cells + 0.5) * dx
         solids, solid_depth = np.zeros((0, self.dim)), np.zeros(0)
         if self.obstacles:
             centres = (_grid(self.cells_along(self.tank_size, preset)) + offset + 0.5) * dx
-            depth = self.obstacle_depth(centres - offset * dx)
+            depth = self.obstacle_depth(centres - self.tank_origin(dx))
             solid = (depth > 0) & (depth <= N_WALL_LAYERS * dx * (1 + 1e-9))
             solids, solid_depth = centres[solid], depth[solid]
-            fluid = fluid[self.obstacle_depth(fluid - offset * dx) <= 0]
+            fluid = fluid[self.obstacle_depth(fluid - self.tank_origin(dx)) <= 0]
         if not any(self.walled_axes):
             no_walls = np.zeros((0, self.dim)), np.zeros(0, dtype=np.int32), np.zeros((0, self.dim), dtype=int)
             return fluid, *no_walls, solids, solid_depth

@@ -195,9 +195,9 @@ def validate(folder: str | Path, preset: str, report_dir: str | Path | None = No
 def _obstacle_check(data: _Data, result: ValidationResult) -> None:
     """No fluid particle more than half a dx inside an obstacle (its surface is where the outer
     solid layer's kernel support begins to push)."""
-    offset = np.array([N_WALL_LAYERS * data.dx if w else 0.0 for w in data.scene.walled_axes])
+    origin = data.scene.tank_origin(data.dx)
     fluid = data.tags == FLUID
-    deepest = max(float(data.scene.obstacle_depth(frame[fluid] - offset).max()) for run in data.runs for frame in run)
+    deepest = max(float(data.scene.obstacle_depth(frame[fluid] - origin).max()) for run in data.runs for frame in run)
     result.numbers["deepest fluid inside an obstacle [dx]"] = deepest / data.dx
     result.checks["outside the obstacles"] = (
         deepest <= 0.5 * data.dx,

@@ -15,9 +15,10 @@ from typing import Any
 import yaml
 
 from bench.case.config import MODELS
-from bench.models.registry import ModelNameError, check_model_name, model_label, resolve_model
+from bench.models.registry import ModelNameError, model_label, resolve_model
 from bench.paper_numbers import TABLE3
-from bench.scenes import BUILTIN_SCENES, PRESETS, SCENES, Scene, SceneFileError, get_scene, is_scene_file
+from bench.scene_file import SceneFileError
+from bench.scenes import BUILTIN_SCENES, PRESETS, SCENES, Scene, get_scene, is_scene_file
 
 # shipped in the package (a clone also reaches it as experiments/, a link to bench/experiments/)
 DEFAULT_SPEC = Path(__file__).resolve().parents[1] / "experiments" / "benchmark.yaml"
@@ -185,16 +186,10 @@ def load_benchmark_spec(
     models = _seq(block, "models", str, where, MODELS)
     tune = _seq(block, "tune_models", str, where, models[:1])
     for m in (*models, *tune):
-        try:
-            check_model_name(m)
+        try:  # a researcher's model is imported now, so a wrong name stops the chain before it starts
+            resolve_model(m)
         except ModelNameError as e:
             raise ValueError(f"{where}: {e}") from None
-    for m in models:
-        if ":" in m:  # a researcher's model: imported now, so a wrong name stops the chain before it starts
-            try:
-                resolve_model(m)
-            except ModelNameError as e:
-                raise ValueError(f"{where}: {e}") from None
     if len(set(models)) != len(models) or not set(tune) <= set(models) or not tune:
         raise ValueError(
             f"{where}: models {list(models)} / tune_models {list(tune)}: each model once, tune_models non-empty "

@@ -138,4 +138,4 @@ def resolve_model(name: str) -> ModelEntry:
 
 def model_label(name: str) -> str:
     """The model's name in tables and plots: GNS, SEGNN, or the factory's label."""
-    return BUILTIN_LABELS[name] if is_builtin(name) else resolve_model(name).label
+    return resolve_model(name).label

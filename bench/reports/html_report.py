@@ -22,7 +22,7 @@ from bench.harness.store import RunStore
 from bench.metrics.aggregate import first_diverged_step
 from bench.models.registry import is_builtin, model_label, model_slug
 from bench.reports.stage_times import stage_times_text
-from bench.reports.tables import SCENE_LABEL, Table, all_tables
+from bench.reports.tables import SCENE_LABEL, Table, all_tables, model_table_id
 
 STYLE = """
 body { font-family: system-ui, -apple-system, "Segoe UI", sans-serif; margin: 0 auto; max-width: 1280px;
@@ -96,7 +96,7 @@ def table_sections(results: dict[str, Any]) -> list[tuple[str, str, str | None]]
     own = []
     for m in results["models"]:
         if not is_builtin(m):
-            name = f"table_{model_slug(m)}"
+            name, _ = model_table_id(m)
             own += [(name, f"Table: {model_label(m)}", m), (f"{name}_extended", f"{model_label(m)} (extended)", m)]
     at = [name for name, _, _ in TABLE_SECTIONS].index("seed_spread")
     return [*TABLE_SECTIONS[:at], *own, *TABLE_SECTIONS[at:]]
