@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import csv
 import math
+import textwrap
 from pathlib import Path
 from typing import Any
 
@@ -291,11 +292,12 @@ def learning_curves(results: dict[str, Any], folder: Path) -> list[Path]:
         ax.axis("off")
     k = trainings[0].get("eval_rollout_steps", 20)
     axes[0][0].set_ylabel(f"validation MSE_{k}", fontsize=8)
-    fig.suptitle(
+    title = (
         f"Learning curves, preset `{results['preset']}`: validation MSE over {k}-step rollouts; the legend "
-        "gives the steps and how many validation rollouts hold the test horizon",
-        fontsize=9,
+        "gives the steps and how many validation rollouts hold the test horizon"
     )
+    # wrapped to the figure's width (about 45 characters of this size per 3.6-inch panel)
+    fig.suptitle(textwrap.fill(title, width=45 * cols), fontsize=9)
     return [_save(fig, folder / "learning_curves.png")]
 
 
