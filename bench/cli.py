@@ -342,7 +342,15 @@ def cmd_rollout(args: argparse.Namespace) -> int:
         raise CommandError(f"--loops {args.loops}: give at most {MAX_LOOPS} loops per step (the paper uses 1-5)")
     if args.no_momentum and args.loops == 0:
         raise CommandError("--no-momentum needs a relaxation: give --loops >= 1 and --alpha")
-    relax = RelaxParams(loops=args.loops, alpha=args.alpha, beta=args.beta, momentum=not args.no_momentum)
+    if args.complete_walls and args.loops == 0:
+        raise CommandError("--complete-walls needs a relaxation: give --loops >= 1 and --alpha")
+    relax = RelaxParams(
+        loops=args.loops,
+        alpha=args.alpha,
+        beta=args.beta,
+        momentum=not args.no_momentum,
+        complete_walls=args.complete_walls,
+    )
     _check_writable(args.out)
     sim, case = load_simulator(args.checkpoint, args.dataset)
     n_steps = args.steps
@@ -621,28 +629,31 @@ def cmd_stability(args: argparse.Namespace) -> int:
 
 
 def _relax_settings(text: str) -> list:
-    """--settings "3:0.03,1:0.005:0.2,3:0.03:nm" -> RelaxParams(loops, alpha[, beta]) each, a
-    trailing ":nm" for the relaxation without momentum; 0 loops: none."""
+    """--settings "3:0.03,1:0.005:0.2,3:0.03:nm,3:0.03:cw" -> RelaxParams(loops, alpha[, beta]) each,
+    trailing flags ":nm" for the relaxation without momentum and ":cw" for the tank's walls
+    completed (in either order); 0 loops: none."""
     from bench.relax import RelaxParams
 
     out = []
     for item in text.split(","):
         parts = item.strip().split(":")
-        momentum = parts[-1] != "nm"
-        if not momentum:
-            parts = parts[:-1]
+        flags = set()
+        while parts and parts[-1] in ("nm", "cw") and parts[-1] not in flags:
+            flags.add(parts.pop())
+        momentum, complete_walls = "nm" not in flags, "cw" in flags
         try:
             if len(parts) not in (2, 3):
                 raise ValueError
             loops, alpha, beta = int(parts[0]), float(parts[1]), float(parts[2]) if len(parts) == 3 else 0.0
-            if not (0 <= loops <= MAX_LOOPS and alpha >= 0 and beta >= 0) or (loops == 0 and not momentum):
+            if not (0 <= loops <= MAX_LOOPS and alpha >= 0 and beta >= 0) or (loops == 0 and flags):
                 raise ValueError
         except ValueError:
             raise CommandError(
                 f"--settings {item!r}: give loops:alpha or loops:alpha:beta (loops 0-{MAX_LOOPS}, alpha, beta >= 0), "
-                "with :nm at the end for the relaxation without momentum, comma-separated, e.g. 3:0.03,3:0.03:nm"
+                "with :nm at the end for the relaxation without momentum and :cw for the tank's walls completed, "
+                "comma-separated, e.g. 3:0.03,3:0.03:nm,3:0.03:cw"
             ) from None
-        out.append(RelaxParams(loops, alpha, beta, momentum) if loops else RelaxParams())
+        out.append(RelaxParams(loops, alpha, beta, momentum, complete_walls) if loops else RelaxParams())
     return out
 
 
@@ -939,6 +950,11 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="relax without momentum: the displacement moves the input window and does not become velocity",
     )
+    p.add_argument(
+        "--complete-walls",
+        action="store_true",
+        help="relax against the tank's walls rebuilt to the solver's layers (the dataset stores one)",
+    )
     p.add_argument("--steps", type=int, help="rollout steps (default: the preset's horizon, e.g. 400 at paper scale)")
     p.add_argument("--n-trajs", type=int, help="number of evaluation chunks, >= 1 (default all)")
     p.add_argument("--stride", type=int, default=10, help="stride of Sinkhorn, E_kin, rho-MAE, Dirichlet (default 10)")
@@ -1078,7 +1094,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--settings",
         default="0:0,3:0.03",
-        help="loops:alpha[:beta][:nm] (nm: without momentum), comma-separated (default: none and 3:0.03)",
+        help="loops:alpha[:beta][:nm][:cw] (nm: without momentum; cw: the tank's walls completed to the "
+        "solver's layers), comma-separated (default: none and 3:0.03)",
     )
     p.add_argument("--split", default="test", choices=("train", "valid", "test"))
     p.add_argument("--n-trajs", type=int, default=1, help="trajectories of the split (default 1)")

@@ -24,6 +24,11 @@ Deviations from the authors' `relax_wrapper`, on purpose:
 - the lid's prescribed velocity enters the no-slip wall condition (the reference derives wall
   velocities from positions, so its lid is at rest).
 
+An option, off by default (the authors' behaviour): `complete_walls` rebuilds the tank's outer wall
+layers the dataset left out (bench.geometry.wall_layers) as static particles of the relaxation, so
+the first fluid row has full kernel support and a fluid particle pushed into the wall meets the
+solver's three layers, not one.
+
 The neighbour list is its own (cutoff 3 dx, ~2^d more pairs than the model's graph) and is kept
 between loops and steps with a skin (`skin`, in dx): it is rebuilt only when a particle moved more
 than half the skin (benchmarks/relax_timing.py measures the trade-off).
@@ -66,12 +71,16 @@ class RelaxParams:
     momentum: the relaxation's displacement becomes velocity, as in the authors' code (the next
     step's velocities are differences of the stored, relaxed, positions). False moves the whole
     input window by the displacement instead, so the relaxation corrects positions and leaves the
-    window's velocities as the model made them (`Relaxation.carry_displacement`)."""
+    window's velocities as the model made them (`Relaxation.carry_displacement`).
+
+    complete_walls: relax against the tank's walls rebuilt to the solver's layers (module docstring);
+    False relaxes against the dataset's one stored layer, as the authors' code does."""
 
     loops: int = 0
     alpha: float = 0.0
     beta: float = 0.0
     momentum: bool = True
+    complete_walls: bool = False
 
     def __post_init__(self):
         if not isinstance(self.loops, (int, np.integer)) or isinstance(self.loops, bool) or self.loops < 0:
@@ -95,6 +104,10 @@ class RelaxParams:
             raise RelaxationConfigError(f"relaxation momentum must be true or false, got {self.momentum!r}")
         if not self.momentum and not self.enabled:
             raise RelaxationConfigError("momentum=False given with loops=0: there is no relaxation to keep out of it")
+        if not isinstance(self.complete_walls, (bool, np.bool_)):
+            raise RelaxationConfigError(f"relaxation complete_walls must be true or false, got {self.complete_walls!r}")
+        if self.complete_walls and not self.enabled:
+            raise RelaxationConfigError("complete_walls=True given with loops=0: there is no relaxation to give walls to")
 
     @property
     def enabled(self) -> bool:
@@ -108,14 +121,17 @@ class RelaxParams:
         if not self.enabled:
             return "none"
         s = f"l{self.loops}_a{self.alpha:g}"
-        return s + (f"_b{self.beta:g}" if self.beta else "") + ("" if self.momentum else "_nm")
+        s += f"_b{self.beta:g}" if self.beta else ""
+        return s + ("" if self.momentum else "_nm") + ("_cw" if self.complete_walls else "")
 
     def as_dict(self) -> dict[str, Any]:
-        """loops, alpha, beta, and momentum only where it is off: the run keys and records of the
-        authors' (default) behaviour do not name it."""
+        """loops, alpha, beta, and momentum / complete_walls only where they differ from the
+        authors' behaviour: the run keys and records of the default do not name them."""
         d: dict[str, Any] = {"loops": self.loops, "alpha": self.alpha, "beta": self.beta}
         if not self.momentum:
             d["momentum"] = False
+        if self.complete_walls:
+            d["complete_walls"] = True
         return d
 
 
@@ -133,20 +149,39 @@ class Relaxation:
         p_ref: float = P_REF,
         skin: float = DEFAULT_SKIN,
         capacity_multiplier: float = 1.25,
+        ghost_walls: np.ndarray | None = None,
+        ghost_types: np.ndarray | None = None,
+        ghost_velocity: np.ndarray | None = None,
     ):
+        """ghost_walls (G, dim), physical: static wall particles the relaxation adds to the particle
+        set it is given (the rebuilt wall layers), with their types and prescribed velocities
+        (default zero); they take part in the density and the wall condition and are never
+        returned."""
         self.geometry = g = geometry
-        self.tags = np.asarray(particle_type)
-        self.n = len(self.tags)
-        if self.n == 0:
+        own = np.asarray(particle_type)
+        self.n_own = len(own)
+        if self.n_own == 0:
             raise ValueError("no particles to relax: the particle set is empty; pass at least one particle")
+        ghosts = np.zeros((0, g.dim)) if ghost_walls is None else np.asarray(ghost_walls, dtype=np.float64)
+        if ghosts.size and ghost_types is None:
+            raise ValueError("ghost_walls given without ghost_types: pass the type of each ghost wall particle")
+        if ghosts.size and np.any(np.asarray(ghost_types) == FLUID):
+            raise ValueError("ghost_types holds a fluid type: ghost particles are wall particles")
+        self.n_ghosts = len(ghosts)
+        self.ghosts_hat = jnp.asarray((ghosts - np.asarray(g.lower)) / g.dx)
+        self.tags = np.concatenate([own, np.asarray(ghost_types if self.n_ghosts else [], own.dtype)])
+        self.n = len(self.tags)
         self.fluid = jnp.asarray(self.tags == FLUID)
+        self.fluid_own = self.fluid[: self.n_own]
         self.has_walls = bool(has_walls) and bool((self.tags != FLUID).any())
         self.rho_threshold = float(rho_threshold)
         self.kernel = QuinticKernel(g.dim, 1.0)
         self.eos = LinearEoS(math.sqrt(p_ref), 1.0, 0.0)
         self.displacement, self.shift = box_space(g.box, g.periodic)
         # prescribed wall velocity (physical) -> dx per frame
-        u = np.zeros((self.n, g.dim)) if wall_velocity is None else np.asarray(wall_velocity, dtype=float)
+        u = np.zeros((self.n_own, g.dim)) if wall_velocity is None else np.asarray(wall_velocity, dtype=float)
+        u_ghost = np.zeros((self.n_ghosts, g.dim)) if ghost_velocity is None else np.asarray(ghost_velocity, float)
+        u = np.concatenate([u, u_ghost.reshape(self.n_ghosts, g.dim)])
         self.wall_velocity = jnp.asarray(u * g.frame_time / g.dx)
         self.skin = float(skin)
         self.neighbor_fn = relaxation_list_fns(g, skin, capacity_multiplier)
@@ -155,15 +190,22 @@ class Relaxation:
         self._first_list = None  # the last list `first_list` allocated (its buffer sizes are reused)
 
     # ---- neighbours (not jittable: allocation) ------------------------------------------------
+    def with_ghosts(self, r_hat: jax.Array) -> jax.Array:
+        """The particle set r_hat (N, dim), in dx units, with the ghost walls appended."""
+        if not self.n_ghosts:
+            return r_hat
+        return jnp.concatenate([r_hat, self.ghosts_hat.astype(r_hat.dtype)])
+
     def allocate(self, r: jax.Array, extra_capacity: int = 0):
-        return self.neighbor_fn.allocate(self.geometry.to_dx(jnp.asarray(r)), extra_capacity=extra_capacity)
+        r_hat = self.with_ghosts(self.geometry.to_dx(jnp.asarray(r)))
+        return self.neighbor_fn.allocate(r_hat, extra_capacity=extra_capacity)
 
     def first_list(self, r: jax.Array):
         """The list a rollout starts from: the previous start's buffers rebuilt on r while they
         hold it, else a new allocation. Every new buffer size recompiles the jitted relaxation (and
         jax-md's eager allocation compiles its own operations), so rollouts of one dataset keep one
         shape; padding changes no sum over real pairs."""
-        r_hat = self.geometry.to_dx(jnp.asarray(r))
+        r_hat = self.with_ghosts(self.geometry.to_dx(jnp.asarray(r)))
         if self._first_list is not None:
             nbrs = self._first_list.update(r_hat)
             if not bool(nbrs.did_buffer_overflow):
@@ -219,7 +261,7 @@ class Relaxation:
         step with a re-allocated list when it is set.
         """
         g = self.geometry
-        r_hat, r_prev_hat = g.to_dx(r), g.to_dx(r_prev)
+        r_hat, r_prev_hat = self.with_ghosts(g.to_dx(r)), self.with_ghosts(g.to_dx(r_prev))
         fluid = self.fluid[:, None]
 
         def body(_, carry):
@@ -231,7 +273,8 @@ class Relaxation:
 
         r_hat, nbrs = jax.lax.fori_loop(0, loops, body, (r_hat, nbrs))
         # walls keep their input positions bit for bit (no round trip through dx units)
-        return jnp.where(fluid, g.from_dx(r_hat).astype(r.dtype), r), nbrs
+        r_hat = r_hat[: self.n_own]
+        return jnp.where(self.fluid_own[:, None], g.from_dx(r_hat).astype(r.dtype), r), nbrs
 
     def carry_displacement(self, window: jax.Array, before: jax.Array, after: jax.Array) -> jax.Array:
         """The input window (N, T, dim) with every frame of each fluid particle moved by its
@@ -241,13 +284,33 @@ class Relaxation:
         g = self.geometry
         d = self.displacement(g.to_dx(after), g.to_dx(before))
         moved = g.from_dx(self.shift(g.to_dx(window), d[:, None, :]))
-        return jnp.where(self.fluid[:, None, None], moved.astype(window.dtype), window)
+        return jnp.where(self.fluid_own[:, None, None], moved.astype(window.dtype), window)
 
 
-def relaxation_for(metadata: dict[str, Any], scene, particle_type: np.ndarray, **kwargs) -> Relaxation:
-    """The relaxation of a dataset: walls only where the scene has walls; the lid's velocity from the scene."""
+def relaxation_for(
+    metadata: dict[str, Any], scene, particle_type: np.ndarray, walls: np.ndarray | None = None, **kwargs
+) -> Relaxation:
+    """The relaxation of a dataset: walls only where the scene has walls; the lid's velocity from the
+    scene. `walls` (N, dim), the particle set's positions (only its wall particles are read): the
+    tank's outer wall layers are rebuilt from them (`RelaxParams.complete_walls`)."""
     from bench.scene_setup import prescribed_wall_velocity
+    from bench.scenes import N_WALL_LAYERS
 
     geometry = DxGeometry.from_metadata(metadata)
-    wall_u = prescribed_wall_velocity(scene, np.asarray(particle_type)) if scene.has_walls else None
-    return Relaxation(geometry, particle_type, has_walls=scene.has_walls, wall_velocity=wall_u, **kwargs)
+    tags = np.asarray(particle_type)
+    wall_u = prescribed_wall_velocity(scene, tags) if scene.has_walls else None
+    if walls is not None and scene.has_walls:
+        from bench.geometry.box import Geometry
+        from bench.geometry.wall_layers import complete_wall_layers
+
+        phys = Geometry.from_metadata(metadata)
+        wall_idx = np.flatnonzero(tags != FLUID)
+        ghosts, source = complete_wall_layers(
+            np.asarray(walls, np.float64)[wall_idx], phys.lower, phys.upper, phys.periodic, phys.dx, N_WALL_LAYERS
+        )
+        kwargs.update(
+            ghost_walls=ghosts,
+            ghost_types=tags[wall_idx][source],
+            ghost_velocity=None if wall_u is None else wall_u[wall_idx][source],
+        )
+    return Relaxation(geometry, tags, has_walls=scene.has_walls, wall_velocity=wall_u, **kwargs)

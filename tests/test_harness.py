@@ -71,7 +71,23 @@ def test_score_and_selection_exclude_diverged_and_prefer_the_geometric_mean():
     assert tuning.score(metrics(1, 1, 1, diverged=2)) == math.inf
     # ties keep the first (simpler) candidate
     assert tuning.best([(a, metrics(1e-2, 1e-6, 1e-4)), (b, metrics(1e-2, 1e-6, 1e-4))])[0] == a
-    assert tuning.loops_candidates(0.02, [3, 5])[0] == RelaxParams(1, 0.02)
+    assert tuning.loops_candidates(RelaxParams(1, 0.02), [3, 5])[0] == RelaxParams(1, 0.02)
+
+
+def test_every_tuning_step_keeps_the_relaxation_flags_of_its_scene():
+    # a scene relaxed against completed walls (or without momentum) is tuned that way at every
+    # step: the loops and beta candidates, and the margin probes, keep the 1-loop choice's flags
+    flags = {"momentum": False, "complete_walls": True}
+    step1 = tuning.alpha_candidates([0.01, 0.02], **flags)
+    assert all(not p.momentum and p.complete_walls for p in step1)
+    step2 = tuning.loops_candidates(step1[1], [3, 5])
+    assert [p.loops for p in step2] == [1, 3, 5] and all(p.alpha == 0.02 for p in step2)
+    assert all(not p.momentum and p.complete_walls for p in step2)
+    step3 = tuning.beta_candidates(step2[1], [0.2])
+    assert step3 == [RelaxParams(3, 0.02, 0.2, momentum=False, complete_walls=True)]
+    assert tuning.probe(step2[2], 2.0) == RelaxParams(5, 0.04, momentum=False, complete_walls=True)
+    # the flag is part of a configuration's identity
+    assert tuning.relax_key(RelaxParams(1, 0.02)) != tuning.relax_key(RelaxParams(1, 0.02, complete_walls=True))
 
 
 def test_the_margin_keeps_a_choice_whose_doubled_alpha_survives():
@@ -1040,3 +1056,37 @@ def test_the_seed_spread_table_gives_each_rows_coefficient_of_variation_over_see
     one = {"preset": "tiny", "rows": [dict(res["rows"][0], replicates=res["rows"][0]["replicates"][:1])]}
     assert seed_spread_table(one) is None
     assert "seed_spread" not in [x.name for x in all_tables(dict(_results(), rows=_results()["rows"]))]
+
+
+def test_a_scene_relaxed_against_completed_walls_tunes_and_evaluates_that_way_and_table3_says_so(tmp_path):
+    from bench.harness.pipeline import Pipeline
+    from bench.harness.spec import Row, _walled_scene_names
+    from bench.reports.tables import table3
+
+    spec = dataclasses.replace(load_benchmark_spec("cpu", scenes=["ldc2d", "tgv2d"]), relax_complete_walls=("ldc2d",))
+    seen = {}
+
+    def wave(name, candidates):
+        for c, ps in candidates.items():
+            seen.setdefault(c[0], []).extend(ps)
+        return {c: [(p, metrics(1e-3 / (1 + p.loops * p.alpha), 1e-6, 1e-4), {}) for p in ps] for c, ps in candidates.items()}
+
+    pipe = Pipeline(spec, tmp_path / "runs", tmp_path / "data", echo=lambda _: None)
+    choices = pipe.tune(wave)
+    relaxed = {s: [p for p in ps if p.enabled] for s, ps in seen.items()}
+    assert relaxed["ldc2d"] and all(p.complete_walls and p.momentum for p in relaxed["ldc2d"])
+    assert relaxed["tgv2d"] and not any(p.complete_walls for p in relaxed["tgv2d"])
+    assert pipe.relax_for(Row("ldc2d", "gns", "baseline", "paper"), choices).complete_walls
+    assert not pipe.relax_for(Row("tgv2d", "gns", "baseline", "paper"), choices).complete_walls
+    rows = [
+        {"scene": s, "model": "gns", "variant": v, "p": ch.p.as_dict(), "nu": None, "nu_reason": "", "margin": ch.margin,
+         "alpha_limit": ch.alpha_limit, "guard": ch.guard, "trace": ch.trace}
+        for (s, _, v), ch in choices.items()
+    ]
+    t3 = table3({"tune_models": ["gns"], "relax_complete_walls": ["ldc2d"], "tuning": rows})
+    by_scene = {r[0]: r for r in t3.rows}
+    assert by_scene["2D LDC"][-1] == "completed" and by_scene["2D TGV"][-1] == "as stored"
+    assert "completed walls (2D LDC)" in t3.notes
+    assert "walls" not in table3({"tune_models": ["gns"], "tuning": rows}).header
+    with pytest.raises(ValueError, match=r"relax_complete_walls: \['tgv2d'\] have no walls"):
+        _walled_scene_names({"relax_complete_walls": ["tgv2d"]}, "relax_complete_walls", "spec")

@@ -37,6 +37,7 @@ from bench.case.step import StepStatic, model_step, shift_window
 from bench.geometry.box import DxGeometry, Geometry
 from bench.metrics.divergence import outside_walls
 from bench.overflow import MAX_REALLOCATIONS, StillOverflowing
+from bench.particle_types import FLUID
 from bench.relax import Relaxation, RelaxParams, relaxation_for
 
 log = logging.getLogger(__name__)
@@ -69,14 +70,20 @@ _RELAXATIONS_KEPT = 4
 
 
 def compiled_relaxation(
-    metadata: dict[str, Any], scene, ptype: np.ndarray, viscous: bool
+    metadata: dict[str, Any], scene, ptype: np.ndarray, viscous: bool, walls: np.ndarray | None = None
 ) -> tuple[Relaxation, Callable]:
     """The relaxation of a dataset's particle set and its jitted `relax`, shared by every simulator
-    of that dataset (a model and its `_g` variant relax alike), the last few kept."""
+    of that dataset (a model and its `_g` variant relax alike), the last few kept. walls (N, dim):
+    positions whose wall particles the tank's missing wall layers are rebuilt from
+    (`RelaxParams.complete_walls`); None relaxes against the stored layer."""
     ptype = np.asarray(ptype, np.int32)
-    key = (DxGeometry.from_metadata(metadata), getattr(scene, "name", None), ptype.tobytes(), bool(viscous))
+    wall_key = None
+    if walls is not None:
+        walls = np.asarray(walls, np.float64)
+        wall_key = walls[ptype != FLUID].tobytes()
+    key = (DxGeometry.from_metadata(metadata), getattr(scene, "name", None), ptype.tobytes(), bool(viscous), wall_key)
     if key not in _RELAXATIONS:
-        rlx = relaxation_for(metadata, scene, ptype)
+        rlx = relaxation_for(metadata, scene, ptype, walls)
         _RELAXATIONS[key] = (rlx, jax.jit(functools.partial(rlx.relax, viscous=bool(viscous))))
         while len(_RELAXATIONS) > _RELAXATIONS_KEPT:
             _RELAXATIONS.popitem(last=False)
@@ -125,8 +132,8 @@ class Simulator:
             case.model, params, case.stats, case.fcfg, case.graph, case.force, case.metadata, case.scene, case.isl
         )
 
-    def relaxation(self, ptype: np.ndarray, viscous: bool) -> tuple[Relaxation, Callable]:
-        return compiled_relaxation(self.metadata, self.scene, ptype, viscous)
+    def relaxation(self, ptype: np.ndarray, viscous: bool, walls: np.ndarray | None = None) -> tuple[Relaxation, Callable]:
+        return compiled_relaxation(self.metadata, self.scene, ptype, viscous, walls)
 
     def rollout(
         self,
@@ -161,7 +168,8 @@ class Simulator:
         graph0 = nb.capacity(nbrs)
         rlx = rlx_fn = rlx_nbrs = None
         if relax.enabled:
-            rlx, rlx_fn = self.relaxation(ptype, relax.viscous)
+            walls = np.asarray(window[:, isl - 1]) if relax.complete_walls else None
+            rlx, rlx_fn = self.relaxation(ptype, relax.viscous, walls)
             rlx_nbrs = rlx.first_list(window[:, isl - 1])
             rlx_pairs0 = rlx_nbrs.idx.shape[1]
             carry = _compiled_carry(rlx) if not relax.momentum else None

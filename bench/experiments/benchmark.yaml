@@ -30,6 +30,12 @@
 # where the authors' scheme pushes it through the wall at step 91 of 195, but a trained GNS_g
 # relaxed that way leaves the tank sooner (validation step 108 against 179 with momentum), because
 # the carried displacement also turns the model's velocities away from the walls (docs/verdict.md).
+# relax_complete_walls: walled scenes whose relaxation runs against the tank's three wall layers,
+# rebuilt from the one the dataset stores (bench/geometry/wall_layers.py); the authors' code relaxes
+# against the stored layer alone. On the verdict LDC 2D dataset the ground truth (the oracle model)
+# relaxed at the paper's 5 loops / alpha 0.03 leaves the cavity at step 23 against one layer and
+# holds 400 steps against three; a trained GNS relaxed so holds 400 where the stored layer loses it
+# at step 71 (docs/verdict.md).
 # pretrained: a folder of LagrangeBench 0.2.0 checkpoints (e.g. its published GNS-10-128 and
 # SEGNN-10-64 with the paper datasets, downloaded outside bench), imported instead of trained for
 # the (scene, model) pairs found there (`--pretrained DIR` on the command line does the same).
@@ -85,6 +91,7 @@ presets:
     metric_stride: 10
     timing_loops: [0, 1, 3, 5]
     workers: 2
+    relax_complete_walls: [ldc2d]
   tiny:
     models: [gns]
     tune_models: [gns]

@@ -355,7 +355,7 @@ class Pipeline:
         base = wave("baseline", {t: [RelaxParams()] for t in spec.trainings()})
         self.baseline_valid = None if base is None else {t: base[t][0][1] for t in base}
         m = spec.alpha_margin
-        alphas = {c: tuning.alpha_candidates(spec.alpha_grid, spec.relax_momentum(c[0])) for c in chains}
+        alphas = {c: tuning.alpha_candidates(spec.alpha_grid, **spec.relax_flags(c[0])) for c in chains}
         step1 = wave("alpha (loops=1)", {c: tuning.with_probes(alphas[c], m) for c in chains})
         if base is None or step1 is None:
             return None
@@ -383,7 +383,7 @@ class Pipeline:
             ch.alpha_limit = (
                 "none survives" if limit is None else f"{limit:g}" + ("" if found else " (none tried diverged)")
             )
-        loops = {c: tuning.loops_candidates(choices[c].p.alpha, spec.loops_grid, choices[c].p.momentum) for c in chains}
+        loops = {c: tuning.loops_candidates(choices[c].p, spec.loops_grid) for c in chains}
         step2 = wave("loops", {c: tuning.with_probes(loops[c], m, [p for p, _, _ in step1[c]]) for c in chains})
         if step2 is None:
             return None
@@ -421,7 +421,7 @@ class Pipeline:
             return RelaxParams()
         if row.relax == "paper":
             loops, alpha, beta = TABLE3[row.scene]
-            return RelaxParams(loops, alpha, beta or 0.0, self.spec.relax_momentum(row.scene))
+            return RelaxParams(loops, alpha, beta or 0.0, **self.spec.relax_flags(row.scene))
         for m in (row.model, *self.spec.tune_models):
             ch = choices.get((row.scene, m, row.variant))
             if ch is not None:
@@ -518,6 +518,7 @@ class Pipeline:
             "alpha_margin": spec.alpha_margin,
             "metric_guard": spec.metric_guard,
             **({"relax_without_momentum": list(spec.relax_without_momentum)} if spec.relax_without_momentum else {}),
+            **({"relax_complete_walls": list(spec.relax_complete_walls)} if spec.relax_complete_walls else {}),
             "seeds": spec.seeds,
             "n_steps": {s: spec.n_steps(s) for s in spec.scenes},
             "rows": out_rows,

@@ -33,6 +33,7 @@ KEYS = {
     "metric_guard",
     "paper_setting",
     "relax_without_momentum",
+    "relax_complete_walls",
     "valid_trajs",
     "test_trajs",
     "metric_stride",
@@ -99,10 +100,18 @@ class Spec:
     # with the relaxation, so its displacement does not become velocity (RelaxParams.momentum);
     # the others keep the authors' behaviour
     relax_without_momentum: tuple[str, ...] = ()
+    # scenes whose relaxed rollouts relax against the tank's walls rebuilt to the solver's layers
+    # (RelaxParams.complete_walls; the datasets store one); the others against the stored layer,
+    # as the authors' code does
+    relax_complete_walls: tuple[str, ...] = ()
 
     def relax_momentum(self, scene: str) -> bool:
         """Whether the relaxation of `scene` carries its displacement into the next velocity."""
         return scene not in self.relax_without_momentum
+
+    def relax_flags(self, scene: str) -> dict[str, bool]:
+        """The RelaxParams flags of every relaxed rollout of `scene` (momentum, complete_walls)."""
+        return {"momentum": self.relax_momentum(scene), "complete_walls": scene in self.relax_complete_walls}
 
     def scene(self, name: str) -> Scene:
         return SCENES[name]
@@ -221,8 +230,17 @@ def load_benchmark_spec(
         seeds=_number(block, "seeds", int, where, 1, minimum=1),
         paper_setting=_flag(block, "paper_setting", where, True),
         relax_without_momentum=_scene_names(block, "relax_without_momentum", where),
+        relax_complete_walls=_walled_scene_names(block, "relax_complete_walls", where),
         pretrained=str(pretrained) if pretrained is not None else _pretrained(block, where),
     )
+
+
+def _walled_scene_names(block: dict, key: str, where: str) -> tuple[str, ...]:
+    names = _scene_names(block, key, where)
+    open_ = [s for s in names if not SCENES[s].has_walls]
+    if open_:
+        raise ValueError(f"{where}: {key}: {open_} have no walls to complete; list scenes with walls only")
+    return names
 
 
 def _scene_names(block: dict, key: str, where: str) -> tuple[str, ...]:

@@ -20,6 +20,8 @@ candidate keeps the margin, the best surviving one is chosen and Table 3 says th
 
 from __future__ import annotations
 
+import dataclasses
+
 import math
 from typing import Any, Sequence
 
@@ -52,14 +54,15 @@ def best(candidates: Sequence[tuple[RelaxParams, dict[str, Any]]]) -> tuple[Rela
 
 
 def relax_key(p: RelaxParams) -> tuple:
-    """(loops, alpha, beta) rounded to 12 digits, and momentum where it is off: equal for a probe
-    and the grid value it lands on."""
-    return (p.loops, float(f"{p.alpha:.12g}"), float(f"{p.beta:.12g}")) + (() if p.momentum else (False,))
+    """(loops, alpha, beta) rounded to 12 digits, and momentum / complete_walls where they differ
+    from the authors' behaviour: equal for a probe and the grid value it lands on."""
+    key = (p.loops, float(f"{p.alpha:.12g}"), float(f"{p.beta:.12g}")) + (() if p.momentum else (False,))
+    return key + (("complete_walls",) if p.complete_walls else ())
 
 
 def probe(p: RelaxParams, margin: float) -> RelaxParams:
-    """The configuration whose survival gives p its margin: the same loops and beta at margin x alpha."""
-    return RelaxParams(p.loops, float(f"{margin * p.alpha:.12g}"), p.beta, p.momentum)
+    """The configuration whose survival gives p its margin: the same loops, beta and flags at margin x alpha."""
+    return dataclasses.replace(p, alpha=float(f"{margin * p.alpha:.12g}"))
 
 
 def with_probes(
@@ -172,16 +175,17 @@ def largest_surviving_alpha(
     return limit, False
 
 
-def alpha_candidates(alpha_grid: Sequence[float], momentum: bool = True) -> list[RelaxParams]:
-    return [RelaxParams(1, a, momentum=momentum) for a in alpha_grid]
+def alpha_candidates(alpha_grid: Sequence[float], momentum: bool = True, complete_walls: bool = False) -> list[RelaxParams]:
+    return [RelaxParams(1, a, momentum=momentum, complete_walls=complete_walls) for a in alpha_grid]
 
 
-def loops_candidates(alpha: float, loops_grid: Sequence[int], momentum: bool = True) -> list[RelaxParams]:
-    return [RelaxParams(n, alpha, momentum=momentum) for n in (1, *(n for n in loops_grid if n != 1))]
+def loops_candidates(alpha: RelaxParams, loops_grid: Sequence[int]) -> list[RelaxParams]:
+    """The loops of step 2 at the 1-loop choice `alpha` (its alpha and flags)."""
+    return [dataclasses.replace(alpha, loops=n) for n in (1, *(n for n in loops_grid if n != 1))]
 
 
 def beta_candidates(p: RelaxParams, beta_grid: Sequence[float]) -> list[RelaxParams]:
-    return [RelaxParams(p.loops, p.alpha, b, p.momentum) for b in beta_grid]
+    return [dataclasses.replace(p, beta=b) for b in beta_grid]
 
 
 def viscous_decision(

@@ -320,20 +320,30 @@ def _alpha_limit_value(text: str | None) -> float | None:
 
 
 def momentum_note(results: dict[str, Any]) -> str:
-    """The sentence naming the scenes relaxed without momentum, '' where none is."""
+    """The sentences naming the scenes relaxed without momentum and those relaxed against completed
+    walls, '' where none is."""
+    out = ""
     names = results.get("relax_without_momentum") or []
-    if not names:
-        return ""
-    return (
-        f" Relaxed without momentum ({', '.join(SCENE_LABEL.get(s, s) for s in names)}): the relaxation moves the "
-        "whole input window, so its displacement does not become velocity (the authors' code carries it; "
-        "docs/verdict.md)."
-    )
+    if names:
+        out += (
+            f" Relaxed without momentum ({', '.join(SCENE_LABEL.get(s, s) for s in names)}): the relaxation moves "
+            "the whole input window, so its displacement does not become velocity (the authors' code carries it; "
+            "docs/verdict.md)."
+        )
+    walls = results.get("relax_complete_walls") or []
+    if walls:
+        out += (
+            f" Relaxed against completed walls ({', '.join(SCENE_LABEL.get(s, s) for s in walls)}): the tank's wall "
+            "layers the dataset leaves out are rebuilt for the relaxation, three as the solver had (the authors' "
+            "code relaxes against the one stored layer; docs/verdict.md)."
+        )
+    return out
 
 
 def table3(results: dict[str, Any]) -> Table:
     margin = results.get("alpha_margin", 1.0)
     without = set(results.get("relax_without_momentum") or [])
+    completed = set(results.get("relax_complete_walls") or [])
     records = []
     for t in results["tuning"]:
         p, nu = t["p"], t["nu"]
@@ -359,6 +369,8 @@ def table3(results: dict[str, Any]) -> Table:
         }
         if without:
             data["momentum"] = "removed" if t["scene"] in without else "carried"
+        if completed:
+            data["walls"] = "completed" if t["scene"] in completed else "as stored"
         shown = {
             "Scene": SCENE_LABEL[t["scene"]],
             "Tuned on": tuned_on,
@@ -374,6 +386,8 @@ def table3(results: dict[str, Any]) -> Table:
         }
         if without:
             shown["momentum"] = data["momentum"]
+        if completed:
+            shown["walls"] = data["walls"]
         records.append((data, shown))
     data, display = frames(
         records,
@@ -393,6 +407,7 @@ def table3(results: dict[str, Any]) -> Table:
             "viscous step",
             "grid edge",
             *(["momentum"] if without else []),
+            *(["walls"] if completed else []),
         ],
         [
             "Scene",
@@ -407,6 +422,7 @@ def table3(results: dict[str, Any]) -> Table:
             "viscous step",
             "grid edge",
             *(["momentum"] if without else []),
+            *(["walls"] if completed else []),
         ],
     )
     models = ", ".join(model_label(m) for m in results["tune_models"])
