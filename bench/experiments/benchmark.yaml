@@ -35,7 +35,9 @@
 # against the stored layer alone. On the verdict LDC 2D dataset the ground truth (the oracle model)
 # relaxed at the paper's 5 loops / alpha 0.03 leaves the cavity at step 23 against one layer and
 # holds 400 steps against three; a trained GNS relaxed so holds 400 where the stored layer loses it
-# at step 71 (docs/verdict.md).
+# at step 71. On the verdict DAM 2D dataset the truth relaxed at the paper's 3 / 0.03 leaves at step
+# 96 against three layers (82 against one), and the seed-0 GNS's validation rollouts at 183 (171);
+# the verdict preset relaxes both walled scenes so (docs/verdict.md).
 # pretrained: a folder of LagrangeBench 0.2.0 checkpoints (e.g. its published GNS-10-128 and
 # SEGNN-10-64 with the paper datasets, downloaded outside bench), imported instead of trained for
 # the (scene, model) pairs found there (`--pretrained DIR` on the command line does the same).
@@ -91,7 +93,7 @@ presets:
     metric_stride: 10
     timing_loops: [0, 1, 3, 5]
     workers: 2
-    relax_complete_walls: [ldc2d]
+    relax_complete_walls: [ldc2d, dam2d]
   tiny:
     models: [gns]
     tune_models: [gns]
