@@ -107,7 +107,9 @@ class RelaxParams:
         if not isinstance(self.complete_walls, (bool, np.bool_)):
             raise RelaxationConfigError(f"relaxation complete_walls must be true or false, got {self.complete_walls!r}")
         if self.complete_walls and not self.enabled:
-            raise RelaxationConfigError("complete_walls=True given with loops=0: there is no relaxation to give walls to")
+            raise RelaxationConfigError(
+                "complete_walls=True given with loops=0: there is no relaxation to give walls to"
+            )
 
     @property
     def enabled(self) -> bool:

@@ -1069,7 +1069,10 @@ def test_a_scene_relaxed_against_completed_walls_tunes_and_evaluates_that_way_an
     def wave(name, candidates):
         for c, ps in candidates.items():
             seen.setdefault(c[0], []).extend(ps)
-        return {c: [(p, metrics(1e-3 / (1 + p.loops * p.alpha), 1e-6, 1e-4), {}) for p in ps] for c, ps in candidates.items()}
+        return {
+            c: [(p, metrics(1e-3 / (1 + p.loops * p.alpha), 1e-6, 1e-4), {}) for p in ps]
+            for c, ps in candidates.items()
+        }
 
     pipe = Pipeline(spec, tmp_path / "runs", tmp_path / "data", echo=lambda _: None)
     choices = pipe.tune(wave)
@@ -1079,8 +1082,18 @@ def test_a_scene_relaxed_against_completed_walls_tunes_and_evaluates_that_way_an
     assert pipe.relax_for(Row("ldc2d", "gns", "baseline", "paper"), choices).complete_walls
     assert not pipe.relax_for(Row("tgv2d", "gns", "baseline", "paper"), choices).complete_walls
     rows = [
-        {"scene": s, "model": "gns", "variant": v, "p": ch.p.as_dict(), "nu": None, "nu_reason": "", "margin": ch.margin,
-         "alpha_limit": ch.alpha_limit, "guard": ch.guard, "trace": ch.trace}
+        {
+            "scene": s,
+            "model": "gns",
+            "variant": v,
+            "p": ch.p.as_dict(),
+            "nu": None,
+            "nu_reason": "",
+            "margin": ch.margin,
+            "alpha_limit": ch.alpha_limit,
+            "guard": ch.guard,
+            "trace": ch.trace,
+        }
         for (s, _, v), ch in choices.items()
     ]
     t3 = table3({"tune_models": ["gns"], "relax_complete_walls": ["ldc2d"], "tuning": rows})

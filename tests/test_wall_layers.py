@@ -60,7 +60,9 @@ def channel(nx=12, ny=12):
     r = np.concatenate([fluid, low, high])
     tags = np.array([FLUID] * len(fluid) + [SOLID_WALL] * (2 * nx))
     box = (nx * DX, (ny + 2 * N_WALL_LAYERS) * DX)
-    geo = DxGeometry(dim=2, dx=DX, lower=(0.0, 0.0), box=tuple(b / DX for b in box), periodic=(True, False), frame_time=1.0)
+    geo = DxGeometry(
+        dim=2, dx=DX, lower=(0.0, 0.0), box=tuple(b / DX for b in box), periodic=(True, False), frame_time=1.0
+    )
     ghosts, source = complete_wall_layers(r[tags != FLUID], [0.0, 0.0], box, [True, False], DX, N_WALL_LAYERS)
     stored = Relaxation(geo, tags, has_walls=True)
     completed = Relaxation(geo, tags, has_walls=True, ghost_walls=ghosts, ghost_types=tags[tags != FLUID][source])
@@ -126,7 +128,14 @@ def test_relaxation_for_rebuilds_the_layers_only_when_given_the_walls_and_only_w
     r, tags = ldc.initial_lattice("tiny")
     kept = ldc.dataset_particle_mask("tiny")
     r, tags = r[kept], tags[kept]
-    metadata = {"dim": 2, "dx": ldc.dx("tiny"), "bounds": ldc.bounds("tiny"), "periodic_boundary_conditions": [False, False], "dt": 1.0, "write_every": 1}
+    metadata = {
+        "dim": 2,
+        "dx": ldc.dx("tiny"),
+        "bounds": ldc.bounds("tiny"),
+        "periodic_boundary_conditions": [False, False],
+        "dt": 1.0,
+        "write_every": 1,
+    }
     assert relaxation_for(metadata, ldc, tags).n_ghosts == 0
     rlx = relaxation_for(metadata, ldc, tags, walls=r)
     assert rlx.n_ghosts == (~ldc.dataset_particle_mask("tiny")).sum()

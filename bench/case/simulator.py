@@ -132,7 +132,9 @@ class Simulator:
             case.model, params, case.stats, case.fcfg, case.graph, case.force, case.metadata, case.scene, case.isl
         )
 
-    def relaxation(self, ptype: np.ndarray, viscous: bool, walls: np.ndarray | None = None) -> tuple[Relaxation, Callable]:
+    def relaxation(
+        self, ptype: np.ndarray, viscous: bool, walls: np.ndarray | None = None
+    ) -> tuple[Relaxation, Callable]:
         return compiled_relaxation(self.metadata, self.scene, ptype, viscous, walls)
 
     def rollout(

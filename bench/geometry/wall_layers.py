@@ -2,15 +2,15 @@
 
 The solver walls a tank with `n_layers` layers (bench.scenes.N_WALL_LAYERS: 3, the quintic
 kernel's support of 3 dx), and the datasets (bench's and LagrangeBench's alike) keep only the
-innermost one, (n_layers - 0.5) dx inside the bounds of each walled axis. Summed over that one layer, the first fluid row has a
-truncated kernel (rho ~ 0.993 on a lattice, so a small suction), and a fluid particle that reaches
-the layer finds nothing behind it to push it back. `complete_wall_layers` extrudes the stored layer
-outwards, one dx at a time, to the solver's n_layers layers (corners filled), for the
-relaxation's density and pressure.
+innermost one, (n_layers - 0.5) dx inside the bounds of each walled axis. Summed over that one
+layer, the first fluid row has a truncated kernel (rho ~ 0.993 on a lattice, so a small suction),
+and a fluid particle that reaches the layer finds nothing behind it to push it back.
+`complete_wall_layers` extrudes the stored layer outwards, one dx at a time, to the solver's
+n_layers layers (corners filled), for the relaxation's density and pressure.
 
 Only the tank's walls are rebuilt: a stored wall particle counts as tank wall where it lies on the
-stored layer's plane of a walled axis (found from the particles, `_stored_plane`). Obstacles inside the tank (scene files' discs and boxes)
-keep their one stored layer.
+stored layer's plane of a walled axis (found from the particles, `_stored_plane`). Obstacles
+inside the tank (scene files' discs and boxes) keep their one stored layer.
 """
 
 from __future__ import annotations

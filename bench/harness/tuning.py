@@ -21,7 +21,6 @@ candidate keeps the margin, the best surviving one is chosen and Table 3 says th
 from __future__ import annotations
 
 import dataclasses
-
 import math
 from typing import Any, Sequence
 
@@ -175,7 +174,9 @@ def largest_surviving_alpha(
     return limit, False
 
 
-def alpha_candidates(alpha_grid: Sequence[float], momentum: bool = True, complete_walls: bool = False) -> list[RelaxParams]:
+def alpha_candidates(
+    alpha_grid: Sequence[float], momentum: bool = True, complete_walls: bool = False
+) -> list[RelaxParams]:
     return [RelaxParams(1, a, momentum=momentum, complete_walls=complete_walls) for a in alpha_grid]
 
 
