@@ -914,6 +914,25 @@ def test_two_rows_of_one_run_get_one_run_page_named_by_the_first(tmp_path):
     assert title.endswith("GNS_p") and "paper" not in title
 
 
+def tuning_rows(choices: dict) -> list[dict]:
+    """results.json's "tuning" entries of a Pipeline.tune result (GNS tuned, no viscous step)."""
+    return [
+        {
+            "scene": s,
+            "model": "gns",
+            "variant": v,
+            "p": ch.p.as_dict(),
+            "nu": None,
+            "nu_reason": "",
+            "margin": ch.margin,
+            "alpha_limit": ch.alpha_limit,
+            "guard": ch.guard,
+            "trace": ch.trace,
+        }
+        for (s, _, v), ch in choices.items()
+    ]
+
+
 def test_a_scene_relaxed_without_momentum_tunes_evaluates_and_tabulates_that_way(tmp_path):
     # a preset that relaxes DAM 2D without momentum: every tuning candidate, the tuned and the
     # paper's-setting rows carry momentum=False, their runs are their own, and Table 3 says so;
@@ -944,21 +963,7 @@ def test_a_scene_relaxed_without_momentum_tunes_evaluates_and_tabulates_that_way
     assert all(not ch.p.momentum for c, ch in choices.items() if c[0] == "dam2d")
     assert not pipe.relax_for(Row("dam2d", "gns", "g", "paper"), choices).momentum
     assert pipe.relax_for(Row("tgv2d", "gns", "baseline", "paper"), choices).momentum
-    rows = [
-        {
-            "scene": s,
-            "model": "gns",
-            "variant": v,
-            "p": ch.p.as_dict(),
-            "nu": None,
-            "nu_reason": "",
-            "margin": ch.margin,
-            "alpha_limit": ch.alpha_limit,
-            "guard": ch.guard,
-            "trace": ch.trace,
-        }
-        for (s, _, v), ch in choices.items()
-    ]
+    rows = tuning_rows(choices)
     assert rows[0]["p"]["momentum"] is False and "momentum" not in rows[-1]["p"]
     t3 = table3({"tune_models": ["gns"], "relax_without_momentum": ["dam2d"], "tuning": rows})
     by_scene = {r[0]: r for r in t3.rows}
@@ -1081,21 +1086,7 @@ def test_a_scene_relaxed_against_completed_walls_tunes_and_evaluates_that_way_an
     assert relaxed["tgv2d"] and not any(p.complete_walls for p in relaxed["tgv2d"])
     assert pipe.relax_for(Row("ldc2d", "gns", "baseline", "paper"), choices).complete_walls
     assert not pipe.relax_for(Row("tgv2d", "gns", "baseline", "paper"), choices).complete_walls
-    rows = [
-        {
-            "scene": s,
-            "model": "gns",
-            "variant": v,
-            "p": ch.p.as_dict(),
-            "nu": None,
-            "nu_reason": "",
-            "margin": ch.margin,
-            "alpha_limit": ch.alpha_limit,
-            "guard": ch.guard,
-            "trace": ch.trace,
-        }
-        for (s, _, v), ch in choices.items()
-    ]
+    rows = tuning_rows(choices)
     t3 = table3({"tune_models": ["gns"], "relax_complete_walls": ["ldc2d"], "tuning": rows})
     by_scene = {r[0]: r for r in t3.rows}
     assert by_scene["2D LDC"][-1] == "completed" and by_scene["2D TGV"][-1] == "as stored"
