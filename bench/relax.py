@@ -227,7 +227,8 @@ class Relaxation:
 
     # ---- physics (pure, jittable) -------------------------------------------------------------
     def density(self, r_hat: jax.Array, idx: jax.Array) -> jax.Array:
-        """Thresholded summation density (the relaxation's rho, before the wall condition)."""
+        """Thresholded summation density (the relaxation's rho, before the wall condition) of
+        r_hat, the particle set with its ghost walls appended (`with_ghosts`)."""
         pairs = pair_geometry(r_hat, idx, self.displacement, coincide=1e-12, half=self.half)
         w = jnp.where(pairs.valid, self.kernel.w(pairs.d), 0.0)
         return self._threshold(summation_density(w, pairs, 1.0, self.n, self.w_self))
