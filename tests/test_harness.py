@@ -914,6 +914,26 @@ def test_two_rows_of_one_run_get_one_run_page_named_by_the_first(tmp_path):
     assert title.endswith("GNS_p") and "paper" not in title
 
 
+def tune_recording(spec, tmp_path):
+    """A Pipeline of `spec` tuned on made-up metrics: (pipeline, its choices, every relaxed
+    candidate it rolled out, per scene)."""
+    from bench.harness.pipeline import Pipeline
+
+    seen = {}
+
+    def wave(name, candidates):
+        for c, ps in candidates.items():
+            seen.setdefault(c[0], []).extend(ps)
+        return {
+            c: [(p, metrics(1e-3 / (1 + p.loops * p.alpha), 1e-6, 1e-4), {}) for p in ps]
+            for c, ps in candidates.items()
+        }
+
+    pipe = Pipeline(spec, tmp_path / "runs", tmp_path / "data", echo=lambda _: None)
+    choices = pipe.tune(wave)
+    return pipe, choices, {s: [p for p in ps if p.enabled] for s, ps in seen.items()}
+
+
 def tuning_rows(choices: dict) -> list[dict]:
     """results.json's "tuning" entries of a Pipeline.tune result (GNS tuned, no viscous step)."""
     return [
@@ -937,7 +957,6 @@ def test_a_scene_relaxed_without_momentum_tunes_evaluates_and_tabulates_that_way
     # a preset that relaxes DAM 2D without momentum: every tuning candidate, the tuned and the
     # paper's-setting rows carry momentum=False, their runs are their own, and Table 3 says so;
     # the other scenes keep the authors' behaviour (no new key in their configs)
-    from bench.harness.pipeline import Pipeline
     from bench.harness.spec import Row
     from bench.reports.tables import table3
 
@@ -945,19 +964,7 @@ def test_a_scene_relaxed_without_momentum_tunes_evaluates_and_tabulates_that_way
     assert (
         load_benchmark_spec("paper").relax_without_momentum == load_benchmark_spec("cpu").relax_without_momentum == ()
     )
-    seen = {}
-
-    def wave(name, candidates):
-        for c, ps in candidates.items():
-            seen.setdefault(c[0], []).extend(ps)
-        return {
-            c: [(p, metrics(1e-3 / (1 + p.loops * p.alpha), 1e-6, 1e-4), {}) for p in ps]
-            for c, ps in candidates.items()
-        }
-
-    pipe = Pipeline(spec, tmp_path / "runs", tmp_path / "data", echo=lambda _: None)
-    choices = pipe.tune(wave)
-    relaxed = {s: [p for p in ps if p.enabled] for s, ps in seen.items()}
+    pipe, choices, relaxed = tune_recording(spec, tmp_path)
     assert relaxed["dam2d"] and all(not p.momentum for p in relaxed["dam2d"])
     assert relaxed["tgv2d"] and all(p.momentum for p in relaxed["tgv2d"])
     assert all(not ch.p.momentum for c, ch in choices.items() if c[0] == "dam2d")
@@ -1064,24 +1071,11 @@ def test_the_seed_spread_table_gives_each_rows_coefficient_of_variation_over_see
 
 
 def test_a_scene_relaxed_against_completed_walls_tunes_and_evaluates_that_way_and_table3_says_so(tmp_path):
-    from bench.harness.pipeline import Pipeline
     from bench.harness.spec import Row, _walled_scene_names
     from bench.reports.tables import table3
 
     spec = dataclasses.replace(load_benchmark_spec("cpu", scenes=["ldc2d", "tgv2d"]), relax_complete_walls=("ldc2d",))
-    seen = {}
-
-    def wave(name, candidates):
-        for c, ps in candidates.items():
-            seen.setdefault(c[0], []).extend(ps)
-        return {
-            c: [(p, metrics(1e-3 / (1 + p.loops * p.alpha), 1e-6, 1e-4), {}) for p in ps]
-            for c, ps in candidates.items()
-        }
-
-    pipe = Pipeline(spec, tmp_path / "runs", tmp_path / "data", echo=lambda _: None)
-    choices = pipe.tune(wave)
-    relaxed = {s: [p for p in ps if p.enabled] for s, ps in seen.items()}
+    pipe, choices, relaxed = tune_recording(spec, tmp_path)
     assert relaxed["ldc2d"] and all(p.complete_walls and p.momentum for p in relaxed["ldc2d"])
     assert relaxed["tgv2d"] and not any(p.complete_walls for p in relaxed["tgv2d"])
     assert pipe.relax_for(Row("ldc2d", "gns", "baseline", "paper"), choices).complete_walls
