@@ -33,7 +33,7 @@ def window_ratios(frame, scene: str, label: str, base_label: str) -> list[dict]:
         b = rows[(rows["label"] == base_label) & (rows["seed"] == seed)]
         if v.empty or b.empty:
             continue
-        firsts = [s for s in list(v["diverged_step"].dropna()) + list(b["diverged_step"].dropna())]
+        firsts = [*v["diverged_step"].dropna(), *b["diverged_step"].dropna()]
         if not firsts:
             continue  # neither diverged: paper_vs_ours compares them over the horizon
         last = int(min(firsts)) - 1

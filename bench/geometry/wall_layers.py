@@ -84,8 +84,9 @@ def _stored_plane(coord: np.ndarray, bound: float, sign: int, dx: float, n_layer
     near = coord[np.abs(coord - bound) < (n_layers + 0.5) * dx]
     if near.size == 0:
         return None
-    sites, counts = np.unique(np.round(near / (ON_PLANE_DX * dx)).astype(np.int64), return_counts=True)
+    site_of = np.round(near / (ON_PLANE_DX * dx)).astype(np.int64)
+    sites, counts = np.unique(site_of, return_counts=True)
     # ties go to the site nearest the fluid (the innermost)
     best = sites[counts == counts.max()]
     site = best.max() if sign < 0 else best.min()
-    return float(near[np.round(near / (ON_PLANE_DX * dx)).astype(np.int64) == site].mean())
+    return float(near[site_of == site].mean())
