@@ -34,6 +34,9 @@ class HorizonOutcome:
     diverged_at: int | None  # first diverged step, None if the rollout stayed sane
     mse: float | None  # position MSE over the steps it held (None: no finite step, or none held)
     still_mse: float  # position MSE of standing still over the whole horizon
+    # how it diverged: the walls fluid crossed ("x+"), "energy" (100x the true kinetic energy),
+    # "non-finite" or "collapsed" (bench.case.simulator.RolloutResult.diverged_how)
+    diverged_how: str | None = None
 
     @property
     def held(self) -> bool:
@@ -63,5 +66,6 @@ class HorizonProbe:
             tm = self.metrics.trajectory(res.positions, self._truth(traj), ptype, res.diverged_at)
             mse = tm.time_mean("mse")
             # None, not NaN: the outcomes go into JSON (checkpoints, eval histories)
-            out.append(HorizonOutcome(tm.diverged_at, mse if np.isfinite(mse) else None, still))
+            how = res.diverged_how if tm.diverged_at == res.diverged_at else "energy"
+            out.append(HorizonOutcome(tm.diverged_at, mse if np.isfinite(mse) else None, still, how))
         return out

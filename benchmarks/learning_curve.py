@@ -75,13 +75,14 @@ def survival_probe(dataset: Path, n_steps: int, n_trajs: int, splits: tuple[str,
             entry.update(
                 {
                     f"{prefix}diverged_at": [o.diverged_at for o in outcomes],
+                    f"{prefix}diverged_how": [o.diverged_how for o in outcomes],
                     f"{prefix}horizon_mse": [o.mse for o in outcomes],
                     f"{prefix}still_mse": [o.still_mse for o in outcomes],
                 }
             )
             print(
                 f"  step {step} {split}: held {sum(o.held for o in outcomes)}/{len(outcomes)}, diverged at "
-                f"{[o.diverged_at for o in outcomes]}, MSE / still "
+                f"{[o.diverged_at for o in outcomes]} {[o.diverged_how for o in outcomes]}, MSE / still "
                 f"{[None if o.mse is None else round(o.mse / o.still_mse, 3) for o in outcomes]}",
                 flush=True,
             )

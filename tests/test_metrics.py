@@ -7,7 +7,7 @@ import pytest
 
 from bench.metrics.aggregate import per_step_curves, summarize
 from bench.metrics.chamfer import chamfer_distance
-from bench.metrics.divergence import first_diverged_step
+from bench.metrics.divergence import first_diverged_step, walls_crossed
 from bench.metrics.kinetic_energy import kinetic_energy
 from bench.metrics.position import position_mse
 from bench.metrics.rollout_metrics import MetricComputer, MetricConfig, TrajectoryMetrics
@@ -240,6 +240,22 @@ def test_fluid_beyond_the_walls_is_diverged_a_wall_particle_or_a_periodic_axis_i
         first_diverged_step(left, [0, 0], [upper, upper], [True, False], DX) is None
     )  # out along a periodic axis only
     assert first_diverged_step(left, [0, 0], [upper, upper], [False, True], DX) == 2
+
+
+def test_walls_crossed_names_the_walls_fluid_left_through():
+    upper = 26 * DX
+    frame = lattice() + 3 * DX
+    fluid = np.ones(len(frame), bool)
+    walls = dict(lower=[0, 0], upper=[upper, upper], periodic=[False, False], dx=DX)
+    assert walls_crossed(frame, **walls, fluid=fluid) == []
+    frame[30, 0] = upper + 3 * DX  # beyond the right wall
+    frame[31, 1] = -3 * DX  # beyond the floor
+    assert walls_crossed(frame, **walls, fluid=fluid) == ["x+", "y-"]
+    fluid[31] = False  # a wall particle below the floor is no exit
+    assert walls_crossed(frame, **walls, fluid=fluid) == ["x+"]
+    assert walls_crossed(frame, **{**walls, "periodic": [True, False]}, fluid=fluid) == []
+    frame[30, 0] = upper - 26 * DX - 3 * DX  # the same particle beyond the left wall instead
+    assert walls_crossed(frame, **walls) == ["x-", "y-"]
 
 
 def test_aggregation_time_mean_then_quantiles_and_divergence_count():

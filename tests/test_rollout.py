@@ -112,7 +112,7 @@ def test_fluid_pushed_through_a_wall_stops_the_rollout_there(make_dataset):
         return acc.at[j, 0].add(kick) if t == 3 else acc
 
     res = sim.rollout(pos, traj.particle_type, n_steps, params_for_step=kicked)
-    assert res.diverged_at == 3
+    assert res.diverged_at == 3 and res.diverged_how == "x+"
     assert np.isfinite(res.positions[:3]).all() and np.isnan(res.positions[3:]).all()
     assert upper + 2 * dx < upper + 0.5 * (upper - sim.fcfg.bounds_lo[0])  # the old test would not have seen it
 
@@ -135,7 +135,7 @@ def test_a_model_that_clusters_the_fluid_stops_the_rollout_there(make_dataset):
         return acc + squeeze if t == 3 else acc
 
     res = sim.rollout(pos, traj.particle_type, n_steps, params_for_step=clustering)
-    assert res.diverged_at == 4
+    assert res.diverged_at == 4 and res.diverged_how == "collapsed"
     np.testing.assert_allclose(res.positions[3], squeezed, rtol=0, atol=1e-9)  # the step did cluster them
     assert np.isfinite(res.positions[:4]).all() and np.isnan(res.positions[4:]).all()
     assert 0 < res.reallocations <= int(np.ceil(np.log(nb.COLLAPSE_FACTOR) / np.log(1.5))) + 1

@@ -35,7 +35,7 @@ from bench.case.features import kinematic_mask
 from bench.case.learned_case import LearnedCase
 from bench.case.step import StepStatic, model_step, shift_window
 from bench.geometry.box import DxGeometry, Geometry
-from bench.metrics.divergence import outside_walls
+from bench.metrics.divergence import outside_walls, walls_crossed
 from bench.overflow import MAX_REALLOCATIONS, StillOverflowing
 from bench.particle_types import FLUID
 from bench.relax import Relaxation, RelaxParams, relaxation_for
@@ -54,6 +54,9 @@ class RolloutResult:
     relax_s: np.ndarray  # (n_steps,) wall time of the relaxation (0 without)
     diverged_at: int | None = None  # first diverged predicted frame
     reallocations: int = 0
+    # how it diverged: "non-finite", "collapsed" (clustered particles), or the walls fluid left
+    # through ("x+", "x+ y-": bench.metrics.divergence.walls_crossed); None while it held
+    diverged_how: str | None = None
 
     @property
     def step_s(self) -> np.ndarray:
@@ -183,7 +186,7 @@ class Simulator:
         out = np.full((n_steps, n, dim), np.nan, dtype=np.asarray(traj_j[:1, :1]).dtype)
         model_s = np.zeros(n_steps)
         relax_s = np.zeros(n_steps)
-        diverged, reallocs = None, 0
+        diverged, diverged_how, reallocs = None, None, 0
         for t in range(n_steps):
             gt = traj_j[:, isl + t]
             params = self.params if params_for_step is None else params_for_step(t)
@@ -202,7 +205,7 @@ class Simulator:
             else:
                 raise StillOverflowing("graph")
             if nb.outgrows(nbrs, graph0, COLLAPSE_FACTOR):
-                diverged = t  # the model clustered the last frame's particles
+                diverged, diverged_how = t, "collapsed"  # the model clustered the last frame's particles
                 log.warning(
                     "rollout diverged at step %d: the model clustered particles (graph neighbour list "
                     "> %dx its first frame's)",
@@ -248,7 +251,7 @@ class Simulator:
                 if not walls_first:
                     nxt = jnp.where(kin_j, gt, nxt)
             if collapsed:
-                diverged = t
+                diverged, diverged_how = t, "collapsed"
                 log.warning(
                     "rollout diverged at step %d: the relaxation collapsed particles into clusters "
                     "(3 dx neighbour buffer > %dx its initial size, or no size holds the state)",
@@ -260,17 +263,22 @@ class Simulator:
             out[t] = frame
             if not np.isfinite(frame).all() or outside_walls(frame, lower, upper, periodic, dx, fluid):
                 diverged = t
+                diverged_how = (
+                    " ".join(walls_crossed(frame, lower, upper, periodic, dx, fluid))
+                    if np.isfinite(frame).all()
+                    else "non-finite"
+                )
                 out[t:] = np.nan
                 log.warning(
                     "rollout diverged at step %d (%s)",
                     t,
-                    "non-finite" if not np.isfinite(frame).all() else "left the domain",
+                    diverged_how if diverged_how == "non-finite" else f"fluid beyond the {diverged_how} wall",
                 )
                 break
             window = shift_window(window, gt if teacher_forcing else nxt)
             if progress is not None:
                 progress(t + 1)
-        return RolloutResult(out, model_s, relax_s, diverged, reallocs)
+        return RolloutResult(out, model_s, relax_s, diverged, reallocs, diverged_how)
 
 
 class OracleModel:

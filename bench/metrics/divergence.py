@@ -37,18 +37,37 @@ def outside_walls(frames: np.ndarray, lower, upper, periodic, dx: float, fluid: 
     dataset's, enclosing N_WALL_LAYERS layers) by more than OUTSIDE_MARGIN_DX dx? Periodic axes never
     count; NaN positions count as inside (the non-finite test catches them). `fluid` (N,) bool
     restricts the test to those particles."""
+    below, above = _beyond_walls(frames, lower, upper, periodic, dx, fluid)
+    return (below | above).any(axis=(-2, -1))
+
+
+def _beyond_walls(frames, lower, upper, periodic, dx: float, fluid) -> tuple[np.ndarray, np.ndarray]:
+    """(below, above), each (..., N, dim) bool: the (fluid) particle lies beyond the lower / upper
+    wall of that walled axis, by outside_walls' test."""
     frames = np.asarray(frames)
     walled = ~np.asarray(periodic, bool)
-    if not walled.any():
-        return np.zeros(frames.shape[:-2], bool)
     margin = OUTSIDE_MARGIN_DX * float(dx)
     lower, upper = np.asarray(lower, float), np.asarray(upper, float)
     with np.errstate(invalid="ignore"):
-        out = ((frames < lower - margin) | (frames > upper + margin)) & walled
-    per_particle = out.any(axis=-1)
+        below, above = (frames < lower - margin) & walled, (frames > upper + margin) & walled
     if fluid is not None:
-        per_particle = per_particle & np.asarray(fluid, bool)
-    return per_particle.any(axis=-1)
+        keep = np.asarray(fluid, bool)[..., None]
+        below, above = below & keep, above & keep
+    return below, above
+
+
+def walls_crossed(frame: np.ndarray, lower, upper, periodic, dx: float, fluid: np.ndarray | None = None) -> list[str]:
+    """The walls that (fluid) particles of one frame (N, dim) lie beyond by outside_walls' test, as
+    "x-" (the lower wall of axis x), "y+" (the upper wall of axis y), ...: where a rollout that left
+    the domain left it."""
+    below, above = _beyond_walls(frame, lower, upper, periodic, dx, fluid)
+    names = "xyz"
+    return [
+        f"{names[a]}{sign}"
+        for a in range(below.shape[-1])
+        for sign, hit in (("-", below), ("+", above))
+        if hit[:, a].any()
+    ]
 
 
 def first_diverged_step(
