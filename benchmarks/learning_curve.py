@@ -16,8 +16,9 @@ for the scene, scaled to --steps as `bench train --steps` scales it).
     python benchmarks/learning_curve.py --scene ldc2d --model gns --steps 4000 \\
         [--set lr_start=1e-3 --set lr_warmup_steps=100] [--data-dir datasets] [--out curve.json]
 
-Output: one JSON object (config, entries [{step, val_loss, wall_s, eval_s, diverged_at, horizon_mse,
-still_mse: [...], and test_* alike}],
+Output: one JSON object (config, entries [{step, val_loss, wall_s, eval_s, diverged_step (1-based,
+None: held), diverged_how (bench.horizon.HorizonOutcome), horizon_mse, still_mse: [...], and test_*
+alike}],
 wall_s), also printed as a table; wall_s - eval_s is the training time without validation, the
 clock of benchmarks/peer_lagrangebench_curve.py.
 """
@@ -71,10 +72,11 @@ def survival_probe(dataset: Path, n_steps: int, n_trajs: int, splits: tuple[str,
                 chunks = split_chunks(dataset, split, isl, n_steps, n_trajs if split == "valid" else -1)
                 probes[split] = HorizonProbe(trainer.metadata, chunks, isl, n_steps)
             outcomes = probes[split].outcomes(sim)
+            steps = [None if o.diverged_at is None else o.diverged_at + 1 for o in outcomes]  # 1-based
             prefix = "" if split == "valid" else f"{split}_"
             entry.update(
                 {
-                    f"{prefix}diverged_at": [o.diverged_at for o in outcomes],
+                    f"{prefix}diverged_step": steps,
                     f"{prefix}diverged_how": [o.diverged_how for o in outcomes],
                     f"{prefix}horizon_mse": [o.mse for o in outcomes],
                     f"{prefix}still_mse": [o.still_mse for o in outcomes],
@@ -82,7 +84,7 @@ def survival_probe(dataset: Path, n_steps: int, n_trajs: int, splits: tuple[str,
             )
             print(
                 f"  step {step} {split}: held {sum(o.held for o in outcomes)}/{len(outcomes)}, diverged at "
-                f"{[o.diverged_at for o in outcomes]} {[o.diverged_how for o in outcomes]}, MSE / still "
+                f"{steps} {[o.diverged_how for o in outcomes]}, MSE / still "
                 f"{[None if o.mse is None else round(o.mse / o.still_mse, 3) for o in outcomes]}",
                 flush=True,
             )
@@ -112,6 +114,9 @@ def main(argv=None) -> dict:
         help="also roll every test chunk out at each validation (read-only: survival on test vs validation)",
     )
     p.add_argument("--out", help="JSON output path")
+    p.add_argument(
+        "--keep", help="keep the training's checkpoints (best/, latest/) in this folder instead of discarding them"
+    )
     args = p.parse_args(argv)
     scene = SCENES[args.scene]
     overrides = dict(kv.split("=", 1) for kv in args.set)
@@ -122,10 +127,14 @@ def main(argv=None) -> dict:
     dataset = Path(args.dataset) if args.dataset else dataset_path(args.data_dir, scene, args.preset)
     horizon = args.horizon or scene.preset(args.preset).n_rollout_steps
     t0 = time.perf_counter()
-    with tempfile.TemporaryDirectory() as out:
+    with tempfile.TemporaryDirectory() as scratch:
         splits = ("valid", "test") if args.test_probe else ("valid",)
         result = train(
-            config, dataset, out, progress=False, on_eval=survival_probe(dataset, horizon, args.n_trajs, splits)
+            config,
+            dataset,
+            args.keep or scratch,
+            progress=False,
+            on_eval=survival_probe(dataset, horizon, args.n_trajs, splits),
         )
     report = {
         "scene": args.scene,
@@ -143,13 +152,13 @@ def main(argv=None) -> dict:
         f"train {result.wall_s:.0f} s, horizon {horizon}"
     )
     print(
-        "step  wall_s  train_s  val_MSE20  survived  diverged_at  horizon MSE / still"
+        "step  wall_s  train_s  val_MSE20  survived  diverged_step  horizon MSE / still"
         + ("  | test" if args.test_probe else "")
     )
     for e in result.eval_history:
         line = f"{e['step']:>5} {e['wall_s']:7.0f} {e['wall_s'] - e['eval_s']:8.0f}  {e['val_loss']:.3e}  "
         for prefix in ("", "test_") if args.test_probe else ("",):
-            d = e[f"{prefix}diverged_at"]
+            d = e[f"{prefix}diverged_step"]
             ratio = [
                 "-" if m is None else f"{m / s:.2f}" for m, s in zip(e[f"{prefix}horizon_mse"], e[f"{prefix}still_mse"])
             ]
