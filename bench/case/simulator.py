@@ -209,7 +209,7 @@ class Simulator:
                 log.warning(
                     "rollout diverged at step %d: the model clustered particles (graph neighbour list "
                     "> %dx its first frame's)",
-                    t,
+                    t + 1,  # 1-based, as every step the suite reports
                     COLLAPSE_FACTOR,
                 )
                 break
@@ -255,7 +255,7 @@ class Simulator:
                 log.warning(
                     "rollout diverged at step %d: the relaxation collapsed particles into clusters "
                     "(3 dx neighbour buffer > %dx its initial size, or no size holds the state)",
-                    t,
+                    t + 1,
                     COLLAPSE_FACTOR,
                 )
                 break
@@ -271,7 +271,7 @@ class Simulator:
                 out[t:] = np.nan
                 log.warning(
                     "rollout diverged at step %d (%s)",
-                    t,
+                    t + 1,
                     diverged_how if diverged_how == "non-finite" else f"fluid beyond the {diverged_how} wall",
                 )
                 break
