@@ -71,6 +71,8 @@ GHIA_U = np.array(
 # LagrangeBench's 2D_TGV_2500_10kevery100 metadata (lagrangebench.md §1.3), for the paper preset
 LAGRANGEBENCH_TGV2D_STATS = {"vel_std": 0.0063568, "acc_std": 8.7553e-4}
 DENSITY_FRAMES = 12  # frames per trajectory sampled for the bulk-density check
+DENSITY_BAND = 0.03  # the weakly compressible band (validation.md: |rho/rho0 - 1| <~ 1-3% in the bulk)
+PAIRED_DX = 0.5  # a fluid particle this close (in dx) to another is paired with it
 
 
 # what must hold at every scale; the other checks' targets (density band, energy decay, profiles)
@@ -234,9 +236,20 @@ def _common_checks(data: _Data, result: ValidationResult) -> None:
     dev = _bulk_density_deviation(data)
     result.numbers["bulk density max |rho/rho0 - 1|"] = dev["max"]
     result.numbers["bulk density p99 |rho/rho0 - 1|"] = dev["p99"]
+    result.numbers[f"paired fluid (nearest fluid neighbour < {PAIRED_DX:g} dx), largest fraction"] = dev["paired"]
+    in_band = dev["p99"] <= DENSITY_BAND
+    where = ""
+    if not in_band and dev["first_beyond"] is not None:
+        k = dev["first_beyond"]
+        result.numbers["first sampled frame beyond the density band"] = k
+        where = (
+            f"; the first sampled frame beyond it: {k} (t = {k * data.frame_dt:.3g}); at most "
+            f"{dev['paired']:.1%} of the fluid in pairs closer than {PAIRED_DX:g} dx (the pairing of plain "
+            "SPH under tension: a coincident pair sums to rho0 + m W(0))"
+        )
     result.checks["density band"] = (
-        dev["p99"] <= 0.03,
-        f"99% of bulk fluid within {dev['p99']:.2%} of rho0 (max {dev['max']:.2%}); target ±3%",
+        in_band,
+        f"99% of bulk fluid within {dev['p99']:.2%} of rho0 (max {dev['max']:.2%}); target ±{DENSITY_BAND:.0%}{where}",
     )
 
 
@@ -244,7 +257,10 @@ def _bulk_density_deviation(data: _Data) -> dict:
     """Summation density of fluid particles whose kernel support holds no wall and no free surface.
 
     Stored datasets keep one wall layer only, so wall-adjacent particles lack support; they and
-    free-surface particles (fewer neighbours than a full lattice) are left out.
+    free-surface particles (fewer neighbours than a full lattice) are left out. Also, per sampled
+    frame, the fraction of fluid particles whose nearest fluid neighbour is closer than PAIRED_DX
+    dx (the largest over the frames: "paired"), and the first sampled frame (of any run) whose own
+    p99 leaves the band ("first_beyond", None if none): where a band that fails starts to fail.
     """
     from bench.sph.kernel import QuinticKernel
 
@@ -253,7 +269,8 @@ def _bulk_density_deviation(data: _Data) -> dict:
     cutoff = kernel.cutoff
     boxsize = np.where(data.periodic, data.box, 1e9)
     full_count = _lattice_neighbour_count(data.scene.dim)
-    devs = []
+    devs, paired, first_beyond = [], 0.0, None
+    fluid = data.tags == FLUID
     for run in data.runs:
         for k in np.linspace(0, len(run) - 1, min(DENSITY_FRAMES, len(run))).astype(int):
             r = np.where(data.periodic, np.mod(run[k], data.box), run[k])
@@ -262,15 +279,24 @@ def _bulk_density_deviation(data: _Data) -> dict:
             # scipy keeps the explicit zero-distance self pairs: the self term W(0) is in the sum
             rho = mass * np.bincount(pairs.row, weights=np.asarray(kernel.w(pairs.data)), minlength=len(r))
             count = np.bincount(pairs.row, minlength=len(r))
-            fluid = data.tags == FLUID
+            if fluid.sum() > 1:
+                nearest = cKDTree(r[fluid], boxsize=boxsize).query(r[fluid], k=2)[0][:, 1]
+                paired = max(paired, float(np.mean(nearest < PAIRED_DX * data.dx)))
             near_wall = np.zeros(len(r), bool)
             if (~fluid).any():
                 wall_tree = cKDTree(r[~fluid], boxsize=boxsize)
                 near_wall = wall_tree.query(r, distance_upper_bound=cutoff + data.dx)[0] < np.inf
             bulk = fluid & ~near_wall & (count >= full_count)
             devs.append(np.abs(rho[bulk] - 1.0))
+            if devs[-1].size and np.quantile(devs[-1], 0.99) > DENSITY_BAND:
+                first_beyond = int(k) if first_beyond is None else min(first_beyond, int(k))
     devs = np.concatenate(devs) if devs else np.zeros(1)
-    return {"max": float(devs.max()), "p99": float(np.quantile(devs, 0.99))}
+    return {
+        "max": float(devs.max()),
+        "p99": float(np.quantile(devs, 0.99)),
+        "paired": paired,
+        "first_beyond": first_beyond,
+    }
 
 
 def _lattice_neighbour_count(dim: int) -> int:

@@ -49,3 +49,28 @@ def test_at_tiny_a_physics_target_missed_is_expected_but_a_lost_particle_is_not(
     assert not at_cpu.passed and "[FAIL] velocity profile" in at_cpu.text() and "coarse" not in at_cpu.text()
     lost = ValidationResult("rpf2d", "tiny", checks={**missed.checks, "mass": (False, "99 fluid particles")})
     assert not lost.passed and "[FAIL] mass" in lost.text()
+
+
+def test_pairs_that_break_the_density_band_are_counted_and_dated(tmp_path):
+    # a lattice at rest in which, from frame 30 on, every 20th fluid particle sits 0.05 dx from
+    # another one: each such pair sums to about rho0 + m W(0), far outside the band
+    scene = get_scene("rpf2d")
+    r0, tags = scene.initial_lattice("tiny")
+    dx = scene.dx("tiny")
+    traj = np.repeat(r0[None], 60, axis=0)
+    movers = np.flatnonzero(tags == 0)[::20]
+    traj[30:, movers] = r0[movers + 1] + [0.05 * dx, 0.0]
+    folder = tmp_path / "paired"
+    assemble_dataset(scene, "tiny", [traj], tags, folder)
+    result = validate(folder, "tiny")
+    band, message = result.checks["density band"]
+    assert not band
+    first = result.numbers["first sampled frame beyond the density band"]
+    assert 30 <= first <= 36  # the first of the sampled frames (every 59/11 frames) after the pairing
+    paired = result.numbers["paired fluid (nearest fluid neighbour < 0.5 dx), largest fraction"]
+    assert paired == pytest.approx(2 * len(movers) / (tags == 0).sum())
+    assert f"the first sampled frame beyond it: {first}" in message
+    at_rest = validate(shear_flow_dataset(tmp_path, 0.0), "tiny")
+    assert at_rest.checks["density band"][0]
+    assert at_rest.numbers["paired fluid (nearest fluid neighbour < 0.5 dx), largest fraction"] == 0.0
+    assert "first sampled frame beyond the density band" not in at_rest.numbers
