@@ -28,6 +28,7 @@ FLOW_KEYS = {
     "density_evolution",
     "artificial_alpha",
     "free_surface",
+    "tensile_correction",
     "force",
 }
 FORCE_KINDS = ("rpf_step", "gravity", "constant")  # bench.scenes.FORCE_FUNCTIONS
@@ -209,6 +210,7 @@ def scene_fields(doc: Any, where: str = "scene file") -> tuple[dict[str, Any], d
         "force": force,
         "lid_velocity": lid,
         "free_surface": _bool(where, "flow.free_surface", flow.get("free_surface", False)),
+        "tensile_correction": _number(where, "flow.tensile_correction", flow.get("tensile_correction", 0.0), minimum=0),
         "c_ref_factor": _number(where, "flow.c_ref_factor", flow.get("c_ref_factor", 10.0), positive=True),
         "u_max_factor": _number(where, "flow.u_max_factor", flow.get("u_max_factor", 1.0), positive=True),
         "initial_velocity": initial,

@@ -38,6 +38,7 @@ def production_config(scene: Scene, preset: str, **overrides) -> SPHConfig:
         p_bg=scene.p_bg_factor * scene.c0**2,
         density_evolution=scene.density_evolution,
         artificial_alpha=scene.artificial_alpha,
+        tensile_correction=scene.tensile_correction,
         force=scene.force_fn(xp=jnp),
     )
     config = dataclasses.replace(config, **overrides)
@@ -61,6 +62,7 @@ def relaxation_config(scene: Scene, preset: str, **overrides) -> SPHConfig:
         p_bg=scene.relax_p_bg_factor * scene.c0**2,
         density_evolution=False,
         artificial_alpha=0.0,
+        tensile_correction=0.0,
         force=None,
         tvf=1.0,
     )

@@ -71,6 +71,8 @@ class Scene:
     force: str | None = None  # "rpf_step" | "gravity" | None
     lid_velocity: tuple[float, ...] | None = None  # velocity of the MOVING_WALL particles
     free_surface: bool = False
+    # Monaghan's artificial pressure epsilon (bench.sph.forces.tensile_pressure); 0: the authors' scheme
+    tensile_correction: float = 0.0
     presets: dict[str, Preset] = field(default_factory=dict, compare=False, repr=False)
     c_ref_factor: float = 10.0  # c0 = 10 u_ref, Mach ~ 0.1
     u_max_factor: float = 1.0  # the largest expected speed over u_ref, for the convective limit

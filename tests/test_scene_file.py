@@ -94,6 +94,7 @@ DELETE = object()
         ({"geometry.obstacles": [{"disc": {"center": [0.05, 0.5], "radius": 0.1}}]}, "does not fit inside the tank"),
         ({"geometry.obstacles": [{"circle": {}}]}, r"geometry.obstacles\[0\] is .*write \{disc:"),
         ({"geometry.obstacles": [{"box": {"lo": [0.5, 0.5], "hi": [0.4, 0.6]}}]}, "must have lo < hi on every axis"),
+        ({"flow.tensile_correction": -0.2}, "flow.tensile_correction must be >= 0, got -0.2"),
         ({"presets.cpu.cells": 0}, "presets.cpu.cells must be >= 1, got 0"),
         ({"presets.cpu.frames": DELETE}, "presets.cpu.frames is missing"),
         (
@@ -108,6 +109,15 @@ DELETE = object()
 def test_a_bad_scene_file_gets_one_line_naming_the_key_and_the_fix(changes, message, tmp_path):
     with pytest.raises(SceneFileError, match=message):
         scene_from_definition(_doc(**changes), "my.yaml")
+
+
+def test_the_tensile_correction_reaches_the_solver_and_is_off_by_default():
+    from bench.scene_setup import production_config, relaxation_config
+
+    assert all(SCENES[name].tensile_correction == 0.0 for name in BUILTIN_SCENES)  # the authors' scheme
+    scene = scene_from_definition(_doc(**{"flow.tensile_correction": 0.2}), "my.yaml")
+    assert production_config(scene, "tiny").tensile_correction == 0.2
+    assert relaxation_config(scene, "tiny").tensile_correction == 0.0  # the lattice relaxation is not a flow
 
 
 def test_a_disc_in_3d_and_unreadable_files_are_refused(tmp_path):

@@ -213,3 +213,41 @@ def test_half_pair_list_gives_the_full_lists_physics(name, stage, backend):
             scale = max(float(jnp.max(jnp.abs(a))), 1.0)
             assert float(jnp.max(jnp.abs(a - b))) < 1e-12 * scale, field
     assert float(jnp.max(jnp.abs(states[False][1].u - u))) > 1e-3  # the 20 steps did move the fluid
+
+
+@pytest.mark.parametrize("d_over_dx, pulls", [(0.3, False), (0.6, False), (1.6, True), (2.4, True)])
+def test_tensile_correction_parts_a_close_pair_under_tension_and_keeps_the_pull_at_range(d_over_dx, pulls):
+    """Two fluid particles at one negative pressure: the pressure term pulls them together at
+    every distance; Monaghan's artificial pressure (epsilon 0.2) turns that into a push where the
+    pair is closer than about dx, and leaves a (weaker) pull beyond, where tension is physical."""
+    from bench.sph.forces import pair_coefficient, pair_pressure, pressure_viscous_acceleration, tensile_pressure
+    from bench.sph.pairs import pair_geometry
+
+    dx = 0.1
+    kernel = QuinticKernel(2, dx)
+    r = jnp.array([[0.0, 0.0], [d_over_dx * dx, 0.0]])
+    idx = jnp.array([[0], [1]])  # half list: the pair (j = 0, i = 1) once
+    pairs = pair_geometry(r, idx, lambda a, b: a - b, coincide=1e-9 * dx, half=True)
+    rho, p = jnp.ones(2), jnp.full(2, -3.0)
+    w, dw = kernel.w(pairs.d), kernel.grad_w(pairs.d)
+    coef = pair_coefficient(rho, dw, pairs, dx**2, 2)
+
+    def push_on_1(extra):  # the x-acceleration of particle 1, which sits at +x of particle 0
+        return float(pressure_viscous_acceleration(rho, p, jnp.zeros((2, 2)), coef, pairs, 0.0, 2, None, extra)[1, 0])
+
+    plain = push_on_1(None)
+    corrected = push_on_1(tensile_pressure(pair_pressure(rho, p, pairs, 2), w, float(kernel.w(dx)), 0.2))
+    assert plain < 0  # tension: particle 1 is pulled towards particle 0
+    if pulls:
+        assert plain < corrected < 0
+    else:
+        assert corrected > 0
+
+
+def test_tensile_correction_leaves_positive_pressure_alone():
+    from bench.sph.forces import tensile_pressure
+
+    p_tilde = jnp.array([-2.0, 0.0, 3.0])
+    w = jnp.array([1.0, 1.0, 1.0])
+    out = np.asarray(tensile_pressure(p_tilde, w, 0.5, 0.2))  # W / W(dx) = 2
+    np.testing.assert_allclose(out, [0.2 * 2.0 * 2.0**4, 0.0, 0.0])

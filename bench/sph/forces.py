@@ -20,6 +20,27 @@ def pair_coefficient(rho: jax.Array, dw_ij: jax.Array, pairs: Pairs, mass: float
     return (v2[i] + v2[j]) / mass * dw_ij * pairs.inv_d
 
 
+def pair_pressure(rho: jax.Array, p: jax.Array, pairs: Pairs, n: int) -> jax.Array:
+    """p~_ij = (rho_j p_i + rho_i p_j) / (rho_i + rho_j), the density-weighted pair pressure (eq. 10)."""
+    i, j = jnp.minimum(pairs.i, n - 1), pairs.j
+    return (rho[j] * p[i] + rho[i] * p[j]) / (rho[i] + rho[j])
+
+
+def tensile_pressure(p_tilde: jax.Array, w_ij: jax.Array, w_dx: float, epsilon: float, exponent: int = 4) -> jax.Array:
+    """Monaghan's (2000) artificial pressure, written on the pair pressure: where p~_ij < 0 it adds
+    epsilon |p~_ij| (W(d_ij) / W(dx))^exponent, zero where p~_ij >= 0.
+
+    Under tension (p~ < 0) the pressure term pulls a pair together, more strongly as it closes, and
+    particles clump into pairs (the tensile instability). The added term is a repulsion that grows
+    faster than the pull as the pair closes: at d = dx it takes epsilon of the tension away, and at
+    d -> 0 (quintic kernel, W(0)/W(dx) = 2.54) the pair pressure is p~ (1 - 41.6 epsilon). Monaghan's
+    epsilon = 0.2, exponent 4. Positive pressures are left as they are (Monaghan's optional 0.01 term
+    for them is not used), so a flow that never goes into tension runs unchanged.
+    """
+    f = w_ij / w_dx
+    return jnp.where(p_tilde < 0.0, -epsilon * p_tilde * f**exponent, 0.0)
+
+
 def pressure_viscous_acceleration(
     rho: jax.Array,
     p: jax.Array,
@@ -29,10 +50,15 @@ def pressure_viscous_acceleration(
     eta: float,
     n: int,
     stress: jax.Array | None = None,
+    p_pair_extra: jax.Array | None = None,
 ) -> jax.Array:
-    """Σ_j c_ij [ -p~_ij r_ij + ½(A_i + A_j) r_ij + eta (u_i - u_j) ], p~ density-weighted (eq. 7-8, 10)."""
+    """Σ_j c_ij [ -p~_ij r_ij + ½(A_i + A_j) r_ij + eta (u_i - u_j) ], p~ density-weighted (eq. 7-8, 10).
+
+    `p_pair_extra` (per pair) is added to p~_ij: the tensile correction (`tensile_pressure`)."""
     i, j = jnp.minimum(pairs.i, n - 1), pairs.j
-    p_tilde = (rho[j] * p[i] + rho[i] * p[j]) / (rho[i] + rho[j])
+    p_tilde = pair_pressure(rho, p, pairs, n)
+    if p_pair_extra is not None:
+        p_tilde = p_tilde + p_pair_extra
     a = -p_tilde[:, None] * pairs.r_ij
     if eta:
         a = a + eta * (u[i] - u[j])

@@ -27,7 +27,9 @@ from bench.sph.forces import (
     artificial_viscosity_acceleration,
     background_pressure_acceleration,
     pair_coefficient,
+    pair_pressure,
     pressure_viscous_acceleration,
+    tensile_pressure,
     transport_stress,
 )
 from bench.sph.kernel import QuinticKernel
@@ -57,6 +59,7 @@ class SPHConfig:
     rho0: float = 1.0
     density_evolution: bool = False
     artificial_alpha: float = 0.0
+    tensile_correction: float = 0.0  # Monaghan's epsilon (bench.sph.forces.tensile_pressure); 0: off, as jax-sph
     tvf: float = 0.0  # 1.0 during the relaxation of the initial lattice, 0 in production
     force: Callable | None = None  # f(r) for positions (N, dim), jax.numpy
     neighbor_skin: float = 0.0  # Verlet skin in units of dx; 0 rebuilds every step as jax-sph
@@ -119,6 +122,7 @@ class SPHSolver:
             raise ValueError(f"neighbor_backend must be 'jaxmd', 'cells' or 'auto', got {backend!r}")
         self.neighbor_backend = backend
         self.w_self = float(self.kernel.w(0.0))  # the self term of the summation density on a half list
+        self.w_dx = float(self.kernel.w(c.dx))  # the tensile correction's reference: W at the lattice spacing
         self._advance = jax.jit(self._advance_impl, static_argnums=2)
         self._forward_jit = jax.jit(self.forward)
         self._update = jax.jit(lambda nbrs, r: nbrs.update(r))
@@ -146,7 +150,10 @@ class SPHSolver:
         stress = None
         if c.tvf:
             stress = jnp.where(self.fluid[:, None, None], transport_stress(rho, u, v), 0.0)
-        dudt = pressure_viscous_acceleration(rho, p, u_ghost, coef, pairs, c.viscosity, n, stress)
+        p_extra = None
+        if c.tensile_correction:
+            p_extra = tensile_pressure(pair_pressure(rho, p, pairs, n), w, self.w_dx, c.tensile_correction)
+        dudt = pressure_viscous_acceleration(rho, p, u_ghost, coef, pairs, c.viscosity, n, stress, p_extra)
         if c.artificial_alpha:
             dudt = dudt + artificial_viscosity_acceleration(
                 rho, u, dw, pairs, self.fluid, c.mass, c.artificial_alpha, kernel.h, n
