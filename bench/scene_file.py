@@ -29,6 +29,8 @@ FLOW_KEYS = {
     "artificial_alpha",
     "free_surface",
     "tensile_correction",
+    "density_diffusion",
+    "particle_shifting",
     "force",
 }
 FORCE_KINDS = ("rpf_step", "gravity", "constant")  # bench.scenes.FORCE_FUNCTIONS
@@ -211,12 +213,21 @@ def scene_fields(doc: Any, where: str = "scene file") -> tuple[dict[str, Any], d
         "lid_velocity": lid,
         "free_surface": _bool(where, "flow.free_surface", flow.get("free_surface", False)),
         "tensile_correction": _number(where, "flow.tensile_correction", flow.get("tensile_correction", 0.0), minimum=0),
+        "density_diffusion": _number(where, "flow.density_diffusion", flow.get("density_diffusion", 0.0), minimum=0),
+        "particle_shifting": _number(where, "flow.particle_shifting", flow.get("particle_shifting", 0.0), minimum=0),
         "c_ref_factor": _number(where, "flow.c_ref_factor", flow.get("c_ref_factor", 10.0), positive=True),
         "u_max_factor": _number(where, "flow.u_max_factor", flow.get("u_max_factor", 1.0), positive=True),
         "initial_velocity": initial,
         "obstacles": obstacles,
         "force_direction": direction,
     }
+    if fields["density_diffusion"] and not fields["density_evolution"]:
+        _fail(
+            where,
+            "flow.density_diffusion",
+            "smooths the density the continuity equation carries, and flow.density_evolution is false",
+            "set flow.density_evolution: true, or leave density_diffusion out",
+        )
     presets = doc["presets"]
     if not isinstance(presets, dict):
         _fail(where, "presets", f"must be a mapping of preset names, got {presets!r}", "write presets: {tiny: {...}}")

@@ -39,6 +39,8 @@ def production_config(scene: Scene, preset: str, **overrides) -> SPHConfig:
         density_evolution=scene.density_evolution,
         artificial_alpha=scene.artificial_alpha,
         tensile_correction=scene.tensile_correction,
+        density_diffusion=scene.density_diffusion,
+        particle_shifting=scene.particle_shifting,
         force=scene.force_fn(xp=jnp),
     )
     config = dataclasses.replace(config, **overrides)
@@ -63,6 +65,8 @@ def relaxation_config(scene: Scene, preset: str, **overrides) -> SPHConfig:
         density_evolution=False,
         artificial_alpha=0.0,
         tensile_correction=0.0,
+        density_diffusion=0.0,
+        particle_shifting=0.0,
         force=None,
         tvf=1.0,
     )

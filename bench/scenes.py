@@ -73,6 +73,10 @@ class Scene:
     free_surface: bool = False
     # Monaghan's artificial pressure epsilon (bench.sph.forces.tensile_pressure); 0: the authors' scheme
     tensile_correction: float = 0.0
+    # delta-SPH's delta (bench.sph.density.density_diffusion_rate); 0: the authors' scheme
+    density_diffusion: float = 0.0
+    # the particle shifting coefficient A (bench.sph.shifting); 0: the authors' scheme
+    particle_shifting: float = 0.0
     presets: dict[str, Preset] = field(default_factory=dict, compare=False, repr=False)
     c_ref_factor: float = 10.0  # c0 = 10 u_ref, Mach ~ 0.1
     u_max_factor: float = 1.0  # the largest expected speed over u_ref, for the convective limit

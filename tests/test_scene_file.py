@@ -95,6 +95,11 @@ DELETE = object()
         ({"geometry.obstacles": [{"circle": {}}]}, r"geometry.obstacles\[0\] is .*write \{disc:"),
         ({"geometry.obstacles": [{"box": {"lo": [0.5, 0.5], "hi": [0.4, 0.6]}}]}, "must have lo < hi on every axis"),
         ({"flow.tensile_correction": -0.2}, "flow.tensile_correction must be >= 0, got -0.2"),
+        ({"flow.particle_shifting": -1}, "flow.particle_shifting must be >= 0, got -1"),
+        (
+            {"flow.density_diffusion": 0.1, "flow.density_evolution": False},
+            "flow.density_diffusion smooths the density the continuity equation carries.*density_evolution: true",
+        ),
         ({"presets.cpu.cells": 0}, "presets.cpu.cells must be >= 1, got 0"),
         ({"presets.cpu.frames": DELETE}, "presets.cpu.frames is missing"),
         (
@@ -111,13 +116,17 @@ def test_a_bad_scene_file_gets_one_line_naming_the_key_and_the_fix(changes, mess
         scene_from_definition(_doc(**changes), "my.yaml")
 
 
-def test_the_tensile_correction_reaches_the_solver_and_is_off_by_default():
+@pytest.mark.parametrize(
+    "key, value", [("tensile_correction", 0.2), ("density_diffusion", 0.1), ("particle_shifting", 1.0)]
+)
+def test_the_scheme_options_reach_the_solver_and_are_off_by_default(key, value):
     from bench.scene_setup import production_config, relaxation_config
 
-    assert all(SCENES[name].tensile_correction == 0.0 for name in BUILTIN_SCENES)  # the authors' scheme
-    scene = scene_from_definition(_doc(**{"flow.tensile_correction": 0.2}), "my.yaml")
-    assert production_config(scene, "tiny").tensile_correction == 0.2
-    assert relaxation_config(scene, "tiny").tensile_correction == 0.0  # the lattice relaxation is not a flow
+    assert all(getattr(SCENES[name], key) == 0.0 for name in BUILTIN_SCENES)  # the authors' scheme
+    doc = _doc(**{f"flow.{key}": value, "flow.density_evolution": True, "name": f"cavity{key.replace('_', '')}"})
+    scene = scene_from_definition(doc, "my.yaml")
+    assert getattr(production_config(scene, "tiny"), key) == value
+    assert getattr(relaxation_config(scene, "tiny"), key) == 0.0  # the lattice relaxation is not a flow
 
 
 def test_a_disc_in_3d_and_unreadable_files_are_refused(tmp_path):

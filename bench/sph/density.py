@@ -28,3 +28,36 @@ def continuity_density_rate(
     grad = (dw_ij * pairs.inv_d)[:, None] * pairs.r_ij
     s = jnp.sum(u_ij * grad, axis=-1)  # symmetric: u_ij and grad_i W_ij both change sign
     return sum_directed(rho[i] * (mass / rho[j]) * s, rho[j] * (mass / rho[i]) * s, pairs, n)
+
+
+def density_diffusion_rate(
+    rho: jax.Array,
+    g_at_r: jax.Array | None,
+    dw_ij: jax.Array,
+    pairs: Pairs,
+    fluid: jax.Array,
+    mass: float,
+    delta: float,
+    h: float,
+    c0: float,
+    rho0: float,
+    n: int,
+) -> jax.Array:
+    """The delta-SPH diffusive term (Molteni & Colagrossi 2009) with the hydrostatic part of the
+    density difference taken out (Fourtakas et al. 2019), on fluid-fluid pairs:
+
+        D_i = 2 delta h c0 Σ_j (rho_j - rho_i - rho_0 g · (r_j - r_i) / c0^2) (-W'_ij / d_ij) V_j.
+
+    It smooths the density field the continuity equation carries (its pressure noise), and without
+    the hydrostatic term it would drive the fluid under gravity towards uniform density (a spurious
+    flow near the free surface). With the linear EoS p = c0^2 (rho - rho_0) the hydrostatic density
+    difference is exactly rho_0 g · (r_j - r_i) / c0^2. Walls are left out: their density is
+    extrapolated from the fluid's pressure every step.
+    """
+    i, j = jnp.minimum(pairs.i, n - 1), jnp.minimum(pairs.j, n - 1)
+    k = jnp.where(fluid[i] & fluid[j], 2.0 * delta * h * c0 * mass * (-dw_ij) * pairs.inv_d, 0.0)
+    psi = rho[j] - rho[i]
+    if g_at_r is not None:
+        # r_j - r_i = -r_ij; gravity is uniform over a pair's support, so g at i stands for both
+        psi = psi + rho0 * jnp.sum(g_at_r[i] * pairs.r_ij, axis=-1) / (c0 * c0)
+    return sum_directed(k * psi / rho[j], -k * psi / rho[i], pairs, n)

@@ -21,7 +21,7 @@ from jax_md import partition
 
 from bench.particle_types import FLUID
 from bench.sph.cell_list import CellListFns
-from bench.sph.density import continuity_density_rate, summation_density
+from bench.sph.density import continuity_density_rate, density_diffusion_rate, summation_density
 from bench.sph.eos import LinearEoS
 from bench.sph.forces import (
     artificial_viscosity_acceleration,
@@ -34,6 +34,7 @@ from bench.sph.forces import (
 )
 from bench.sph.kernel import QuinticKernel
 from bench.sph.pairs import pair_geometry
+from bench.sph.shifting import shifting_displacement
 from bench.sph.space import box_space
 from bench.sph.walls import wall_state
 
@@ -60,6 +61,8 @@ class SPHConfig:
     density_evolution: bool = False
     artificial_alpha: float = 0.0
     tensile_correction: float = 0.0  # Monaghan's epsilon (bench.sph.forces.tensile_pressure); 0: off, as jax-sph
+    density_diffusion: float = 0.0  # delta-SPH's delta (bench.sph.density.density_diffusion_rate); 0: off, as jax-sph
+    particle_shifting: float = 0.0  # the shifting coefficient A (bench.sph.shifting); 0: off, as jax-sph
     tvf: float = 0.0  # 1.0 during the relaxation of the initial lattice, 0 in production
     force: Callable | None = None  # f(r) for positions (N, dim), jax.numpy
     neighbor_skin: float = 0.0  # Verlet skin in units of dx; 0 rebuilds every step as jax-sph
@@ -131,17 +134,32 @@ class SPHSolver:
 
     # ---- physics -------------------------------------------------------------------------
     def forward(self, r, u, v, rho_prev, idx, dt):
-        """Accelerations and thermodynamic state at positions r: (dudt, dvdt, rho, p)."""
+        """Accelerations, thermodynamic state and shifting displacement at positions r:
+        (dudt, dvdt, rho, p, dr); dr is zero unless `particle_shifting` is on."""
         c, n, kernel = self.config, self.n, self.kernel
         pairs = pair_geometry(r, idx, self.displacement, coincide=1e-9 * c.dx, half=c.half_pairs)
         w = jnp.where(pairs.valid, kernel.w(pairs.d), 0.0)
         dw = jnp.where(pairs.valid, kernel.grad_w(pairs.d), 0.0)
+        g = c.force(r) if c.force is not None else None
+        dr = jnp.zeros_like(r)
+        if c.particle_shifting:
+            dr = shifting_displacement(
+                rho_prev, u, w, dw, pairs, self.fluid, c.mass, kernel.h, dt, c.particle_shifting, self.w_dx, n
+            )
         if c.density_evolution:
-            rho = rho_prev + dt * continuity_density_rate(rho_prev, u, dw, pairs, c.mass, n)
+            rate = continuity_density_rate(rho_prev, u, dw, pairs, c.mass, n)
+            if c.density_diffusion:
+                rate = rate + density_diffusion_rate(
+                    rho_prev, g, dw, pairs, self.fluid, c.mass, c.density_diffusion, kernel.h, c.c0, c.rho0, n
+                )
+            rho = rho_prev + dt * rate
+            if c.particle_shifting:
+                # the shift moves particles after this step's advection; the continuity equation is
+                # linear in the displacement, so the density follows the compression it makes
+                rho = rho + continuity_density_rate(rho_prev, dr, dw, pairs, c.mass, n)
         else:
             rho = summation_density(w, pairs, c.mass, n, self.w_self)
         p = self.eos.pressure(rho)
-        g = c.force(r) if c.force is not None else None
         u_ghost = u
         if self.has_walls:
             u_ghost, p = wall_state(u, p, rho, w, pairs, self.fluid, self.u_prescribed, g, n)
@@ -166,7 +184,7 @@ class SPHSolver:
             dvdt = jnp.where(self.fluid[:, None], dvdt, 0.0)
         else:
             dvdt = jnp.zeros_like(dudt)
-        return dudt, dvdt, rho, p
+        return dudt, dvdt, rho, p, dr
 
     def _step(self, carry, _=None):
         state, nbrs, overflow = carry
@@ -175,7 +193,9 @@ class SPHSolver:
         v = u + c.tvf * 0.5 * c.dt * state.dvdt if c.tvf else u
         r = jnp.where(self.fluid[:, None], self.shift(state.r, c.dt * v), state.r)
         nbrs = nbrs.update(r)
-        dudt, dvdt, rho, p = self.forward(r, u, v, state.rho, nbrs.idx, c.dt)
+        dudt, dvdt, rho, p, dr = self.forward(r, u, v, state.rho, nbrs.idx, c.dt)
+        if c.particle_shifting:
+            r = jnp.where(self.fluid[:, None], self.shift(r, dr), r)  # the forces above stay those at r
         return (SPHState(r, u, dudt, dvdt, rho, p), nbrs, overflow | (nbrs.did_buffer_overflow != 0)), None
 
     def _advance_impl(self, state, nbrs, n_steps):
@@ -208,7 +228,7 @@ class SPHSolver:
         u = jnp.where(self.fluid[:, None], jnp.asarray(u0, dtype) if u0 is not None else 0.0, self.u_prescribed)
         nbrs = self.neighbors(r) if nbrs is None else nbrs
         rho0 = jnp.full(self.n, self.config.rho0, dtype=dtype)
-        dudt, dvdt, rho, p = self._forward_jit(r, u, u, rho0, nbrs.idx, 0.0)
+        dudt, dvdt, rho, p, _ = self._forward_jit(r, u, u, rho0, nbrs.idx, 0.0)
         state = SPHState(r, u, dudt, dvdt, rho, p)
         self.check_state(state, "initial state")
         return state, nbrs
