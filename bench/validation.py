@@ -253,40 +253,58 @@ def _common_checks(data: _Data, result: ValidationResult) -> None:
     )
 
 
-def _bulk_density_deviation(data: _Data) -> dict:
-    """Summation density of fluid particles whose kernel support holds no wall and no free surface.
+SURFACE_DIVERGENCE_GAP = 0.5  # div r below dim - this: a free-surface particle (bench.sph.shifting's test)
 
-    Stored datasets keep one wall layer only, so wall-adjacent particles lack support; they and
-    free-surface particles (fewer neighbours than a full lattice) are left out. Also, per sampled
-    frame, the fraction of fluid particles whose nearest fluid neighbour is closer than PAIRED_DX
-    dx (the largest over the frames: "paired"), and the first sampled frame (of any run) whose own
-    p99 leaves the band ("first_beyond", None if none): where a band that fails starts to fail.
+
+def bulk_density(r: np.ndarray, fluid: np.ndarray, data: _Data) -> tuple[np.ndarray, np.ndarray]:
+    """Summation density of every particle at positions r, and the bulk: fluid particles whose
+    kernel support holds no wall and no free surface.
+
+    Stored datasets keep one wall layer only, so fluid within the kernel's reach of it lacks
+    support and is left out. So is fluid within the kernel's reach of a free-surface particle (one
+    whose position divergence div r = -dx^dim Σ_j W'(d_ij) d_ij, dim inside the fluid, is below
+    dim - 0.5), and fluid with fewer neighbours than 90% of a lattice's: their support is cut off,
+    and their summation density is low by the missing part, whatever the flow's compression. (A
+    neighbour count alone lets in the rows under a free surface, whose support it has cut.)
     """
     from bench.sph.kernel import QuinticKernel
 
     kernel = QuinticKernel(data.scene.dim, data.dx)
-    mass = data.dx**data.scene.dim
-    cutoff = kernel.cutoff
+    vol = data.dx**data.scene.dim
     boxsize = np.where(data.periodic, data.box, 1e9)
-    full_count = _lattice_neighbour_count(data.scene.dim)
+    r = np.where(data.periodic, np.mod(r, data.box), r)
+    tree = cKDTree(r, boxsize=boxsize)
+    pairs = tree.sparse_distance_matrix(tree, kernel.cutoff, output_type="coo_matrix")
+    # scipy keeps the explicit zero-distance self pairs: the self term W(0) is in the sum
+    rho = vol * np.bincount(pairs.row, weights=np.asarray(kernel.w(pairs.data)), minlength=len(r))
+    div_r = -vol * np.bincount(pairs.row, weights=np.asarray(kernel.grad_w(pairs.data)) * pairs.data, minlength=len(r))
+    count = np.bincount(pairs.row, minlength=len(r))
+    surface = fluid & (div_r < data.scene.dim - SURFACE_DIVERGENCE_GAP)
+    near_surface = np.bincount(pairs.row, weights=surface[pairs.col], minlength=len(r)) > 0
+    near_wall = np.zeros(len(r), bool)
+    if (~fluid).any():
+        wall_tree = cKDTree(r[~fluid], boxsize=boxsize)
+        near_wall = wall_tree.query(r, distance_upper_bound=kernel.cutoff + data.dx)[0] < np.inf
+    bulk = fluid & ~near_wall & ~near_surface & (count >= _lattice_neighbour_count(data.scene.dim))
+    return rho, bulk
+
+
+def _bulk_density_deviation(data: _Data) -> dict:
+    """|rho/rho0 - 1| over the bulk (`bulk_density`) of sampled frames. Also, per sampled frame,
+    the fraction of fluid particles whose nearest fluid neighbour is closer than PAIRED_DX dx (the
+    largest over the frames: "paired"), and the first sampled frame (of any run) whose own p99
+    leaves the band ("first_beyond", None if none): where a band that fails starts to fail.
+    """
+    boxsize = np.where(data.periodic, data.box, 1e9)
     devs, paired, first_beyond = [], 0.0, None
     fluid = data.tags == FLUID
     for run in data.runs:
         for k in np.linspace(0, len(run) - 1, min(DENSITY_FRAMES, len(run))).astype(int):
-            r = np.where(data.periodic, np.mod(run[k], data.box), run[k])
-            tree = cKDTree(r, boxsize=boxsize)
-            pairs = tree.sparse_distance_matrix(tree, cutoff, output_type="coo_matrix")
-            # scipy keeps the explicit zero-distance self pairs: the self term W(0) is in the sum
-            rho = mass * np.bincount(pairs.row, weights=np.asarray(kernel.w(pairs.data)), minlength=len(r))
-            count = np.bincount(pairs.row, minlength=len(r))
+            rho, bulk = bulk_density(run[k], fluid, data)
             if fluid.sum() > 1:
+                r = np.where(data.periodic, np.mod(run[k], data.box), run[k])
                 nearest = cKDTree(r[fluid], boxsize=boxsize).query(r[fluid], k=2)[0][:, 1]
                 paired = max(paired, float(np.mean(nearest < PAIRED_DX * data.dx)))
-            near_wall = np.zeros(len(r), bool)
-            if (~fluid).any():
-                wall_tree = cKDTree(r[~fluid], boxsize=boxsize)
-                near_wall = wall_tree.query(r, distance_upper_bound=cutoff + data.dx)[0] < np.inf
-            bulk = fluid & ~near_wall & (count >= full_count)
             devs.append(np.abs(rho[bulk] - 1.0))
             if devs[-1].size and np.quantile(devs[-1], 0.99) > DENSITY_BAND:
                 first_beyond = int(k) if first_beyond is None else min(first_beyond, int(k))

@@ -16,27 +16,15 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from bench.particle_types import FLUID
-from bench.validation import PAIRED_DX, _lattice_neighbour_count, load_for_validation
+from bench.validation import PAIRED_DX, bulk_density, load_for_validation
 
 
 def frame_numbers(r: np.ndarray, fluid: np.ndarray, data, ceiling: float | None) -> tuple[int, int, float]:
-    from bench.sph.kernel import QuinticKernel
-
-    kernel = QuinticKernel(data.scene.dim, data.dx)
     boxsize = np.where(data.periodic, data.box, 1e9)
-    r = np.where(data.periodic, np.mod(r, data.box), r)
-    nearest = cKDTree(r[fluid], boxsize=boxsize).query(r[fluid], k=2)[0][:, 1]
-    tree = cKDTree(r, boxsize=boxsize)
-    pairs = tree.sparse_distance_matrix(tree, kernel.cutoff, output_type="coo_matrix")
-    rho = data.dx**data.scene.dim * np.bincount(pairs.row, weights=np.asarray(kernel.w(pairs.data)), minlength=len(r))
-    count = np.bincount(pairs.row, minlength=len(r))
-    near_wall = np.zeros(len(r), bool)
-    if (~fluid).any():
-        near_wall = (
-            cKDTree(r[~fluid], boxsize=boxsize).query(r, distance_upper_bound=kernel.cutoff + data.dx)[0] < np.inf
-        )
-    bulk = fluid & ~near_wall & (count >= _lattice_neighbour_count(data.scene.dim))
-    on_ceiling = 0 if ceiling is None else int((r[fluid, -1] > ceiling - 1.5 * data.dx).sum())
+    rw = np.where(data.periodic, np.mod(r, data.box), r)
+    nearest = cKDTree(rw[fluid], boxsize=boxsize).query(rw[fluid], k=2)[0][:, 1]
+    rho, bulk = bulk_density(r, fluid, data)
+    on_ceiling = 0 if ceiling is None else int((rw[fluid, -1] > ceiling - 1.5 * data.dx).sum())
     p99 = float(np.quantile(np.abs(rho[bulk] - 1.0), 0.99)) if bulk.any() else float("nan")
     return int((nearest < PAIRED_DX * data.dx).sum()), on_ceiling, p99
 

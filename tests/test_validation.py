@@ -74,3 +74,35 @@ def test_pairs_that_break_the_density_band_are_counted_and_dated(tmp_path):
     assert at_rest.checks["density band"][0]
     assert at_rest.numbers["paired fluid (nearest fluid neighbour < 0.5 dx), largest fraction"] == 0.0
     assert "first sampled frame beyond the density band" not in at_rest.numbers
+
+
+def test_the_bulk_leaves_out_a_free_surface_and_keeps_a_pair_inside():
+    """A free lattice block (no walls) whose top row has lifted by 0.4 dx, as a free surface
+    spreads: the row under it keeps most of a lattice's neighbours, and its summation density is
+    low by the support the surface took away, which is no compression. The bulk leaves it out (a
+    neighbour count alone lets it in), and still sees a pair deep inside."""
+    from types import SimpleNamespace
+
+    from bench.sph.kernel import QuinticKernel
+    from bench.validation import DENSITY_BAND, _lattice_neighbour_count, bulk_density
+
+    dx = 0.1
+    x, y = np.meshgrid((np.arange(40) + 0.5) * dx, (np.arange(20) + 0.5) * dx, indexing="ij")
+    r = np.stack([x.ravel(), y.ravel()], 1)
+    top = r[:, 1] > 1.9
+    r[top, 1] += 0.4 * dx
+    fluid = np.ones(len(r), bool)
+    box = np.array([9.0, 9.0])
+    data = SimpleNamespace(scene=SimpleNamespace(dim=2), dx=dx, periodic=np.array([False, False]), box=box)
+    rho, bulk = bulk_density(r, fluid, data)
+    assert bulk.sum() > 300
+    assert np.abs(rho[bulk] - 1).max() < DENSITY_BAND
+    d = np.linalg.norm(r[:, None] - r[None], axis=-1)
+    counted = (d <= QuinticKernel(2, dx).cutoff).sum(1) >= _lattice_neighbour_count(2)
+    under = (r[:, 1] > 1.75) & (r[:, 1] < 1.9) & (np.abs(r[:, 0] - 2.0) < 1.0)  # the row under the lifted one
+    assert counted[under].all() and (rho[under] < 1 - DENSITY_BAND).all() and not bulk[under].any()
+    # a particle moved onto its neighbour in the middle of the block: that pair is in the bulk
+    k = int(np.argmin(np.linalg.norm(r - [2.0, 1.0], axis=1)))
+    r[k] = r[k + 1] + [0.05 * dx, 0.0]
+    rho, bulk = bulk_density(r, fluid, data)
+    assert bulk[k] and rho[k] > 1 + 0.1  # the band is 3%
