@@ -31,6 +31,7 @@ FLOW_KEYS = {
     "tensile_correction",
     "density_diffusion",
     "particle_shifting",
+    "bulk_summation",
     "force",
 }
 FORCE_KINDS = ("rpf_step", "gravity", "constant")  # bench.scenes.FORCE_FUNCTIONS
@@ -215,12 +216,20 @@ def scene_fields(doc: Any, where: str = "scene file") -> tuple[dict[str, Any], d
         "tensile_correction": _number(where, "flow.tensile_correction", flow.get("tensile_correction", 0.0), minimum=0),
         "density_diffusion": _number(where, "flow.density_diffusion", flow.get("density_diffusion", 0.0), minimum=0),
         "particle_shifting": _number(where, "flow.particle_shifting", flow.get("particle_shifting", 0.0), minimum=0),
+        "bulk_summation": _bool(where, "flow.bulk_summation", flow.get("bulk_summation", False)),
         "c_ref_factor": _number(where, "flow.c_ref_factor", flow.get("c_ref_factor", 10.0), positive=True),
         "u_max_factor": _number(where, "flow.u_max_factor", flow.get("u_max_factor", 1.0), positive=True),
         "initial_velocity": initial,
         "obstacles": obstacles,
         "force_direction": direction,
     }
+    if fields["bulk_summation"] and not fields["density_evolution"]:
+        _fail(
+            where,
+            "flow.bulk_summation",
+            "keeps the continuity density at the free surface, and flow.density_evolution is false",
+            "set flow.density_evolution: true, or leave bulk_summation out (the summation density is used everywhere)",
+        )
     if fields["density_diffusion"] and not fields["density_evolution"]:
         _fail(
             where,

@@ -41,6 +41,7 @@ def production_config(scene: Scene, preset: str, **overrides) -> SPHConfig:
         tensile_correction=scene.tensile_correction,
         density_diffusion=scene.density_diffusion,
         particle_shifting=scene.particle_shifting,
+        bulk_summation=scene.bulk_summation,
         force=scene.force_fn(xp=jnp),
     )
     config = dataclasses.replace(config, **overrides)
@@ -67,6 +68,7 @@ def relaxation_config(scene: Scene, preset: str, **overrides) -> SPHConfig:
         tensile_correction=0.0,
         density_diffusion=0.0,
         particle_shifting=0.0,
+        bulk_summation=False,
         force=None,
         tvf=1.0,
     )

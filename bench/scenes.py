@@ -77,6 +77,8 @@ class Scene:
     density_diffusion: float = 0.0
     # the particle shifting coefficient A (bench.sph.shifting); 0: the authors' scheme
     particle_shifting: float = 0.0
+    # with density_evolution: the summation density where the support is full (bench.sph.solver)
+    bulk_summation: bool = False
     presets: dict[str, Preset] = field(default_factory=dict, compare=False, repr=False)
     c_ref_factor: float = 10.0  # c0 = 10 u_ref, Mach ~ 0.1
     u_max_factor: float = 1.0  # the largest expected speed over u_ref, for the convective limit

@@ -253,9 +253,6 @@ def _common_checks(data: _Data, result: ValidationResult) -> None:
     )
 
 
-SURFACE_DIVERGENCE_GAP = 0.5  # div r below dim - this: a free-surface particle (bench.sph.shifting's test)
-
-
 def bulk_density(r: np.ndarray, fluid: np.ndarray, data: _Data) -> tuple[np.ndarray, np.ndarray]:
     """Summation density of every particle at positions r, and the bulk: fluid particles whose
     kernel support holds no wall and no free surface.
@@ -267,6 +264,7 @@ def bulk_density(r: np.ndarray, fluid: np.ndarray, data: _Data) -> tuple[np.ndar
     and their summation density is low by the missing part, whatever the flow's compression. (A
     neighbour count alone lets in the rows under a free surface, whose support it has cut.)
     """
+    from bench.sph.free_surface import SURFACE_DIVERGENCE_GAP
     from bench.sph.kernel import QuinticKernel
 
     kernel = QuinticKernel(data.scene.dim, data.dx)

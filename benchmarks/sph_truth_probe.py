@@ -46,7 +46,7 @@ def _overrides(items: list[str]) -> dict:
         key, sep, value = item.partition("=")
         if not sep or key not in fields:
             raise SystemExit(f"--set {item!r}: give FIELD=VALUE with FIELD one of {', '.join(sorted(fields))}")
-        out[key] = float(value)
+        out[key] = value.lower() in ("1", "true") if key == "bulk_summation" else float(value)
     return out
 
 

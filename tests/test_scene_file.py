@@ -97,6 +97,10 @@ DELETE = object()
         ({"flow.tensile_correction": -0.2}, "flow.tensile_correction must be >= 0, got -0.2"),
         ({"flow.particle_shifting": -1}, "flow.particle_shifting must be >= 0, got -1"),
         (
+            {"flow.bulk_summation": True, "flow.density_evolution": False},
+            "flow.bulk_summation keeps the continuity density at the free surface.*density_evolution: true",
+        ),
+        (
             {"flow.density_diffusion": 0.1, "flow.density_evolution": False},
             "flow.density_diffusion smooths the density the continuity equation carries.*density_evolution: true",
         ),
@@ -117,16 +121,17 @@ def test_a_bad_scene_file_gets_one_line_naming_the_key_and_the_fix(changes, mess
 
 
 @pytest.mark.parametrize(
-    "key, value", [("tensile_correction", 0.2), ("density_diffusion", 0.1), ("particle_shifting", 1.0)]
+    "key, value",
+    [("tensile_correction", 0.2), ("density_diffusion", 0.1), ("particle_shifting", 1.0), ("bulk_summation", True)],
 )
 def test_the_scheme_options_reach_the_solver_and_are_off_by_default(key, value):
     from bench.scene_setup import production_config, relaxation_config
 
-    assert all(getattr(SCENES[name], key) == 0.0 for name in BUILTIN_SCENES)  # the authors' scheme
+    assert all(not getattr(SCENES[name], key) for name in BUILTIN_SCENES)  # the authors' scheme
     doc = _doc(**{f"flow.{key}": value, "flow.density_evolution": True, "name": f"cavity{key.replace('_', '')}"})
     scene = scene_from_definition(doc, "my.yaml")
     assert getattr(production_config(scene, "tiny"), key) == value
-    assert getattr(relaxation_config(scene, "tiny"), key) == 0.0  # the lattice relaxation is not a flow
+    assert not getattr(relaxation_config(scene, "tiny"), key)  # the lattice relaxation is not a flow
 
 
 def test_a_disc_in_3d_and_unreadable_files_are_refused(tmp_path):

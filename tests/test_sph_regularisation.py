@@ -9,9 +9,10 @@ import pytest
 jax.config.update("jax_enable_x64", True)
 
 from bench.sph.density import density_diffusion_rate  # noqa: E402
+from bench.sph.free_surface import SURFACE_DIVERGENCE_GAP  # noqa: E402
 from bench.sph.kernel import QuinticKernel  # noqa: E402
 from bench.sph.pairs import pair_geometry  # noqa: E402
-from bench.sph.shifting import MAX_SHIFT, SURFACE_DIVERGENCE_GAP, shifting_displacement  # noqa: E402
+from bench.sph.shifting import MAX_SHIFT, shifting_displacement  # noqa: E402
 
 DX = 0.1
 
@@ -236,3 +237,50 @@ def _periodic_pairs(r: np.ndarray, box):
         return d - jnp.asarray(box) * jnp.round(d / jnp.asarray(box))
 
     return pair_geometry(jnp.asarray(np.mod(r, box)), jnp.asarray(np.stack([j, i])), displacement, coincide=1e-9 * DX)
+
+
+@pytest.mark.parametrize("bulk_summation", [False, True])
+def test_bulk_summation_ties_the_density_to_the_particles_inside_and_not_at_the_surface(bulk_summation):
+    """A roughened free block at rest: the continuity density stays at 1 wherever the particles
+    are; with bulk_summation the particles beyond the kernel's reach of the surface take the
+    summation density of their neighbours instead, and those at and near the surface keep the
+    carried one (their summation density is low by the cut-off support)."""
+    from bench.sph.density import summation_density
+    from bench.sph.free_surface import surface_and_near
+    from bench.sph.solver import SPHConfig, SPHSolver
+
+    r = _lattice(20, 16) + np.random.default_rng(4).normal(0, 0.05 * DX, (320, 2)) + 1.0
+    cfg = SPHConfig(
+        dim=2,
+        dx=DX,
+        dt=1e-3,
+        box=(4.0, 4.0),
+        periodic=(False, False),
+        c0=10.0,
+        viscosity=0.0,
+        density_evolution=True,
+        bulk_summation=bulk_summation,
+    )
+    solver = SPHSolver(cfg, np.zeros(len(r), int))
+    state, nbrs = solver.initial_state(r)
+    state, nbrs = solver.advance(state, nbrs, 1)
+    kernel = QuinticKernel(2, DX)
+    pairs = _full_pairs(np.asarray(state.r), kernel.cutoff)
+    rho_sum = np.asarray(summation_density(kernel.w(pairs.d), pairs, DX**2, len(r)))
+    surface, near = (
+        np.asarray(a)
+        for a in surface_and_near(
+            jnp.ones(len(r)), kernel.grad_w(pairs.d), pairs, jnp.ones(len(r), bool), DX**2, 2, len(r)
+        )
+    )
+    inside = ~surface & ~near
+    carried = np.asarray(state.rho)
+    assert inside.sum() > 40 and surface.sum() > 40
+    assert np.abs(rho_sum[inside] - 1).max() > 5e-3  # the roughness shows in the summation density
+    # the pressure inside sets the block moving a little; the carried density at the surface stays
+    np.testing.assert_allclose(carried[~inside], 1.0, atol=1e-4)
+    if bulk_summation:
+        np.testing.assert_allclose(carried[inside], rho_sum[inside], rtol=1e-12)
+    else:
+        np.testing.assert_allclose(carried[inside], 1.0, atol=1e-4)
+    assert rho_sum[surface].max() < 0.97  # what the surface would have got

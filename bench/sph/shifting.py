@@ -10,15 +10,11 @@ grad W alone vanishes. V_j = m / rho_j; walls count in the sum, so fluid is kept
 are never shifted. The shift is capped at MAX_SHIFT h per step.
 
 At a free surface grad C points into the fluid (the support is cut off there) and the full shift
-would carry particles out through it. A free-surface particle is one whose position divergence
-div r_i = -Σ_j V_j d_ij W'_ij (dim inside the fluid, dim - 0.7 on a flat surface) is below
-dim - 0.5 (Lind et al. 2012's 1.5 in 2D). It, and every particle within the kernel's reach of
-one, is shifted only along the surface: the shift less its part along the plain grad C (without
-R), which there is the cut-off support's. Shifting the surface particles too (along the surface)
-is what keeps pairs from forming there: in a free-surface flow under tension most pairs form at
-the surface. div r tells a surface from a disordered interior where C does not: on a block
-roughened by 0.1 dx the top row's C reaches the interior's in most draws, while div r keeps them
-apart (top row <= 1.50, interior >= 1.82 in tests/test_sph_regularisation.py's draws).
+would carry particles out through it. At a free-surface particle (bench.sph.free_surface), and
+within the kernel's reach of one, only the shift's part along the surface is kept: the shift less
+its part along the plain grad C (without R), which there is the cut-off support's. Shifting the
+surface particles too (along the surface) is what keeps pairs from forming there: in a
+free-surface flow under tension most pairs form at the surface.
 
 The solver moves the particle by dr after the step's forces and, with the continuity equation,
 adds the density change the displacement makes (bench.sph.solver), so a shift that compresses the
@@ -31,10 +27,10 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
+from bench.sph.free_surface import surface_and_near
 from bench.sph.pairs import Pairs, sum_directed
 
 ANTI_CLUMPING = 0.2  # Sun et al. 2017's R
-SURFACE_DIVERGENCE_GAP = 0.5  # div r below dim - this: a free-surface particle
 MAX_SHIFT = 0.1  # per step, in units of h
 
 
@@ -55,7 +51,6 @@ def shifting_displacement(
     """dr (N, dim) for every particle: zero on walls, along the surface at and near a free surface."""
     i, j = jnp.minimum(pairs.i, n - 1), jnp.minimum(pairs.j, n - 1)
     vol = mass / rho
-    div_r = sum_directed(-vol[j] * pairs.d * dw_ij, -vol[i] * pairs.d * dw_ij, pairs, n)
     grad_w = (dw_ij * pairs.inv_d)[:, None] * pairs.r_ij
 
     def gradient(weight: jax.Array) -> jax.Array:
@@ -67,8 +62,7 @@ def shifting_displacement(
     dr = -(coefficient * h * dt * speed)[:, None] * grad_c
     # at and near a free surface grad C is mostly the cut-off support (it points into the fluid):
     # only the shift's part along the surface is kept
-    surface = fluid & (div_r < u.shape[-1] - SURFACE_DIVERGENCE_GAP)
-    near = sum_directed(surface[j].astype(w_ij.dtype), surface[i].astype(w_ij.dtype), pairs, n) > 0
+    surface, near = surface_and_near(rho, dw_ij, pairs, fluid, mass, u.shape[-1], n)
     normal = gradient(jnp.ones_like(w_ij))
     normal = normal / jnp.maximum(jnp.sqrt(jnp.sum(normal * normal, axis=-1)), 1e-12)[:, None]
     tangential = dr - jnp.sum(dr * normal, axis=-1)[:, None] * normal

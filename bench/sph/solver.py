@@ -32,6 +32,7 @@ from bench.sph.forces import (
     tensile_pressure,
     transport_stress,
 )
+from bench.sph.free_surface import surface_and_near
 from bench.sph.kernel import QuinticKernel
 from bench.sph.pairs import pair_geometry
 from bench.sph.shifting import shifting_displacement
@@ -63,6 +64,9 @@ class SPHConfig:
     tensile_correction: float = 0.0  # Monaghan's epsilon (bench.sph.forces.tensile_pressure); 0: off, as jax-sph
     density_diffusion: float = 0.0  # delta-SPH's delta (bench.sph.density.density_diffusion_rate); 0: off, as jax-sph
     particle_shifting: float = 0.0  # the shifting coefficient A (bench.sph.shifting); 0: off, as jax-sph
+    # with density_evolution: the summation density where the support is full (beyond the kernel's
+    # reach of a free surface, bench.sph.free_surface), the continuity density at and near the surface
+    bulk_summation: bool = False
     tvf: float = 0.0  # 1.0 during the relaxation of the initial lattice, 0 in production
     force: Callable | None = None  # f(r) for positions (N, dim), jax.numpy
     neighbor_skin: float = 0.0  # Verlet skin in units of dx; 0 rebuilds every step as jax-sph
@@ -157,6 +161,10 @@ class SPHSolver:
                 # the shift moves particles after this step's advection; the continuity equation is
                 # linear in the displacement, so the density follows the compression it makes
                 rho = rho + continuity_density_rate(rho_prev, dr, dw, pairs, c.mass, n)
+            if c.bulk_summation:
+                surface, near = surface_and_near(rho_prev, dw, pairs, self.fluid, c.mass, c.dim, n)
+                full = self.fluid & ~surface & ~near
+                rho = jnp.where(full, summation_density(w, pairs, c.mass, n, self.w_self), rho)
         else:
             rho = summation_density(w, pairs, c.mass, n, self.w_self)
         p = self.eos.pressure(rho)
