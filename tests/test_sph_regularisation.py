@@ -187,23 +187,11 @@ def test_the_carried_density_follows_the_shift(shifting):
     the summation density's change over steps is the shift's; the continuity density must see it
     (otherwise the fluid's pressure is blind to the compression the shift makes)."""
     from bench.sph.density import summation_density
-    from bench.sph.solver import SPHConfig, SPHSolver
 
     n_side = 16
     r = _lattice(n_side, n_side) + np.random.default_rng(3).normal(0, 0.15 * DX, (n_side**2, 2))
     box = (n_side * DX, n_side * DX)
-    cfg = SPHConfig(
-        dim=2,
-        dx=DX,
-        dt=0.002,
-        box=box,
-        periodic=(True, True),
-        c0=10.0,
-        viscosity=0.0,
-        density_evolution=True,
-        particle_shifting=shifting,
-    )
-    solver = SPHSolver(cfg, np.zeros(len(r), int))
+    solver = _fluid_solver(len(r), dt=0.002, box=box, periodic=(True, True), particle_shifting=shifting)
     u = np.tile([1.0, 0.5], (len(r), 1))
     state, nbrs = solver.initial_state(np.mod(r, box), u)
 
@@ -247,21 +235,9 @@ def test_bulk_summation_ties_the_density_to_the_particles_inside_and_not_at_the_
     carried one (their summation density is low by the cut-off support)."""
     from bench.sph.density import summation_density
     from bench.sph.free_surface import surface_and_near
-    from bench.sph.solver import SPHConfig, SPHSolver
 
     r = _lattice(20, 16) + np.random.default_rng(4).normal(0, 0.05 * DX, (320, 2)) + 1.0
-    cfg = SPHConfig(
-        dim=2,
-        dx=DX,
-        dt=1e-3,
-        box=(4.0, 4.0),
-        periodic=(False, False),
-        c0=10.0,
-        viscosity=0.0,
-        density_evolution=True,
-        bulk_summation=bulk_summation,
-    )
-    solver = SPHSolver(cfg, np.zeros(len(r), int))
+    solver = _fluid_solver(len(r), dt=1e-3, box=(4.0, 4.0), periodic=(False, False), bulk_summation=bulk_summation)
     state, nbrs = solver.initial_state(r)
     state, nbrs = solver.advance(state, nbrs, 1)
     kernel = QuinticKernel(2, DX)
@@ -284,3 +260,11 @@ def test_bulk_summation_ties_the_density_to_the_particles_inside_and_not_at_the_
     else:
         np.testing.assert_allclose(carried[inside], 1.0, atol=1e-4)
     assert rho_sum[surface].max() < 0.97  # what the surface would have got
+
+
+def _fluid_solver(n: int, **config):
+    """A solver for n fluid particles (no walls) with the continuity equation, c0 10, no viscosity."""
+    from bench.sph.solver import SPHConfig, SPHSolver
+
+    cfg = SPHConfig(dim=2, dx=DX, c0=10.0, viscosity=0.0, density_evolution=True, **config)
+    return SPHSolver(cfg, np.zeros(n, int))
