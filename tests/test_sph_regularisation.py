@@ -268,3 +268,12 @@ def _fluid_solver(n: int, **config):
 
     cfg = SPHConfig(dim=2, dx=DX, c0=10.0, viscosity=0.0, density_evolution=True, **config)
     return SPHSolver(cfg, np.zeros(n, int))
+
+
+@pytest.mark.parametrize("option", [{"density_diffusion": 0.1}, {"bulk_summation": True}])
+def test_the_continuity_options_need_the_continuity_equation(option):
+    from bench.sph.solver import SPHConfig, SPHSolver
+
+    cfg = SPHConfig(dim=2, dx=DX, dt=1e-3, box=(1.0, 1.0), periodic=(True, True), c0=10.0, viscosity=0.0, **option)
+    with pytest.raises(ValueError, match=f"SPHConfig.{next(iter(option))} acts on the continuity density"):
+        SPHSolver(cfg, np.zeros(4, int))

@@ -95,6 +95,12 @@ class SPHSolver:
 
     def __init__(self, config: SPHConfig, tags: np.ndarray, u_prescribed: np.ndarray | None = None):
         self.config = c = config
+        for name in ("density_diffusion", "bulk_summation"):
+            if getattr(c, name) and not c.density_evolution:
+                raise ValueError(
+                    f"SPHConfig.{name} acts on the continuity density, and density_evolution is False; "
+                    f"set density_evolution=True or leave {name} out"
+                )
         self.n = len(tags)
         self.tags = np.asarray(tags)
         self.fluid_np = self.tags == FLUID
