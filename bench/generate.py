@@ -58,7 +58,8 @@ def _save_atomic(path: Path, **arrays) -> None:
 def check_made_as_asked(folder: Path, scene: Scene, options: GenerateOptions) -> None:
     """An existing dataset is reused only if its metadata records the seeds, float width and
     neighbour skin asked for (a dataset made before the skin was recorded is taken as made with
-    any); otherwise the request is refused, naming the difference (reusing it would hand back
+    any), and the solver regularisation the scene asks for at this preset (none recorded: the
+    authors' scheme); otherwise the request is refused, naming the difference (reusing it would hand back
     another ground truth under the asked-for settings)."""
     import json
 
@@ -68,6 +69,9 @@ def check_made_as_asked(folder: Path, scene: Scene, options: GenerateOptions) ->
         return  # not a bench dataset folder: `bench datasets verify` says what is wrong with it
     asked = {"seeds": run_seeds(scene, options), "float64": options.float64, "neighbor_skin": options.neighbor_skin}
     differ = {k: (made[k], v) for k, v in asked.items() if k in made and made[k] != v}
+    scheme = scene.regularisation(options.preset)
+    if (made.get("solver_scheme") or {}) != scheme:
+        differ["solver_scheme"] = (made.get("solver_scheme") or "the authors'", scheme or "the authors'")
     if differ:
         what = ", ".join(f"{k} {old} (asked: {new})" for k, (old, new) in differ.items())
         raise ValueError(
@@ -108,6 +112,8 @@ def generate_scene(scene: Scene, options: GenerateOptions) -> Path:
         "relax_steps": preset.relax_steps,
         "skip_first_n_frames": preset.skip_first_n_frames,
     }
+    if scene.regularisation(options.preset):  # the authors' scheme is not recorded: its metadata stays as it was
+        extra["solver_scheme"] = scene.regularisation(options.preset)
     assemble_dataset(scene, options.preset, runs, tags[mask], folder, extra=extra)
     shutil.rmtree(work, ignore_errors=True)
     return folder

@@ -40,6 +40,8 @@ AXES = "xyz"
 # a preset's keys, in Preset's field order
 PRESET_KEYS = ("cells", "write_every", "trajectories", "frames", "skip_frames", "relax_steps", "rollout_steps")
 PRESET_MINIMUM = {"cells": 1, "write_every": 1, "trajectories": 1, "frames": 2, "skip_frames": 0, "relax_steps": 0}
+# the flow keys a preset may set for itself (`scheme:`): the solver's regularisation, not the physics
+SCHEME_KEYS = ("tensile_correction", "density_diffusion", "particle_shifting", "bulk_summation")
 
 
 class SceneFileError(ValueError):
@@ -118,6 +120,28 @@ def _obstacles(where: str, items: Any, dim: int, tank: tuple[float, ...]) -> tup
                 _fail(where, key, "must have lo < hi on every axis, inside the tank", "fix its corners")
             out.append(("box", lo, hi))
     return tuple(out)
+
+
+def _scheme_value(where: str, key: str, name: str, value: Any) -> float | bool:
+    return _bool(where, key, value) if name == "bulk_summation" else _number(where, key, value, minimum=0)
+
+
+def _check_scheme(where: str, prefix: str, scheme: dict[str, Any], density_evolution: bool) -> None:
+    """The options that act on the carried density need the continuity equation."""
+    if scheme.get("bulk_summation") and not density_evolution:
+        _fail(
+            where,
+            f"{prefix}.bulk_summation",
+            "keeps the continuity density at the free surface, and flow.density_evolution is false",
+            "set flow.density_evolution: true, or leave bulk_summation out (the summation density is used everywhere)",
+        )
+    if scheme.get("density_diffusion") and not density_evolution:
+        _fail(
+            where,
+            f"{prefix}.density_diffusion",
+            "smooths the density the continuity equation carries, and flow.density_evolution is false",
+            "set flow.density_evolution: true, or leave density_diffusion out",
+        )
 
 
 def scene_fields(doc: Any, where: str = "scene file") -> tuple[dict[str, Any], dict[str, dict[str, int]]]:
@@ -213,30 +237,17 @@ def scene_fields(doc: Any, where: str = "scene file") -> tuple[dict[str, Any], d
         "force": force,
         "lid_velocity": lid,
         "free_surface": _bool(where, "flow.free_surface", flow.get("free_surface", False)),
-        "tensile_correction": _number(where, "flow.tensile_correction", flow.get("tensile_correction", 0.0), minimum=0),
-        "density_diffusion": _number(where, "flow.density_diffusion", flow.get("density_diffusion", 0.0), minimum=0),
-        "particle_shifting": _number(where, "flow.particle_shifting", flow.get("particle_shifting", 0.0), minimum=0),
-        "bulk_summation": _bool(where, "flow.bulk_summation", flow.get("bulk_summation", False)),
+        **{
+            k: _scheme_value(where, f"flow.{k}", k, flow.get(k, False if k == "bulk_summation" else 0.0))
+            for k in SCHEME_KEYS
+        },
         "c_ref_factor": _number(where, "flow.c_ref_factor", flow.get("c_ref_factor", 10.0), positive=True),
         "u_max_factor": _number(where, "flow.u_max_factor", flow.get("u_max_factor", 1.0), positive=True),
         "initial_velocity": initial,
         "obstacles": obstacles,
         "force_direction": direction,
     }
-    if fields["bulk_summation"] and not fields["density_evolution"]:
-        _fail(
-            where,
-            "flow.bulk_summation",
-            "keeps the continuity density at the free surface, and flow.density_evolution is false",
-            "set flow.density_evolution: true, or leave bulk_summation out (the summation density is used everywhere)",
-        )
-    if fields["density_diffusion"] and not fields["density_evolution"]:
-        _fail(
-            where,
-            "flow.density_diffusion",
-            "smooths the density the continuity equation carries, and flow.density_evolution is false",
-            "set flow.density_evolution: true, or leave density_diffusion out",
-        )
+    _check_scheme(where, "flow", fields, fields["density_evolution"])
     presets = doc["presets"]
     if not isinstance(presets, dict):
         _fail(where, "presets", f"must be a mapping of preset names, got {presets!r}", "write presets: {tiny: {...}}")
@@ -245,12 +256,24 @@ def scene_fields(doc: Any, where: str = "scene file") -> tuple[dict[str, Any], d
     out = {}
     for preset, block in presets.items():
         key = f"presets.{preset}"
-        block = _mapping(where, key, block, set(PRESET_KEYS))
+        block = _mapping(where, key, block, set(PRESET_KEYS) | {"scheme"})
         missing = [k for k in PRESET_KEYS if k not in block]
         if missing:
             _fail(where, f"{key}.{missing[0]}", "is missing", f"a preset gives {', '.join(PRESET_KEYS)}")
         out[str(preset)] = {k: _integer(where, f"{key}.{k}", block[k], PRESET_MINIMUM.get(k, 1)) for k in PRESET_KEYS}
+        out[str(preset)]["scheme"] = _preset_scheme(where, f"{key}.scheme", block.get("scheme"), fields)
     return fields, out
+
+
+def _preset_scheme(where: str, key: str, block: Any, fields: dict[str, Any]) -> tuple[tuple[str, Any], ...]:
+    """A preset's own regularisation (`scheme: {particle_shifting: 0.5}`), as sorted (key, value)
+    pairs: the flow's value for every key it leaves out."""
+    if block is None:
+        return ()
+    block = _mapping(where, key, block, set(SCHEME_KEYS))
+    scheme = {k: _scheme_value(where, f"{key}.{k}", k, v) for k, v in block.items()}
+    _check_scheme(where, key, scheme, fields["density_evolution"])
+    return tuple(sorted(scheme.items()))
 
 
 def read_scene_doc(path: str | Path) -> Any:

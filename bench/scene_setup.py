@@ -38,10 +38,7 @@ def production_config(scene: Scene, preset: str, **overrides) -> SPHConfig:
         p_bg=scene.p_bg_factor * scene.c0**2,
         density_evolution=scene.density_evolution,
         artificial_alpha=scene.artificial_alpha,
-        tensile_correction=scene.tensile_correction,
-        density_diffusion=scene.density_diffusion,
-        particle_shifting=scene.particle_shifting,
-        bulk_summation=scene.bulk_summation,
+        **scene.solver_scheme(preset),
         force=scene.force_fn(xp=jnp),
     )
     config = dataclasses.replace(config, **overrides)

@@ -24,7 +24,7 @@ from typing import Any, Callable
 import numpy as np
 
 from bench.particle_types import FLUID, KINEMATIC_TYPES, MOVING_WALL, PAD, RIGID_BODY, SOLID_WALL  # noqa: F401 (re-exported)
-from bench.scene_file import SceneFileError, read_scene_doc, scene_fields
+from bench.scene_file import SCHEME_KEYS, SceneFileError, read_scene_doc, scene_fields
 from bench.sph.timestep import TimeStepLimits, time_step_limits
 
 PRESETS = ("tiny", "cpu", "verdict", "paper")
@@ -49,6 +49,9 @@ class Preset:
     skip_first_n_frames: int  # warm-up frames dropped before storing (RPF, LDC)
     relax_steps: int  # steps of the transport-velocity relaxation of the initial lattice
     n_rollout_steps: int  # the evaluation horizon at this scale (paper: 400/120/55/395)
+    # the solver's regularisation at this scale where it differs from the scene's flow, as sorted
+    # (field, value) pairs of bench.scene_file.SCHEME_KEYS; () keeps the flow's
+    scheme: tuple[tuple[str, Any], ...] = ()
 
 
 @dataclass(frozen=True)
@@ -129,6 +132,18 @@ class Scene:
         if preset not in self.presets:
             raise ValueError(f"unknown preset {preset!r} for scene {self.name}; choose one of {PRESETS}")
         return self.presets[preset]
+
+    def solver_scheme(self, preset: str) -> dict[str, Any]:
+        """The SPH scheme's regularisation options (bench.scene_file.SCHEME_KEYS) at `preset`: the
+        flow's, with what the preset sets for itself."""
+        scheme = {k: getattr(self, k) for k in SCHEME_KEYS}
+        scheme.update(self.preset(preset).scheme)
+        return scheme
+
+    def regularisation(self, preset: str) -> dict[str, Any]:
+        """The regularisation options that are on at `preset` ({}: the authors' scheme); a dataset's
+        metadata records them (bench.generate)."""
+        return {k: v for k, v in self.solver_scheme(preset).items() if v}
 
     def dx(self, preset: str) -> float:
         return self.reference_length / self.preset(preset).cells

@@ -111,3 +111,27 @@ def test_an_existing_dataset_made_otherwise_is_refused_not_returned(tmp_path):
     assert generate_scene(scene, made) == folder
     with pytest.raises(ValueError, match=r"neighbor_skin 0.5 \(asked: 1.0\)"):
         generate_scene(scene, dataclasses.replace(made, neighbor_skin=1.0))
+
+
+def test_a_presets_own_regularisation_is_recorded_and_a_dataset_made_without_it_refused(tmp_path):
+    """A preset's `scheme:` (the verdict DAM's shifting and bulk summation) is what its dataset is
+    made with; the metadata records it, and a folder made with the authors' scheme (nothing
+    recorded) is not handed back for it."""
+    import json
+
+    scene = small("dam2d", 3, n_frames=4)
+    scheme = (("bulk_summation", True), ("particle_shifting", 0.5))
+    scene = dataclasses.replace(scene, presets={"tiny": dataclasses.replace(scene.preset("tiny"), scheme=scheme)})
+    folder = generate_scene(scene, options(tmp_path, "regularised"))
+    assert load_metadata(folder)["bench"]["solver_scheme"] == {"bulk_summation": True, "particle_shifting": 0.5}
+    assert generate_scene(scene, options(tmp_path, "regularised")) == folder  # asked as made: reused
+
+    meta = json.loads((folder / "metadata.json").read_text())
+    del meta["bench"]["solver_scheme"]  # as the authors' scheme writes it
+    (folder / "metadata.json").write_text(json.dumps(meta))
+    with pytest.raises(
+        ValueError, match=r"solver_scheme the authors' \(asked: \{'particle_shifting': 0.5, 'bulk_summation': True\}\)"
+    ):
+        generate_scene(scene, options(tmp_path, "regularised"))
+    authors = small("dam2d", 3, n_frames=4)
+    assert generate_scene(authors, options(tmp_path, "regularised")) == folder  # and it is the authors' one

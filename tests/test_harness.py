@@ -1088,3 +1088,21 @@ def test_a_scene_relaxed_against_completed_walls_tunes_and_evaluates_that_way_an
     assert "walls" not in table3({"tune_models": ["gns"], "tuning": rows}).header
     with pytest.raises(ValueError, match=r"relax_complete_walls: \['tgv2d'\] have no walls"):
         _walled_scene_names({"relax_complete_walls": ["tgv2d"]}, "relax_complete_walls", "spec")
+
+
+def test_a_generate_task_carries_the_presets_regularisation_in_its_key(tmp_path):
+    """The verdict DAM's shifting and bulk summation key its generation: a run store that holds
+    the authors'-scheme generation of the same scene and preset does not count it as done."""
+    from bench.harness.pipeline import Pipeline
+
+    def task(preset):
+        return Pipeline(
+            load_benchmark_spec(preset, scenes=["dam2d"]), tmp_path / "runs", tmp_path / "data"
+        ).generate_task("dam2d")
+
+    verdict, cpu = task("verdict"), task("cpu")
+    assert verdict["config"]["solver_scheme"] == {"particle_shifting": 0.5, "bulk_summation": True}
+    assert "solver_scheme" not in cpu["config"]  # the authors' scheme keys as it did
+    unregularised = dict(verdict["config"])
+    del unregularised["solver_scheme"]
+    assert run_key(verdict["config"]) == verdict["key"] != run_key(unregularised)

@@ -215,3 +215,42 @@ def test_the_channel_dataset_carries_its_scene(channel_chain):
     assert out.returncode == 0, out.stdout + out.stderr
     for check in ("mass", "finite, inside the domain", "density band", "outside the obstacles"):
         assert f"[PASS] {check}" in out.stdout, out.stdout
+
+
+def test_a_preset_sets_its_own_regularisation_and_the_others_keep_the_flows():
+    from bench.scene_setup import production_config
+
+    doc = _doc(**{"flow.density_evolution": True, "name": "cavityscheme"})
+    doc["presets"]["tiny"]["scheme"] = {"particle_shifting": 0.5, "bulk_summation": True}
+    scene = scene_from_definition(doc, "my.yaml")
+    tiny, cpu = production_config(scene, "tiny"), production_config(scene, "cpu")
+    assert (tiny.particle_shifting, tiny.bulk_summation) == (0.5, True)
+    assert (cpu.particle_shifting, cpu.bulk_summation) == (0.0, False)
+    assert scene.regularisation("tiny") == {"particle_shifting": 0.5, "bulk_summation": True}
+    assert scene.regularisation("cpu") == {}
+    # built in: the verdict DAM alone departs from the authors' scheme
+    regularised = {(n, p) for n in BUILTIN_SCENES for p in SCENES[n].presets if SCENES[n].regularisation(p)}
+    assert regularised == {("dam2d", "verdict")}
+    assert SCENES["dam2d"].regularisation("verdict") == {"particle_shifting": 0.5, "bulk_summation": True}
+
+
+@pytest.mark.parametrize(
+    "scheme, density_evolution, message",
+    [
+        (
+            {"viscosity": 0.1},
+            True,
+            r"presets.tiny.scheme.viscosity is not a key of the format; use one of bulk_summation",
+        ),
+        ({"particle_shifting": -0.5}, True, "presets.tiny.scheme.particle_shifting must be >= 0, got -0.5"),
+        ({"bulk_summation": "yes"}, True, "presets.tiny.scheme.bulk_summation must be"),
+        ({"bulk_summation": True}, False, "presets.tiny.scheme.bulk_summation keeps the continuity density"),
+        ({"density_diffusion": 0.1}, False, "presets.tiny.scheme.density_diffusion smooths the density"),
+        ([0.5], True, "presets.tiny.scheme must be a mapping"),
+    ],
+)
+def test_a_bad_preset_scheme_names_the_key_and_the_fix(scheme, density_evolution, message):
+    doc = _doc(**{"flow.density_evolution": density_evolution})
+    doc["presets"]["tiny"]["scheme"] = scheme
+    with pytest.raises(SceneFileError, match=message):
+        scene_from_definition(doc, "my.yaml")

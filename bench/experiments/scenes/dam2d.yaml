@@ -31,6 +31,10 @@ presets:
   # 8 seeds = 4 train, 2 valid, 2 test: with one validation run the checkpoint selection's
   # survival said little about the test's (benchmarks/learning_curve.py --test-probe)
   cpu: {cells: 25, write_every: 50, trajectories: 8, frames: 201, skip_frames: 0, relax_steps: 1000, rollout_steps: 195}
-  # verdict: cpu's resolution at the paper's horizon, 4 test trajectories (docs/verdict.md)
-  verdict: {cells: 25, write_every: 50, trajectories: 16, frames: 401, skip_frames: 0, relax_steps: 1000, rollout_steps: 395}
+  # verdict: cpu's resolution at the paper's horizon, 4 test trajectories (docs/verdict.md). Over
+  # 400 frames the authors' scheme leaves the weakly compressible band from frame 218 (fluid
+  # paired, and sparser than its carried density); particle shifting with the bulk's summation
+  # density keeps it in the band with the same dam-break front (docs/findings.md)
+  verdict: {cells: 25, write_every: 50, trajectories: 16, frames: 401, skip_frames: 0, relax_steps: 1000, rollout_steps: 395,
+            scheme: {particle_shifting: 0.5, bulk_summation: true}}
   tiny: {cells: 10, write_every: 20, trajectories: 4, frames: 61, skip_frames: 0, relax_steps: 200, rollout_steps: 20}
