@@ -7,7 +7,10 @@ is not. No dataset is written; a run that fails says where.
     python benchmarks/sph_truth_probe.py dam2d --preset verdict --seed 0 --frames 400 \
         --set particle_shifting=1.0 [--set density_diffusion=0.1] [--json out.json]
 
-`--set FIELD=VALUE` changes one SPHConfig field (bench/sph/solver.py). docs/findings.md ("The DAM
+`--set FIELD=VALUE` changes one SPHConfig field (bench/sph/solver.py) of the preset's
+configuration, which holds the preset's own regularisation (the verdict DAM: particle shifting 0.5
+and bulk summation); `--set particle_shifting=0 --set bulk_summation=0` is the authors' scheme there.
+docs/findings.md ("The DAM
 ground truth: tensile correction, particle shifting, density diffusion") has its tables.
 """
 
