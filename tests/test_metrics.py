@@ -269,3 +269,41 @@ def test_aggregation_time_mean_then_quantiles_and_divergence_count():
     curves = per_step_curves([a, b], "mse")
     np.testing.assert_array_equal(curves["count"], [2, 2, 1, 1])
     np.testing.assert_allclose(curves["mean"], [2.0, 3.0, 1.0, 1.0])
+
+
+class _ScriptedSimulator:
+    """A stand-in for bench.case.simulator.Simulator whose rollout returns given frames."""
+
+    def __init__(self, frames, diverged_at=None, diverged_how=None):
+        self.frames, self.diverged_at, self.diverged_how = frames, diverged_at, diverged_how
+
+    def rollout(self, traj, ptype, n_steps, relax):
+        from bench.case.simulator import RolloutResult
+
+        zeros = np.zeros(n_steps)
+        return RolloutResult(self.frames, zeros, zeros, self.diverged_at, 0, self.diverged_how)
+
+
+def test_the_horizon_probe_says_how_a_rollout_diverged_energy_where_only_the_metrics_saw_it():
+    from bench.horizon import HorizonProbe
+
+    isl, n_steps = 2, 6
+    x = lattice()
+    rng = np.random.default_rng(3)
+    frames = np.stack([np.mod(x + 0.002 * k + rng.normal(0, 0.0005, x.shape), 1.0) for k in range(isl + n_steps)])
+    ptype = np.zeros(len(x), int)
+    probe = HorizonProbe(metadata(), [(np.transpose(frames, (1, 0, 2)), ptype)], isl, n_steps)
+    truth = frames[isl:]
+
+    (exact,) = probe.outcomes(_ScriptedSimulator(truth))
+    assert exact.held and exact.diverged_how is None and exact.mse == 0.0 < exact.still_mse
+
+    hot = truth.copy()  # 100x the kinetic energy from step 4 on: the rollout itself saw nothing
+    hot[4:] = np.mod(hot[3] + 0.3 * rng.normal(size=x.shape), 1.0)
+    (energy,) = probe.outcomes(_ScriptedSimulator(hot))
+    assert energy.diverged_at is not None and energy.diverged_how == "energy" and not energy.held
+
+    crossed = truth.copy()  # the rollout stopped where fluid crossed a wall: its own word is kept
+    crossed[3:] = np.nan
+    (walls,) = probe.outcomes(_ScriptedSimulator(crossed, diverged_at=3, diverged_how="x+"))
+    assert walls.diverged_at == 3 and walls.diverged_how == "x+" and not walls.held
