@@ -91,6 +91,12 @@ def cmd_scenes(args: argparse.Namespace) -> int:
                 f"{s.dt(p):<9.3g} {pr.write_every:<6d} {pr.n_trajectories:<6d} {pr.n_frames:<7d} "
                 f"{pr.skip_first_n_frames:<5d} {pr.n_rollout_steps}"
             )
+    regularised = [(s, p) for s in SCENES.values() for p in presets if p in s.presets and s.regularisation(p)]
+    if regularised:
+        print()
+        print("made with a regularisation of the authors' SPH scheme (docs/scenes.md):")
+        for s, p in regularised:
+            print(f"  {s.name} {p}: " + ", ".join(f"{k} {v}" for k, v in s.regularisation(p).items()))
     return 0
 
 

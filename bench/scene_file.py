@@ -144,7 +144,7 @@ def _check_scheme(where: str, prefix: str, scheme: dict[str, Any], density_evolu
         )
 
 
-def scene_fields(doc: Any, where: str = "scene file") -> tuple[dict[str, Any], dict[str, dict[str, int]]]:
+def scene_fields(doc: Any, where: str = "scene file") -> tuple[dict[str, Any], dict[str, dict[str, Any]]]:
     """The checked fields of a `Scene` (without its presets) and each preset's `Preset` fields."""
     doc = _mapping(where, "the file", doc, TOP_KEYS) if isinstance(doc, dict) else doc
     if not isinstance(doc, dict):

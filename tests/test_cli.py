@@ -31,6 +31,9 @@ def test_scenes_lists_all_seven_with_needs(capsys):
     assert "--z" in ldc3d and ldc3d.split()[4:6] == ["yes", "yes"]
     dam = next(line for line in lines if line.split()[:2] == ["dam2d", "paper"])
     assert "5740 (5000+740)" in dam and "5.486x2.12" in dam
+    assert "regularisation" not in out  # the paper preset is the authors' scheme throughout
+    main(["scenes", "--preset", "verdict"])
+    assert "  dam2d verdict: particle_shifting 0.5, bulk_summation True" in capsys.readouterr().out.splitlines()
 
 
 def test_plan_marks_what_is_done_and_run_all_refuses_a_bad_executor(capsys, tmp_path):
