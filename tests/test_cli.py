@@ -31,7 +31,8 @@ def test_scenes_lists_all_seven_with_needs(capsys):
     assert "--z" in ldc3d and ldc3d.split()[4:6] == ["yes", "yes"]
     dam = next(line for line in lines if line.split()[:2] == ["dam2d", "paper"])
     assert "5740 (5000+740)" in dam and "5.486x2.12" in dam
-    assert "regularisation" not in out  # the paper preset is the authors' scheme throughout
+    regularised = {line.split()[0] for line in lines if line.startswith("  ")}  # scene files of other tests may be
+    assert not regularised & set(BUILTIN_SCENES)  # the built-in paper presets are the authors' scheme throughout
     main(["scenes", "--preset", "verdict"])
     assert "  dam2d verdict: particle_shifting 0.5, bulk_summation True" in capsys.readouterr().out.splitlines()
 
