@@ -166,8 +166,10 @@ def evaluate_split(
         res = sim.rollout(traj, ptype, n_steps, relax, walls_first=walls_first)
         truth = np.swapaxes(traj[:, sim.isl : sim.isl + n_steps], 0, 1)
         ev.trajectories.append(mc.trajectory(res.positions, truth, ptype, res.diverged_at))
-        ev.model_s.append(res.model_s)
-        ev.relax_s.append(res.relax_s)
+        # a diverged rollout stops: the steps it never ran are not times of zero
+        ran = n_steps if res.diverged_at is None else res.diverged_at + 1
+        ev.model_s.append(res.model_s[:ran])
+        ev.relax_s.append(res.relax_s[:ran])
         if keep_positions:
             ev.positions.append(res.positions.astype(np.float32))
             ev.truths.append(truth.astype(np.float32))

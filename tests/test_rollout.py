@@ -214,3 +214,29 @@ def test_carry_displacement_moves_every_frame_and_keeps_the_velocities_across_a_
         np.testing.assert_allclose(
             disp(moved[:, k + 1], moved[:, k]), disp(window[:, k + 1], window[:, k]), rtol=0, atol=1e-12
         )
+
+
+def test_a_diverged_rollouts_step_times_are_the_steps_it_ran(make_dataset, monkeypatch):
+    # the simulator stops at the step a rollout diverges; the steps after it were never run, and
+    # counted as times of zero they made the median step time of a rollout diverged before half its
+    # horizon read 0.00 ms (and Table 4 lose the row)
+    import dataclasses
+
+    from bench.evaluate import evaluate_split
+
+    folder, _, _ = make_dataset("ldc2d", n_runs=3, n_frames=20)
+    sim, _ = simulator(folder)
+    n_steps, stop = 8, 2
+    real = sim.rollout
+
+    def stopped_at_the_third_step(traj, ptype, n, relax, **kw):
+        res = real(traj, ptype, n, relax, **kw)
+        positions, model_s = res.positions.copy(), res.model_s.copy()
+        positions[stop:], model_s[stop + 1 :] = np.nan, 0.0  # as the simulator leaves a rollout it stopped
+        return dataclasses.replace(res, positions=positions, model_s=model_s, diverged_at=stop, diverged_how="x+")
+
+    monkeypatch.setattr(sim, "rollout", stopped_at_the_third_step)
+    ev = evaluate_split(sim, folder, "test", n_steps=n_steps, metric_config=MetricConfig(stride=4, metrics=("mse",)))
+    assert ev.model_s and all(len(ms) == stop + 1 and (ms > 0).all() for ms in ev.model_s)
+    assert ev.summary()["timing"]["model_s_per_step_median"] > 0
+    assert all(t["diverged_step"] == stop + 1 for t in ev.summary()["trajectories"])
