@@ -112,8 +112,9 @@ def generate_scene(scene: Scene, options: GenerateOptions) -> Path:
         "relax_steps": preset.relax_steps,
         "skip_first_n_frames": preset.skip_first_n_frames,
     }
-    if scene.regularisation(options.preset):  # the authors' scheme is not recorded: its metadata stays as it was
-        extra["solver_scheme"] = scene.regularisation(options.preset)
+    scheme = scene.regularisation(options.preset)
+    if scheme:  # the authors' scheme is not recorded: its metadata stays as it was
+        extra["solver_scheme"] = scheme
     assemble_dataset(scene, options.preset, runs, tags[mask], folder, extra=extra)
     shutil.rmtree(work, ignore_errors=True)
     return folder

@@ -9,7 +9,7 @@ import pytest
 jax.config.update("jax_enable_x64", True)
 
 from bench.sph.density import density_diffusion_rate  # noqa: E402
-from bench.sph.free_surface import SURFACE_DIVERGENCE_GAP  # noqa: E402
+from bench.sph.free_surface import SURFACE_DIVERGENCE_GAP, surface_and_near  # noqa: E402
 from bench.sph.kernel import QuinticKernel  # noqa: E402
 from bench.sph.pairs import pair_geometry  # noqa: E402
 from bench.sph.shifting import MAX_SHIFT, shifting_displacement  # noqa: E402
@@ -73,6 +73,7 @@ def _shift(r, u, walls=None, coefficient=1.0, dt=1e-3):
     pairs = _full_pairs(r, kernel.cutoff)
     w, dw = kernel.w(pairs.d), kernel.grad_w(pairs.d)
     fluid = jnp.ones(len(r), bool) if walls is None else jnp.asarray(~walls)
+    surface, near = surface_and_near(jnp.ones(len(r)), dw, pairs, fluid, DX**2, 2, len(r))
     return np.asarray(
         shifting_displacement(
             jnp.ones(len(r)),
@@ -81,6 +82,7 @@ def _shift(r, u, walls=None, coefficient=1.0, dt=1e-3):
             dw,
             pairs,
             fluid,
+            surface | near,
             DX**2,
             DX,
             dt,
@@ -234,7 +236,6 @@ def test_bulk_summation_ties_the_density_to_the_particles_inside_and_not_at_the_
     summation density of their neighbours instead, and those at and near the surface keep the
     carried one (their summation density is low by the cut-off support)."""
     from bench.sph.density import summation_density
-    from bench.sph.free_surface import surface_and_near
 
     r = _lattice(20, 16) + np.random.default_rng(4).normal(0, 0.05 * DX, (320, 2)) + 1.0
     solver = _fluid_solver(len(r), dt=1e-3, box=(4.0, 4.0), periodic=(False, False), bulk_summation=bulk_summation)

@@ -109,8 +109,8 @@ class Pipeline:
         config: dict[str, Any] = {"scene": scene, "preset": self.spec.preset}
         if not SCENES[scene].is_builtin:  # a scene from a file: its definition, for the worker and the key
             config["scene_definition"] = SCENES[scene].definition
-        elif SCENES[scene].regularisation(self.spec.preset):  # a built-in preset's own regularisation
-            config["solver_scheme"] = SCENES[scene].regularisation(self.spec.preset)
+        elif scheme := SCENES[scene].regularisation(self.spec.preset):  # a built-in preset's own regularisation
+            config["solver_scheme"] = scheme
         return make_task("generate", config, data_dir=self.data_dir)
 
     def seeds(self, scene: str, model: str, variant: str) -> tuple[int, ...]:

@@ -27,7 +27,6 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from bench.sph.free_surface import surface_and_near
 from bench.sph.pairs import Pairs, sum_directed
 
 ANTI_CLUMPING = 0.2  # Sun et al. 2017's R
@@ -41,6 +40,7 @@ def shifting_displacement(
     dw_ij: jax.Array,
     pairs: Pairs,
     fluid: jax.Array,
+    at_surface: jax.Array,
     mass: float,
     h: float,
     dt: float,
@@ -48,7 +48,8 @@ def shifting_displacement(
     w_dx: float,
     n: int,
 ) -> jax.Array:
-    """dr (N, dim) for every particle: zero on walls, along the surface at and near a free surface."""
+    """dr (N, dim) for every particle: zero on walls, along the surface where `at_surface` (at or
+    near a free surface: bench.sph.free_surface.surface_and_near)."""
     i, j = jnp.minimum(pairs.i, n - 1), jnp.minimum(pairs.j, n - 1)
     vol = mass / rho
     grad_w = (dw_ij * pairs.inv_d)[:, None] * pairs.r_ij
@@ -62,11 +63,10 @@ def shifting_displacement(
     dr = -(coefficient * h * dt * speed)[:, None] * grad_c
     # at and near a free surface grad C is mostly the cut-off support (it points into the fluid):
     # only the shift's part along the surface is kept
-    surface, near = surface_and_near(rho, dw_ij, pairs, fluid, mass, u.shape[-1], n)
     normal = gradient(jnp.ones_like(w_ij))
     normal = normal / jnp.maximum(jnp.sqrt(jnp.sum(normal * normal, axis=-1)), 1e-12)[:, None]
     tangential = dr - jnp.sum(dr * normal, axis=-1)[:, None] * normal
-    dr = jnp.where((near | surface)[:, None], tangential, dr)
+    dr = jnp.where(at_surface[:, None], tangential, dr)
     size = jnp.sqrt(jnp.sum(dr * dr, axis=-1))
     cap = MAX_SHIFT * h
     dr = dr * jnp.where(size > cap, cap / jnp.where(size > 0, size, 1.0), 1.0)[:, None]

@@ -152,9 +152,23 @@ class SPHSolver:
         dw = jnp.where(pairs.valid, kernel.grad_w(pairs.d), 0.0)
         g = c.force(r) if c.force is not None else None
         dr = jnp.zeros_like(r)
+        if c.particle_shifting or c.bulk_summation:  # both need the free-surface test: once per step
+            surface, near = surface_and_near(rho_prev, dw, pairs, self.fluid, c.mass, c.dim, n)
         if c.particle_shifting:
             dr = shifting_displacement(
-                rho_prev, u, w, dw, pairs, self.fluid, c.mass, kernel.h, dt, c.particle_shifting, self.w_dx, n
+                rho_prev,
+                u,
+                w,
+                dw,
+                pairs,
+                self.fluid,
+                surface | near,
+                c.mass,
+                kernel.h,
+                dt,
+                c.particle_shifting,
+                self.w_dx,
+                n,
             )
         if c.density_evolution:
             rate = continuity_density_rate(rho_prev, u, dw, pairs, c.mass, n)
@@ -168,7 +182,6 @@ class SPHSolver:
                 # linear in the displacement, so the density follows the compression it makes
                 rho = rho + continuity_density_rate(rho_prev, dr, dw, pairs, c.mass, n)
             if c.bulk_summation:
-                surface, near = surface_and_near(rho_prev, dw, pairs, self.fluid, c.mass, c.dim, n)
                 full = self.fluid & ~surface & ~near
                 rho = jnp.where(full, summation_density(w, pairs, c.mass, n, self.w_self), rho)
         else:
