@@ -348,13 +348,20 @@ def cmd_rollout(args: argparse.Namespace) -> int:
         raise CommandError(f"--loops {args.loops}: give at most {MAX_LOOPS} loops per step (the paper uses 1-5)")
     if args.no_momentum and args.loops == 0:
         raise CommandError("--no-momentum needs a relaxation: give --loops >= 1 and --alpha")
+    if args.momentum is not None:
+        if args.no_momentum:
+            raise CommandError("give --no-momentum or --momentum F, not both (--no-momentum is --momentum 0)")
+        if not 0 <= args.momentum <= 1:
+            raise CommandError(f"--momentum {args.momentum:g}: give a fraction in [0, 1] (1: the authors')")
+        if args.loops == 0:
+            raise CommandError("--momentum needs a relaxation: give --loops >= 1 and --alpha")
     if args.complete_walls and args.loops == 0:
         raise CommandError("--complete-walls needs a relaxation: give --loops >= 1 and --alpha")
     relax = RelaxParams(
         loops=args.loops,
         alpha=args.alpha,
         beta=args.beta,
-        momentum=not args.no_momentum,
+        momentum=args.momentum if args.momentum is not None else not args.no_momentum,
         complete_walls=args.complete_walls,
     )
     _check_writable(args.out)
@@ -635,20 +642,32 @@ def cmd_stability(args: argparse.Namespace) -> int:
 
 
 def _relax_settings(text: str) -> list:
-    """--settings "3:0.03,1:0.005:0.2,3:0.03:nm,3:0.03:cw" -> RelaxParams(loops, alpha[, beta]) each,
-    trailing flags ":nm" for the relaxation without momentum and ":cw" for the tank's walls
-    completed (in either order); 0 loops: none."""
+    """--settings "3:0.03,1:0.005:0.2,3:0.03:nm,3:0.03:m0.5,3:0.03:cw" -> RelaxParams(loops, alpha[, beta])
+    each, trailing flags ":nm" for the relaxation without momentum, ":mF" for the fraction F of the
+    displacement carried into velocity and ":cw" for the tank's walls completed (in any order); 0
+    loops: none."""
     from bench.relax import RelaxParams
 
     out = []
     for item in text.split(","):
         parts = item.strip().split(":")
-        flags = set()
-        while parts and parts[-1] in ("nm", "cw") and parts[-1] not in flags:
-            flags.add(parts.pop())
-        momentum, complete_walls = "nm" not in flags, "cw" in flags
+        flags, momentum = set(), True
+        while len(parts) > 2 and (parts[-1] in ("nm", "cw") or parts[-1][:1] == "m"):
+            flag = parts.pop()
+            kind = "cw" if flag == "cw" else "m"
+            if kind in flags:
+                momentum = -1.0  # a flag given twice, or both :nm and :mF: refused below
+            elif flag == "nm":
+                momentum = False
+            elif kind == "m":
+                try:
+                    momentum = float(flag[1:])
+                except ValueError:
+                    momentum = -1.0
+            flags.add(kind)
+        complete_walls = "cw" in flags
         try:
-            if len(parts) not in (2, 3):
+            if len(parts) not in (2, 3) or not 0 <= float(momentum) <= 1:
                 raise ValueError
             loops, alpha, beta = int(parts[0]), float(parts[1]), float(parts[2]) if len(parts) == 3 else 0.0
             if not (0 <= loops <= MAX_LOOPS and alpha >= 0 and beta >= 0) or (loops == 0 and flags):
@@ -656,8 +675,9 @@ def _relax_settings(text: str) -> list:
         except ValueError:
             raise CommandError(
                 f"--settings {item!r}: give loops:alpha or loops:alpha:beta (loops 0-{MAX_LOOPS}, alpha, beta >= 0), "
-                "with :nm at the end for the relaxation without momentum and :cw for the tank's walls completed, "
-                "comma-separated, e.g. 3:0.03,3:0.03:nm,3:0.03:cw"
+                "with :nm at the end for the relaxation without momentum, :mF for the fraction F in [0, 1] of the "
+                "displacement carried into velocity (one of the two) and :cw for the tank's walls completed, "
+                "comma-separated, e.g. 3:0.03,3:0.03:nm,3:0.03:m0.5,3:0.03:cw"
             ) from None
         out.append(RelaxParams(loops, alpha, beta, momentum, complete_walls) if loops else RelaxParams())
     return out
@@ -957,6 +977,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="relax without momentum: the displacement moves the input window and does not become velocity",
     )
     p.add_argument(
+        "--momentum",
+        type=float,
+        metavar="F",
+        help="the fraction F in [0, 1] of the relaxation's displacement that becomes velocity (default 1, the "
+        "authors'; 0 is --no-momentum): the input window moves by the rest",
+    )
+    p.add_argument(
         "--complete-walls",
         action="store_true",
         help="relax against the tank's walls rebuilt to the solver's layers (the dataset stores one)",
@@ -1100,8 +1127,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--settings",
         default="0:0,3:0.03",
-        help="loops:alpha[:beta][:nm][:cw] (nm: without momentum; cw: the tank's walls completed to the "
-        "solver's layers), comma-separated (default: none and 3:0.03)",
+        help="loops:alpha[:beta][:nm|:mF][:cw] (nm: without momentum; mF: the fraction F of the displacement "
+        "carried into velocity; cw: the tank's walls completed to the solver's layers), comma-separated "
+        "(default: none and 3:0.03)",
     )
     p.add_argument("--split", default="test", choices=("train", "valid", "test"))
     p.add_argument("--n-trajs", type=int, default=1, help="trajectories of the split (default 1)")

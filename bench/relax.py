@@ -68,10 +68,12 @@ class RelaxationConfigError(ValueError):
 class RelaxParams:
     """(loops, alpha, beta) of one relaxed rollout. loops = 0 (and alpha = beta = 0) is no relaxation.
 
-    momentum: the relaxation's displacement becomes velocity, as in the authors' code (the next
-    step's velocities are differences of the stored, relaxed, positions). False moves the whole
-    input window by the displacement instead, so the relaxation corrects positions and leaves the
-    window's velocities as the model made them (`Relaxation.carry_displacement`).
+    momentum: the fraction of the relaxation's displacement that becomes velocity. True (1) is the
+    authors' code: the next step's velocities are differences of the stored, relaxed, positions.
+    False (0) moves the whole input window by the displacement instead, so the relaxation corrects
+    positions and leaves the window's velocities as the model made them
+    (`Relaxation.carry_displacement`). A number f between moves the window by (1 - f) of it: the
+    velocities take f of the displacement.
 
     complete_walls: relax against the tank's walls rebuilt to the solver's layers (module docstring);
     False relaxes against the dataset's one stored layer, as the authors' code does."""
@@ -79,7 +81,7 @@ class RelaxParams:
     loops: int = 0
     alpha: float = 0.0
     beta: float = 0.0
-    momentum: bool = True
+    momentum: bool | float = True
     complete_walls: bool = False
 
     def __post_init__(self):
@@ -100,10 +102,16 @@ class RelaxParams:
             )
         if self.loops > 0 and self.alpha == 0:
             raise RelaxationConfigError(f"loops={self.loops} with alpha=0 moves nothing: give alpha > 0 or loops=0")
-        if not isinstance(self.momentum, (bool, np.bool_)):
-            raise RelaxationConfigError(f"relaxation momentum must be true or false, got {self.momentum!r}")
-        if not self.momentum and not self.enabled:
-            raise RelaxationConfigError("momentum=False given with loops=0: there is no relaxation to keep out of it")
+        m = self.momentum
+        if not (isinstance(m, (bool, np.bool_)) or (isinstance(m, numbers.Real) and math.isfinite(m) and 0 <= m <= 1)):
+            raise RelaxationConfigError(
+                f"relaxation momentum must be true, false or a fraction in [0, 1] (the part of the displacement "
+                f"that becomes velocity), got {m!r}"
+            )
+        if self.carried < 1 and not self.enabled:
+            raise RelaxationConfigError(
+                f"momentum={m!r} given with loops=0: there is no relaxation to keep out of the velocities"
+            )
         if not isinstance(self.complete_walls, (bool, np.bool_)):
             raise RelaxationConfigError(f"relaxation complete_walls must be true or false, got {self.complete_walls!r}")
         if self.complete_walls and not self.enabled:
@@ -119,19 +127,26 @@ class RelaxParams:
     def viscous(self) -> bool:
         return self.beta > 0
 
+    @property
+    def carried(self) -> float:
+        """The fraction of the displacement that becomes velocity (1: the authors' code)."""
+        return float(self.momentum)
+
     def label(self) -> str:
         if not self.enabled:
             return "none"
         s = f"l{self.loops}_a{self.alpha:g}"
         s += f"_b{self.beta:g}" if self.beta else ""
-        return s + ("" if self.momentum else "_nm") + ("_cw" if self.complete_walls else "")
+        c = self.carried
+        momentum = "" if c == 1 else "_nm" if c == 0 else f"_m{c:g}"
+        return s + momentum + ("_cw" if self.complete_walls else "")
 
     def as_dict(self) -> dict[str, Any]:
         """loops, alpha, beta, and momentum / complete_walls only where they differ from the
         authors' behaviour: the run keys and records of the default do not name them."""
         d: dict[str, Any] = {"loops": self.loops, "alpha": self.alpha, "beta": self.beta}
-        if not self.momentum:
-            d["momentum"] = False
+        if self.carried < 1:
+            d["momentum"] = False if self.carried == 0 else self.carried
         if self.complete_walls:
             d["complete_walls"] = True
         return d
@@ -279,13 +294,16 @@ class Relaxation:
         r_hat = r_hat[: self.n_own]
         return jnp.where(self.fluid_own[:, None], g.from_dx(r_hat).astype(r.dtype), r), nbrs
 
-    def carry_displacement(self, window: jax.Array, before: jax.Array, after: jax.Array) -> jax.Array:
-        """The input window (N, T, dim) with every frame of each fluid particle moved by its
-        relaxation displacement `after - before` (minimum image on periodic axes): the window's
-        finite-difference velocities stay what they were, so appending `after` gives the velocity
-        the model predicted (relaxation without momentum). Walls are returned bit for bit."""
+    def carry_displacement(
+        self, window: jax.Array, before: jax.Array, after: jax.Array, moved: jax.Array | float = 1.0
+    ) -> jax.Array:
+        """The input window (N, T, dim) with every frame of each fluid particle moved by `moved` x its
+        relaxation displacement `after - before` (minimum image on periodic axes). With moved = 1 the
+        window's finite-difference velocities stay what they were, so appending `after` gives the
+        velocity the model predicted (relaxation without momentum); with moved = 1 - f the velocity
+        takes the fraction f of the displacement. Walls are returned bit for bit."""
         g = self.geometry
-        d = self.displacement(g.to_dx(after), g.to_dx(before))
+        d = moved * self.displacement(g.to_dx(after), g.to_dx(before))
         moved = g.from_dx(self.shift(g.to_dx(window), d[:, None, :]))
         return jnp.where(self.fluid_own[:, None, None], moved.astype(window.dtype), window)
 

@@ -131,6 +131,9 @@ def test_rollout_of_a_checkpoint_on_another_scene_is_refused(trained, capsys):
         (["--loops", "0", "--alpha", "0.01"], "loops=0"),
         (["--loops", "1", "--alpha", "-0.1"], "alpha"),
         (["--no-momentum"], "--no-momentum needs a relaxation"),
+        (["--momentum", "0.5"], "--momentum needs a relaxation"),
+        (["--loops", "1", "--alpha", "0.01", "--momentum", "1.5"], "give a fraction in [0, 1]"),
+        (["--loops", "1", "--alpha", "0.01", "--momentum", "0.5", "--no-momentum"], "not both"),
     ],
 )
 def test_rollout_bad_relaxation_parameters(trained, capsys, argv, match):

@@ -8,7 +8,7 @@ import pytest
 from bench.case.simulator import OracleModel, Simulator, oracle_params_for_step
 from bench.data.h5format import read_split
 from bench.metrics.rollout_metrics import MetricComputer, MetricConfig
-from bench.relax import RelaxParams
+from bench.relax import RelaxationConfigError, RelaxParams
 from bench.scenes import FLUID
 from bench.train.config import TrainConfig
 from bench.train.trainer import Trainer
@@ -162,10 +162,12 @@ def test_an_evaluation_reports_the_mse_of_standing_still_on_its_chunks(make_data
 
 
 @pytest.mark.parametrize("scene", ["tgv2d", "dam2d"])
-def test_relaxation_without_momentum_leaves_the_models_velocities_and_moves_only_positions(make_dataset, scene):
-    # with the oracle, each frame is the relaxation of (last frame + the model's velocity): without
-    # momentum that velocity is the truth's, x_{t-1} - x_{t-2} plus the true acceleration with it
-    # (the authors' behaviour, where the relaxation displacement is carried into the next step)
+def test_relaxation_momentum_carries_its_fraction_of_the_displacement_into_velocity(make_dataset, scene):
+    # with the oracle, each frame is the relaxation of (last frame + the model's velocity), the model's
+    # velocity being the window's last plus the true acceleration. The window's velocity after a
+    # relaxed step is the model's plus f x the relaxation's displacement: f = 1 (the authors') is the
+    # stored frames' difference, f = 0 (without momentum) leaves the truth's own velocity, whatever
+    # the relaxation did before
     folder, _, _ = make_dataset(scene, n_runs=3, n_frames=20)
     sim, traj, pos, _, oracle = oracle_case(folder)
     ptype, n, isl = traj.particle_type, 8, sim.isl
@@ -176,25 +178,45 @@ def test_relaxation_without_momentum_leaves_the_models_velocities_and_moves_only
     truth = jnp.asarray(np.swapaxes(pos, 0, 1))  # (T, N, dim)
     setting = dict(loops=2, alpha=0.05)
 
-    def relaxed(r, prev):
+    def relaxed(r, prev, t):
         r = jnp.where(jnp.asarray(fluid)[:, None], r, truth[isl + t])  # walls first, as the rollout
-        return np.asarray(relax_fn(r, prev, rlx_nbrs, 0.05, 0.0, 2)[0])
+        return relax_fn(r, prev, rlx_nbrs, 0.05, 0.0, 2)[0]
 
-    for momentum in (False, True):
+    positions = {}
+    for momentum in (False, 0.5, True):
         res = sim.rollout(pos, ptype, n, RelaxParams(**setting, momentum=momentum), params_for_step=oracle)
         assert res.diverged_at is None
-        frames = np.concatenate([np.swapaxes(pos[:, isl - 2 : isl], 0, 1), res.positions])  # x_{-2}, x_{-1}, x_0..
+        positions[momentum] = res.positions
+        last, velocity = truth[isl - 1], disp(truth[isl - 1], truth[isl - 2])
         for t in range(n):
-            last, before_last = jnp.asarray(frames[t + 1]), jnp.asarray(frames[t])
             true_acc = disp(truth[isl + t], truth[isl + t - 1]) - disp(truth[isl + t - 1], truth[isl + t - 2])
-            if momentum:  # the velocity of the window, relaxation displacements included
-                velocity = disp(last, before_last) + true_acc
-            else:  # the truth's own velocity, whatever the relaxation did before
-                velocity = disp(truth[isl + t], truth[isl + t - 1])
-            expected = relaxed(shift(last, velocity), last)
+            model_velocity = velocity + true_acc
+            predicted = shift(last, model_velocity)
+            expected = relaxed(predicted, last, t)
             np.testing.assert_allclose(res.positions[t], expected, rtol=0, atol=1e-10, err_msg=f"{momentum=} {t=}")
+            velocity = model_velocity + float(momentum) * disp(expected, predicted)
+            if momentum is True:  # the stored frames' own difference
+                np.testing.assert_allclose(velocity, disp(expected, last), rtol=0, atol=1e-10)
+            elif momentum is False:  # the truth's own velocity
+                np.testing.assert_allclose(velocity, disp(truth[isl + t], truth[isl + t - 1]), rtol=0, atol=1e-10)
+            last = expected
+    # the fraction is its own rollout: it differs from both ends
+    assert np.abs(positions[0.5] - positions[True]).max() > 1e-8
+    assert np.abs(positions[0.5] - positions[False]).max() > 1e-8
     assert RelaxParams(**setting, momentum=False).label() == "l2_a0.05_nm"
+    assert RelaxParams(**setting, momentum=0.0).label() == "l2_a0.05_nm"
+    assert RelaxParams(**setting, momentum=0.5).label() == "l2_a0.05_m0.5"
+    assert RelaxParams(**setting, momentum=0.5).as_dict()["momentum"] == 0.5
+    assert RelaxParams(**setting, momentum=1.0) == RelaxParams(**setting)  # 1 is the authors'
     assert RelaxParams(**setting).as_dict() == {"loops": 2, "alpha": 0.05, "beta": 0.0}  # the keys of the default
+
+
+@pytest.mark.parametrize("bad", [1.5, -0.1, float("nan"), "half"])
+def test_a_momentum_outside_zero_to_one_is_refused(bad):
+    with pytest.raises(RelaxationConfigError, match="fraction in \\[0, 1\\]"):
+        RelaxParams(2, 0.05, momentum=bad)
+    with pytest.raises(RelaxationConfigError, match="loops=0"):
+        RelaxParams(momentum=0.5)
 
 
 def test_carry_displacement_moves_every_frame_and_keeps_the_velocities_across_a_periodic_bound(make_dataset):

@@ -58,3 +58,20 @@ def test_bad_settings_are_one_line(tmp_path, bad):
     )
     assert out.returncode != 0 and "--settings" in out.stderr and "Traceback" not in out.stderr
     assert len(out.stderr.strip().splitlines()) == 1, out.stderr
+
+
+def test_settings_read_the_momentum_fraction_and_refuse_a_second_or_a_bad_one():
+    from bench.cli import CommandError, _relax_settings
+
+    got = _relax_settings("3:0.03,3:0.03:nm,3:0.03:m0.5,3:0.03:cw:m0.25,1:0.01:0.1:m0,0:0")
+    assert got == [
+        RelaxParams(3, 0.03),
+        RelaxParams(3, 0.03, momentum=False),
+        RelaxParams(3, 0.03, momentum=0.5),
+        RelaxParams(3, 0.03, momentum=0.25, complete_walls=True),
+        RelaxParams(1, 0.01, 0.1, momentum=False),
+        RelaxParams(),
+    ]
+    for bad in ("3:0.03:nm:m0.5", "3:0.03:m0.5:m0.2", "3:0.03:m1.5", "3:0.03:mx", "0:0:m0.5", "3:0.03:cw:cw"):
+        with pytest.raises(CommandError, match="--settings"):
+            _relax_settings(bad)

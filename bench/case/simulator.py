@@ -177,7 +177,8 @@ class Simulator:
             rlx, rlx_fn = self.relaxation(ptype, relax.viscous, walls)
             rlx_nbrs = rlx.first_list(window[:, isl - 1])
             rlx_pairs0 = rlx_nbrs.idx.shape[1]
-            carry = _compiled_carry(rlx) if not relax.momentum else None
+            carry = _compiled_carry(rlx) if relax.carried < 1 else None
+            moved = jnp.asarray(1.0 - relax.carried, dtype)
         alpha, beta, loops = jnp.asarray(relax.alpha, dtype), jnp.asarray(relax.beta, dtype), jnp.int32(relax.loops)
         lower, upper = np.asarray(self.fcfg.bounds_lo), np.asarray(self.fcfg.bounds_hi)
         # the scene's walls, whatever the model wraps (an imported LagrangeBench model wraps every axis)
@@ -244,8 +245,8 @@ class Simulator:
                     if attempt:  # re-allocated in this step: later rollouts start from this size
                         rlx.keep_list(new_rlx_nbrs)
                     rlx_nbrs = new_rlx_nbrs
-                    if not relax.momentum and not teacher_forcing:
-                        window = carry(window, nxt, relaxed)
+                    if carry is not None and not teacher_forcing:
+                        window = carry(window, nxt, relaxed, moved)
                 nxt = relaxed
                 relax_s[t] = time.perf_counter() - t0
                 if not walls_first:

@@ -55,7 +55,10 @@ def best(candidates: Sequence[tuple[RelaxParams, dict[str, Any]]]) -> tuple[Rela
 def relax_key(p: RelaxParams) -> tuple:
     """(loops, alpha, beta) rounded to 12 digits, and momentum / complete_walls where they differ
     from the authors' behaviour: equal for a probe and the grid value it lands on."""
-    key = (p.loops, float(f"{p.alpha:.12g}"), float(f"{p.beta:.12g}")) + (() if p.momentum else (False,))
+    c = p.carried
+    key = (p.loops, float(f"{p.alpha:.12g}"), float(f"{p.beta:.12g}")) + (
+        () if c == 1 else (False,) if c == 0 else (c,)
+    )
     return key + (("complete_walls",) if p.complete_walls else ())
 
 
