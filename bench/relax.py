@@ -304,8 +304,8 @@ class Relaxation:
         takes the fraction f of the displacement. Walls are returned bit for bit."""
         g = self.geometry
         d = moved * self.displacement(g.to_dx(after), g.to_dx(before))
-        moved = g.from_dx(self.shift(g.to_dx(window), d[:, None, :]))
-        return jnp.where(self.fluid_own[:, None, None], moved.astype(window.dtype), window)
+        shifted = g.from_dx(self.shift(g.to_dx(window), d[:, None, :]))
+        return jnp.where(self.fluid_own[:, None, None], shifted.astype(window.dtype), window)
 
 
 def relaxation_for(
