@@ -23,7 +23,6 @@ from bench.data.h5format import split_particle_types
 from bench.data.metadata import load_metadata, model_periodicity
 from bench.models.gns import GNS
 from bench.models.registry import ModelInputs, resolve_model
-from bench.models.segnn import segnn_for
 from bench.scenes import scene_from_metadata
 
 
@@ -124,6 +123,9 @@ def build_model(
             num_mp_steps=config.num_mp_steps,
             receivers_sorted=receivers_sorted,
         )
+    # imported here: e3nn (and the scipy it loads) takes seconds, which a GNS-only process never needs
+    from bench.models.segnn import segnn_for
+
     return segnn_for(
         dim,
         has_bound=bool(bound_axes),
