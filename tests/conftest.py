@@ -2,6 +2,13 @@ import os
 import shutil
 import tempfile
 
+# The tests' programs are small and their time is mostly XLA compiling them (every test and every
+# `bench` process they start compiles its own), so they compile at XLA's lowest backend optimisation
+# level, which compiles faster. Floating point keeps IEEE semantics at every level (XLA's CPU fast
+# math is off), and a test that compares two runs compares two runs compiled alike. XLA_FLAGS set
+# by the caller wins. Set before jax starts its backend (the imports below load jax, not start it).
+os.environ.setdefault("XLA_FLAGS", "--xla_backend_optimization_level=0")
+
 import numpy as np
 import pytest
 
