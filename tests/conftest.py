@@ -31,6 +31,23 @@ def pytest_configure(config):
     enable_compilation_cache(os.environ["JAX_COMPILATION_CACHE_DIR"])
 
 
+# The files whose module fixtures run a whole `bench run all` (minutes each), and the heaviest
+# compilations: run first, so that pytest-xdist's workers (--dist loadfile hands out files in
+# collection order) do not start one of them after the rest of the suite has nearly finished.
+LONG_FILES = (
+    "test_e2e_tiny.py",
+    "test_scene_file.py",
+    "test_own_model.py",
+    "test_segnn.py",
+    "test_step_parity.py",
+)
+
+
+def pytest_collection_modifyitems(session, config, items):
+    rank = {name: k for k, name in enumerate(LONG_FILES)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(LONG_FILES)))  # stable: the rest keep their order
+
+
 def pytest_unconfigure(config):
     for folder in _CREATED_CACHE:
         shutil.rmtree(folder, ignore_errors=True)
