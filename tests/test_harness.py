@@ -764,6 +764,39 @@ def test_solver_timing_is_a_stored_run_that_a_resumed_chain_reuses(tmp_path):
     assert again["cached"] and again["result"] == r
 
 
+def test_warnings_logged_inside_a_task_name_the_task(tmp_path, monkeypatch, caplog):
+    """A chain's workers log into one stream: a warning from inside a run ("rollout diverged at
+    step 174 ...") carries the run's progress-line name, and only while that run runs."""
+    import logging
+
+    from bench.harness import tasks as tasks_module
+    from bench.harness.pipeline import Pipeline
+
+    spec = load_benchmark_spec("tiny")
+    pipe = Pipeline(spec, tmp_path / "runs", tmp_path / "data", tmp_path / "reports", echo=lambda _: None)
+    task = pipe.solver_timing_task(spec.timing_scenes()[0])
+    sim_log = logging.getLogger("bench.case.simulator")
+
+    def diverging(task):
+        sim_log.warning("rollout diverged at step %d (%s)", 174, "fluid beyond the y+ wall")
+        sim_log.warning("no arguments, a literal 100% kept")
+        return {"ms_per_frame": 1.0}
+
+    monkeypatch.setattr(tasks_module, "_solver_timing", diverging)
+    with caplog.at_level(logging.WARNING):
+        out = tasks_module.execute_task(task, str(tmp_path / "runs"))
+        sim_log.warning("after the run")
+    assert out["status"] == "done", out["error"]
+    what = tasks_module.describe_task(task)
+    assert what.startswith("timing SPH solver ")
+    messages = [r.getMessage() for r in caplog.records if r.name == "bench.case.simulator"]
+    assert messages == [
+        f"[{what}] rollout diverged at step 174 (fluid beyond the y+ wall)",
+        f"[{what}] no arguments, a literal 100% kept",
+        "after the run",
+    ]
+
+
 def test_solver_timing_refuses_an_empty_measurement():
     from bench.harness.solver_timing import solver_timing
 
@@ -802,9 +835,9 @@ def test_training_seeds_are_replicates_of_every_row_and_seed_0_keeps_its_keys(tm
     tasks = [three.train_task("rpf2d", "gns", "g", s) for s in three.seeds("rpf2d", "gns", "g")]
     assert len({t["key"] for t in tasks}) == 3 and [t["config"]["train_config"]["seed"] for t in tasks] == [0, 1, 2]
     assert tasks[1]["checkpoints"].split("/")[-1].startswith("rpf2d_gns_g_s1-")
-    from bench.harness.pipeline import _describe
+    from bench.harness.tasks import describe_task
 
-    assert [_describe(t) for t in tasks[:2]] == ["train rpf2d gns g", "train rpf2d gns g seed 1"]  # progress lines
+    assert [describe_task(t) for t in tasks[:2]] == ["train rpf2d gns g", "train rpf2d gns g seed 1"]  # progress lines
     evals = {three.eval_task("rpf2d", "gns", "g", "test", relax, "", seed=s)["key"] for s in (0, 1, 2)}
     assert len(evals) == 3
     # `bench plan` lists each seed's training and test run

@@ -23,7 +23,7 @@ from bench.harness.solver_timing import FRAMES as SOLVER_TIMING_FRAMES
 from bench.harness.solver_timing import REPEATS as SOLVER_TIMING_REPEATS
 from bench.harness.spec import TIMING_ALPHA, Row, Spec
 from bench.harness.store import RunStore, dataset_fingerprint
-from bench.harness.tasks import make_task
+from bench.harness.tasks import describe_task, make_task
 from bench.metrics.aggregate import first_diverged_step
 from bench.metrics.version import METRICS_VERSION
 from bench.models.registry import model_label, model_slug, resolve_model
@@ -243,7 +243,7 @@ class Pipeline:
             spent += outcome.get("wall_s") or 0.0
             eta = stage_eta_s(spent, finished, left, executor.parallelism, est_s)
             t = by_key.get(outcome["key"], {})
-            what = _describe(t)
+            what = describe_task(t)
             status = outcome["status"] + (f" ({outcome['error'].splitlines()[0]})" if outcome.get("error") else "")
             self.echo(
                 f"[{name}] run {done_before + len(finished)}/{n} {what}: {status}, {outcome.get('wall_s') or 0:.0f} s"
@@ -564,22 +564,3 @@ def _trace(step: str, p: RelaxParams, metrics: dict[str, Any], timing: dict[str,
         "dirichlet": (metrics.get("dirichlet") or {}).get("mean"),
         "diverged": (metrics.get("diverged") or {}).get("count", 0),
     }
-
-
-def _describe(task: dict[str, Any]) -> str:
-    c = task.get("config", {})
-    kind = task.get("kind", "?")
-    if kind == "generate":
-        return f"generate {c.get('scene')}"
-    if kind == "train":
-        seed = (c.get("train_config") or {}).get("seed") or 0
-        return f"train {c.get('scene')} {c.get('model')} {c.get('variant')}" + (f" seed {seed}" if seed else "")
-    if kind == "solver_timing":
-        return f"timing SPH solver {c.get('scene')}"
-    if kind == "evaluate":
-        r = RelaxParams(**c["relax"]) if "relax" in c else RelaxParams()
-        return (
-            f"{task.get('purpose', 'evaluate')} {c.get('scene')} {c.get('model')} {c.get('variant')} "
-            f"{c.get('split')} {r.label()}"
-        )
-    return kind

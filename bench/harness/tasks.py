@@ -11,6 +11,7 @@ with its error (status "failed") and does not stop the other tasks.
 from __future__ import annotations
 
 import logging
+import threading
 import time
 import traceback
 from pathlib import Path
@@ -183,6 +184,52 @@ def _solver_timing(task: dict[str, Any]) -> dict[str, Any]:
     return solver_timing(c["scene"], c["preset"], int(c["frames"]), int(c["repeats"]))
 
 
+def describe_task(task: dict[str, Any]) -> str:
+    """What a task does, in the words of the chain's progress lines ("train rpf2d gns g seed 1")."""
+    c = task.get("config", {})
+    kind = task.get("kind", "?")
+    if kind == "generate":
+        return f"generate {c.get('scene')}"
+    if kind == "train":
+        seed = (c.get("train_config") or {}).get("seed") or 0
+        return f"train {c.get('scene')} {c.get('model')} {c.get('variant')}" + (f" seed {seed}" if seed else "")
+    if kind == "solver_timing":
+        return f"timing SPH solver {c.get('scene')}"
+    if kind == "evaluate":
+        from bench.relax import RelaxParams
+
+        r = RelaxParams(**c["relax"]) if "relax" in c else RelaxParams()
+        return (
+            f"{task.get('purpose', 'evaluate')} {c.get('scene')} {c.get('model')} {c.get('variant')} "
+            f"{c.get('split')} {r.label()}"
+        )
+    return kind
+
+
+# the task a thread is running, named in the warnings bench logs meanwhile: a chain's pool and Dask
+# workers log into one stream, where "rollout diverged at step 174" alone does not say whose
+_running = threading.local()
+_plain_record_factory = None
+
+
+def _name_the_task_in_warnings() -> None:
+    """Install (once per process) a log record factory that prefixes bench's warnings with the task."""
+    global _plain_record_factory
+    if _plain_record_factory is not None:
+        return
+    _plain_record_factory = logging.getLogRecordFactory()
+
+    def factory(*args: Any, **kwargs: Any) -> logging.LogRecord:
+        record = _plain_record_factory(*args, **kwargs)
+        what = getattr(_running, "what", None)
+        if what and record.levelno >= logging.WARNING and record.name.startswith("bench"):
+            prefix = f"[{what}] "
+            record.msg = (prefix.replace("%", "%%") if record.args else prefix) + str(record.msg)
+        return record
+
+    logging.setLogRecordFactory(factory)
+
+
 def execute_task(task: dict[str, Any], runs_dir: str) -> dict[str, Any]:
     """Run one task unless its record is done; write its record; return {key, kind, status, result, error}."""
     import jax
@@ -204,6 +251,8 @@ def execute_task(task: dict[str, Any], runs_dir: str) -> dict[str, Any]:
     forget_neighbour_buffer_sizes()
     started = time.time()
     holder: dict[str, Any] = {}
+    _name_the_task_in_warnings()
+    _running.what = describe_task(task)
     try:
         if kind == "generate":
             result = _generate(task)
@@ -224,6 +273,8 @@ def execute_task(task: dict[str, Any], runs_dir: str) -> dict[str, Any]:
     except Exception as e:  # noqa: BLE001 (a failed run is recorded, the others go on)
         log.warning("run %s (%s) failed: %s", key, kind, e)
         result, status, error = {}, "failed", f"{type(e).__name__}: {e}\n{traceback.format_exc(limit=8)}"
+    finally:
+        _running.what = None
 
     def writer(tmp: Path) -> None:
         if "evaluation" in holder:
