@@ -307,6 +307,20 @@ def test_an_interrupt_keeps_a_recent_checkpoint(dataset, tmp_path, monkeypatch):
     assert load_checkpoint(tmp_path / "run" / "latest").step == 3
 
 
+def test_the_logged_training_loss_is_the_mean_since_the_line_before(dataset, tmp_path):
+    """Every log_every steps the log holds the mean of the steps' losses since its previous line,
+    not the last step's alone (which swings with its batch); a resumed training starts a new window."""
+    base = dict(**{**TINY, "log_every": 3}, eval_every=0, checkpoint_every=0, noise_std=3e-4)
+    run = tmp_path / "run"
+    first = train(TrainConfig(**base, step_max=3), dataset, run, progress=False)
+    rest = train(TrainConfig(**base, step_max=6), dataset, run, resume_from=run / "latest", progress=False)
+    losses = first.train_losses + rest.train_losses
+    assert len(losses) == 6 and len(set(losses)) > 1
+    lines = [json.loads(line) for line in (tmp_path / "run" / "train_log.jsonl").read_text().splitlines()]
+    logged = {e["step"]: e["loss"] for e in lines if "loss" in e}
+    assert logged == pytest.approx({3: float(np.mean(losses[:3])), 6: float(np.mean(losses[3:]))}, rel=1e-6)
+
+
 def test_training_writes_a_log_a_person_can_read(dataset, tmp_path):
     """train_log.jsonl beside the checkpoints: a line per logged step and per validation (the
     history was only a JSON string inside the checkpoint before)."""

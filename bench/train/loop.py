@@ -26,8 +26,9 @@ logger = logging.getLogger(__name__)
 # latest/ is also saved at the first step boundary after this much wall time since the last save,
 # whatever checkpoint_every says: an interrupt never loses more (a checkpoint changes no result)
 CHECKPOINT_WALL_S = 300.0
-# one JSON object per line beside the checkpoints: the training losses (every log_every steps) and
-# each validation, as they happen
+# one JSON object per line beside the checkpoints: the training loss every log_every steps (the mean
+# over the steps since the line before: one step's loss swings by 10x or more with its batch and
+# pushforward unroll) and each validation, as they happen
 TRAIN_LOG = "train_log.jsonl"
 
 
@@ -125,10 +126,12 @@ def _train_loop(
             if config.log_every and state.step % config.log_every == 0:
                 now = time.perf_counter()
                 rate = (state.step - s_log) / max(now - t_log, 1e-9)
+                window = result.train_losses[-(state.step - s_log) :]  # this call's steps since the last line
+                mean_loss = float(sum(window) / len(window))
                 t_log, s_log = now, state.step
-                bar.set_postfix(loss=f"{loss:.4g}")
-                logger.info("step %d loss %.6g (%.1f steps/s)", state.step, loss, rate)
-                _log(out_dir, {"step": state.step, "loss": loss, "steps_per_s": rate})
+                bar.set_postfix(loss=f"{mean_loss:.4g}")
+                logger.info("step %d loss %.6g (%.1f steps/s)", state.step, mean_loss, rate)
+                _log(out_dir, {"step": state.step, "loss": mean_loss, "steps_per_s": rate})
             if config.eval_every and state.step % config.eval_every == 0:
                 t_eval = time.perf_counter()
                 val = trainer.validation_loss(state.params)
