@@ -853,6 +853,10 @@ def cmd_report(args: argparse.Namespace) -> int:
             f"{runs}: no run store; pass --runs-dir the folder `bench run all --preset {args.preset}` wrote"
         )
     store = RunStore(runs)
+    if "common_windows" not in results:  # results.json of an earlier bench: computed from the store
+        from bench.reports.common_window import common_window_ratios
+
+        results["common_windows"] = common_window_ratios(results, runs)
     tables = write_all_tables(results, folder)
     figures = write_all_plots(results, store, folder)
     show = (lambda m: print(f"  {m}", flush=True)) if not args.no_progress else None

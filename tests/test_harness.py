@@ -430,7 +430,7 @@ def test_tables_flag_divergence_and_failures_never_nan():
     assert "nan" not in text.lower()
     assert tables["table3"].rows[0][2:5] == [3, "0.02", "—"]
     ratio = {(r[1], r[2]): r for r in tables["paper_vs_ours"].rows}
-    assert ratio[("GNS_p / GNS", "Sinkhorn")][3] == f"{1.7e-8 / 5.4e-7:.2f}"
+    assert ratio[("GNS_p / GNS", "Sinkhorn")][3] == "0.031"  # 1.7e-8 / 5.4e-7 (the paper's), not "0.03"
 
 
 @pytest.mark.parametrize(
@@ -490,6 +490,36 @@ def test_ratio_table_reads_a_diverged_baseline_as_the_stability_claim():
     assert any(line.startswith("the relaxation keeps rollouts alive: 1 of 1 pairs") for line in summary)
     md = tables["paper_vs_ours"].markdown()
     assert md.index("- the relaxation keeps rollouts alive") < md.index("| Scene")
+    assert tables["paper_vs_ours"].header[-1] == "ours, steps both held" and row[-1] == ""  # none measured
+
+
+def test_paper_vs_ours_shows_a_stability_pair_over_the_steps_both_held():
+    """Where the baseline diverged, the verdict is the stability claim's, and beside it (not in
+    it) what the chain's common_windows measured before the divergence, in the cell and in the
+    finding's line: a relaxation that keeps the rollout alive but raises the E_kin error says so."""
+    res = _results()
+    res["rows"][0]["summary"] = json.loads(json.dumps(res["rows"][0]["summary"]))
+    res["rows"][0]["summary"]["metrics"]["diverged"] = {"count": 1, "first_diverged_step": 7, "n_trajectories": 4}
+    window = {"mse": 0.5, "sinkhorn": 4e-4, "ekin": 1.6, "rho_mae": 0.01, "dirichlet": 0.06}
+    res["common_windows"] = [
+        {
+            "scene": "tgv2d",
+            "model": "gns",
+            "label": "GNS_p",
+            "base_label": "GNS",
+            "seeds": [{"seed": 0, "last": 6, **window}],
+            "ratio": window,
+            "range": {m: [v, v] for m, v in window.items()},
+        }
+    ]
+    table = {t.name: t for t in all_tables(res)}["paper_vs_ours"]
+    rows = {(r[1], r[2]): r for r in table.rows}
+    assert rows[("GNS_p / GNS", "MSE_Ekin")][6].startswith("reproduced (stability)")
+    assert rows[("GNS_p / GNS", "MSE_Ekin")][-1] == "1.6, to 6"
+    assert rows[("GNS_p / GNS", "Sinkhorn")][-1] == "0.0004, to 6"
+    assert table.data["ours, steps both held"].tolist()[:3] == [0.5, 4e-4, 1.6]
+    (ekin,) = [line for line in table.summary if line.startswith("the relaxation lowers the E_kin error")]
+    assert ekin.endswith("reproduced (stability), 1.6x over the steps both held)"), ekin
 
 
 def test_tables_from_results_json_round_trip(tmp_path):
@@ -874,8 +904,8 @@ def test_tables_show_the_spread_over_seeds_and_the_verdict_judges_seeds():
     logs = [math.log10(a / b) for a, b in zip([2e-8, 8e-8, 3e-8], [2e-6, 4e-6, 3e-6])]
     mean = sum(logs) / 3
     sd = math.sqrt(sum((v - mean) ** 2 for v in logs) / 2)
-    assert row[3] == f"{1.7e-8 / 5.4e-7:.2f}"  # the paper's
-    assert row[4] == f"{(13e-8 / 3) / 3e-6:.2f}" and row[5] == f"{sd:.2f} (3)"
+    assert row[3] == "0.031"  # the paper's 1.7e-8 / 5.4e-7
+    assert row[4] == "0.014" and row[5] == f"{sd:.2f} (3)"  # ours: (13e-8 / 3) / 3e-6
     assert row[6] == "reproduced" and "replicates are the training seeds" in pvo.notes
     # one seed's baseline diverged, the relaxed runs all held: the stability claim, with the step
     res["rows"][0]["replicates"][1]["summary"]["metrics"]["diverged"] = {

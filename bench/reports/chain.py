@@ -15,11 +15,14 @@ from bench.results import write_results
 def write_chain_reports(pipe: Pipeline, results: dict[str, Any], animations: bool = True) -> list[Path]:
     """Tables, figures and the HTML report of `results` (Pipeline.run's) under the pipeline's
     reports folder; the report's time joins the stage times in results.json."""
+    from bench.reports.common_window import common_window_ratios
     from bench.reports.html_report import write_report
     from bench.reports.plots import write_all_plots
     from bench.reports.tables import write_all_tables
 
     t0 = time.perf_counter()
+    # what the metrics did before a divergence, beside paper_vs_ours's stability verdicts
+    results["common_windows"] = common_window_ratios(results, pipe.runs_dir)
     written = write_all_tables(results, pipe.reports_dir)
     written += write_all_plots(results, pipe.store, pipe.reports_dir)
     written += write_report(

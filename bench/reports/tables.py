@@ -589,7 +589,11 @@ def finding_summary(cells: list[dict[str, Any]]) -> list[str]:
         mine = [c for c in cells if member(c["label"], c["metric"], c["scene"])]
         judged = [c for c in mine if verdict_rule.is_judged(c["verdict"])]
         hits = [c for c in judged if verdict_rule.is_reproduced(c["verdict"])]
-        listed = "; ".join(f"{SCENE_LABEL[c['scene']]} {c['ratio']}: {c['verdict']}" for c in judged)
+        listed = "; ".join(
+            f"{SCENE_LABEL[c['scene']]} {c['ratio']}: {c['verdict']}"
+            + (f", {c['held']:.2g}x over the steps both held" if c.get("held") is not None else "")
+            for c in judged
+        )
         lines.append(f"{name}: {len(hits)} of {len(judged)} reproduced" + (f" ({listed})" if listed else ""))
     alive = {}
     for c in cells:
@@ -603,10 +607,27 @@ def finding_summary(cells: list[dict[str, Any]]) -> list[str]:
     return lines
 
 
+HELD_HEAD = "ours, steps both held"
+
+
+def _ratio_text(x: float) -> str:
+    """Two decimals, and two significant digits below 0.1: a 1000x effect is 0.001, not 0.00."""
+    return f"{x:.2f}" if abs(x) >= 0.1 else f"{x:.2g}"
+
+
+def _held_cell(window: tuple[float, list[float], list[int]] | None) -> str:
+    if window is None:
+        return ""
+    ratio, (lo, hi), lasts = window
+    seeds = f" ({lo:.2g}-{hi:.2g})" if len(lasts) > 1 else ""
+    return f"{ratio:.2g}{seeds}, to {', '.join(str(k) for k in lasts)}"
+
+
 def ratio_table(results: dict[str, Any]) -> Table:
     """variant / baseline per metric, the paper's next to ours, and the verdict of docs/verdict.md
     (with the single-run rule of earlier releases beside it)."""
     records, counts, paper_counts, old_counts, cells, levels = [], {}, {}, {}, [], set()
+    held = {(w["scene"], w["label"], w["base_label"]): w for w in results.get("common_windows") or []}
     for model in results["models"]:
         paper = paper_values(model)
         ours = {(r["scene"], r["label"]): r for r in _rows_of(results, model)}
@@ -662,8 +683,12 @@ def ratio_table(results: dict[str, Any]) -> Table:
                     tally = paper_counts if at_paper else counts
                     tally[verdict] = tally.get(verdict, 0) + 1
                     steps = ""
+                    window = None  # our ratio over the steps both sides held, where one diverged
                     if "stability" in verdict or "both diverged" in verdict:
                         steps = f" (variant {_first_diverged(ov) or 'held'}, baseline {_first_diverged(ob) or 'held'})"
+                        w = held.get((scene, our_label, base_label))
+                        if w is not None and w["ratio"].get(metric) is not None:
+                            window = (w["ratio"][metric], w["range"][metric], [e["last"] for e in w["seeds"]])
                     if not at_paper:  # the findings are about the tuned rows
                         cells.append(
                             {
@@ -672,6 +697,7 @@ def ratio_table(results: dict[str, Any]) -> Table:
                                 "metric": metric,
                                 "ratio": f"{label} / {base_label}",
                                 "verdict": verdict,
+                                "held": window[0] if window else None,
                             }
                         )
                     spread = comparison.spread
@@ -685,6 +711,7 @@ def ratio_table(results: dict[str, Any]) -> Table:
                         "replicates": len(replicates),
                         "verdict": verdict,
                         "single-run rule": old_category,
+                        HELD_HEAD: window[0] if window else float("nan"),
                         "variant diverged": bool(variant_flag),
                         "baseline diverged": bool(base_flag),
                         BASE_STILL_HEAD: skill if skill is not None else float("nan"),
@@ -693,34 +720,23 @@ def ratio_table(results: dict[str, Any]) -> Table:
                         "Scene": SCENE_LABEL[scene],
                         "Ratio": f"{our_label} / {base_label}",
                         "Metric": head,
-                        "paper": f"{p_ratio:.2f}",
-                        "ours": f"{o_ratio:.2f}" if o_ratio is not None else "n/a",
+                        "paper": _ratio_text(p_ratio),
+                        "ours": _ratio_text(o_ratio) if o_ratio is not None else "n/a",
                         "spread (log10)": f"{spread:.2f} ({len(replicates)})"
                         if spread is not None
                         else f"— ({len(replicates)})",
                         "verdict": verdict + steps,
                         "single-run rule": old + flag,
+                        HELD_HEAD: _held_cell(window),
                         BASE_STILL_HEAD: f"{skill:.2f}" if skill is not None else "—",
                     }
                     records.append((data, shown))
-    data, display = frames(
-        records,
-        [
-            "Scene",
-            "Ratio",
-            "Metric",
-            "paper",
-            "ours",
-            "spread (log10)",
-            "replicates",
-            "verdict",
-            "single-run rule",
-            BASE_STILL_HEAD,
-            "variant diverged",
-            "baseline diverged",
-        ],
-        ["Scene", "Ratio", "Metric", "paper", "ours", "spread (log10)", "verdict", "single-run rule", BASE_STILL_HEAD],
-    )
+    shown_columns = [
+        *("Scene", "Ratio", "Metric", "paper", "ours", "spread (log10)", "verdict", "single-run rule"),
+        *(BASE_STILL_HEAD, HELD_HEAD),
+    ]
+    data_columns = [*shown_columns[:6], "replicates", *shown_columns[6:], "variant diverged", "baseline diverged"]
+    data, display = frames(records, data_columns, shown_columns)
     findings = finding_summary(cells)
     return Table(
         "paper_vs_ours",
@@ -749,7 +765,9 @@ def ratio_table(results: dict[str, Any]) -> Table:
         + ". Single-run rule (earlier releases: one run, any size of effect, diverged pairs left out): "
         + (", ".join(f"{k} {v}" for k, v in sorted(old_counts.items())) or "none")
         + ". baseline MSE_n / still: the baseline's MSE_n over that of leaving every particle at its "
-        "last input position.",
+        f"last input position. {HELD_HEAD} (where either side diverged, not part of the verdict): our ratio "
+        "of the time means over rollout steps 1 to the pair's first diverged step less one, the geometric "
+        "mean over seeds (their range in brackets), then the last step compared per seed.",
         summary=findings,
     )
 
