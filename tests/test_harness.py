@@ -522,6 +522,18 @@ def test_paper_vs_ours_shows_a_stability_pair_over_the_steps_both_held():
     assert ekin.endswith("reproduced (stability), 1.6x over the steps both held)"), ekin
 
 
+def test_an_empty_table4_says_which_scenes_it_times():
+    """A chain without the timing scenes (the verdict preset on TGV and LDC) writes Table 4 with no
+    rows; its note says why, instead of an empty table without a word."""
+    res = _results()  # tgv2d alone, no timing runs
+    t4 = {t.name: t for t in all_tables(res)}["table4"]
+    assert t4.rows == [] and "No timing in this chain: Table 4 times 2D RPF, 3D RPF" in t4.notes
+    res["timing"] = [{"scene": "rpf2d", "model": "gns", "loops": 0, "timing": {"step_s_median": 0.01}}]
+    res["solver_ms_per_frame"] = {"rpf2d": 50.0}
+    t4 = {t.name: t for t in all_tables(res)}["table4"]
+    assert len(t4.rows) == 1 and "No timing" not in t4.notes
+
+
 def test_tables_from_results_json_round_trip(tmp_path):
     from bench.reports.tables import write_all_tables
 

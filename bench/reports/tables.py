@@ -20,7 +20,7 @@ from typing import Any, Sequence
 import pandas as pd
 
 from bench.harness import solver_timing
-from bench.harness.spec import PAPER_SETTING_SUFFIX
+from bench.harness.spec import PAPER_SETTING_SUFFIX, TIMING_SCENES
 from bench.metrics.aggregate import first_diverged_step
 from bench.models.registry import model_label, model_slug
 from bench.paper_numbers import TABLE3, TABLE4, paper_values
@@ -499,7 +499,13 @@ def table4(results: dict[str, Any]) -> Table:
         "t_gt: the ground-truth SPH solver for one stored frame (write_every steps, float64; the median of "
         f"{solver_timing.REPEATS} timings of {solver_timing.FRAMES} frames). t_l: median "
         "wall time of one learned step (model + integration + l relaxation loops, alpha=0.001) after compilation; "
-        "in brackets the factor over l=0 and the relaxation's share.",
+        "in brackets the factor over l=0 and the relaxation's share."
+        + (
+            ""
+            if records
+            else f" No timing in this chain: Table 4 times {', '.join(SCENE_LABEL[s] for s in TIMING_SCENES)}, "
+            "which it did not run (add it with --scenes)."
+        ),
     )
 
 
