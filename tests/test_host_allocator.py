@@ -34,7 +34,9 @@ print(json.dumps({"setting": configure_host_allocator(), "faults_per_call": faul
 
 
 def probe(**env) -> dict:
-    base = {k: v for k, v in os.environ.items() if k not in ("BENCH_HOST_ALLOCATOR", "GLIBC_TUNABLES")}
+    # XLA's default optimisation too (conftest lowers it for compile-bound tests): this probe's
+    # cumsum over 64 MB runs 20 times, and unoptimised it takes minutes
+    base = {k: v for k, v in os.environ.items() if k not in ("BENCH_HOST_ALLOCATOR", "GLIBC_TUNABLES", "XLA_FLAGS")}
     out = subprocess.run([sys.executable, "-c", PROBE], env={**base, **env}, capture_output=True, text=True)
     assert out.returncode == 0, out.stderr[-2000:]
     return json.loads(out.stdout.strip().splitlines()[-1])
