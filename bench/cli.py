@@ -734,6 +734,16 @@ def cmd_plan(args: argparse.Namespace) -> int:
         f"{_duration(total)} in all, {_duration(todo)} still to run (rough, from the throughputs of a small CPU "
         "machine)"
     )
+    scaled = {}
+    for e in entries:
+        if "scaled_by" in e:
+            scaled.setdefault(e["stage"].split()[0], e["scaled_by"])
+    if scaled:
+        print(
+            "(runs still to do scaled by this store's finished runs of the same kind, measured / estimated: "
+            + ", ".join(f"{k} {f:.2f}x" for k, f in scaled.items())
+            + ")"
+        )
     if spec.workers > 1:
         # cost.py's constants are fitted to run walls inside the pool, so the pool's stages end after about
         # the sum over their runs divided by the workers

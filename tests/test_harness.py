@@ -574,6 +574,32 @@ def test_plan_for_the_paper_preset_lists_the_full_grid(tmp_path):
     assert gns_train and all("500000 steps" in e["run"] for e in gns_train)
 
 
+def test_plan_scales_what_is_left_by_the_finished_runs_of_the_same_kind(tmp_path):
+    """A training that took 3x its estimate here makes `bench plan` expect 3x for the trainings
+    still to do (its own total over sittings, not its record's last sitting); kinds with no finished
+    run keep cost.py's figures."""
+    import time
+
+    from bench.harness.pipeline import Pipeline
+    from bench.harness.store import RunStore
+
+    spec = load_benchmark_spec("tiny", scenes=["tgv2d", "rpf2d"])
+    before = {e["run"]: e["est_s"] for e in plan(spec, tmp_path / "runs", tmp_path / "data")}
+    done = Pipeline(spec, tmp_path / "runs", tmp_path / "data").train_task("tgv2d", "gns", "baseline")
+    (run,) = [r for r in before if r.startswith("train tgv2d")]
+    # the record covers a resumed last sitting of 1 s; the training's own total is 3x the estimate
+    RunStore(tmp_path / "runs").write(
+        done["key"], "train", done["config"], "done", {"train_wall_s": 3 * before[run]}, None, time.time() - 1.0
+    )
+    entries = plan(spec, tmp_path / "runs", tmp_path / "data")
+    trains = [e for e in entries if e["stage"] == "train" and e["status"] != "done"]
+    assert len(trains) == 2  # rpf2d: baseline and g
+    for e in trains:
+        assert e["scaled_by"] == pytest.approx(3.0) and e["est_s"] == pytest.approx(3 * before[e["run"]])
+    others = [e for e in entries if e["stage"] != "train"]
+    assert others and all("scaled_by" not in e and e["est_s"] == before[e["run"]] for e in others)
+
+
 def test_plan_lists_the_next_tuning_step_by_key_once_the_step_before_is_stored(tmp_path):
     """With the baseline and alpha waves in the store, `bench plan` knows each chain's alpha: the
     loops runs appear by key at that alpha, beta waits as a placeholder, test rows after tuning."""

@@ -178,4 +178,36 @@ def plan(spec: Spec, runs_dir="runs", data_dir="datasets") -> list[dict[str, Any
                 "est_s": cost.solver_timing_s(s, spec.preset, SOLVER_TIMING_FRAMES * (SOLVER_TIMING_REPEATS + 1)),
             }
         )
+    scale_by_finished_runs(entries, store)
     return entries
+
+
+def _kind_of_stage(stage: str) -> str:
+    return "tune" if stage.startswith("tune") else stage
+
+
+def scale_by_finished_runs(entries: list[dict[str, Any]], store) -> dict[str, tuple[float, int]]:
+    """Scale the estimates of the runs still to do by how this store's finished runs of the same
+    kind (datasets, train, tune, evaluate, timing) compared with theirs: cost.py's constants come
+    from one small machine, and the finished runs tell what this one takes. A training's measured
+    time is its own total over every sitting (a resumed training's record covers the last one).
+    Each scaled entry keeps its unscaled figure as `est_s_unscaled` and its factor as `scaled_by`.
+    Returns {kind: (factor, finished runs it comes from)}."""
+    measured: dict[str, list[float]] = {}
+    estimated: dict[str, list[float]] = {}
+    for e in entries:
+        record = store.get(e["key"]) if e.get("key") and e["status"] == "done" else None
+        if record is None:
+            continue
+        wall = record.result.get("train_wall_s") if e["stage"] == "train" else None
+        wall = wall if wall else record.wall_s
+        if wall and wall > 0 and e["est_s"] > 0:
+            measured.setdefault(_kind_of_stage(e["stage"]), []).append(wall)
+            estimated.setdefault(_kind_of_stage(e["stage"]), []).append(e["est_s"])
+    factors = {k: (sum(measured[k]) / sum(estimated[k]), len(measured[k])) for k in measured}
+    for e in entries:
+        kind = _kind_of_stage(e["stage"])
+        if e["status"] != "done" and kind in factors:
+            e["est_s_unscaled"], e["scaled_by"] = e["est_s"], factors[kind][0]
+            e["est_s"] = e["est_s"] * factors[kind][0]
+    return factors
