@@ -734,10 +734,12 @@ def cmd_plan(args: argparse.Namespace) -> int:
         f"{_duration(total)} in all, {_duration(todo)} still to run (rough, from the throughputs of a small CPU "
         "machine)"
     )
+    from bench.harness.plan import stage_kind
+
     scaled = {}
     for e in entries:
         if "scaled_by" in e:
-            scaled.setdefault(e["stage"].split()[0], e["scaled_by"])
+            scaled.setdefault(stage_kind(e["stage"]), e["scaled_by"])
     if scaled:
         print(
             "(runs still to do scaled by this store's finished runs of the same kind, measured / estimated: "

@@ -182,7 +182,7 @@ def plan(spec: Spec, runs_dir="runs", data_dir="datasets") -> list[dict[str, Any
     return entries
 
 
-def _kind_of_stage(stage: str) -> str:
+def stage_kind(stage: str) -> str:
     return "tune" if stage.startswith("tune") else stage
 
 
@@ -202,11 +202,11 @@ def scale_by_finished_runs(entries: list[dict[str, Any]], store) -> dict[str, tu
         wall = record.result.get("train_wall_s") if e["stage"] == "train" else None
         wall = wall if wall else record.wall_s
         if wall and wall > 0 and e["est_s"] > 0:
-            measured.setdefault(_kind_of_stage(e["stage"]), []).append(wall)
-            estimated.setdefault(_kind_of_stage(e["stage"]), []).append(e["est_s"])
+            measured.setdefault(stage_kind(e["stage"]), []).append(wall)
+            estimated.setdefault(stage_kind(e["stage"]), []).append(e["est_s"])
     factors = {k: (sum(measured[k]) / sum(estimated[k]), len(measured[k])) for k in measured}
     for e in entries:
-        kind = _kind_of_stage(e["stage"])
+        kind = stage_kind(e["stage"])
         if e["status"] != "done" and kind in factors:
             e["est_s_unscaled"], e["scaled_by"] = e["est_s"], factors[kind][0]
             e["est_s"] = e["est_s"] * factors[kind][0]
