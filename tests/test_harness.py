@@ -778,6 +778,12 @@ def test_training_estimate_counts_the_selection_rollouts_over_the_test_horizon()
     assert with_horizon == pytest.approx(explicit)
     # the horizon is ~10x the 20-step validation rollouts: its share is ~10x theirs
     assert with_horizon - without > 5 * (without - no_validation) > 0
+    # selection rollouts from the second half: 4 of dam2d cpu's 8 validations (at 1250..2500 of
+    # 2500 steps, every 312) run them, so the estimate keeps half of their share
+    config["select_rollouts_from"] = 0.5
+    assert config["eval_every"] == 312 and config["step_max"] == 2500
+    half = cost.train_s("dam2d", "cpu", "gns", config)
+    assert half - without == pytest.approx(0.5 * (with_horizon - without))
 
 
 @pytest.mark.parametrize("scene_name", ["tgv2d", "ldc2d"])  # several runs split by count; one long run cut in time

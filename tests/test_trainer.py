@@ -155,6 +155,38 @@ def test_the_kept_checkpoint_prefers_rollouts_that_hold_the_horizon(dataset, tmp
         Trainer(TrainConfig(**{**TINY, "select_rollout_steps": -2}), dataset)
 
 
+def test_selection_rollouts_start_at_their_share_of_the_training(dataset, tmp_path, monkeypatch):
+    # validations at steps 2, 4, 6 of 6 with the rollouts from half the training on: step 2 is not
+    # rolled out and counts as holding nothing, so step 4 (held) is kept over step 2, whose
+    # validation MSE the scripted steps make the lowest, and over step 6 (diverged)
+    from bench.horizon import HorizonOutcome
+
+    calls = []
+    scripted = iter([[HorizonOutcome(None, 0.1, 1.0)], [HorizonOutcome(1, 0.1, 1.0)]])
+    monkeypatch.setattr(Trainer, "horizon_outcomes", lambda self, params: calls.append(1) or next(scripted))
+    losses = iter([0.1, 0.5, 0.2])
+    monkeypatch.setattr(Trainer, "validation_loss", lambda self, params: next(losses))
+    cfg = TrainConfig(
+        **TINY,
+        eval_every=2,
+        step_max=6,
+        checkpoint_every=0,
+        select_rollout_steps=4,
+        select_rollouts_from=0.5,
+        pushforward_steps=(-1,),
+        pushforward_unrolls=(0,),
+        pushforward_probs=(1,),
+    )
+    res = train(cfg, dataset, tmp_path / "run", progress=False)
+    assert len(calls) == 2 and [e["step"] for e in res.eval_history] == [2, 4, 6]
+    assert "diverged_step" not in res.eval_history[0]
+    assert [e["diverged_step"] for e in res.eval_history[1:]] == [[None], [2]]
+    assert res.best_step == 4 and load_checkpoint(tmp_path / "run" / "best").step == 4
+    for bad in (-0.1, 1.5):
+        with pytest.raises(ValueError, match="select_rollouts_from"):
+            TrainConfig(**{**TINY, "select_rollouts_from": bad})
+
+
 def test_a_validation_rollout_that_clusters_scores_diverged_not_grown_toward_n_squared(dataset, caplog):
     # a stand-in for the jitted rollout of a model whose validation rollout needs `demand` times the
     # pairs of its first frame (particles piling up): the list grows 2x per overflow until it holds

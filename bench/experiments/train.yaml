@@ -47,7 +47,7 @@ presets:
     # padding, and padded edges cost as much as real ones (benchmarks/train_capacity.py).
     # Validation on 2 chunks of 20 steps (plus their rollouts over the horizon for the selection).
     scale_schedule_with_steps: true
-    gns:
+    gns: &cpu_gns
       capacity_multiplier: 1.25
       latent_size: 64
       num_mp_steps: 5
@@ -62,7 +62,7 @@ presets:
       select_rollout_steps: -1
       checkpoint_every: 375
       log_every: 150
-    segnn:
+    segnn: &cpu_segnn
       capacity_multiplier: 1.25
       latent_size: 32
       num_mp_steps: 3
@@ -103,8 +103,15 @@ presets:
       rpf3d: {gns: {step_max: 400}, segnn: {step_max: 100}}
       ldc3d: {gns: {step_max: 1500}, segnn: {step_max: 100}}
   # verdict: the cpu preset's resolution at the paper's horizons (bench/scenes.py), trained as cpu
-  # is; the selection's validation rollouts hold the longer horizon
-  verdict: *cpu_recipe
+  # is; the selection's validation rollouts hold the longer horizon and run from the second half of
+  # the training on (select_rollouts_from): on the verdict chain's TGV, LDC and RPF 2D trainings
+  # every checkpoint kept but one was from the second half, the one a step-375 RPF model barely
+  # closer to the truth than standing still, and the first half's rollouts were 5-25% of each
+  # training's wall (benchmarks/selection_window.py)
+  verdict:
+    <<: *cpu_recipe
+    gns: {<<: *cpu_gns, select_rollouts_from: 0.5}
+    segnn: {<<: *cpu_segnn, select_rollouts_from: 0.5}
   tiny:
     gns:
       latent_size: 16

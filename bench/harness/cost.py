@@ -6,6 +6,8 @@ runs are in the run store.
 
 from __future__ import annotations
 
+import math
+
 from bench.data.assemble import is_long_run
 from bench.data.splits import frame_ranges, run_ranges
 from bench.data.windows import eval_chunks
@@ -49,15 +51,19 @@ def train_step_s(scene: str, preset: str, model: str, latent: int, layers: int) 
 
 def train_s(scene: str, preset: str, model: str, config: dict) -> float:
     """Training steps plus every validation: the rollouts of eval_rollout_steps and, where the
-    checkpoint selection asks for them (select_rollout_steps), the rollouts over the selection
-    horizon on the same chunks, each step at about a third of a training step."""
+    checkpoint selection asks for them (select_rollout_steps, from select_rollouts_from on), the
+    rollouts over the selection horizon on the same chunks, each step at about a third of a
+    training step."""
     t = train_step_s(scene, preset, model, config["latent_size"], config["num_mp_steps"])
     evals = config["step_max"] // max(config["eval_every"], 1) if config["eval_every"] else 0
     n_eval = max(config["eval_n_trajs"], 1)
     horizon = config.get("select_rollout_steps", 0)
     if horizon < 0:
         horizon = SCENES[scene].preset(preset).n_rollout_steps
-    rollout_steps = evals * n_eval * (config["eval_rollout_steps"] + horizon)
+    every = max(config["eval_every"], 1)
+    first = math.ceil(config.get("select_rollouts_from", 0.0) * config["step_max"] / every) * every
+    selections = len(range(max(first, every), config["step_max"] + 1, every)) if evals else 0
+    rollout_steps = n_eval * (evals * config["eval_rollout_steps"] + selections * horizon)
     return config["step_max"] * t + rollout_steps * t / 3 + 20.0
 
 

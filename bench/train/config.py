@@ -63,6 +63,11 @@ class TrainConfig(CaseConfig):
     # -1 N = the scene's test horizon at the dataset's preset. A short training's rollouts flicker
     # between holding and leaving the domain from one validation to the next.
     select_rollout_steps: int = 0
+    # the share of step_max before which validations skip those rollouts and count as holding
+    # none (the validation MSE still ranks them): a short training's early checkpoints are rarely
+    # the ones kept, and over a long horizon the rollouts of a model that clusters its particles
+    # can cost as much as the training steps between two validations (docs/verdict.md)
+    select_rollouts_from: float = 0.0
     log_every: int = 1000
     checkpoint_every: int = 10_000
 
@@ -72,6 +77,11 @@ class TrainConfig(CaseConfig):
             object.__setattr__(self, name, tuple(getattr(self, name)))
         validate_pushforward(self.pushforward_steps, self.pushforward_unrolls, self.pushforward_probs)
         check_minimum(type(self).__name__, self, _MINIMUM)
+        if not 0.0 <= self.select_rollouts_from <= 1.0:
+            raise ValueError(
+                f"{type(self).__name__}: select_rollouts_from={self.select_rollouts_from} is a share of "
+                "step_max; give one from 0 (every validation runs the selection rollouts) to 1 (the last)"
+            )
 
     @property
     def max_unroll(self) -> int:

@@ -137,7 +137,7 @@ def _train_loop(
                 val = trainer.validation_loss(state.params)
                 held = 0
                 entry = {"step": state.step, "val_loss": val}
-                if trainer.selection_horizon():
+                if trainer.selection_horizon() and state.step >= config.select_rollouts_from * config.step_max:
                     outcomes = trainer.horizon_outcomes(state.params)
                     held = sum(o.held for o in outcomes)
                     entry.update(
