@@ -6,6 +6,7 @@ import argparse
 import errno
 import logging
 import os
+import signal
 import sys
 import time
 from pathlib import Path
@@ -546,6 +547,10 @@ def cmd_models_import(args: argparse.Namespace) -> int:
 
 
 # ---- bench run all / plan / runs / table / plot ------------------------------------------------
+def _interrupt(signum, frame) -> None:
+    raise KeyboardInterrupt
+
+
 def _executor(args: argparse.Namespace):
     from bench.harness.executors import make_executor
     from bench.harness.spec import load_benchmark_spec
@@ -577,6 +582,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         uri = args.mlflow or default_tracking_uri(args.reports, args.preset)
         tracking = ChainLogger(uri, args.preset, args.runs_dir, echo=lambda m: print(m, flush=True))
     executor = _executor(args)
+    signal.signal(signal.SIGTERM, _interrupt)  # `kill PID` stops the pool's workers as Ctrl-C does
     try:
         results = run_all(
             args.preset,
@@ -592,9 +598,12 @@ def cmd_run(args: argparse.Namespace) -> int:
             on_run=tracking,
         )
     except StageFailed as e:
-        raise CommandError(str(e)) from None
-    finally:
         executor.close()
+        raise CommandError(str(e)) from None
+    except BaseException:  # interrupted (Ctrl-C, SIGTERM) or a bug: stop the workers too
+        executor.close(abort=True)
+        raise
+    executor.close()
     if tracking is not None:
         _export_chain(results, tracking.uri, args)
     from bench.reports.stage_times import stage_times_text

@@ -9,11 +9,19 @@ from __future__ import annotations
 
 import concurrent.futures as cf
 import multiprocessing
+import os
+import signal
+import time
 from typing import Any, Callable, Iterator
 
 from bench.harness.tasks import execute_task
 
 Done = Callable[[dict[str, Any]], None]
+# an aborted chain's workers get this long after a SIGINT to stop by themselves (their run's
+# marker and temporary folder cleared) before they are terminated: a step of a model whose
+# particles piled up can stay inside one XLA call for minutes, and Python raises
+# KeyboardInterrupt only after it returns
+ABORT_GRACE_S = 15.0
 
 
 class InProcessExecutor:
@@ -24,7 +32,7 @@ class InProcessExecutor:
         for task in tasks:
             yield execute_task(task, runs_dir)
 
-    def close(self) -> None:
+    def close(self, abort: bool = False) -> None:
         pass
 
 
@@ -44,8 +52,28 @@ class ProcessPoolExecutor:
         for f in cf.as_completed(futures):
             yield f.result()
 
-    def close(self) -> None:
-        self.pool.shutdown(cancel_futures=True)
+    def close(self, abort: bool = False) -> None:
+        """Wait for the running tasks; `abort` (the chain was interrupted or failed): cancel the
+        queued ones and stop the workers, each left with at most a stale marker for `bench run all`
+        to recompute (bench/harness/store.py) and a training with its last latest/."""
+        if not abort:
+            self.pool.shutdown(cancel_futures=True)
+            return
+        workers = list((self.pool._processes or {}).values())  # no public handle before Python 3.14
+        self.pool.shutdown(wait=False, cancel_futures=True)
+        for p in workers:
+            if p.is_alive():
+                try:
+                    os.kill(p.pid, signal.SIGINT)
+                except ProcessLookupError:
+                    pass
+        deadline = time.monotonic() + ABORT_GRACE_S
+        for p in workers:
+            p.join(max(0.0, deadline - time.monotonic()))
+        for p in workers:
+            if p.is_alive():
+                p.terminate()
+                p.join(5.0)
 
 
 class DaskExecutor:
@@ -78,7 +106,7 @@ class DaskExecutor:
         for f in as_completed(futures):
             yield f.result()
 
-    def close(self) -> None:
+    def close(self, abort: bool = False) -> None:
         if self._own:
             self.client.close()
 
