@@ -40,7 +40,9 @@ def cell(paper, ours, **kw):
         (cell(0.1, [0.2]), "inconclusive (no spread)"),
         (cell(0.1, [0.2, 0.25], baseline_skill=0.7), "inconclusive (baseline not learnt)"),
         (cell(0.1, [0.2, 0.25], baseline_skill=0.4, g_skill_ratio=1.6), "inconclusive (_g training weaker)"),
-        (cell(0.1, [0.2, 0.25], baseline_skill=0.4, g_skill_ratio=1.4), "reproduced"),
+        # a _g training 1.3x its baseline's MSE_n / still: past the 1.2x it is held to
+        (cell(0.1, [0.2, 0.25], baseline_skill=0.4, g_skill_ratio=1.3), "inconclusive (_g training weaker)"),
+        (cell(0.1, [0.2, 0.25], baseline_skill=0.4, g_skill_ratio=1.15), "reproduced"),
     ],
 )
 def test_each_verdict_on_a_hand_made_cell(comparison, verdict):

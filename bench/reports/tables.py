@@ -759,8 +759,8 @@ def ratio_table(results: dict[str, Any]) -> Table:
         )
         + "(spread: their standard deviation in log10, and how many); a baseline that diverges where the "
         "variant holds reproduces the stability claim; 'inconclusive' where the baseline has not learnt "
-        "the flow (MSE_n / still > 0.5), a _g training is 1.5x weaker than its baseline, or there is one "
-        "replicate. Counts: "
+        f"the flow (MSE_n / still > {verdict_rule.NOT_LEARNT:g}), a _g training is {verdict_rule.G_WEAKER:g}x "
+        "weaker than its baseline (MSE_n / still), or there is one replicate. Counts: "
         + (", ".join(f"{k} {v}" for k, v in sorted(counts.items())) or "none")
         + (
             ". At the paper's own Table 3 setting (rows '(paper's setting)', not in the counts above): "

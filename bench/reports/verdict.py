@@ -12,7 +12,9 @@ from typing import Sequence
 RESOLUTION = math.log10(2.0)  # a paper effect is judged from 2x on; also our no-change band
 PAPER_NO_CHANGE = math.log10(1.1)  # the paper's own values within 10%: its no-change cells
 NOT_LEARNT = 0.5  # a baseline MSE_n / still above this has not learnt the flow
-G_WEAKER = 1.5  # a `_g` model this many times the baseline's MSE_n / still judges its training
+# a `_g` model this many times the baseline's MSE_n / still judges its training, not the force
+# treatment: a `_g` training is held to within 1.2x of its baseline's skill
+G_WEAKER = 1.2
 
 VERDICTS = (
     "reproduced",
