@@ -9,7 +9,7 @@ compilation is most of its time (a small scene's) then takes a fraction of it.
 
 jax reads the directory when it first compiles with one set; an explicit JAX_COMPILATION_CACHE_DIR
 in the environment wins, so a user can share one cache between run stores or turn it off
-(JAX_ENABLE_COMPILATION_CACHE=false).
+(JAX_ENABLE_COMPILATION_CACHE=false), and so does JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS.
 """
 
 from __future__ import annotations
@@ -32,5 +32,6 @@ def enable_compilation_cache(runs_dir: str | Path) -> Path:
     folder = Path(env) if env else Path(runs_dir) / CACHE_FOLDER
     folder.mkdir(parents=True, exist_ok=True)
     jax.config.update("jax_compilation_cache_dir", str(folder))
-    jax.config.update("jax_persistent_cache_min_compile_time_secs", MIN_COMPILE_TIME_S)
+    min_s = os.environ.get("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS")
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", float(min_s) if min_s else MIN_COMPILE_TIME_S)
     return folder

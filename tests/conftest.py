@@ -8,6 +8,10 @@ import tempfile
 # math is off), and a test that compares two runs compares two runs compiled alike. XLA_FLAGS set
 # by the caller wins. Set before jax starts its backend (the imports below load jax, not start it).
 os.environ.setdefault("XLA_FLAGS", "--xla_backend_optimization_level=0")
+# Every compilation goes to the session's persistent cache (below), the small ones too: an eager
+# flax init alone compiles about a hundred small executables, the same in every training the tests
+# start, each cheaper to read back than to compile again.
+os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")
 
 import numpy as np
 import pytest

@@ -47,10 +47,13 @@ def load_trajectory_metrics(folder: Path) -> list[TrajectoryMetrics]:
     ]
 
 
-def _save(fig, path: Path) -> Path:
+def _save(fig, path: Path, tight: bool = True) -> Path:
+    """Write the figure; `tight`: lay it out first (a whole extra draw: a figure drawn many times
+    per report with a fixed layout of its own passes False)."""
     import matplotlib.pyplot as plt
 
-    fig.tight_layout()
+    if tight:
+        fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path

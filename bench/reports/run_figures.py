@@ -38,7 +38,9 @@ def run_curves(r: dict[str, Any], store: RunStore, out: Path) -> Path | None:
     fig.suptitle(
         f"{SCENE_LABEL[r['scene']]} {r['label']}: mean and 0.25-0.75 quantiles over the test trajectories", fontsize=9
     )
-    return _save(fig, out)
+    # one figure per run page: a fixed layout (room for log tick labels) instead of a tight one
+    fig.subplots_adjust(left=0.045, right=0.99, bottom=0.17, top=0.82, wspace=0.3)
+    return _save(fig, out, tight=False)
 
 
 def run_density(r: dict[str, Any], store: RunStore, out: Path) -> Path | None:
