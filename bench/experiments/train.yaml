@@ -104,9 +104,9 @@ presets:
       ldc3d: {gns: {step_max: 1500}, segnn: {step_max: 100}}
   # verdict: the cpu preset's resolution at the paper's horizons (bench/scenes.py), trained as cpu
   # is; the selection's validation rollouts hold the longer horizon and run from the second half of
-  # the training on (select_rollouts_from): on the verdict chain's TGV, LDC and RPF 2D trainings
-  # every checkpoint kept but one was from the second half, the one a step-375 RPF model barely
-  # closer to the truth than standing still, and the first half's rollouts were 5-25% of each
+  # the training on (select_rollouts_from): of the verdict chain's 12 TGV, LDC and RPF 2D
+  # trainings, 11 kept a checkpoint from the second half, the twelfth a step-375 RPF model barely
+  # closer to the truth than standing still, and the first half's rollouts were 5-31% of each
   # training's wall (benchmarks/selection_window.py)
   verdict:
     <<: *cpu_recipe
