@@ -962,6 +962,32 @@ def test_tables_show_the_spread_over_seeds_and_the_verdict_judges_seeds():
     assert "diverged@9 (1/12)" in {r[1]: r for r in model_table(res, "gns").rows}["GNS"][4]
 
 
+def test_a_viscous_row_the_tuning_did_not_keep_is_not_chosen_and_not_judged():
+    from bench.reports.tables import ratio_table
+    from bench.reports.verdict import NOT_CHOSEN
+
+    res = _results()
+    base, relaxed = res["rows"]
+    g = json.loads(json.dumps(base))
+    g.update(variant="g", label="GNS_g", key="g")
+    relaxed.update(variant="g", label="GNS_g,p")
+    for row in (base, relaxed, g):
+        row["scene"] = "rpf2d"
+    res["rows"].append(g)
+    res["scenes"] = ["rpf2d"]
+    pvo = ratio_table(res)
+    verdicts = {(r[1], r[2]): r[6] for r in pvo.rows}
+    # RPF 2D's paper rows: GNS_g, GNS_g,p, GNS_g,p,ν; the tuning kept no viscous step
+    assert all(verdicts[("GNS_g,p,ν / GNS", m)] == NOT_CHOSEN for m in ("MSE_n", "Sinkhorn", "MSE_Ekin"))
+    assert verdicts[("GNS_g,p / GNS", "Sinkhorn")] != NOT_CHOSEN
+    sinkhorn = next(line for line in pvo.summary if line.startswith("the relaxation lowers the Sinkhorn"))
+    assert "ν" not in sinkhorn and " of 1 reproduced" in sinkhorn  # the GNS_g,p pair alone is judged
+    # without the relaxed row the viscous one is missing for another reason: not run
+    res["rows"].remove(relaxed)
+    verdicts = {(r[1], r[2]): r[6] for r in ratio_table(res).rows}
+    assert verdicts[("GNS_g,p,ν / GNS", "Sinkhorn")] == "not run"
+
+
 def test_every_tuned_variant_is_also_evaluated_at_the_papers_own_setting(tmp_path):
     from bench.harness.pipeline import Pipeline
     from bench.harness.spec import Row

@@ -682,7 +682,10 @@ def ratio_table(results: dict[str, Any]) -> Table:
                         baseline_skill=skill,
                         g_skill_ratio=g_skill / skill if g_skill is not None and skill else None,
                     )
-                    if ov is None or not (ov.get("summary") and ob and ob.get("summary")):
+                    without_nu = our_label.replace(",ν", "")
+                    if ov is None and "ν" in _suffix(label) and ours.get((scene, without_nu)) is not None:
+                        verdict = verdict_rule.NOT_CHOSEN  # the tuning dropped ν: the _p row stands for it
+                    elif ov is None or not (ov.get("summary") and ob and ob.get("summary")):
                         verdict = "not run"
                     else:
                         verdict = verdict_rule.judge(comparison)

@@ -32,6 +32,8 @@ VERDICTS = (
     "inconclusive (no spread)",
     "below resolution",
 )
+# a paper row whose viscous step the tuning did not keep: our chain has no such row, by choice
+NOT_CHOSEN = "not chosen by tuning (no viscous step)"
 
 
 @dataclass(frozen=True)
@@ -102,7 +104,7 @@ def judge(c: Comparison) -> str:
 
 
 def is_judged(verdict: str) -> bool:
-    return verdict != "below resolution"
+    return verdict not in ("below resolution", NOT_CHOSEN)
 
 
 def is_reproduced(verdict: str) -> bool:
