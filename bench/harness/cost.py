@@ -6,8 +6,6 @@ runs are in the run store.
 
 from __future__ import annotations
 
-import math
-
 from bench.data.assemble import is_long_run
 from bench.data.splits import frame_ranges, run_ranges
 from bench.data.windows import eval_chunks
@@ -60,9 +58,13 @@ def train_s(scene: str, preset: str, model: str, config: dict) -> float:
     horizon = config.get("select_rollout_steps", 0)
     if horizon < 0:
         horizon = SCENES[scene].preset(preset).n_rollout_steps
-    every = max(config["eval_every"], 1)
-    first = math.ceil(config.get("select_rollouts_from", 0.0) * config["step_max"] / every) * every
-    selections = len(range(max(first, every), config["step_max"] + 1, every)) if evals else 0
+    # the validations whose step reaches select_rollouts_from x step_max (the loop's own test)
+    start = config.get("select_rollouts_from", 0.0) * config["step_max"]
+    selections = (
+        sum(s >= start for s in range(config["eval_every"], config["step_max"] + 1, config["eval_every"]))
+        if evals
+        else 0
+    )
     rollout_steps = n_eval * (evals * config["eval_rollout_steps"] + selections * horizon)
     return config["step_max"] * t + rollout_steps * t / 3 + 20.0
 
